@@ -1,0 +1,840 @@
+//! Scenario files (TOML): robots, leader, misbehaving agents, every thesis
+//! parameter, noise, camera, timing and seed.
+//!
+//! Every table has defaults, so a scenario only says what differs. Unknown
+//! keys and out-of-range values are errors naming the file, the line and the
+//! key. Parameters are documented field by field below and in
+//! `docs/parameters.md`; the thesis gives no numbers, so the defaults are our
+//! tuning for the testbed-sized arena of the built-in scenario.
+
+use crate::camera::CameraConfig;
+use crate::robot_type::RobotKind;
+use crate::AgentId;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// The largest swarm a scenario may describe; fixed-size wire types hold
+/// one trust value per agent.
+pub const MAX_AGENTS: usize = 512;
+
+/// The built-in default scenario: the thesis's Figures 56–59 experiment.
+pub const THESIS_FIG56_TOML: &str = include_str!("../../scenarios/thesis-fig56.toml");
+pub const THESIS_FIG56_NAME: &str = "scenarios/thesis-fig56.toml (built in)";
+
+/// A complete, validated scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// A name for summaries and logs.
+    pub name: String,
+    /// Master seed; every noise stream is derived from it.
+    pub seed: u64,
+    /// Sample period T (s). The thesis testbed runs at 20 Hz.
+    pub dt: f64,
+    /// Run length (s).
+    pub duration: f64,
+    /// Physics sub-steps per tick (the on-board PID loops run at this rate).
+    pub substeps: u32,
+    pub arena: Arena,
+    pub leader: Leader,
+    pub robots: Vec<RobotSpec>,
+    pub misbehaving: Vec<Misbehaviour>,
+    pub params: Params,
+    pub ekf: EkfParams,
+    pub noise: Noise,
+    pub camera: CameraConfig,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            name: "unnamed".into(),
+            seed: 1,
+            dt: 0.05,
+            duration: 30.0,
+            substeps: 10,
+            arena: Arena::default(),
+            leader: Leader::default(),
+            robots: Vec::new(),
+            misbehaving: Vec::new(),
+            params: Params::default(),
+            ekf: EkfParams::default(),
+            noise: Noise::default(),
+            camera: CameraConfig::default(),
+        }
+    }
+}
+
+/// The rectangular arena `[0, width] × [0, height]`, walled.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Arena {
+    pub width: f64,
+    pub height: f64,
+}
+
+impl Default for Arena {
+    fn default() -> Self {
+        Self { width: 3.0, height: 2.25 }
+    }
+}
+
+impl Arena {
+    pub fn center(&self) -> [f64; 2] {
+        [self.width / 2.0, self.height / 2.0]
+    }
+}
+
+/// The formation leader (hops root) and the pilot's low-bandwidth command:
+/// waypoints it is attracted to, one after the other.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Leader {
+    /// Leader id; defaults to the first robot.
+    pub id: Option<AgentId>,
+    /// Goal or waypoints `[x, y]` (m); empty means the leader holds formation.
+    pub waypoints: Vec<[f64; 2]>,
+}
+
+/// One robot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    pub id: AgentId,
+    #[serde(rename = "type", default = "default_kind")]
+    pub kind: RobotKind,
+    /// Start pose `[x, y, θ]` (m, m, rad).
+    pub start: [f64; 3],
+}
+
+fn default_kind() -> RobotKind {
+    RobotKind::Small
+}
+
+/// The misbehaviours of DESIGN.md.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MisbehaviourMode {
+    /// Drives a fixed path ignoring the field, communicating honestly.
+    ForcedPath,
+    /// Reports a false position (its true one plus `lie_offset`).
+    Liar,
+    /// Reports a forged trust row: itself +1, everyone else −1.
+    TrustAttack,
+    /// Sends to every visible node every tick, ignoring the game.
+    Flood,
+    /// Keeps driving but sends nothing.
+    Silent,
+}
+
+impl MisbehaviourMode {
+    pub const ALL: [MisbehaviourMode; 5] = [
+        MisbehaviourMode::ForcedPath,
+        MisbehaviourMode::Liar,
+        MisbehaviourMode::TrustAttack,
+        MisbehaviourMode::Flood,
+        MisbehaviourMode::Silent,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            MisbehaviourMode::ForcedPath => "forced-path",
+            MisbehaviourMode::Liar => "liar",
+            MisbehaviourMode::TrustAttack => "trust-attack",
+            MisbehaviourMode::Flood => "flood",
+            MisbehaviourMode::Silent => "silent",
+        }
+    }
+}
+
+impl fmt::Display for MisbehaviourMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for MisbehaviourMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        MisbehaviourMode::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            format!("unknown misbehaviour `{s}` (expected forced-path, liar, trust-attack, flood or silent)")
+        })
+    }
+}
+
+/// A misbehaving agent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Misbehaviour {
+    pub id: AgentId,
+    pub mode: MisbehaviourMode,
+    /// Scenario time the misbehaviour starts (s).
+    #[serde(default)]
+    pub from: f64,
+    /// `forced-path`: the polyline to drive; default the arena diagonal from
+    /// the lower-left to the upper-right corner.
+    #[serde(default)]
+    pub path: Vec<[f64; 2]>,
+    /// `forced-path`: cruise speed (m/s).
+    #[serde(default = "default_forced_speed")]
+    pub speed: f64,
+    /// `liar`: offset added to the reported position (m).
+    #[serde(default = "default_lie_offset")]
+    pub lie_offset: [f64; 2],
+}
+
+fn default_forced_speed() -> f64 {
+    0.15
+}
+
+fn default_lie_offset() -> [f64; 2] {
+    [0.5, -0.5]
+}
+
+/// The thesis's parameters (Chapter 6), plus the few a runnable system needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// λ1, eq 179: trust growth per tick without incidents.
+    pub lambda1: f64,
+    /// λ2, eq 179: trust lost per tick at zero distance (proximity incident).
+    pub lambda2: f64,
+    /// λ3, eq 180: predictability lost per tick without data.
+    pub lambda3: f64,
+    /// λ4, eq 181: predictability gained per message.
+    pub lambda4: f64,
+    /// λ5, eq 181: predictability lost per metre of prediction error.
+    pub lambda5: f64,
+    /// λ6 (DESIGN.md): trust lost per tick per unit of negative
+    /// predictability; 0 reproduces the printed eq 179.
+    pub lambda6: f64,
+    /// K2, eq 185: attraction gain (per metre, scaled by trust).
+    pub k2: f64,
+    /// K3, eq 185: height of the repulsive field.
+    pub k3: f64,
+    /// K4, eq 185: how much wider repulsion gets as trust falls (m).
+    pub k4: f64,
+    /// K_V, eq 189: speed per unit of field.
+    pub k_v: f64,
+    /// K_ω, eq 189: yaw rate per radian of heading error.
+    pub k_omega: f64,
+    /// Leader's attraction to its current waypoint (field units, saturating
+    /// at 1 m so it does not swamp the formation far from the goal).
+    pub k_goal: f64,
+    /// A waypoint counts as reached within this distance (m).
+    pub waypoint_radius: f64,
+    /// r_robot: body radius (m). Contact is distance < 2·r_robot; also the
+    /// base width of the repulsive field.
+    pub r_robot: f64,
+    /// r_min, eq 179: length scale of a proximity incident (m).
+    pub r_min: f64,
+    /// r_vis, eq 177: visibility (communication) radius (m).
+    pub r_vis: f64,
+    /// d_max: largest in-degree a node may choose (reachable; see `links`).
+    pub d_max_in: u32,
+    /// d_max^o: largest out-degree.
+    pub d_max_out: u32,
+    /// c, eq 194: in-degree cost.
+    pub c: f64,
+    /// c^o, eq 195: out-degree cost.
+    pub c_out: f64,
+    /// c^e, eq 196: benefit of feeding a node with few inputs.
+    pub c_e: f64,
+    /// α, eq 193: preference for strongly trusted or distrusted nodes.
+    pub alpha: f64,
+    /// β, eq 192: altruism.
+    pub beta: f64,
+    /// γ, eq 193: discount for trusted, predictable nodes.
+    pub gamma: f64,
+    /// ρ, eq 193: penalty per hop of a candidate.
+    pub rho: f64,
+    /// Command saturation: forward speed (m/s).
+    pub v_max: f64,
+    /// Command saturation: yaw rate (rad/s).
+    pub omega_max: f64,
+    /// Hops of a node never heard from (eq 182's "unknown").
+    pub hops_cap: u32,
+    /// Time constant of the first-order speed response used to predict peers (s).
+    pub peer_tau: f64,
+    /// `false` holds every trust value at 1 (the no-trust baseline).
+    pub trust_enabled: bool,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            lambda1: 0.004,
+            lambda2: 0.3,
+            lambda3: 0.01,
+            lambda4: 0.05,
+            lambda5: 2.0,
+            lambda6: 0.01,
+            k2: 0.3,
+            k3: 3.0,
+            k4: 0.15,
+            k_v: 1.0,
+            k_omega: 3.0,
+            k_goal: 0.6,
+            waypoint_radius: 0.1,
+            r_robot: 0.08,
+            r_min: 0.12,
+            r_vis: 1.2,
+            d_max_in: 2,
+            d_max_out: 2,
+            c: 0.2,
+            c_out: 0.1,
+            c_e: 1.0,
+            alpha: 1.0,
+            beta: 1.0,
+            gamma: 0.8,
+            rho: 0.05,
+            v_max: 0.25,
+            omega_max: 3.0,
+            hops_cap: 64,
+            peer_tau: 0.1,
+            trust_enabled: true,
+        }
+    }
+}
+
+/// EKF tuning (eqs 83–98).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EkfParams {
+    /// q_v, eq 96: position process noise density, split q_v·cos²θ, q_v·sin²θ.
+    pub q_v: f64,
+    /// q_ω, eq 96: heading process noise density.
+    pub q_theta: f64,
+    /// q_a, eq 96: speed process noise density.
+    pub q_a: f64,
+    /// q_ω̇, eq 96: yaw-rate process noise density.
+    pub q_omega_dot: f64,
+    /// Standard deviation of a camera fix (m).
+    pub fix_sigma: f64,
+    /// Standard deviation of an encoder wheel speed (rad/s).
+    pub wheel_sigma: f64,
+    /// Standard deviation of the gyro (rad/s).
+    pub gyro_sigma: f64,
+    /// Mahalanobis gate on fixes: squared distance above which a fix is rejected
+    /// (χ² with 2 dof; 13.8 is the 99.9 % quantile).
+    pub gate_chi2: f64,
+    /// Initial standard deviation of position (m) and heading (rad).
+    pub initial_position_sigma: f64,
+    pub initial_heading_sigma: f64,
+}
+
+impl Default for EkfParams {
+    fn default() -> Self {
+        Self {
+            q_v: 1e-4,
+            q_theta: 1e-3,
+            q_a: 0.05,
+            q_omega_dot: 0.5,
+            fix_sigma: 0.004,
+            wheel_sigma: 0.5,
+            gyro_sigma: 0.02,
+            gate_chi2: 13.8,
+            initial_position_sigma: 0.02,
+            initial_heading_sigma: 0.05,
+        }
+    }
+}
+
+/// Global noise settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Noise {
+    /// Multiplies every robot type's sensor noise (0 = noiseless sensors;
+    /// encoders stay quantised).
+    pub sensor_scale: f64,
+}
+
+impl Default for Noise {
+    fn default() -> Self {
+        Self { sensor_scale: 1.0 }
+    }
+}
+
+impl Scenario {
+    /// Robot ids in scenario order: the order of every per-agent table.
+    pub fn agent_ids(&self) -> Vec<AgentId> {
+        self.robots.iter().map(|r| r.id).collect()
+    }
+
+    pub fn index_of(&self, id: AgentId) -> Option<usize> {
+        self.robots.iter().position(|r| r.id == id)
+    }
+
+    pub fn leader_id(&self) -> AgentId {
+        self.leader.id.unwrap_or_else(|| self.robots.first().map_or(0, |r| r.id))
+    }
+
+    /// Number of ticks the run lasts.
+    pub fn ticks(&self) -> u64 {
+        (self.duration / self.dt).round() as u64
+    }
+
+    pub fn misbehaviour_of(&self, id: AgentId) -> Option<&Misbehaviour> {
+        self.misbehaving.iter().find(|m| m.id == id)
+    }
+
+    /// The forced path of a misbehaviour, with the default filled in.
+    pub fn forced_path(&self, m: &Misbehaviour) -> Vec<[f64; 2]> {
+        if !m.path.is_empty() {
+            return m.path.clone();
+        }
+        let margin = 2.0 * self.params.r_robot;
+        vec![
+            [margin, margin],
+            [self.arena.width - margin, self.arena.height - margin],
+        ]
+    }
+
+    /// The built-in default scenario (thesis Figures 56–59).
+    pub fn thesis_fig56() -> Scenario {
+        Scenario::from_toml_str(THESIS_FIG56_TOML, Path::new(THESIS_FIG56_NAME))
+            .expect("the built-in scenario is valid")
+    }
+
+    /// `n` honest robots with ids 1..=n on a grid in an arena sized to fit,
+    /// robot 1 the leader with a goal across the arena.
+    pub fn grid(n: usize, seed: u64) -> Result<Scenario, ScenarioError> {
+        let spacing = 0.45;
+        let margin = 0.4;
+        let cols = (n as f64).sqrt().ceil().max(1.0) as usize;
+        let rows = n.div_ceil(cols.max(1)).max(1);
+        let block_w = (cols - 1) as f64 * spacing;
+        let block_h = (rows - 1) as f64 * spacing;
+        // Room beyond the block for the leader's goal.
+        let width = 2.0 * margin + block_w + 1.5;
+        let height = 2.0 * margin + block_h + 1.0;
+        let robots = (0..n)
+            .map(|i| RobotSpec {
+                id: i as AgentId + 1,
+                kind: RobotKind::ALL[i % 3],
+                start: [
+                    margin + (i % cols) as f64 * spacing,
+                    margin + (i / cols) as f64 * spacing,
+                    std::f64::consts::FRAC_PI_4,
+                ],
+            })
+            .collect();
+        let mut camera = CameraConfig::default();
+        camera.height = camera.height.max(camera_height_to_fit(&camera, width, height));
+        let scenario = Scenario {
+            name: format!("grid-{n}"),
+            seed,
+            arena: Arena { width, height },
+            leader: Leader { id: Some(1), waypoints: vec![[width - margin, height - margin]] },
+            robots,
+            camera,
+            ..Scenario::default()
+        };
+        scenario.validate(Path::new("--agents"), None)?;
+        Ok(scenario)
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+            file: path.to_path_buf(),
+            line: None,
+            key: None,
+            message: format!("cannot read scenario file: {e}"),
+        })?;
+        Scenario::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates scenario text; `file` names it in errors.
+    pub fn from_toml_str(text: &str, file: &Path) -> Result<Scenario, ScenarioError> {
+        let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError {
+            file: file.to_path_buf(),
+            line: e.span().map(|s| line_of(text, s.start)),
+            key: None,
+            message: e.message().trim().to_string(),
+        })?;
+        scenario.validate(file, Some(text))?;
+        Ok(scenario)
+    }
+
+    /// Checks every value's range and the cross references; the first problem
+    /// is reported with the line of its key when `text` is given.
+    pub fn validate(&self, file: &Path, text: Option<&str>) -> Result<(), ScenarioError> {
+        let mut problems = Vec::new();
+        self.collect_problems(&mut problems);
+        match problems.into_iter().next() {
+            None => Ok(()),
+            Some((path, message)) => Err(ScenarioError {
+                file: file.to_path_buf(),
+                line: text.and_then(|t| line_of_key(t, &path)),
+                key: Some(key_display(&path)),
+                message,
+            }),
+        }
+    }
+
+    fn collect_problems(&self, out: &mut Vec<(Vec<KeyPart>, String)>) {
+        let mut v = Checker { out };
+        v.positive(&["dt"], self.dt);
+        v.positive(&["duration"], self.duration);
+        v.check(&["substeps"], self.substeps >= 1, format!("must be at least 1 (got {})", self.substeps));
+        v.positive(&["arena", "width"], self.arena.width);
+        v.positive(&["arena", "height"], self.arena.height);
+        v.check(&["robots"], !self.robots.is_empty(), "a scenario needs at least one robot (got 0)".into());
+        v.check(
+            &["robots"],
+            self.robots.len() <= MAX_AGENTS,
+            format!("at most {MAX_AGENTS} robots are supported (got {})", self.robots.len()),
+        );
+        let p = &self.params;
+        for (i, r) in self.robots.iter().enumerate() {
+            let at = |k: &str| vec![KeyPart::Key("robots".into()), KeyPart::Index(i), KeyPart::Key(k.into())];
+            v.check_at(at("id"), r.id >= 1, format!("robot ids start at 1 (got {})", r.id));
+            if self.robots[..i].iter().any(|o| o.id == r.id) {
+                v.check_at(at("id"), false, format!("robot id {} appears twice", r.id));
+            }
+            let [x, y, th] = r.start;
+            let inside = x.is_finite()
+                && y.is_finite()
+                && th.is_finite()
+                && x >= p.r_robot
+                && y >= p.r_robot
+                && x <= self.arena.width - p.r_robot
+                && y <= self.arena.height - p.r_robot;
+            v.check_at(
+                at("start"),
+                inside,
+                format!(
+                    "start [{x}, {y}, {th}] must be finite and inside the {}×{} m arena (at least r_robot from the walls)",
+                    self.arena.width, self.arena.height
+                ),
+            );
+            if let Some(o) = self.robots[..i]
+                .iter()
+                .find(|o| (o.start[0] - x).hypot(o.start[1] - y) < 2.0 * p.r_robot)
+            {
+                v.check_at(at("start"), false, format!("robot {} starts in contact with robot {}", r.id, o.id));
+            }
+        }
+        if let Some(id) = self.leader.id {
+            v.check(&["leader", "id"], self.index_of(id).is_some(), format!("leader {id} is not one of the robots"));
+        }
+        for (i, w) in self.leader.waypoints.iter().enumerate() {
+            v.check_at(
+                vec![KeyPart::Key("leader".into()), KeyPart::Key("waypoints".into()), KeyPart::Index(i)],
+                self.inside_arena(*w),
+                format!("waypoint [{}, {}] is outside the arena", w[0], w[1]),
+            );
+        }
+        for (i, m) in self.misbehaving.iter().enumerate() {
+            let at = |k: &str| vec![KeyPart::Key("misbehaving".into()), KeyPart::Index(i), KeyPart::Key(k.into())];
+            v.check_at(at("id"), self.index_of(m.id).is_some(), format!("misbehaving agent {} is not one of the robots", m.id));
+            if self.misbehaving[..i].iter().any(|o| o.id == m.id) {
+                v.check_at(at("id"), false, format!("agent {} is listed as misbehaving twice", m.id));
+            }
+            v.check_at(at("from"), m.from.is_finite() && m.from >= 0.0, format!("must be ≥ 0 s (got {})", m.from));
+            v.check_at(at("speed"), m.speed.is_finite() && m.speed > 0.0, format!("must be > 0 m/s (got {})", m.speed));
+            v.check_at(
+                at("path"),
+                m.path.iter().all(|w| self.inside_arena(*w)),
+                "every path point must be inside the arena".into(),
+            );
+            v.check_at(
+                at("lie_offset"),
+                m.lie_offset.iter().all(|c| c.is_finite()),
+                "must be finite".into(),
+            );
+        }
+        for (key, value) in [
+            ("lambda1", p.lambda1),
+            ("lambda2", p.lambda2),
+            ("lambda3", p.lambda3),
+            ("lambda4", p.lambda4),
+            ("lambda5", p.lambda5),
+            ("lambda6", p.lambda6),
+            ("k2", p.k2),
+            ("k3", p.k3),
+            ("k4", p.k4),
+            ("k_goal", p.k_goal),
+            ("c", p.c),
+            ("c_out", p.c_out),
+            ("c_e", p.c_e),
+            ("alpha", p.alpha),
+            ("beta", p.beta),
+            ("gamma", p.gamma),
+            ("rho", p.rho),
+        ] {
+            v.non_negative(&["params", key], value);
+        }
+        for (key, value) in [
+            ("k_v", p.k_v),
+            ("k_omega", p.k_omega),
+            ("waypoint_radius", p.waypoint_radius),
+            ("r_robot", p.r_robot),
+            ("r_min", p.r_min),
+            ("r_vis", p.r_vis),
+            ("v_max", p.v_max),
+            ("omega_max", p.omega_max),
+            ("peer_tau", p.peer_tau),
+        ] {
+            v.positive(&["params", key], value);
+        }
+        v.check(&["params", "d_max_in"], p.d_max_in >= 1, format!("must be at least 1 (got {})", p.d_max_in));
+        v.check(&["params", "d_max_out"], p.d_max_out >= 1, format!("must be at least 1 (got {})", p.d_max_out));
+        v.check(&["params", "hops_cap"], p.hops_cap >= 1, format!("must be at least 1 (got {})", p.hops_cap));
+        let e = &self.ekf;
+        for (key, value) in [
+            ("q_v", e.q_v),
+            ("q_theta", e.q_theta),
+            ("q_a", e.q_a),
+            ("q_omega_dot", e.q_omega_dot),
+        ] {
+            v.non_negative(&["ekf", key], value);
+        }
+        for (key, value) in [
+            ("fix_sigma", e.fix_sigma),
+            ("wheel_sigma", e.wheel_sigma),
+            ("gyro_sigma", e.gyro_sigma),
+            ("gate_chi2", e.gate_chi2),
+            ("initial_position_sigma", e.initial_position_sigma),
+            ("initial_heading_sigma", e.initial_heading_sigma),
+        ] {
+            v.positive(&["ekf", key], value);
+        }
+        v.non_negative(&["noise", "sensor_scale"], self.noise.sensor_scale);
+        let c = &self.camera;
+        v.check(&["camera", "width_px"], (16..=8192).contains(&c.width_px), format!("must be 16..=8192 (got {})", c.width_px));
+        v.check(&["camera", "height_px"], (16..=8192).contains(&c.height_px), format!("must be 16..=8192 (got {})", c.height_px));
+        v.positive(&["camera", "focal_px"], c.focal_px);
+        v.non_negative(&["camera", "led_height"], c.led_height);
+        v.check(
+            &["camera", "height"],
+            c.height.is_finite() && c.height > c.led_height,
+            format!("must be above led_height (got {})", c.height),
+        );
+        v.check(&["camera", "k1"], c.k1.is_finite() && c.k1.abs() < 0.5, format!("must be in (-0.5, 0.5) (got {})", c.k1));
+        v.check(&["camera", "k2"], c.k2.is_finite() && c.k2.abs() < 0.5, format!("must be in (-0.5, 0.5) (got {})", c.k2));
+        for (key, value) in [
+            ("background_mean", c.background_mean),
+            ("background_noise", c.background_noise),
+            ("distractor_peak", c.distractor_peak),
+            ("quality_threshold", c.quality_threshold),
+        ] {
+            v.non_negative(&["camera", key], value);
+        }
+        v.positive(&["camera", "led_peak"], c.led_peak);
+        v.positive(&["camera", "led_sigma_px"], c.led_sigma_px);
+    }
+
+    fn inside_arena(&self, w: [f64; 2]) -> bool {
+        w[0].is_finite()
+            && w[1].is_finite()
+            && (0.0..=self.arena.width).contains(&w[0])
+            && (0.0..=self.arena.height).contains(&w[1])
+    }
+}
+
+/// The camera height at which the whole arena is in view with a 5 % margin.
+pub fn camera_height_to_fit(camera: &CameraConfig, width: f64, height: f64) -> f64 {
+    let half_w = f64::from(camera.width_px) / 2.0 / camera.focal_px;
+    let half_h = f64::from(camera.height_px) / 2.0 / camera.focal_px;
+    camera.led_height + 1.05 * (width / 2.0 / half_w).max(height / 2.0 / half_h)
+}
+
+struct Checker<'a> {
+    out: &'a mut Vec<(Vec<KeyPart>, String)>,
+}
+
+impl Checker<'_> {
+    fn check(&mut self, path: &[&str], ok: bool, message: String) {
+        self.check_at(path.iter().map(|k| KeyPart::Key((*k).into())).collect(), ok, message);
+    }
+
+    fn check_at(&mut self, path: Vec<KeyPart>, ok: bool, message: String) {
+        if !ok {
+            self.out.push((path, message));
+        }
+    }
+
+    fn positive(&mut self, path: &[&str], value: f64) {
+        self.check(path, value.is_finite() && value > 0.0, format!("must be a finite number > 0 (got {value})"));
+    }
+
+    fn non_negative(&mut self, path: &[&str], value: f64) {
+        self.check(path, value.is_finite() && value >= 0.0, format!("must be a finite number ≥ 0 (got {value})"));
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+enum KeyPart {
+    Key(String),
+    Index(usize),
+}
+
+fn key_display(path: &[KeyPart]) -> String {
+    let mut s = String::new();
+    for part in path {
+        match part {
+            KeyPart::Key(k) if s.is_empty() => s.push_str(k),
+            KeyPart::Key(k) => {
+                s.push('.');
+                s.push_str(k);
+            }
+            KeyPart::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+/// The line of the deepest part of `path` present in the document: the key
+/// itself, or the table it is missing from.
+fn line_of_key(text: &str, path: &[KeyPart]) -> Option<usize> {
+    use toml::de::{DeTable, DeValue};
+    let root = DeTable::parse(text).ok()?;
+    let mut table = root.get_ref();
+    let mut array: Option<&[toml::Spanned<DeValue<'_>>]> = None;
+    let mut best = None;
+    for part in path {
+        let found = match (part, array) {
+            (KeyPart::Index(i), Some(items)) => items.get(*i).map(|v| (v.span().start, v.get_ref())),
+            (KeyPart::Key(k), None) => table
+                .iter()
+                .find(|(key, _)| key.get_ref().as_ref() == k.as_str())
+                .map(|(key, v)| (key.span().start, v.get_ref())),
+            _ => None,
+        };
+        let Some((offset, value)) = found else { break };
+        best = Some(line_of(text, offset));
+        array = None;
+        match value {
+            DeValue::Table(t) => table = t,
+            DeValue::Array(items) => array = Some(items.as_ref()),
+            _ => break,
+        }
+    }
+    best
+}
+
+/// A scenario that could not be loaded: the file, the line and key when
+/// known, and what is wrong.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub struct ScenarioError {
+    pub file: PathBuf,
+    pub line: Option<usize>,
+    pub key: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(key) = &self.key {
+            write!(f, ": `{key}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::from_toml_str(text, Path::new("test.toml"))
+    }
+
+    const MINIMAL: &str = "[[robots]]\nid = 1\nstart = [0.5, 0.5, 0.0]\n";
+
+    #[test]
+    fn minimal_scenario_gets_defaults() {
+        let s = parse(MINIMAL).unwrap();
+        assert_eq!(s.agent_ids(), vec![1]);
+        assert_eq!(s.leader_id(), 1);
+        assert_eq!(s.dt, 0.05);
+        assert_eq!(s.robots[0].kind, RobotKind::Small);
+        assert_eq!(s.ticks(), 600);
+    }
+
+    #[test]
+    fn unknown_key_names_file_line_and_key() {
+        let text = format!("{MINIMAL}\n[params]\nlambda1 = 0.1\nlambda9 = 2.0\n");
+        let e = parse(&text).unwrap_err();
+        assert_eq!(e.line, Some(7), "{e}");
+        assert!(e.to_string().starts_with("test.toml:7"), "{e}");
+        assert!(e.message.contains("lambda9"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_line_and_key() {
+        let text = format!("{MINIMAL}\n[params]\nlambda1 = 0.1\nr_vis = -2.0\n");
+        let e = parse(&text).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("params.r_vis"));
+        assert_eq!(e.line, Some(7), "{e}");
+        assert!(e.message.contains("-2"), "{e}");
+    }
+
+    #[test]
+    fn unknown_robot_type_is_an_error_on_its_line() {
+        let text = "[[robots]]\nid = 1\nstart = [0.5, 0.5, 0.0]\n\n[[robots]]\nid = 2\ntype = \"tank\"\nstart = [1.0, 0.5, 0.0]\n";
+        let e = parse(text).unwrap_err();
+        assert_eq!(e.line, Some(7), "{e}");
+        assert!(e.message.contains("tank"), "{e}");
+    }
+
+    #[test]
+    fn errors_inside_arrays_of_tables_point_at_the_element() {
+        let text = "[[robots]]\nid = 1\nstart = [0.5, 0.5, 0.0]\n\n[[robots]]\nid = 1\nstart = [1.0, 0.5, 0.0]\n";
+        let e = parse(text).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("robots[1].id"));
+        assert_eq!(e.line, Some(6), "{e}");
+    }
+
+    #[test]
+    fn no_robots_and_negative_duration_are_rejected() {
+        let e = parse("duration = 10.0\n").unwrap_err();
+        assert!(e.message.contains("at least one robot"), "{e}");
+        let e = parse(&format!("duration = -1.0\n{MINIMAL}")).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("duration"));
+        assert_eq!(e.line, Some(1));
+    }
+
+    #[test]
+    fn bad_toml_reports_its_line() {
+        let e = parse("dt = 0.05\nduration = = 3\n").unwrap_err();
+        assert_eq!(e.line, Some(2), "{e}");
+    }
+
+    #[test]
+    fn builtin_scenario_is_the_thesis_experiment() {
+        let s = Scenario::thesis_fig56();
+        assert_eq!(s.agent_ids(), vec![1, 2, 3, 4, 5]);
+        let m = s.misbehaviour_of(1).expect("robot 1 is forced");
+        assert_eq!(m.mode, MisbehaviourMode::ForcedPath);
+        let path = s.forced_path(m);
+        let (start, end) = (path[0], *path.last().unwrap());
+        assert!(start[0] < 0.5 && start[1] < 0.5, "starts lower-left");
+        assert!(end[0] > s.arena.width - 0.5 && end[1] > s.arena.height - 0.5, "ends upper-right");
+    }
+
+    #[test]
+    fn grid_fits_every_robot_and_camera_sees_the_arena() {
+        for n in [1, 5, 50, 200] {
+            let s = Scenario::grid(n, 3).unwrap();
+            assert_eq!(s.robots.len(), n);
+            let cam = crate::camera::Camera::new(s.camera.clone(), s.arena.center());
+            for corner in [[0.0, 0.0], [s.arena.width, s.arena.height]] {
+                let (u, v) = cam.project(corner[0], corner[1], s.camera.led_height);
+                assert!(cam.in_image(u, v), "n={n}: corner {corner:?} at ({u}, {v})");
+            }
+        }
+        assert!(Scenario::grid(0, 1).unwrap_err().message.contains("at least one robot"));
+    }
+}

@@ -1,0 +1,124 @@
+//! The messages and states that flow between world, localizer and agents, as
+//! domain types (the transport converts them to fixed-size wire types).
+
+use nalgebra::Vector5;
+use serde::{Deserialize, Serialize};
+
+/// A robot's id as written in the scenario (1-based in the thesis).
+pub type AgentId = u32;
+
+/// Position of an agent in the scenario's `agent_ids` order; algorithms index
+/// their per-peer tables with it.
+pub type AgentIndex = usize;
+
+/// State of a differential-drive robot, eq 81/94: `[x y θ V ω]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RobotState {
+    pub x: f64,
+    pub y: f64,
+    /// Heading, counter-clockwise from +x (rad).
+    pub theta: f64,
+    /// Forward speed in the body frame (m/s).
+    pub v: f64,
+    /// Yaw rate (rad/s).
+    pub omega: f64,
+}
+
+impl RobotState {
+    pub fn at_rest(x: f64, y: f64, theta: f64) -> Self {
+        Self { x, y, theta, v: 0.0, omega: 0.0 }
+    }
+
+    pub fn to_vector(self) -> Vector5<f64> {
+        Vector5::new(self.x, self.y, self.theta, self.v, self.omega)
+    }
+
+    pub fn from_vector(v: &Vector5<f64>) -> Self {
+        Self { x: v[0], y: v[1], theta: v[2], v: v[3], omega: v[4] }
+    }
+
+    pub fn distance_to(&self, other: &RobotState) -> f64 {
+        (self.x - other.x).hypot(self.y - other.y)
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.to_vector().iter().all(|c| c.is_finite())
+    }
+}
+
+/// What an agent asks its robot to do over the next tick (zero-order hold).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Forward speed reference (m/s).
+    pub v_ref: f64,
+    /// Yaw-rate reference (rad/s).
+    pub omega_ref: f64,
+}
+
+impl Command {
+    pub const STOP: Command = Command { v_ref: 0.0, omega_ref: 0.0 };
+}
+
+/// One robot's on-board sensor readings at a tick (3.5: accelerometer, gyro,
+/// quantised wheel encoders).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SensorPacket {
+    pub tick: u64,
+    pub robot: AgentId,
+    /// Longitudinal acceleration in the body frame (m/s²).
+    pub accel: f64,
+    /// Yaw rate (rad/s).
+    pub gyro: f64,
+    /// Left wheel angular speed from the quantised encoder (rad/s).
+    pub wheel_left: f64,
+    /// Right wheel angular speed from the quantised encoder (rad/s).
+    pub wheel_right: f64,
+}
+
+/// Header of a camera frame: which robot's LED was lit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FrameHeader {
+    pub tick: u64,
+    pub lit_robot: AgentId,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// An absolute position fix from the overhead camera.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Fix {
+    /// Tick of the frame the fix was computed from.
+    pub tick: u64,
+    pub robot: AgentId,
+    pub x: f64,
+    pub y: f64,
+    /// Background-subtracted peak brightness of the detected spot (grey
+    /// levels); higher is better.
+    pub quality: f64,
+}
+
+/// The data an agent sends on an out-link (6.3, "the variables that are
+/// transferred by node i"): its state, its trust row, its hops to the leader
+/// and its in-degree.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PeerState {
+    pub from: AgentId,
+    pub to: AgentId,
+    /// Tick at which it was sent.
+    pub tick: u64,
+    pub state: RobotState,
+    /// Sender's trust in every agent, in `agent_ids` order.
+    pub trust: Vec<f64>,
+    pub hops: u32,
+    pub in_degree: u32,
+}
+
+/// A request for data on the next tick, carrying the requester's in-degree
+/// (eq 196 needs it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Request {
+    pub from: AgentId,
+    pub to: AgentId,
+    pub tick: u64,
+    pub in_degree: u32,
+}

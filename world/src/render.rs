@@ -1,0 +1,1 @@
+//! Overhead camera frames (placeholder signature; implemented in its own change).
