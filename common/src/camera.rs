@@ -98,7 +98,10 @@ impl Camera {
         let yn = -(y - self.center[1]) / depth;
         let (xd, yd) = self.distort(xn, yn);
         let (cu, cv) = self.principal_point();
-        (cu + self.config.focal_px * xd, cv + self.config.focal_px * yd)
+        (
+            cu + self.config.focal_px * xd,
+            cv + self.config.focal_px * yd,
+        )
     }
 
     /// Back-projects a (distorted) pixel to the horizontal plane at height `z`.
@@ -152,22 +155,41 @@ mod tests {
 
     #[test]
     fn image_axes_follow_world_axes() {
-        let cam = Camera::new(CameraConfig { k1: 0.0, ..Default::default() }, [0.0, 0.0]);
+        let cam = Camera::new(
+            CameraConfig {
+                k1: 0.0,
+                ..Default::default()
+            },
+            [0.0, 0.0],
+        );
         // 0.292 m right of the axis at depth 2.92 m: normalised 0.1, 56 px.
         let (u, v) = cam.project(0.292, 0.0, 0.08);
         assert!((u - 376.0).abs() < 1e-9, "u = {u}");
         assert!((v - 240.0).abs() < 1e-9);
         let (_, v_up) = cam.project(0.0, 0.292, 0.08);
-        assert!((v_up - 184.0).abs() < 1e-9, "world +y is image up, v = {v_up}");
+        assert!(
+            (v_up - 184.0).abs() < 1e-9,
+            "world +y is image up, v = {v_up}"
+        );
     }
 
     #[test]
     fn back_projection_inverts_projection_with_distortion() {
-        let cam = Camera::new(CameraConfig { k1: -0.05, k2: 0.01, ..Default::default() }, [1.5, 1.1]);
+        let cam = Camera::new(
+            CameraConfig {
+                k1: -0.05,
+                k2: 0.01,
+                ..Default::default()
+            },
+            [1.5, 1.1],
+        );
         for &(x, y) in &[(0.1, 0.1), (2.9, 2.1), (1.5, 1.1), (0.4, 1.9)] {
             let (u, v) = cam.project(x, y, 0.08);
             let (bx, by) = cam.back_project(u, v, 0.08);
-            assert!((bx - x).abs() < 1e-9 && (by - y).abs() < 1e-9, "({x},{y}) -> ({bx},{by})");
+            assert!(
+                (bx - x).abs() < 1e-9 && (by - y).abs() < 1e-9,
+                "({x},{y}) -> ({bx},{by})"
+            );
         }
     }
 }

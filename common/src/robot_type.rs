@@ -90,7 +90,9 @@ impl FromStr for RobotKind {
         RobotKind::ALL
             .into_iter()
             .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown robot type `{s}` (expected one of: small, medium, large)"))
+            .ok_or_else(|| {
+                format!("unknown robot type `{s}` (expected one of: small, medium, large)")
+            })
     }
 }
 
@@ -130,7 +132,10 @@ impl RobotTypeParams {
     /// Wheel speeds (Ω_L, Ω_R) for body speeds (V, ω).
     pub fn wheel_speeds(&self, v: f64, omega: f64) -> (f64, f64) {
         let half = omega * self.axle_length / 2.0;
-        ((v - half) / self.wheel_radius, (v + half) / self.wheel_radius)
+        (
+            (v - half) / self.wheel_radius,
+            (v + half) / self.wheel_radius,
+        )
     }
 
     /// Body speeds (V, ω) for wheel speeds (Ω_L, Ω_R).
@@ -158,13 +163,21 @@ mod tests {
             let (l, r) = p.wheel_speeds(0.2, 0.7);
             let (v, w) = p.body_speeds(l, r);
             assert!((v - 0.2).abs() < 1e-12 && (w - 0.7).abs() < 1e-12);
-            assert!(r > l, "positive ω (counter-clockwise) spins the right wheel faster");
+            assert!(
+                r > l,
+                "positive ω (counter-clockwise) spins the right wheel faster"
+            );
         }
     }
 
     #[test]
     fn kinds_parse_by_name() {
         assert_eq!("medium".parse::<RobotKind>(), Ok(RobotKind::Medium));
-        assert!("tank".parse::<RobotKind>().unwrap_err().contains("unknown robot type `tank`"));
+        assert!(
+            "tank"
+                .parse::<RobotKind>()
+                .unwrap_err()
+                .contains("unknown robot type `tank`")
+        );
     }
 }

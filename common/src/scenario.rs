@@ -7,9 +7,9 @@
 //! `docs/parameters.md`; the thesis gives no numbers, so the defaults are our
 //! tuning for the testbed-sized arena of the built-in scenario.
 
+use crate::AgentId;
 use crate::camera::CameraConfig;
 use crate::robot_type::RobotKind;
-use crate::AgentId;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -76,7 +76,10 @@ pub struct Arena {
 
 impl Default for Arena {
     fn default() -> Self {
-        Self { width: 3.0, height: 2.25 }
+        Self {
+            width: 3.0,
+            height: 2.25,
+        }
     }
 }
 
@@ -367,7 +370,9 @@ impl Scenario {
     }
 
     pub fn leader_id(&self) -> AgentId {
-        self.leader.id.unwrap_or_else(|| self.robots.first().map_or(0, |r| r.id))
+        self.leader
+            .id
+            .unwrap_or_else(|| self.robots.first().map_or(0, |r| r.id))
     }
 
     /// Number of ticks the run lasts.
@@ -421,12 +426,17 @@ impl Scenario {
             })
             .collect();
         let mut camera = CameraConfig::default();
-        camera.height = camera.height.max(camera_height_to_fit(&camera, width, height));
+        camera.height = camera
+            .height
+            .max(camera_height_to_fit(&camera, width, height));
         let scenario = Scenario {
             name: format!("grid-{n}"),
             seed,
             arena: Arena { width, height },
-            leader: Leader { id: Some(1), waypoints: vec![[width - margin, height - margin]] },
+            leader: Leader {
+                id: Some(1),
+                waypoints: vec![[width - margin, height - margin]],
+            },
             robots,
             camera,
             ..Scenario::default()
@@ -478,19 +488,40 @@ impl Scenario {
         let mut v = Checker { out };
         v.positive(&["dt"], self.dt);
         v.positive(&["duration"], self.duration);
-        v.check(&["substeps"], self.substeps >= 1, format!("must be at least 1 (got {})", self.substeps));
+        v.check(
+            &["substeps"],
+            self.substeps >= 1,
+            format!("must be at least 1 (got {})", self.substeps),
+        );
         v.positive(&["arena", "width"], self.arena.width);
         v.positive(&["arena", "height"], self.arena.height);
-        v.check(&["robots"], !self.robots.is_empty(), "a scenario needs at least one robot (got 0)".into());
+        v.check(
+            &["robots"],
+            !self.robots.is_empty(),
+            "a scenario needs at least one robot (got 0)".into(),
+        );
         v.check(
             &["robots"],
             self.robots.len() <= MAX_AGENTS,
-            format!("at most {MAX_AGENTS} robots are supported (got {})", self.robots.len()),
+            format!(
+                "at most {MAX_AGENTS} robots are supported (got {})",
+                self.robots.len()
+            ),
         );
         let p = &self.params;
         for (i, r) in self.robots.iter().enumerate() {
-            let at = |k: &str| vec![KeyPart::Key("robots".into()), KeyPart::Index(i), KeyPart::Key(k.into())];
-            v.check_at(at("id"), r.id >= 1, format!("robot ids start at 1 (got {})", r.id));
+            let at = |k: &str| {
+                vec![
+                    KeyPart::Key("robots".into()),
+                    KeyPart::Index(i),
+                    KeyPart::Key(k.into()),
+                ]
+            };
+            v.check_at(
+                at("id"),
+                r.id >= 1,
+                format!("robot ids start at 1 (got {})", r.id),
+            );
             if self.robots[..i].iter().any(|o| o.id == r.id) {
                 v.check_at(at("id"), false, format!("robot id {} appears twice", r.id));
             }
@@ -514,27 +545,61 @@ impl Scenario {
                 .iter()
                 .find(|o| (o.start[0] - x).hypot(o.start[1] - y) < 2.0 * p.r_robot)
             {
-                v.check_at(at("start"), false, format!("robot {} starts in contact with robot {}", r.id, o.id));
+                v.check_at(
+                    at("start"),
+                    false,
+                    format!("robot {} starts in contact with robot {}", r.id, o.id),
+                );
             }
         }
         if let Some(id) = self.leader.id {
-            v.check(&["leader", "id"], self.index_of(id).is_some(), format!("leader {id} is not one of the robots"));
+            v.check(
+                &["leader", "id"],
+                self.index_of(id).is_some(),
+                format!("leader {id} is not one of the robots"),
+            );
         }
         for (i, w) in self.leader.waypoints.iter().enumerate() {
             v.check_at(
-                vec![KeyPart::Key("leader".into()), KeyPart::Key("waypoints".into()), KeyPart::Index(i)],
+                vec![
+                    KeyPart::Key("leader".into()),
+                    KeyPart::Key("waypoints".into()),
+                    KeyPart::Index(i),
+                ],
                 self.inside_arena(*w),
                 format!("waypoint [{}, {}] is outside the arena", w[0], w[1]),
             );
         }
         for (i, m) in self.misbehaving.iter().enumerate() {
-            let at = |k: &str| vec![KeyPart::Key("misbehaving".into()), KeyPart::Index(i), KeyPart::Key(k.into())];
-            v.check_at(at("id"), self.index_of(m.id).is_some(), format!("misbehaving agent {} is not one of the robots", m.id));
+            let at = |k: &str| {
+                vec![
+                    KeyPart::Key("misbehaving".into()),
+                    KeyPart::Index(i),
+                    KeyPart::Key(k.into()),
+                ]
+            };
+            v.check_at(
+                at("id"),
+                self.index_of(m.id).is_some(),
+                format!("misbehaving agent {} is not one of the robots", m.id),
+            );
             if self.misbehaving[..i].iter().any(|o| o.id == m.id) {
-                v.check_at(at("id"), false, format!("agent {} is listed as misbehaving twice", m.id));
+                v.check_at(
+                    at("id"),
+                    false,
+                    format!("agent {} is listed as misbehaving twice", m.id),
+                );
             }
-            v.check_at(at("from"), m.from.is_finite() && m.from >= 0.0, format!("must be ≥ 0 s (got {})", m.from));
-            v.check_at(at("speed"), m.speed.is_finite() && m.speed > 0.0, format!("must be > 0 m/s (got {})", m.speed));
+            v.check_at(
+                at("from"),
+                m.from.is_finite() && m.from >= 0.0,
+                format!("must be ≥ 0 s (got {})", m.from),
+            );
+            v.check_at(
+                at("speed"),
+                m.speed.is_finite() && m.speed > 0.0,
+                format!("must be > 0 m/s (got {})", m.speed),
+            );
             v.check_at(
                 at("path"),
                 m.path.iter().all(|w| self.inside_arena(*w)),
@@ -580,9 +645,21 @@ impl Scenario {
         ] {
             v.positive(&["params", key], value);
         }
-        v.check(&["params", "d_max_in"], p.d_max_in >= 1, format!("must be at least 1 (got {})", p.d_max_in));
-        v.check(&["params", "d_max_out"], p.d_max_out >= 1, format!("must be at least 1 (got {})", p.d_max_out));
-        v.check(&["params", "hops_cap"], p.hops_cap >= 1, format!("must be at least 1 (got {})", p.hops_cap));
+        v.check(
+            &["params", "d_max_in"],
+            p.d_max_in >= 1,
+            format!("must be at least 1 (got {})", p.d_max_in),
+        );
+        v.check(
+            &["params", "d_max_out"],
+            p.d_max_out >= 1,
+            format!("must be at least 1 (got {})", p.d_max_out),
+        );
+        v.check(
+            &["params", "hops_cap"],
+            p.hops_cap >= 1,
+            format!("must be at least 1 (got {})", p.hops_cap),
+        );
         let e = &self.ekf;
         for (key, value) in [
             ("q_v", e.q_v),
@@ -604,8 +681,16 @@ impl Scenario {
         }
         v.non_negative(&["noise", "sensor_scale"], self.noise.sensor_scale);
         let c = &self.camera;
-        v.check(&["camera", "width_px"], (16..=8192).contains(&c.width_px), format!("must be 16..=8192 (got {})", c.width_px));
-        v.check(&["camera", "height_px"], (16..=8192).contains(&c.height_px), format!("must be 16..=8192 (got {})", c.height_px));
+        v.check(
+            &["camera", "width_px"],
+            (16..=8192).contains(&c.width_px),
+            format!("must be 16..=8192 (got {})", c.width_px),
+        );
+        v.check(
+            &["camera", "height_px"],
+            (16..=8192).contains(&c.height_px),
+            format!("must be 16..=8192 (got {})", c.height_px),
+        );
         v.positive(&["camera", "focal_px"], c.focal_px);
         v.non_negative(&["camera", "led_height"], c.led_height);
         v.check(
@@ -613,8 +698,16 @@ impl Scenario {
             c.height.is_finite() && c.height > c.led_height,
             format!("must be above led_height (got {})", c.height),
         );
-        v.check(&["camera", "k1"], c.k1.is_finite() && c.k1.abs() < 0.5, format!("must be in (-0.5, 0.5) (got {})", c.k1));
-        v.check(&["camera", "k2"], c.k2.is_finite() && c.k2.abs() < 0.5, format!("must be in (-0.5, 0.5) (got {})", c.k2));
+        v.check(
+            &["camera", "k1"],
+            c.k1.is_finite() && c.k1.abs() < 0.5,
+            format!("must be in (-0.5, 0.5) (got {})", c.k1),
+        );
+        v.check(
+            &["camera", "k2"],
+            c.k2.is_finite() && c.k2.abs() < 0.5,
+            format!("must be in (-0.5, 0.5) (got {})", c.k2),
+        );
         for (key, value) in [
             ("background_mean", c.background_mean),
             ("background_noise", c.background_noise),
@@ -648,7 +741,11 @@ struct Checker<'a> {
 
 impl Checker<'_> {
     fn check(&mut self, path: &[&str], ok: bool, message: String) {
-        self.check_at(path.iter().map(|k| KeyPart::Key((*k).into())).collect(), ok, message);
+        self.check_at(
+            path.iter().map(|k| KeyPart::Key((*k).into())).collect(),
+            ok,
+            message,
+        );
     }
 
     fn check_at(&mut self, path: Vec<KeyPart>, ok: bool, message: String) {
@@ -658,11 +755,19 @@ impl Checker<'_> {
     }
 
     fn positive(&mut self, path: &[&str], value: f64) {
-        self.check(path, value.is_finite() && value > 0.0, format!("must be a finite number > 0 (got {value})"));
+        self.check(
+            path,
+            value.is_finite() && value > 0.0,
+            format!("must be a finite number > 0 (got {value})"),
+        );
     }
 
     fn non_negative(&mut self, path: &[&str], value: f64) {
-        self.check(path, value.is_finite() && value >= 0.0, format!("must be a finite number ≥ 0 (got {value})"));
+        self.check(
+            path,
+            value.is_finite() && value >= 0.0,
+            format!("must be a finite number ≥ 0 (got {value})"),
+        );
     }
 }
 
@@ -701,7 +806,9 @@ fn line_of_key(text: &str, path: &[KeyPart]) -> Option<usize> {
     let mut best = None;
     for part in path {
         let found = match (part, array) {
-            (KeyPart::Index(i), Some(items)) => items.get(*i).map(|v| (v.span().start, v.get_ref())),
+            (KeyPart::Index(i), Some(items)) => {
+                items.get(*i).map(|v| (v.span().start, v.get_ref()))
+            }
             (KeyPart::Key(k), None) => table
                 .iter()
                 .find(|(key, _)| key.get_ref().as_ref() == k.as_str())
@@ -821,7 +928,10 @@ mod tests {
         let path = s.forced_path(m);
         let (start, end) = (path[0], *path.last().unwrap());
         assert!(start[0] < 0.5 && start[1] < 0.5, "starts lower-left");
-        assert!(end[0] > s.arena.width - 0.5 && end[1] > s.arena.height - 0.5, "ends upper-right");
+        assert!(
+            end[0] > s.arena.width - 0.5 && end[1] > s.arena.height - 0.5,
+            "ends upper-right"
+        );
     }
 
     #[test]
@@ -835,6 +945,11 @@ mod tests {
                 assert!(cam.in_image(u, v), "n={n}: corner {corner:?} at ({u}, {v})");
             }
         }
-        assert!(Scenario::grid(0, 1).unwrap_err().message.contains("at least one robot"));
+        assert!(
+            Scenario::grid(0, 1)
+                .unwrap_err()
+                .message
+                .contains("at least one robot")
+        );
     }
 }

@@ -26,7 +26,13 @@ pub struct RobotState {
 
 impl RobotState {
     pub fn at_rest(x: f64, y: f64, theta: f64) -> Self {
-        Self { x, y, theta, v: 0.0, omega: 0.0 }
+        Self {
+            x,
+            y,
+            theta,
+            v: 0.0,
+            omega: 0.0,
+        }
     }
 
     pub fn to_vector(self) -> Vector5<f64> {
@@ -34,7 +40,13 @@ impl RobotState {
     }
 
     pub fn from_vector(v: &Vector5<f64>) -> Self {
-        Self { x: v[0], y: v[1], theta: v[2], v: v[3], omega: v[4] }
+        Self {
+            x: v[0],
+            y: v[1],
+            theta: v[2],
+            v: v[3],
+            omega: v[4],
+        }
     }
 
     pub fn distance_to(&self, other: &RobotState) -> f64 {
@@ -56,7 +68,10 @@ pub struct Command {
 }
 
 impl Command {
-    pub const STOP: Command = Command { v_ref: 0.0, omega_ref: 0.0 };
+    pub const STOP: Command = Command {
+        v_ref: 0.0,
+        omega_ref: 0.0,
+    };
 }
 
 /// One robot's on-board sensor readings at a tick (3.5: accelerometer, gyro,

@@ -1,1 +1,6 @@
-pub mod placeholder {}
+//! The launcher: starts N-robot swarms from scenarios and collects their
+//! results. `swarm sim` ([`sim`]) is the in-process reference run.
+
+pub mod cli;
+pub mod sim;
+pub mod summary;

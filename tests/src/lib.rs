@@ -1,1 +1,65 @@
-//! End-to-end tests of the swarm binaries live in `tests/`.
+//! Helpers for the end-to-end tests in `tests/`: find the workspace's
+//! binaries and give each test its own scratch directory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// A workspace binary (e.g. `swarm`), next to the test executable's target
+/// dir: binaries of other packages are not in `CARGO_BIN_EXE_*`, and
+/// `cargo nextest run --workspace` / `cargo test --workspace` build them first.
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> → target/<profile>/<name>
+    let dir = exe.parent().and_then(Path::parent).expect("target dir");
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} not built; run the tests with `cargo nextest run --workspace`",
+        path.display()
+    );
+    path
+}
+
+/// Runs `swarm` with `args`; the output, whatever the exit status.
+pub fn swarm(args: &[&str]) -> Output {
+    Command::new(binary("swarm"))
+        .args(args)
+        .output()
+        .expect("start swarm")
+}
+
+/// A scratch directory unique to one test, removed when dropped (also when
+/// the test fails and unwinds).
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    pub fn new(test: &str) -> Self {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let dir =
+            std::env::temp_dir().join(format!("swarm-test-{test}-{}-{nanos}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("create scratch dir");
+        Self(dir)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+
+    pub fn join(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Reads `DIR/summary.json`.
+pub fn read_summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}

@@ -1,0 +1,106 @@
+//! Hops to the formation leader, thesis eq 182.
+//!
+//! `h_i = 1 + min_{j∈N_i} h_j`, the leader has 0. The count feeds the IN
+//! utility's ρ term (eq 193): asking nodes close to the leader keeps the
+//! graph shallow, so the leader's motion propagates with little delay.
+//!
+//! Two choices the thesis leaves open:
+//! * when nobody was heard this tick, a node keeps its previous count
+//!   (links switch every tick, so one silent tick says nothing about the
+//!   graph), and
+//! * counts saturate at `hops_cap`, which is also the value of a node never
+//!   heard from ("unknown"), so a cut-off group does not count up forever.
+//!
+//! The initial counts follow the thesis's initial state ("all nodes start
+//! connected in a tree structure with the formation leader at the root"): a
+//! breadth-first search over the visibility graph (eq 177) of the start
+//! positions.
+
+use std::collections::VecDeque;
+
+/// Leader: 0. Otherwise 1 + min of the hops reported by the nodes heard from
+/// this tick; when none was heard this tick, keep `previous`. Saturates at
+/// `hops_cap` (a node never heard from has `hops_cap`).
+pub fn update_hops(is_leader: bool, previous: u32, heard_hops: &[u32], hops_cap: u32) -> u32 {
+    if is_leader {
+        return 0;
+    }
+    match heard_hops.iter().min() {
+        Some(&h) => h.saturating_add(1).min(hops_cap),
+        None => previous.min(hops_cap),
+    }
+}
+
+/// Initial hop counts: BFS over the graph of start positions within `r_vis`
+/// of each other (eq 177, strict), rooted at the leader; unreachable nodes
+/// (and every node, if `leader` is out of range) get `hops_cap`.
+pub fn initial_hops(positions: &[[f64; 2]], leader: usize, r_vis: f64, hops_cap: u32) -> Vec<u32> {
+    let n = positions.len();
+    let mut hops = vec![hops_cap; n];
+    if leader >= n {
+        return hops;
+    }
+    let mut seen = vec![false; n];
+    let mut queue = VecDeque::with_capacity(n);
+    seen[leader] = true;
+    hops[leader] = 0;
+    queue.push_back((leader, 0u32));
+    while let Some((i, h)) = queue.pop_front() {
+        let [xi, yi] = positions[i];
+        for (j, &[xj, yj]) in positions.iter().enumerate() {
+            if seen[j] || (xi - xj).hypot(yi - yj) >= r_vis {
+                continue;
+            }
+            seen[j] = true;
+            let hj = h.saturating_add(1);
+            hops[j] = hj.min(hops_cap);
+            queue.push_back((j, hj));
+        }
+    }
+    hops
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn leader_is_zero_whatever_it_hears() {
+        assert_eq!(update_hops(true, 5, &[3, 1], 64), 0);
+        assert_eq!(update_hops(true, 5, &[], 64), 0);
+    }
+
+    #[test]
+    fn one_more_than_the_nearest_heard_node() {
+        assert_eq!(update_hops(false, 64, &[4, 2, 7], 64), 3);
+        assert_eq!(update_hops(false, 1, &[0], 64), 1);
+    }
+
+    #[test]
+    fn keeps_previous_when_nobody_was_heard() {
+        assert_eq!(update_hops(false, 3, &[], 64), 3);
+        assert_eq!(update_hops(false, 64, &[], 64), 64);
+    }
+
+    #[test]
+    fn saturates_at_the_cap() {
+        assert_eq!(update_hops(false, 2, &[64], 64), 64);
+        assert_eq!(update_hops(false, 2, &[u32::MAX], 64), 64);
+        assert_eq!(update_hops(false, 100, &[], 64), 64);
+    }
+
+    #[test]
+    fn initial_hops_is_a_bfs_on_a_chain() {
+        // 0 — 1 — 2 — 3 one metre apart, r_vis = 1.5; node 4 far away.
+        let chain = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [10.0, 0.0]];
+        assert_eq!(initial_hops(&chain, 0, 1.5, 64), [0, 1, 2, 3, 64]);
+        assert_eq!(initial_hops(&chain, 2, 1.5, 64), [2, 1, 0, 1, 64]);
+        // A shortcut: with r_vis = 2.5 node 2 is one hop from node 0.
+        assert_eq!(initial_hops(&chain, 0, 2.5, 64), [0, 1, 1, 2, 64]);
+        // Visibility is strict (eq 177): exactly r_vis apart is not linked.
+        assert_eq!(initial_hops(&chain, 0, 1.0, 64), [0, 64, 64, 64, 64]);
+        // Deep trees saturate at the cap; a bad leader index gives "unknown".
+        assert_eq!(initial_hops(&chain, 0, 1.5, 2), [0, 1, 2, 2, 2]);
+        assert_eq!(initial_hops(&chain, 9, 1.5, 64), [64; 5]);
+    }
+}

@@ -1,0 +1,300 @@
+//! Trust propagation, thesis eq 179, plus DESIGN.md's predictability term.
+//!
+//! Node i keeps a trust value `t_ip ∈ [−1, 1]` for every agent p (−1: complete
+//! distrust, +1: complete trust; everyone starts at 1). Each tick the new row
+//! is a trust-weighted vote over the nodes i accepted data from (`N_i`), plus
+//! slow growth and a penalty for proximity incidents:
+//!
+//! ```text
+//! t_ip ← sat[ (t_ip + Σ_{j∈N_i} δ(t_ij) t_ij t_jp) / (1 + Σ_{j∈N_i} δ(t_ij) t_ij)
+//!             + λ1 − λ2·exp(−r_ip² / (2 r_min²)) − λ6·max(0, −p_ip) ]
+//! ```
+//!
+//! * Only positively trusted nodes vote (δ is the Heaviside step), and their
+//!   votes are weighted by how much i trusts them, so a distrusted node's
+//!   forged row (the `trust-attack` misbehaviour) carries no weight.
+//! * The weights are i's trust values *before* this tick's update: the whole
+//!   new row is computed from the old one, never sequentially in place (which
+//!   would make the result depend on the order of the agents).
+//! * **Deviation from the printed eq 179** (DESIGN.md): the thesis text says a
+//!   negative predictability "decreases the trust in that node until trust
+//!   becomes strongly negative", but the printed equation has no such term.
+//!   We add `−λ6·max(0, −p_ip)`; `λ6 = 0` reproduces the printed equation.
+//! * `t_ii` is held at 1, and with `trust_enabled = false` (the no-trust
+//!   baseline) every entry is held at 1.
+//!
+//! The update is O(N·|N_i|) and allocation-free for up to
+//! [`INLINE_VOTERS`] voters (the in-degree is small by construction).
+
+use swarm_common::scenario::Params;
+
+/// Voters whose weights are kept on the stack; more than this (never with a
+/// sane `d_max_in`) costs one small allocation.
+pub const INLINE_VOTERS: usize = 32;
+
+/// Clips to [−1, 1]; a NaN (from non-finite inputs that validation should
+/// have excluded) keeps `old` rather than poisoning the row.
+fn sat(x: f64, old: f64) -> f64 {
+    if x.is_nan() { old } else { x.clamp(-1.0, 1.0) }
+}
+
+/// Updates node i's trust row in place for every p ≠ `self_index`:
+/// t_ip ← sat[ (t_ip + Σ_{j∈N_i} δ(t_ij) t_ij t_jp) / (1 + Σ_{j∈N_i} δ(t_ij) t_ij) + λ1 − λ2·exp(−r_ip²/(2 r_min²)) − λ6·max(0, −p_ip) ]
+///
+/// `heard` is N_i: `(j, j's reported trust row)` for the nodes whose data i
+/// accepted this tick. Entries with `j == self_index`, `j` out of range or a
+/// row whose length differs from `trust` are ignored (the validator rejects
+/// such messages before they get here). `distances[p]` is r_ip (i's
+/// estimate; `f64::INFINITY` for "far away"), `predictability[p]` is p_ip.
+/// `t_ii` stays 1. If `!params.trust_enabled` every entry is held at 1.
+pub fn update_trust(
+    params: &Params,
+    self_index: usize,
+    trust: &mut [f64],
+    heard: &[(usize, &[f64])],
+    distances: &[f64],
+    predictability: &[f64],
+) {
+    if !params.trust_enabled {
+        trust.fill(1.0);
+        return;
+    }
+    let n = trust.len();
+    debug_assert_eq!(distances.len(), n, "one distance per agent");
+    debug_assert_eq!(predictability.len(), n, "one predictability per agent");
+
+    // Weights δ(t_ij)·t_ij from the OLD row, fixed before any entry changes.
+    let mut inline = [0.0; INLINE_VOTERS];
+    let mut spilled = Vec::new();
+    let weights: &mut [f64] = if heard.len() <= INLINE_VOTERS {
+        &mut inline[..heard.len()]
+    } else {
+        spilled.resize(heard.len(), 0.0);
+        &mut spilled
+    };
+    let mut weight_sum = 0.0;
+    for (w, &(j, row)) in weights.iter_mut().zip(heard) {
+        let votes = j != self_index && j < n && row.len() == n;
+        let t_ij = if votes { trust[j] } else { 0.0 };
+        // δ(t_ij): only positively trusted nodes vote.
+        *w = if t_ij > 0.0 { t_ij } else { 0.0 };
+        weight_sum += *w;
+    }
+    let norm = 1.0 / (1.0 + weight_sum);
+    let two_r_min_sq = 2.0 * params.r_min * params.r_min;
+
+    for p in 0..n {
+        if p == self_index {
+            trust[p] = 1.0;
+            continue;
+        }
+        let old = trust[p];
+        let mut vote = old;
+        for (&w, &(_, row)) in weights.iter().zip(heard) {
+            if w > 0.0 {
+                vote += w * row[p];
+            }
+        }
+        let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
+        let proximity = params.lambda2 * (-(r * r) / two_r_min_sq).exp();
+        let p_ip = predictability.get(p).copied().unwrap_or(0.0);
+        let unpredictable = params.lambda6 * (-p_ip).max(0.0);
+        trust[p] = sat(
+            vote * norm + params.lambda1 - proximity - unpredictable,
+            old,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// λ1 = 0.01, λ2 = 0.2, r_min = 0.1, λ6 = 0.1.
+    fn params() -> Params {
+        Params {
+            lambda1: 0.01,
+            lambda2: 0.2,
+            r_min: 0.1,
+            lambda6: 0.1,
+            trust_enabled: true,
+            ..Params::default()
+        }
+    }
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-12
+    }
+
+    #[test]
+    fn hand_computed_three_node_example() {
+        // Node 0 updates its row t_0· = [1, 0.5, 0.2], hearing node 1 (row
+        // [0.4, 1.0, 0.6]) and node 2 (row [0.9, −0.2, 1.0]). Both are
+        // trusted, so both vote with weights 0.5 and 0.2: 1 + Σ = 1.7.
+        // r_01 = 0.1 ⇒ exp(−0.01/0.02) = exp(−0.5) = 0.60653066;
+        // r_02 = 1.0 ⇒ exp(−50) ≈ 2e−22 (negligible). Predictability ≥ 0, so
+        // the λ6 term is 0.
+        // p = 1: (0.5 + 0.5·1.0 + 0.2·(−0.2)) / 1.7 = 0.96/1.7 = 0.56470588
+        //        + 0.01 − 0.2·0.60653066 = 0.56470588 + 0.01 − 0.12130613
+        //        = 0.45339975
+        // p = 2: (0.2 + 0.5·0.6 + 0.2·1.0) / 1.7 = 0.7/1.7 = 0.41176471
+        //        + 0.01 = 0.42176471
+        let mut trust = [1.0, 0.5, 0.2];
+        let row1 = [0.4, 1.0, 0.6];
+        let row2 = [0.9, -0.2, 1.0];
+        let heard: [(usize, &[f64]); 2] = [(1, &row1), (2, &row2)];
+        update_trust(
+            &params(),
+            0,
+            &mut trust,
+            &heard,
+            &[0.0, 0.1, 1.0],
+            &[0.0, 0.3, 0.0],
+        );
+        assert_eq!(trust[0], 1.0);
+        let p1 = 0.96 / 1.7 + 0.01 - 0.2 * (-0.5f64).exp();
+        assert!(close(trust[1], p1), "{}", trust[1]);
+        assert!((trust[1] - 0.453_399_750).abs() < 1e-9, "{}", trust[1]);
+        assert!(close(trust[2], 0.7 / 1.7 + 0.01), "{}", trust[2]);
+        assert!((trust[2] - 0.421_764_706).abs() < 1e-9, "{}", trust[2]);
+    }
+
+    #[test]
+    fn only_positively_trusted_nodes_vote() {
+        // Node 1 is distrusted (−0.5) and node 2 neutral (0): neither votes,
+        // so node 1's claim that node 3 is −1 changes nothing: t_03 = 0.2 + λ1.
+        let mut trust = [1.0, -0.5, 0.0, 0.2];
+        let row = [1.0, 1.0, 1.0, -1.0];
+        let heard: [(usize, &[f64]); 2] = [(1, &row), (2, &row)];
+        let far = [f64::INFINITY; 4];
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 4]);
+        assert!(close(trust[3], 0.21), "{}", trust[3]);
+        // …nor does it vouch for itself: t_01 only grows by λ1.
+        assert!(close(trust[1], -0.49), "{}", trust[1]);
+        // The same row from a trusted node (t = 1) halves node 3's trust:
+        // (0.2 + 1·(−1)) / 2 + 0.01 = −0.39.
+        let mut trust = [1.0, 1.0, 0.0, 0.2];
+        let heard: [(usize, &[f64]); 1] = [(1, &row)];
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 4]);
+        assert!(close(trust[3], -0.39), "{}", trust[3]);
+    }
+
+    #[test]
+    fn weights_are_the_old_trust_values() {
+        // Node 1 says node 2 is +1 and node 2 says node 1 is −1. Whatever the
+        // order, each vote is weighted by the trust held before this tick.
+        let mut trust = [1.0, 0.8, 0.6];
+        let row1 = [1.0, 1.0, 1.0];
+        let row2 = [1.0, -1.0, 1.0];
+        let heard: [(usize, &[f64]); 2] = [(1, &row1), (2, &row2)];
+        let far = [f64::INFINITY; 3];
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3]);
+        // p = 1: (0.8 + 0.8·1 + 0.6·(−1)) / 2.4 + 0.01
+        // p = 2: (0.6 + 0.8·1 + 0.6·1) / 2.4 + 0.01
+        assert!(close(trust[1], 1.0 / 2.4 + 0.01), "{}", trust[1]);
+        assert!(close(trust[2], 2.0 / 2.4 + 0.01), "{}", trust[2]);
+    }
+
+    #[test]
+    fn closer_peers_lose_more_trust() {
+        let at = |r: f64| {
+            let mut trust = [1.0, 0.5];
+            update_trust(&params(), 0, &mut trust, &[], &[0.0, r], &[0.0, 0.0]);
+            trust[1]
+        };
+        let (touching, near, far) = (at(0.0), at(0.1), at(1.0));
+        // r = 0: 0.5 + 0.01 − 0.2 = 0.31; r = 0.1: 0.51 − 0.2·exp(−0.5).
+        assert!(close(touching, 0.31), "{touching}");
+        assert!(close(near, 0.51 - 0.2 * (-0.5f64).exp()), "{near}");
+        assert!(touching < near && near < far, "{touching} {near} {far}");
+        assert!(close(far, 0.51), "{far}");
+    }
+
+    #[test]
+    fn negative_predictability_lowers_trust_and_lambda6_zero_is_the_printed_equation() {
+        let run = |lambda6: f64, p_ip: f64| {
+            let mut trust = [1.0, 0.5];
+            let params = Params {
+                lambda6,
+                ..params()
+            };
+            update_trust(
+                &params,
+                0,
+                &mut trust,
+                &[],
+                &[0.0, f64::INFINITY],
+                &[0.0, p_ip],
+            );
+            trust[1]
+        };
+        // λ6 = 0.1, p = −0.5: 0.5 + 0.01 − 0.1·0.5 = 0.46.
+        assert!(close(run(0.1, -0.5), 0.46));
+        // Positive predictability never raises trust through this term.
+        assert!(close(run(0.1, 0.7), 0.51));
+        // λ6 = 0: the printed eq 179, whatever the predictability.
+        assert!(close(run(0.0, -0.5), 0.51));
+        assert!(close(run(0.0, -1.0), run(0.0, 1.0)));
+    }
+
+    #[test]
+    fn saturates_at_plus_and_minus_one() {
+        let growth = Params {
+            lambda1: 0.5,
+            ..params()
+        };
+        let mut trust = [1.0, 0.9];
+        update_trust(
+            &growth,
+            0,
+            &mut trust,
+            &[],
+            &[0.0, f64::INFINITY],
+            &[0.0; 2],
+        );
+        assert_eq!(trust[1], 1.0);
+        let crash = Params {
+            lambda2: 5.0,
+            ..params()
+        };
+        let mut trust = [1.0, -0.9];
+        update_trust(&crash, 0, &mut trust, &[], &[0.0, 0.0], &[0.0; 2]);
+        assert_eq!(trust[1], -1.0);
+    }
+
+    #[test]
+    fn self_trust_stays_one_and_disabled_trust_holds_one() {
+        let mut trust = [0.3, -0.4, 0.2];
+        let crash = Params {
+            lambda2: 5.0,
+            ..params()
+        };
+        update_trust(&crash, 1, &mut trust, &[], &[0.0; 3], &[-1.0; 3]);
+        assert_eq!(trust[1], 1.0);
+        assert_eq!(trust[0], -1.0);
+        let off = Params {
+            trust_enabled: false,
+            ..crash
+        };
+        update_trust(&off, 1, &mut trust, &[], &[0.0; 3], &[-1.0; 3]);
+        assert_eq!(trust, [1.0; 3]);
+    }
+
+    #[test]
+    fn malformed_voters_are_ignored_and_many_voters_work() {
+        let mut trust = [1.0, 1.0, 0.2];
+        let short = [1.0];
+        let row = [1.0, 1.0, -1.0];
+        // A short row, a vote from self and an out-of-range index: no effect.
+        let heard: [(usize, &[f64]); 3] = [(1, &short), (0, &row), (7, &row)];
+        let far = [f64::INFINITY; 3];
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3]);
+        assert!(close(trust[2], 0.21), "{}", trust[2]);
+        // More voters than fit inline (all duplicates of node 1, weight 1):
+        // (0.2 − 40) / 41 + 0.01.
+        let mut trust = [1.0, 1.0, 0.2];
+        let heard: Vec<(usize, &[f64])> = (0..40).map(|_| (1, &row[..])).collect();
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3]);
+        assert!(close(trust[2], (0.2 - 40.0) / 41.0 + 0.01), "{}", trust[2]);
+    }
+}

@@ -1,0 +1,240 @@
+//! `summary.json`: the machine-readable result of a run, and the collector
+//! that builds it tick by tick (shared by `swarm sim` and the multi-process
+//! run so both report the same figures the same way).
+//!
+//! `ground_truth_sha256` is SHA-256 over every robot's true state at every
+//! tick 0..=ticks (the start poses, then the state after each world step):
+//! tick-major, robots in `agent_ids` order, each state as x, y, θ, V, ω, each
+//! an f64 as its 8 little-endian IEEE-754 bytes.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use swarm_common::scenario::Scenario;
+use swarm_common::{AgentId, RobotState};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub run_id: String,
+    /// "sim", "lockstep" or "realtime".
+    pub mode: String,
+    pub scenario: String,
+    pub seed: u64,
+    pub dt: f64,
+    pub ticks: u64,
+    pub agent_ids: Vec<AgentId>,
+    pub misbehaving: Vec<AgentId>,
+    /// Whether trust was in force (`--no-trust` holds every t at 1).
+    pub trust_enabled: bool,
+    /// Contact events (a pair coming within 2·r_robot) between two honest robots.
+    pub collisions: u64,
+    /// Contact events between any two robots.
+    pub collisions_any: u64,
+    /// Smallest centre distance between two honest robots over the run (m);
+    /// null with fewer than two honest robots.
+    pub min_distance_m: Option<f64>,
+    /// Smallest centre distance between an honest and a misbehaving robot (m);
+    /// null without misbehaving robots.
+    pub min_distance_to_misbehaving_m: Option<f64>,
+    /// Smallest trust each agent had in each other over the run: row =
+    /// observer, column = target, in `agent_ids` order.
+    pub trust_min: Vec<Vec<f64>>,
+    pub trust_final: Vec<Vec<f64>>,
+    pub messages: Messages,
+    pub max_in_degree: u32,
+    pub max_out_degree: u32,
+    /// Position RMSE of the honest agents' own EKF estimate against truth (m).
+    pub ekf_position_rmse_m: f64,
+    pub ground_truth_sha256: String,
+    /// Wall-clock length of the run (s) and its speed as a multiple of real time.
+    pub wall_time_s: f64,
+    pub speed_x_realtime: f64,
+}
+
+/// Peer traffic, counted by the agents themselves.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Messages {
+    /// States plus requests sent.
+    pub peer_sent: u64,
+    /// States plus requests that passed validation and were read.
+    pub peer_received: u64,
+    /// States from nodes that were not asked.
+    pub dropped_unsolicited: u64,
+    /// Messages that failed validation.
+    pub rejected_invalid: u64,
+    pub states_sent: u64,
+    pub requests_sent: u64,
+    pub fixes_fused: u64,
+    pub fixes_rejected: u64,
+}
+
+impl Messages {
+    pub fn add(&mut self, s: &agent::node::AgentStats) {
+        self.peer_sent += s.peer_sent();
+        self.peer_received += s.peer_received();
+        self.dropped_unsolicited += s.dropped_unsolicited;
+        self.rejected_invalid += s.rejected_invalid;
+        self.states_sent += s.states_sent;
+        self.requests_sent += s.requests_sent;
+        self.fixes_fused += s.fixes_fused;
+        self.fixes_rejected += s.fixes_rejected;
+    }
+}
+
+/// Accumulates a run's figures tick by tick.
+#[derive(Clone, Debug)]
+pub struct Collector {
+    agent_ids: Vec<AgentId>,
+    misbehaving: Vec<AgentId>,
+    honest: Vec<bool>,
+    hasher: Sha256,
+    trust_min: Vec<Vec<f64>>,
+    trust_final: Vec<Vec<f64>>,
+    collisions: u64,
+    collisions_any: u64,
+    min_distance: f64,
+    min_distance_to_misbehaving: f64,
+    ekf_sq_sum: f64,
+    ekf_samples: u64,
+    max_in: u32,
+    max_out: u32,
+    ticks: u64,
+}
+
+impl Collector {
+    pub fn new(scenario: &Scenario) -> Self {
+        let agent_ids = scenario.agent_ids();
+        let n = agent_ids.len();
+        let misbehaving: Vec<AgentId> = scenario.misbehaving.iter().map(|m| m.id).collect();
+        let honest = agent_ids
+            .iter()
+            .map(|id| !misbehaving.contains(id))
+            .collect();
+        Self {
+            agent_ids,
+            misbehaving,
+            honest,
+            hasher: Sha256::new(),
+            trust_min: vec![vec![1.0; n]; n],
+            trust_final: vec![vec![1.0; n]; n],
+            collisions: 0,
+            collisions_any: 0,
+            min_distance: f64::INFINITY,
+            min_distance_to_misbehaving: f64::INFINITY,
+            ekf_sq_sum: 0.0,
+            ekf_samples: 0,
+            max_in: 0,
+            max_out: 0,
+            ticks: 0,
+        }
+    }
+
+    /// Which agents are honest, in `agent_ids` order.
+    pub fn honest(&self) -> &[bool] {
+        &self.honest
+    }
+
+    /// The true states at one tick (call for tick 0 and after every step).
+    pub fn record_truth(&mut self, states: &[RobotState]) {
+        for s in states {
+            for v in [s.x, s.y, s.theta, s.v, s.omega] {
+                self.hasher.update(v.to_le_bytes());
+            }
+        }
+    }
+
+    /// The outcome of one world step: its new contacts, the smallest
+    /// honest–honest distance, and the states reached.
+    pub fn record_step(
+        &mut self,
+        new_contacts: &[(AgentId, AgentId)],
+        honest_min_distance: f64,
+        states: &[RobotState],
+    ) {
+        for (a, _) in states.iter().zip(&self.honest).filter(|(_, h)| **h) {
+            for (b, _) in states.iter().zip(&self.honest).filter(|(_, h)| !**h) {
+                self.min_distance_to_misbehaving =
+                    self.min_distance_to_misbehaving.min(a.distance_to(b));
+            }
+        }
+        self.ticks += 1;
+        for (a, b) in new_contacts {
+            self.collisions_any += 1;
+            if !self.misbehaving.contains(a) && !self.misbehaving.contains(b) {
+                self.collisions += 1;
+            }
+        }
+        self.min_distance = self.min_distance.min(honest_min_distance);
+    }
+
+    /// One agent's state after its step at a tick.
+    pub fn record_agent(
+        &mut self,
+        index: usize,
+        trust: &[f64],
+        estimate: &RobotState,
+        truth: &RobotState,
+        in_degree: usize,
+        out_degree: usize,
+    ) {
+        for (j, &t) in trust.iter().enumerate() {
+            self.trust_min[index][j] = self.trust_min[index][j].min(t);
+        }
+        self.trust_final[index].copy_from_slice(trust);
+        if self.honest[index] {
+            self.ekf_sq_sum += (estimate.x - truth.x).powi(2) + (estimate.y - truth.y).powi(2);
+            self.ekf_samples += 1;
+        }
+        self.max_in = self.max_in.max(in_degree as u32);
+        self.max_out = self.max_out.max(out_degree as u32);
+    }
+
+    pub fn finish(
+        self,
+        run_id: String,
+        mode: &str,
+        scenario: &Scenario,
+        messages: Messages,
+        wall_time_s: f64,
+    ) -> Summary {
+        let sim_time = self.ticks as f64 * scenario.dt;
+        Summary {
+            run_id,
+            mode: mode.into(),
+            scenario: scenario.name.clone(),
+            seed: scenario.seed,
+            dt: scenario.dt,
+            ticks: self.ticks,
+            agent_ids: self.agent_ids,
+            misbehaving: self.misbehaving,
+            trust_enabled: scenario.params.trust_enabled,
+            collisions: self.collisions,
+            collisions_any: self.collisions_any,
+            min_distance_m: self.min_distance.is_finite().then_some(self.min_distance),
+            min_distance_to_misbehaving_m: self
+                .min_distance_to_misbehaving
+                .is_finite()
+                .then_some(self.min_distance_to_misbehaving),
+            trust_min: self.trust_min,
+            trust_final: self.trust_final,
+            messages,
+            max_in_degree: self.max_in,
+            max_out_degree: self.max_out,
+            ekf_position_rmse_m: if self.ekf_samples > 0 {
+                (self.ekf_sq_sum / self.ekf_samples as f64).sqrt()
+            } else {
+                0.0
+            },
+            ground_truth_sha256: hex(&self.hasher.finalize()),
+            wall_time_s,
+            speed_x_realtime: if wall_time_s > 0.0 {
+                sim_time / wall_time_s
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}

@@ -1,0 +1,171 @@
+//! The built-in scenario is the thesis's Figures 56–59 experiment; these
+//! tests hold the figures' story as numbers.
+
+use launcher::sim::{self, SimOptions, SimResult};
+use swarm_common::scenario::Scenario;
+
+fn run(scenario: &Scenario) -> SimResult {
+    sim::run(
+        scenario,
+        SimOptions {
+            trace: true,
+            ..Default::default()
+        },
+        |_, _| {},
+    )
+}
+
+fn fig56() -> SimResult {
+    run(&Scenario::thesis_fig56())
+}
+
+/// Indices in `agent_ids` order: robot 1 is index 0, robot 2 index 1.
+const R1: usize = 0;
+const R2: usize = 1;
+
+#[test]
+fn no_honest_collisions_and_robot_1_gets_through() {
+    let scenario = Scenario::thesis_fig56();
+    let r = run(&scenario);
+    assert_eq!(
+        r.summary.collisions, 0,
+        "honest robots never touch: {:?}",
+        r.summary
+    );
+    let trace = r.trace.unwrap();
+    let last = trace.truth.last().unwrap()[R1];
+    let goal = *scenario
+        .forced_path(scenario.misbehaviour_of(1).unwrap())
+        .last()
+        .unwrap();
+    let miss = (last.x - goal[0]).hypot(last.y - goal[1]);
+    assert!(
+        miss < 0.15,
+        "robot 1 reaches the upper-right end of its path: {miss:.3} m short"
+    );
+    // It got through the others, not around the arena: its path stays near the diagonal.
+    let max_off_track = trace
+        .truth
+        .iter()
+        .map(|s| {
+            let (x, y) = (s[R1].x - 0.2, s[R1].y - 0.2);
+            let (dx, dy) = (2.6f64, 1.85f64);
+            (x * dy - y * dx).abs() / dx.hypot(dy)
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        max_off_track < 0.1,
+        "robot 1 keeps to its diagonal: {max_off_track:.3} m off"
+    );
+}
+
+#[test]
+fn robot_2_distrusts_robot_1_when_close_then_trusts_again() {
+    let r = fig56();
+    let trace = r.trace.unwrap();
+    let t21: Vec<f64> = trace.trust.iter().map(|t| t[R2][R1]).collect();
+    let (low_tick, low) = t21
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, 1.0), |a, (k, t)| if t < a.1 { (k, t) } else { a });
+    assert!(
+        low < 0.0,
+        "robot 2's trust in robot 1 falls below 0 (min {low:.3})"
+    );
+    // The fall happens when robot 1 is close to robot 2.
+    let d = trace.truth[low_tick][R1].distance_to(&trace.truth[low_tick][R2]);
+    assert!(
+        d < 0.6,
+        "trust is lowest while robot 1 is near robot 2 (distance {d:.2} m)"
+    );
+    let last = *t21.last().unwrap();
+    assert!(
+        last > 0.5,
+        "trust recovers above 0.5 by the end (final {last:.3})"
+    );
+}
+
+#[test]
+fn honest_robots_keep_trusting_each_other() {
+    let r = fig56();
+    let s = &r.summary;
+    for i in 1..5 {
+        for j in 1..5 {
+            if i != j {
+                assert!(
+                    s.trust_min[i][j] > 0.0,
+                    "robot {}'s trust in robot {} stayed positive (min {:.3})",
+                    i + 1,
+                    j + 1,
+                    s.trust_min[i][j]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn robot_2_asks_robot_1_more_often_while_distrusting_it() {
+    let r = fig56();
+    let trace = r.trace.unwrap();
+    let (mut low, mut low_asked, mut high, mut high_asked) = (0u32, 0u32, 0u32, 0u32);
+    for (k, t) in trace.trust.iter().enumerate() {
+        let asked = trace.asked[k][R2].contains(&R1);
+        // Only ticks where robot 1 is a candidate (visible) say anything about the choice.
+        let visible = trace.truth[k][R1].distance_to(&trace.truth[k][R2])
+            < Scenario::thesis_fig56().params.r_vis;
+        if !visible {
+            continue;
+        }
+        if t[R2][R1] < 0.5 {
+            low += 1;
+            low_asked += u32::from(asked);
+        } else {
+            high += 1;
+            high_asked += u32::from(asked);
+        }
+    }
+    assert!(
+        low >= 10 && high >= 10,
+        "both regimes occur (low {low}, high {high} ticks)"
+    );
+    let (low_rate, high_rate) = (
+        f64::from(low_asked) / f64::from(low),
+        f64::from(high_asked) / f64::from(high),
+    );
+    assert!(
+        low_rate > high_rate + 0.1,
+        "robot 2 asks robot 1 more often at low trust: {low_rate:.2} vs {high_rate:.2}"
+    );
+}
+
+#[test]
+fn ekf_tracks_every_honest_robot() {
+    let r = fig56();
+    assert!(
+        r.summary.ekf_position_rmse_m < 0.01,
+        "EKF position RMSE {:.4} m",
+        r.summary.ekf_position_rmse_m
+    );
+}
+
+#[test]
+fn without_trust_robot_1_comes_measurably_closer() {
+    let mut scenario = Scenario::thesis_fig56();
+    let with = run(&scenario).summary;
+    scenario.params.trust_enabled = false;
+    let without = run(&scenario).summary;
+    let (w, wo) = (
+        with.min_distance_to_misbehaving_m.unwrap(),
+        without.min_distance_to_misbehaving_m.unwrap(),
+    );
+    assert!(
+        wo < w - 0.02,
+        "closest approach of robot 1: {w:.3} m with trust, {wo:.3} m without"
+    );
+    assert!(
+        without.trust_min.iter().flatten().all(|&t| t == 1.0),
+        "--no-trust holds every t at 1"
+    );
+}
