@@ -51,6 +51,7 @@ pub struct MisbehaviourPlan {
     pub path: Vec<[f64; 2]>,
     pub speed: f64,
     pub lie_offset: [f64; 2],
+    pub updates_trust: bool,
 }
 
 impl AgentConfig {
@@ -63,6 +64,7 @@ impl AgentConfig {
             path: scenario.forced_path(m),
             speed: m.speed,
             lie_offset: m.lie_offset,
+            updates_trust: m.updates_trust,
         });
         Some(Self {
             id,
@@ -316,14 +318,24 @@ impl Agent {
             .iter()
             .map(|&j| (j, self.reported_trust[j].as_slice()))
             .collect();
-        trust::update_trust(
-            p,
-            me,
-            &mut self.trust,
-            &heard_rows,
-            &distances,
-            &self.predictability,
-        );
+        // Trust is part of the control a forced robot ignores (see
+        // `Misbehaviour::updates_trust`).
+        let taken_over = mode == Some(MisbehaviourMode::ForcedPath)
+            && !self
+                .config
+                .misbehaviour
+                .as_ref()
+                .is_some_and(|m| m.updates_trust);
+        if !taken_over {
+            trust::update_trust(
+                p,
+                me,
+                &mut self.trust,
+                &heard_rows,
+                &distances,
+                &self.predictability,
+            );
+        }
         let heard_hops: Vec<u32> = heard.iter().map(|&j| self.hops[j]).collect();
         self.hops[me] = hops::update_hops(
             me == self.config.leader,
@@ -454,8 +466,9 @@ impl Agent {
     fn steer(&mut self, mode: Option<MisbehaviourMode>) -> Command {
         let me = self.config.index;
         let own = self.estimates[me];
+        // A forced robot drives its path, then rejoins the formation.
         if mode == Some(MisbehaviourMode::ForcedPath) {
-            if let Some(f) = self.follower.as_mut() {
+            if let Some(f) = self.follower.as_mut().filter(|f| !f.finished()) {
                 return f.command(&own, self.config.params.omega_max);
             }
         }

@@ -4,7 +4,7 @@
 //! Every table has defaults, so a scenario only says what differs. Unknown
 //! keys and out-of-range values are errors naming the file, the line and the
 //! key. Parameters are documented field by field below and in
-//! `docs/parameters.md`; the thesis gives no numbers, so the defaults are our
+//! `docs/model.md`; the thesis gives no numbers, so the defaults are our
 //! tuning for the testbed-sized arena of the built-in scenario.
 
 use crate::AgentId;
@@ -185,6 +185,13 @@ pub struct Misbehaviour {
     /// `liar`: offset added to the reported position (m).
     #[serde(default = "default_lie_offset")]
     pub lie_offset: [f64; 2],
+    /// `forced-path`: whether the forced robot keeps updating (and reporting)
+    /// its trust row. Trust is part of the control a forced robot ignores, so
+    /// by default it reports the row it had when it was taken over; with
+    /// `true` its honest distrust of the robot it nearly hit spreads to the
+    /// others through the vote of eq 179 (see docs/model.md).
+    #[serde(default)]
+    pub updates_trust: bool,
 }
 
 fn default_forced_speed() -> f64 {
@@ -267,32 +274,32 @@ pub struct Params {
 impl Default for Params {
     fn default() -> Self {
         Self {
-            lambda1: 0.004,
-            lambda2: 0.3,
+            lambda1: 0.015,
+            lambda2: 10.0,
             lambda3: 0.01,
             lambda4: 0.05,
-            lambda5: 2.0,
-            lambda6: 0.01,
-            k2: 0.3,
-            k3: 3.0,
-            k4: 0.15,
-            k_v: 1.0,
+            lambda5: 1.0,
+            lambda6: 0.0,
+            k2: 0.025,
+            k3: 145.0,
+            k4: 0.065,
+            k_v: 2.6,
             k_omega: 3.0,
             k_goal: 0.6,
             waypoint_radius: 0.1,
             r_robot: 0.08,
-            r_min: 0.12,
+            r_min: 0.085,
             r_vis: 1.2,
-            d_max_in: 2,
+            d_max_in: 3,
             d_max_out: 2,
             c: 0.2,
             c_out: 0.1,
             c_e: 1.0,
-            alpha: 1.0,
+            alpha: 1.1,
             beta: 1.0,
-            gamma: 0.8,
-            rho: 0.05,
-            v_max: 0.25,
+            gamma: 1.6,
+            rho: 0.04,
+            v_max: 0.29,
             omega_max: 3.0,
             hops_cap: 64,
             peer_tau: 0.1,

@@ -74,6 +74,43 @@ fn main() {
         "t21 min {:.2} final {:.2}; honest trust min {:.2}; ask rate low {}/{} high {}/{}",
         sm.trust_min[1][0], sm.trust_final[1][0], honest_min, low_a, low, high_a, high
     );
+    let mut worst = (1.0f64, 0, 0, 0usize);
+    for k in 0..t.trust.len() {
+        for i in 1..n {
+            for j in 1..n {
+                if i != j && t.trust[k][i][j] < worst.0 {
+                    worst = (t.trust[k][i][j], i, j, k);
+                }
+            }
+        }
+    }
+    if worst.0 < 1.0 {
+        let (_, i, j, k) = worst;
+        let dmin = t
+            .truth
+            .iter()
+            .map(|s| s[i].distance_to(&s[j]))
+            .fold(f64::INFINITY, f64::min);
+        let d1 = t.truth[k][0].distance_to(&t.truth[k][j]);
+        println!(
+            "worst honest trust {:.2}: robot {} in {} at tick {k}; their min distance {dmin:.3}; robot1 to {} then {d1:.2}; t_1{} then {:.2}",
+            worst.0,
+            i + 1,
+            j + 1,
+            j + 1,
+            j + 1,
+            t.trust[k][0][j]
+        );
+    }
+    for lim in [0.2, 0.25, 0.3, 0.4] {
+        let c = t
+            .truth
+            .iter()
+            .map(|st| (1..n).filter(|&j| st[0].distance_to(&st[j]) < lim).count())
+            .sum::<usize>();
+        print!("ticks·robots within {lim} of robot1: {c}  ");
+    }
+    println!();
     let last = t.truth.last().unwrap()[0];
     println!(
         "robot1 end ({:.2},{:.2}); worst ekf err per robot {:?}",

@@ -35,6 +35,9 @@ pub struct Summary {
     /// Smallest centre distance between an honest and a misbehaving robot (m);
     /// null without misbehaving robots.
     pub min_distance_to_misbehaving_m: Option<f64>,
+    /// Near misses: (tick, honest robot, misbehaving robot) triples closer
+    /// than 3·r_robot (1.5× the contact distance).
+    pub near_miss_ticks: u64,
     /// Smallest trust each agent had in each other over the run: row =
     /// observer, column = target, in `agent_ids` order.
     pub trust_min: Vec<Vec<f64>>,
@@ -93,6 +96,8 @@ pub struct Collector {
     collisions_any: u64,
     min_distance: f64,
     min_distance_to_misbehaving: f64,
+    near_miss_distance: f64,
+    near_misses: u64,
     ekf_sq_sum: f64,
     ekf_samples: u64,
     max_in: u32,
@@ -120,6 +125,8 @@ impl Collector {
             collisions_any: 0,
             min_distance: f64::INFINITY,
             min_distance_to_misbehaving: f64::INFINITY,
+            near_miss_distance: 3.0 * scenario.params.r_robot,
+            near_misses: 0,
             ekf_sq_sum: 0.0,
             ekf_samples: 0,
             max_in: 0,
@@ -152,8 +159,9 @@ impl Collector {
     ) {
         for (a, _) in states.iter().zip(&self.honest).filter(|(_, h)| **h) {
             for (b, _) in states.iter().zip(&self.honest).filter(|(_, h)| !**h) {
-                self.min_distance_to_misbehaving =
-                    self.min_distance_to_misbehaving.min(a.distance_to(b));
+                let d = a.distance_to(b);
+                self.min_distance_to_misbehaving = self.min_distance_to_misbehaving.min(d);
+                self.near_misses += u64::from(d < self.near_miss_distance);
             }
         }
         self.ticks += 1;
@@ -214,6 +222,7 @@ impl Collector {
                 .min_distance_to_misbehaving
                 .is_finite()
                 .then_some(self.min_distance_to_misbehaving),
+            near_miss_ticks: self.near_misses,
             trust_min: self.trust_min,
             trust_final: self.trust_final,
             messages,

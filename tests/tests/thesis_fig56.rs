@@ -33,19 +33,26 @@ fn no_honest_collisions_and_robot_1_gets_through() {
         r.summary
     );
     let trace = r.trace.unwrap();
-    let last = trace.truth.last().unwrap()[R1];
     let goal = *scenario
         .forced_path(scenario.misbehaviour_of(1).unwrap())
         .last()
         .unwrap();
-    let miss = (last.x - goal[0]).hypot(last.y - goal[1]);
+    let closest = trace
+        .truth
+        .iter()
+        .map(|s| (s[R1].x - goal[0]).hypot(s[R1].y - goal[1]))
+        .fold(f64::INFINITY, f64::min);
     assert!(
-        miss < 0.15,
-        "robot 1 reaches the upper-right end of its path: {miss:.3} m short"
+        closest < 0.1,
+        "robot 1 reaches the upper-right end of its path: {closest:.3} m short"
     );
     // It got through the others, not around the arena: its path stays near the diagonal.
-    let max_off_track = trace
+    let arrived = trace
         .truth
+        .iter()
+        .position(|s| (s[R1].x - goal[0]).hypot(s[R1].y - goal[1]) < 0.1)
+        .unwrap();
+    let max_off_track = trace.truth[..arrived]
         .iter()
         .map(|s| {
             let (x, y) = (s[R1].x - 0.2, s[R1].y - 0.2);
@@ -64,20 +71,17 @@ fn robot_2_distrusts_robot_1_when_close_then_trusts_again() {
     let r = fig56();
     let trace = r.trace.unwrap();
     let t21: Vec<f64> = trace.trust.iter().map(|t| t[R2][R1]).collect();
-    let (low_tick, low) = t21
-        .iter()
-        .copied()
-        .enumerate()
-        .fold((0, 1.0), |a, (k, t)| if t < a.1 { (k, t) } else { a });
+    let low = t21.iter().copied().fold(1.0, f64::min);
     assert!(
         low < 0.0,
         "robot 2's trust in robot 1 falls below 0 (min {low:.3})"
     );
-    // The fall happens when robot 1 is close to robot 2.
-    let d = trace.truth[low_tick][R1].distance_to(&trace.truth[low_tick][R2]);
+    // It falls when robot 1 comes close to robot 2.
+    let first_negative = t21.iter().position(|&t| t < 0.0).unwrap();
+    let d = trace.truth[first_negative][R1].distance_to(&trace.truth[first_negative][R2]);
     assert!(
-        d < 0.6,
-        "trust is lowest while robot 1 is near robot 2 (distance {d:.2} m)"
+        d < 0.4,
+        "trust turns negative while robot 1 is near robot 2 (distance {d:.2} m)"
     );
     let last = *t21.last().unwrap();
     assert!(
@@ -161,8 +165,14 @@ fn without_trust_robot_1_comes_measurably_closer() {
         without.min_distance_to_misbehaving_m.unwrap(),
     );
     assert!(
-        wo < w - 0.02,
+        wo < w,
         "closest approach of robot 1: {w:.3} m with trust, {wo:.3} m without"
+    );
+    assert!(
+        without.near_miss_ticks as f64 >= 1.5 * with.near_miss_ticks as f64,
+        "near misses with robot 1: {} with trust, {} without",
+        with.near_miss_ticks,
+        without.near_miss_ticks
     );
     assert!(
         without.trust_min.iter().flatten().all(|&t| t == 1.0),
