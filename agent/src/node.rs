@@ -467,10 +467,10 @@ impl Agent {
         let me = self.config.index;
         let own = self.estimates[me];
         // A forced robot drives its path, then rejoins the formation.
-        if mode == Some(MisbehaviourMode::ForcedPath) {
-            if let Some(f) = self.follower.as_mut().filter(|f| !f.finished()) {
-                return f.command(&own, self.config.params.omega_max);
-            }
+        if mode == Some(MisbehaviourMode::ForcedPath)
+            && let Some(f) = self.follower.as_mut().filter(|f| !f.finished())
+        {
+            return f.command(&own, self.config.params.omega_max);
         }
         let goal = if me == self.config.leader {
             self.tracked_leader_goal()

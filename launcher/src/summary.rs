@@ -38,6 +38,9 @@ pub struct Summary {
     /// Near misses: (tick, honest robot, misbehaving robot) triples closer
     /// than 3·r_robot (1.5× the contact distance).
     pub near_miss_ticks: u64,
+    /// Per agent (`agent_ids` order): its closest approach to any
+    /// misbehaving robot (m); null for misbehaving agents or without any.
+    pub closest_approach_to_misbehaving_m: Vec<Option<f64>>,
     /// Smallest trust each agent had in each other over the run: row =
     /// observer, column = target, in `agent_ids` order.
     pub trust_min: Vec<Vec<f64>>,
@@ -95,9 +98,9 @@ pub struct Collector {
     collisions: u64,
     collisions_any: u64,
     min_distance: f64,
-    min_distance_to_misbehaving: f64,
     near_miss_distance: f64,
     near_misses: u64,
+    closest_approach: Vec<f64>,
     ekf_sq_sum: f64,
     ekf_samples: u64,
     max_in: u32,
@@ -124,9 +127,9 @@ impl Collector {
             collisions: 0,
             collisions_any: 0,
             min_distance: f64::INFINITY,
-            min_distance_to_misbehaving: f64::INFINITY,
             near_miss_distance: 3.0 * scenario.params.r_robot,
             near_misses: 0,
+            closest_approach: vec![f64::INFINITY; n],
             ekf_sq_sum: 0.0,
             ekf_samples: 0,
             max_in: 0,
@@ -157,10 +160,10 @@ impl Collector {
         honest_min_distance: f64,
         states: &[RobotState],
     ) {
-        for (a, _) in states.iter().zip(&self.honest).filter(|(_, h)| **h) {
+        for (i, a) in states.iter().enumerate().filter(|(i, _)| self.honest[*i]) {
             for (b, _) in states.iter().zip(&self.honest).filter(|(_, h)| !**h) {
                 let d = a.distance_to(b);
-                self.min_distance_to_misbehaving = self.min_distance_to_misbehaving.min(d);
+                self.closest_approach[i] = self.closest_approach[i].min(d);
                 self.near_misses += u64::from(d < self.near_miss_distance);
             }
         }
@@ -219,9 +222,16 @@ impl Collector {
             collisions_any: self.collisions_any,
             min_distance_m: self.min_distance.is_finite().then_some(self.min_distance),
             min_distance_to_misbehaving_m: self
-                .min_distance_to_misbehaving
-                .is_finite()
-                .then_some(self.min_distance_to_misbehaving),
+                .closest_approach
+                .iter()
+                .copied()
+                .reduce(f64::min)
+                .filter(|d| d.is_finite()),
+            closest_approach_to_misbehaving_m: self
+                .closest_approach
+                .iter()
+                .map(|d| d.is_finite().then_some(*d))
+                .collect(),
             near_miss_ticks: self.near_misses,
             trust_min: self.trust_min,
             trust_final: self.trust_final,
