@@ -111,29 +111,7 @@ pub struct AgentOutput {
 }
 
 /// Counters an agent keeps about its own traffic and filter.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct AgentStats {
-    pub states_sent: u64,
-    pub requests_sent: u64,
-    pub states_received: u64,
-    pub requests_received: u64,
-    pub dropped_unsolicited: u64,
-    pub rejected_invalid: u64,
-    pub fixes_fused: u64,
-    pub fixes_rejected: u64,
-    pub ekf_errors: u64,
-    /// Times the EKF re-anchored on the camera after consecutive rejected fixes.
-    pub relocalizations: u64,
-}
-
-impl AgentStats {
-    pub fn peer_sent(&self) -> u64 {
-        self.states_sent + self.requests_sent
-    }
-    pub fn peer_received(&self) -> u64 {
-        self.states_received + self.requests_received
-    }
-}
+pub type AgentStats = swarm_common::results::AgentCounters;
 
 /// One robot's mind.
 #[derive(Clone, Debug)]

@@ -6,6 +6,7 @@
 
 pub mod angle;
 pub mod camera;
+pub mod results;
 pub mod rng;
 pub mod robot_type;
 pub mod scenario;

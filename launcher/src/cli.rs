@@ -24,6 +24,30 @@ pub struct Cli {
 pub enum Command {
     /// Run a scenario in one process (the deterministic reference run).
     Sim(RunArgs),
+    /// Run a scenario as separate processes (world, camera-localizer, one agent per robot) over iceoryx2.
+    Run(MultiProcessArgs),
+}
+
+/// `swarm run`: the scenario flags plus how to run the processes.
+#[derive(Debug, Args, Clone)]
+pub struct MultiProcessArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// lockstep: deterministic, as fast as the machine allows; realtime: 20 Hz on the wall clock.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: Mode,
+    /// Directory holding the world, camera-localizer and agent binaries (default: next to swarm).
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+    /// Run id (default: generated); it prefixes every shared-memory service of the run.
+    #[arg(long)]
+    pub run_id: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Lockstep,
+    Realtime,
 }
 
 /// Which scenario to run and where results go.
@@ -91,6 +115,7 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
+        Command::Run(args) => run_processes(&args),
     }
 }
 
@@ -128,13 +153,55 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// Writes `summary.json` atomically (temp file, then rename).
+fn run_processes(args: &MultiProcessArgs) -> Result<()> {
+    let scenario = args.run.scenario()?;
+    let run_id = match &args.run_id {
+        Some(id) => transport::RunId::new(id)?,
+        None => transport::RunId::new(new_run_id("run"))?,
+    };
+    let binaries = crate::run::Binaries::find(args.bin_dir.as_deref())?;
+    let out = args
+        .run
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("runs").join(run_id.as_str()));
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create output directory {}", out.display()))?;
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&interrupted))?;
+    }
+    let mode = match args.mode {
+        Mode::Lockstep => "lockstep",
+        Mode::Realtime => "realtime",
+    };
+    if !args.run.quiet {
+        eprintln!(
+            "run {} ({mode}): {} agents, logs in {}",
+            run_id.as_str(),
+            scenario.robots.len(),
+            out.join("logs").display()
+        );
+    }
+    let options = crate::run::RunOptions {
+        run_id,
+        mode,
+        out: out.clone(),
+        binaries,
+    };
+    let summary = crate::run::run(&scenario, &options, &interrupted)?;
+    let path = write_summary(&out, &summary)?;
+    if !args.run.quiet {
+        print_summary(&summary, &path);
+    }
+    Ok(())
+}
+
+/// Writes `DIR/summary.json` atomically.
 pub fn write_summary(dir: &Path, summary: &Summary) -> Result<PathBuf> {
     let path = dir.join("summary.json");
-    let tmp = dir.join(".summary.json.tmp");
-    let text = serde_json::to_string_pretty(summary)?;
-    std::fs::write(&tmp, text + "\n").with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).with_context(|| format!("cannot write {}", path.display()))?;
+    crate::summary::write_json(&path, summary)
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(path)
 }
 
@@ -189,6 +256,14 @@ fn print_summary(s: &Summary, path: &Path) {
             })
             .collect();
         println!("  trust in misbehaving {m} (min/final): {}", row.join("  "));
+    }
+    if s.mode == "realtime" {
+        let slots = (n.max(1) as u64 * s.ticks.max(1)) as f64;
+        println!(
+            "  deadline misses {} ({:.2} % of agent ticks)",
+            s.deadline_misses,
+            100.0 * s.deadline_misses as f64 / slots
+        );
     }
     println!("  ground truth sha256 {}", s.ground_truth_sha256);
     println!("  summary: {}", path.display());

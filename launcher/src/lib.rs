@@ -2,5 +2,6 @@
 //! results. `swarm sim` ([`sim`]) is the in-process reference run.
 
 pub mod cli;
+pub mod run;
 pub mod sim;
-pub mod summary;
+pub use swarm_common::results as summary;

@@ -177,6 +177,12 @@ impl Sim {
                 agent.asked().len(),
                 agent.sent_to().len(),
             );
+            self.collector.record_traffic(
+                i,
+                agent.stats(),
+                agent.asked().len(),
+                agent.sent_to().len(),
+            );
         }
         let report = self.world.step(&self.commands);
         self.collector.record_truth(self.world.states());

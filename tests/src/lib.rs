@@ -4,63 +4,55 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-/// A workspace binary (e.g. `swarm` of package `launcher`), built if needed
-/// and found next to the test executable's target dir: binaries of other
+/// The packages and binaries a swarm is made of.
+const BINARIES: [(&str, &str); 4] = [
+    ("launcher", "swarm"),
+    ("world-process", "world"),
+    ("camera-localizer-process", "camera-localizer"),
+    ("agent-process", "agent"),
+];
+
+/// A workspace binary (`swarm`, `world`, `camera-localizer` or `agent`),
+/// found next to the test executable's target dir. Binaries of other
 /// packages are not in `CARGO_BIN_EXE_*` and `cargo nextest run` does not
-/// build them, so the first call in a test process runs `cargo build` for it
-/// (a no-op when it is up to date; cargo serialises concurrent builds).
-pub fn binary(package: &str, name: &str) -> PathBuf {
+/// build them, so the first call in a test process runs one `cargo build` for
+/// all four (a no-op when they are up to date; cargo serialises concurrent
+/// builds).
+pub fn binary(name: &str) -> PathBuf {
+    static BUILT: std::sync::Once = std::sync::Once::new();
     let exe = std::env::current_exe().expect("test executable path");
     // target/<profile>/deps/<test> → target/<profile>
     let profile_dir = exe
         .parent()
         .and_then(Path::parent)
         .expect("target/<profile> dir");
-    let target_dir = profile_dir.parent().expect("target dir");
-    let profile = profile_dir
-        .file_name()
-        .and_then(|p| p.to_str())
-        .unwrap_or("debug");
-    let path = profile_dir.join(name);
-    static BUILT: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
-    let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
-    if !built.iter().any(|b| b == name) {
+    BUILT.call_once(|| {
+        let target_dir = profile_dir.parent().expect("target dir");
+        let profile = profile_dir
+            .file_name()
+            .and_then(|p| p.to_str())
+            .unwrap_or("debug");
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
-        cmd.args([
-            "build",
-            "--quiet",
-            "-p",
-            package,
-            "--bin",
-            name,
-            "--target-dir",
-        ])
-        .arg(target_dir);
+        cmd.args(["build", "--quiet", "--target-dir"])
+            .arg(target_dir);
         if profile != "debug" {
-            cmd.args([
-                "--profile",
-                if profile == "release" {
-                    "release"
-                } else {
-                    profile
-                },
-            ]);
+            cmd.args(["--profile", profile]);
+        }
+        for (package, bin) in BINARIES {
+            cmd.args(["-p", package, "--bin", bin]);
         }
         let status = cmd.status().expect("run cargo build");
-        assert!(
-            status.success(),
-            "cargo build -p {package} --bin {name} failed"
-        );
-        built.push(name.to_string());
-    }
+        assert!(status.success(), "cargo build of the swarm binaries failed");
+    });
+    let path = profile_dir.join(name);
     assert!(path.exists(), "{} was not built", path.display());
     path
 }
 
 /// Runs `swarm` with `args`; the output, whatever the exit status.
 pub fn swarm(args: &[&str]) -> Output {
-    Command::new(binary("launcher", "swarm"))
+    Command::new(binary("swarm"))
         .args(args)
         .output()
         .expect("start swarm")
@@ -94,6 +86,14 @@ impl Drop for Scratch {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
+}
+
+/// A run id unique to one test invocation.
+pub fn unique_run_id(test: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("t-{test}-{}-{nanos}", std::process::id())
 }
 
 /// Reads `DIR/summary.json`.

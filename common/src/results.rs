@@ -7,10 +7,10 @@
 //! tick-major, robots in `agent_ids` order, each state as x, y, θ, V, ω, each
 //! an f64 as its 8 little-endian IEEE-754 bytes.
 
+use crate::scenario::Scenario;
+use crate::{AgentId, RobotState};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use swarm_common::scenario::Scenario;
-use swarm_common::{AgentId, RobotState};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -48,9 +48,16 @@ pub struct Summary {
     pub messages: Messages,
     pub max_in_degree: u32,
     pub max_out_degree: u32,
+    /// (agent, tick) pairs in which an agent sent more states than its chosen
+    /// out-degree or more requests than its chosen in-degree (should be 0).
+    pub link_violations: u64,
     /// Position RMSE of the honest agents' own EKF estimate against truth (m).
     pub ekf_position_rmse_m: f64,
     pub ground_truth_sha256: String,
+    /// Realtime mode: agent commands that missed their tick (0 otherwise).
+    pub deadline_misses: u64,
+    /// Commands that did not come from their agent's own publisher (dropped).
+    pub forged_commands: u64,
     /// Wall-clock length of the run (s) and its speed as a multiple of real time.
     pub wall_time_s: f64,
     pub speed_x_realtime: f64,
@@ -73,16 +80,64 @@ pub struct Messages {
     pub fixes_rejected: u64,
 }
 
+/// An agent's traffic and filter counters, in the order the agent process
+/// reports them on the wire.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AgentCounters {
+    pub states_sent: u64,
+    pub requests_sent: u64,
+    pub states_received: u64,
+    pub requests_received: u64,
+    pub dropped_unsolicited: u64,
+    pub rejected_invalid: u64,
+    pub fixes_fused: u64,
+    pub fixes_rejected: u64,
+    pub ekf_errors: u64,
+    pub relocalizations: u64,
+}
+
+impl AgentCounters {
+    pub fn to_array(self) -> [u64; 10] {
+        [
+            self.states_sent,
+            self.requests_sent,
+            self.states_received,
+            self.requests_received,
+            self.dropped_unsolicited,
+            self.rejected_invalid,
+            self.fixes_fused,
+            self.fixes_rejected,
+            self.ekf_errors,
+            self.relocalizations,
+        ]
+    }
+
+    pub fn from_array(a: [u64; 10]) -> Self {
+        Self {
+            states_sent: a[0],
+            requests_sent: a[1],
+            states_received: a[2],
+            requests_received: a[3],
+            dropped_unsolicited: a[4],
+            rejected_invalid: a[5],
+            fixes_fused: a[6],
+            fixes_rejected: a[7],
+            ekf_errors: a[8],
+            relocalizations: a[9],
+        }
+    }
+}
+
 impl Messages {
-    pub fn add(&mut self, s: &agent::node::AgentStats) {
-        self.peer_sent += s.peer_sent();
-        self.peer_received += s.peer_received();
-        self.dropped_unsolicited += s.dropped_unsolicited;
-        self.rejected_invalid += s.rejected_invalid;
-        self.states_sent += s.states_sent;
-        self.requests_sent += s.requests_sent;
-        self.fixes_fused += s.fixes_fused;
-        self.fixes_rejected += s.fixes_rejected;
+    pub fn add(&mut self, c: &AgentCounters) {
+        self.peer_sent += c.states_sent + c.requests_sent;
+        self.peer_received += c.states_received + c.requests_received;
+        self.dropped_unsolicited += c.dropped_unsolicited;
+        self.rejected_invalid += c.rejected_invalid;
+        self.states_sent += c.states_sent;
+        self.requests_sent += c.requests_sent;
+        self.fixes_fused += c.fixes_fused;
+        self.fixes_rejected += c.fixes_rejected;
     }
 }
 
@@ -105,6 +160,8 @@ pub struct Collector {
     ekf_samples: u64,
     max_in: u32,
     max_out: u32,
+    last_counters: Vec<AgentCounters>,
+    link_violations: u64,
     ticks: u64,
 }
 
@@ -134,6 +191,8 @@ impl Collector {
             ekf_samples: 0,
             max_in: 0,
             max_out: 0,
+            last_counters: vec![AgentCounters::default(); n],
+            link_violations: 0,
             ticks: 0,
         }
     }
@@ -199,6 +258,23 @@ impl Collector {
         self.max_out = self.max_out.max(out_degree as u32);
     }
 
+    /// An agent's cumulative counters after its step at a tick, with the
+    /// degrees it chose: checks it sent no more than it chose.
+    pub fn record_traffic(
+        &mut self,
+        index: usize,
+        counters: &AgentCounters,
+        in_degree: usize,
+        out_degree: usize,
+    ) {
+        let last = std::mem::replace(&mut self.last_counters[index], *counters);
+        let states = counters.states_sent.saturating_sub(last.states_sent);
+        let requests = counters.requests_sent.saturating_sub(last.requests_sent);
+        if states > out_degree as u64 || requests > in_degree as u64 {
+            self.link_violations += 1;
+        }
+    }
+
     pub fn finish(
         self,
         run_id: String,
@@ -238,12 +314,15 @@ impl Collector {
             messages,
             max_in_degree: self.max_in,
             max_out_degree: self.max_out,
+            link_violations: self.link_violations,
             ekf_position_rmse_m: if self.ekf_samples > 0 {
                 (self.ekf_sq_sum / self.ekf_samples as f64).sqrt()
             } else {
                 0.0
             },
             ground_truth_sha256: hex(&self.hasher.finalize()),
+            deadline_misses: 0,
+            forged_commands: 0,
             wall_time_s,
             speed_x_realtime: if wall_time_s > 0.0 {
                 sim_time / wall_time_s
@@ -256,4 +335,19 @@ impl Collector {
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Writes `value` as pretty JSON to `path` atomically (a temporary file in the
+/// same directory, then a rename), so a reader never sees half a file.
+pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
+    std::fs::write(&tmp, text + "\n")?;
+    std::fs::rename(&tmp, path)
+}
+
+/// Reads a JSON file written by [`write_json`].
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &std::path::Path) -> std::io::Result<T> {
+    let text = std::fs::read_to_string(path)?;
+    serde_json::from_str(&text).map_err(std::io::Error::other)
 }

@@ -1,0 +1,157 @@
+//! The agent process: drains its subscribers into an [`AgentInput`], calls
+//! the same [`Agent::step`] as `swarm sim`, and publishes what the step chose:
+//! its state only to the peers on its out-links, its requests only to the
+//! peers it asks, its command (with telemetry) to the world.
+//!
+//! Timing is the in-process reference's: at tick k the agent uses the fix of
+//! frame k − 1 and the messages sent at k − 1. In lockstep everything of
+//! k − 1 is in place before the world announces k; in realtime, whatever has
+//! not arrived by then is late and dropped (counted by the world as a missed
+//! deadline of its sender).
+
+use agent::node::{Agent, AgentConfig, AgentInput};
+use anyhow::{Context, Result, bail};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+use swarm_common::scenario::Scenario;
+use swarm_common::{AgentId, Fix, PeerState, Request};
+use transport::{AgentPorts, RunId, Telemetry, Wake};
+
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "agent",
+    about = "One robot of a swarm (started by `swarm run`)"
+)]
+pub struct Args {
+    /// Run id: the prefix of every service of this swarm.
+    #[arg(long)]
+    pub run_id: String,
+    /// This agent's robot id.
+    #[arg(long)]
+    pub id: AgentId,
+    /// The resolved scenario (written by the launcher).
+    #[arg(long)]
+    pub scenario: PathBuf,
+}
+
+/// How long one wait for the world's tick lasts before the stop flag is checked.
+const POLL: Duration = Duration::from_millis(100);
+
+pub fn run(args: &Args) -> Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("install signal handler")?;
+    }
+    let scenario = Scenario::load(&args.scenario)?;
+    let Some(config) = AgentConfig::from_scenario(&scenario, args.id) else {
+        bail!("robot {} is not in {}", args.id, args.scenario.display());
+    };
+    let run_id = RunId::new(&args.run_id)?;
+    let ids = scenario.agent_ids();
+    let mut ports = AgentPorts::create(&run_id, args.id, &ids)?;
+    let mut agent = Agent::new(config);
+    ports.notify_done()?;
+
+    // Messages and fixes arrive while this agent is still on the tick before
+    // (faster peers, the localizer on the current frame): keep them until
+    // their tick comes.
+    let mut pending_states: Vec<PeerState> = Vec::new();
+    let mut pending_requests: Vec<Request> = Vec::new();
+    let mut pending_fixes: Vec<Fix> = Vec::new();
+    let mut states: Vec<PeerState> = Vec::new();
+    let mut requests: Vec<Request> = Vec::new();
+    let mut last_tick = None;
+    while !stop.load(Ordering::Relaxed) {
+        match ports.wait_tick(POLL)? {
+            Wake::Tick(_) => {}
+            Wake::Stop => break,
+            Wake::Timeout => continue,
+        }
+        let Some((tick, sensors)) = ports.sensors()? else {
+            continue;
+        };
+        if last_tick.is_some_and(|t| tick <= t) {
+            continue; // already answered
+        }
+        last_tick = Some(tick);
+        pending_fixes.extend(ports.fixes()?);
+        ports.inbox(&mut pending_states, &mut pending_requests)?;
+        // What was sent at k − 1 is read at k; anything older is late.
+        let fix = pending_fixes
+            .iter()
+            .rev()
+            .find(|f| f.tick + 1 == tick)
+            .copied();
+        pending_fixes.retain(|f| f.tick >= tick);
+        take_for_tick(&mut pending_states, &mut states, tick, |m| m.tick);
+        take_for_tick(&mut pending_requests, &mut requests, tick, |r| r.tick);
+        states.sort_by_key(|m| m.from);
+        requests.sort_by_key(|r| r.from);
+        let input = AgentInput {
+            tick,
+            sensors,
+            fix,
+            states: &states,
+            requests: &requests,
+        };
+        let out = agent.step(&input);
+        for m in &out.states {
+            ports.send_state(m)?;
+        }
+        for r in &out.requests {
+            ports.send_request(r)?;
+        }
+        let telemetry = Telemetry {
+            estimate: agent.estimate(),
+            trust: agent.trust().to_vec(),
+            in_degree: agent.asked().len() as u32,
+            out_degree: agent.sent_to().len() as u32,
+            counters: agent.stats().to_array(),
+        };
+        ports.send_command(tick, out.command, &telemetry)?;
+        ports.notify_done()?;
+    }
+    Ok(())
+}
+
+/// Moves the messages sent at `tick − 1` from `pending` into `now` (cleared
+/// first), drops older ones and keeps newer ones pending.
+fn take_for_tick<T>(
+    pending: &mut Vec<T>,
+    now: &mut Vec<T>,
+    tick: u64,
+    sent_at: impl Fn(&T) -> u64,
+) {
+    now.clear();
+    let mut i = 0;
+    while i < pending.len() {
+        let t = sent_at(&pending[i]);
+        if t + 1 == tick {
+            now.push(pending.remove(i));
+        } else if t + 1 < tick {
+            pending.remove(i);
+        } else {
+            i += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_wait_for_their_tick_and_late_ones_are_dropped() {
+        let mut pending = vec![(1u64, 'a'), (3, 'b'), (2, 'c'), (3, 'd'), (4, 'e')];
+        let mut now = Vec::new();
+        take_for_tick(&mut pending, &mut now, 4, |m| m.0);
+        assert_eq!(
+            now,
+            vec![(3, 'b'), (3, 'd')],
+            "sent at k − 1, in arrival order"
+        );
+        assert_eq!(pending, vec![(4, 'e')], "older dropped, newer kept");
+    }
+}

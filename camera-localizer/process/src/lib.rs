@@ -1,0 +1,70 @@
+//! The localizer process: for every frame the world announces, it reads the
+//! pixels in place in shared memory, locates the lit LED and publishes the
+//! fix (or "no fix") for the robot whose LED was lit, then tells the world
+//! the frame is done.
+
+use anyhow::{Context, Result};
+use camera_localizer::Localizer;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+use swarm_common::camera::Camera;
+use swarm_common::scenario::Scenario;
+use transport::{LocalizerPorts, RunId, Wake};
+
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "camera-localizer",
+    about = "The camera localizer of a swarm (started by `swarm run`)"
+)]
+pub struct Args {
+    #[arg(long)]
+    pub run_id: String,
+    #[arg(long)]
+    pub scenario: PathBuf,
+}
+
+const POLL: Duration = Duration::from_millis(100);
+
+pub fn run(args: &Args) -> Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("install signal handler")?;
+    }
+    let scenario = Scenario::load(&args.scenario)?;
+    let run_id = RunId::new(&args.run_id)?;
+    let cam = &scenario.camera;
+    let ports =
+        LocalizerPorts::create(&run_id, &scenario.agent_ids(), cam.width_px, cam.height_px)?;
+    let localizer = Localizer::new(Camera::new(
+        scenario.camera.clone(),
+        scenario.arena.center(),
+    ));
+    ports.notify_done()?;
+    let mut last_frame = None;
+    while !stop.load(Ordering::Relaxed) {
+        match ports.wait_tick(POLL)? {
+            Wake::Tick(_) => {}
+            Wake::Stop => break,
+            Wake::Timeout => continue,
+        }
+        let Some((tick, robot, fix)) = ports.with_frame(|header, pixels| {
+            (
+                header.tick,
+                header.lit_robot,
+                localizer.locate(header, pixels),
+            )
+        })?
+        else {
+            continue;
+        };
+        if last_frame.is_some_and(|t| tick <= t) {
+            continue;
+        }
+        last_frame = Some(tick);
+        ports.publish_fix(tick, robot, fix)?;
+        ports.notify_done()?;
+    }
+    Ok(())
+}

@@ -1,0 +1,205 @@
+//! `swarm run`: the swarm as real processes over real shared memory. Each
+//! test has its own run id (so parallel tests never hear each other), a
+//! deadline on every wait, and checks that nothing of its run is left.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use swarm_tests::{Scratch, binary, read_summary, swarm, unique_run_id};
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Pids of live processes whose command line mentions `needle` (a run id).
+fn processes_mentioning(needle: &str) -> Vec<u32> {
+    let me = std::process::id();
+    std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|&pid| pid != me)
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains(needle))
+                .unwrap_or(false)
+        })
+        .collect()
+}
+
+fn assert_nothing_left(run_id: &str) {
+    let run = transport::RunId::new(run_id).unwrap();
+    assert_eq!(
+        transport::run_file_count(&run),
+        0,
+        "shared-memory files of {run_id} left behind"
+    );
+    assert!(
+        processes_mentioning(run_id).is_empty(),
+        "processes of {run_id} left behind"
+    );
+}
+
+fn sim_and_run(test: &str, extra: &[&str]) -> (serde_json::Value, serde_json::Value) {
+    let dirs = [
+        Scratch::new(&format!("{test}-sim")),
+        Scratch::new(&format!("{test}-run")),
+    ];
+    let run_id = unique_run_id(test);
+    let mut sim_args = vec!["sim", "--quiet", "--out", dirs[0].path().to_str().unwrap()];
+    sim_args.extend_from_slice(extra);
+    let o = swarm(&sim_args);
+    assert!(o.status.success(), "sim: {}", stderr(&o));
+    let mut run_args = vec![
+        "run",
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--run-id",
+        &run_id,
+        "--out",
+        dirs[1].path().to_str().unwrap(),
+    ];
+    run_args.extend_from_slice(extra);
+    let o = swarm(&run_args);
+    assert!(o.status.success(), "run: {}", stderr(&o));
+    assert_nothing_left(&run_id);
+    (read_summary(dirs[0].path()), read_summary(dirs[1].path()))
+}
+
+#[test]
+fn lockstep_run_reproduces_sim_on_the_default_scenario() {
+    let (sim, run) = sim_and_run("default", &[]);
+    assert_eq!(run["mode"], "lockstep");
+    assert_eq!(run["ticks"], sim["ticks"]);
+    assert_eq!(
+        run["ground_truth_sha256"], sim["ground_truth_sha256"],
+        "the transport is transparent"
+    );
+    assert_eq!(
+        run["messages"], sim["messages"],
+        "messages counted in the processes match the reference"
+    );
+    assert_eq!(run["trust_final"], sim["trust_final"]);
+    assert_eq!(run["collisions"], sim["collisions"]);
+}
+
+#[test]
+fn lockstep_run_reproduces_sim_with_20_agents() {
+    let (sim, run) = sim_and_run("grid20", &["--agents", "20", "--duration", "8"]);
+    assert_eq!(run["agent_ids"].as_array().unwrap().len(), 20);
+    assert_eq!(
+        run["ground_truth_sha256"], sim["ground_truth_sha256"],
+        "the transport is transparent"
+    );
+    assert_eq!(run["messages"], sim["messages"]);
+}
+
+#[test]
+fn peers_send_no_more_than_their_chosen_links() {
+    let (_, run) = sim_and_run("links", &["--duration", "4"]);
+    let m = &run["messages"];
+    let ticks = run["ticks"].as_u64().unwrap();
+    let n = run["agent_ids"].as_array().unwrap().len() as u64;
+    // Each state goes on a chosen out-link, each request to a node asked.
+    assert!(
+        m["states_sent"].as_u64().unwrap() <= run["max_out_degree"].as_u64().unwrap() * n * ticks
+    );
+    assert!(
+        m["requests_sent"].as_u64().unwrap() <= run["max_in_degree"].as_u64().unwrap() * n * ticks
+    );
+    assert_eq!(
+        run["link_violations"], 0,
+        "no agent sent more than it chose, in any tick"
+    );
+    assert!(m["peer_received"].as_u64().unwrap() > 0, "and they do talk");
+}
+
+#[test]
+fn a_failing_child_is_named_and_everything_is_cleaned_up() {
+    let dir = Scratch::new("failing-child");
+    let bins = dir.join("bin");
+    std::fs::create_dir_all(&bins).unwrap();
+    for name in ["world", "camera-localizer"] {
+        std::os::unix::fs::symlink(binary(name), bins.join(name)).unwrap();
+    }
+    std::fs::write(
+        bins.join("agent"),
+        "#!/bin/sh\necho 'agent refuses to start' >&2\nexit 3\n",
+    )
+    .unwrap();
+    std::fs::set_permissions(
+        bins.join("agent"),
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+    let run_id = unique_run_id("failing");
+    let o = swarm(&[
+        "run",
+        "--quiet",
+        "--duration",
+        "2",
+        "--run-id",
+        &run_id,
+        "--bin-dir",
+        bins.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("agent-") && e.contains("failed"),
+        "names the failed child: {e}"
+    );
+    assert!(e.contains("agent refuses to start"), "shows its log: {e}");
+    assert_nothing_left(&run_id);
+}
+
+#[test]
+fn ctrl_c_stops_every_process_of_the_run() {
+    let dir = Scratch::new("ctrl-c");
+    let run_id = unique_run_id("ctrlc");
+    let mut child = Command::new(binary("swarm"))
+        .args([
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "60",
+            "--run-id",
+            &run_id,
+            "--out",
+            dir.path().to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the swarm is up (the agents exist), then interrupt.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while processes_mentioning(&run_id).len() < 7 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: SIGINT to the launcher we started, by its pid.
+    unsafe { libc_kill(child.id() as i32, 2) };
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "swarm did not stop after SIGINT");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(!status.success(), "an interrupted run is not a success");
+    assert!(err.contains("interrupted"), "{err}");
+    assert_nothing_left(&run_id);
+}
+
+unsafe extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, sig: i32) -> i32;
+}

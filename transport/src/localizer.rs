@@ -1,0 +1,142 @@
+//! The camera-localizer's ports: it reads frames in place, publishes one fix
+//! (or "no fix") per frame, and follows the world's tick.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use swarm_common::{AgentId, Fix, FrameHeader};
+
+use crate::error::{
+    CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
+};
+use crate::messages::{LOCALIZER_DONE, Wake};
+use crate::names;
+use crate::services::{Ctx, Ipc};
+use crate::tick::TickWaiter;
+use crate::wire::{FrameWireHeader, WireFix, decode_frame};
+
+/// The camera-localizer's end of every service it uses. Announce readiness
+/// with [`Self::notify_done`] after `create`.
+pub struct LocalizerPorts {
+    ctx: Ctx,
+    width: u32,
+    height: u32,
+    tick: TickWaiter,
+    frame: Subscriber<Ipc, [u8], FrameWireHeader>,
+    fix: Publisher<Ipc, WireFix, ()>,
+    dropped: AtomicU64,
+}
+
+impl LocalizerPorts {
+    /// Creates the node `camera-localizer` and its ports. Frames whose size
+    /// is not `frame_width` x `frame_height` are dropped and counted.
+    pub fn create(
+        run: &crate::RunId,
+        ids: &[AgentId],
+        frame_width: u32,
+        frame_height: u32,
+    ) -> Result<Self, CreateError> {
+        let ctx = Ctx::new(run, names::LOCALIZER_NODE.to_string(), ids)?;
+        if frame_width as usize * frame_height as usize == 0 {
+            return Err(ctx.invalid(format!(
+                "frame size {frame_width}x{frame_height} has no pixels"
+            )));
+        }
+        let tick = TickWaiter::new(&ctx, LOCALIZER_DONE)?;
+        let frame = ctx
+            .frame()?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ctx.err(&names::frame(run), CreateErrorKind::Subscriber(e)))?;
+        let fix = ctx.plain_publisher(&ctx.fix()?, &names::fix(run))?;
+        Ok(Self {
+            ctx,
+            width: frame_width,
+            height: frame_height,
+            tick,
+            frame,
+            fix,
+            dropped: AtomicU64::new(0),
+        })
+    }
+
+    /// See [`crate::AgentPorts::wait_tick`].
+    pub fn wait_tick(&self, timeout: Duration) -> Result<Wake, ReceiveError> {
+        self.tick.wait(timeout, &self.dropped)
+    }
+
+    /// Takes the newest frame (older unread ones are released) and hands its
+    /// header and pixels to `f` while they are still in shared memory: no
+    /// copy. `None` if no frame arrived since the last call.
+    pub fn with_frame<R>(
+        &self,
+        f: impl FnOnce(&FrameHeader, &[u8]) -> R,
+    ) -> Result<Option<R>, ReceiveError> {
+        let mut newest = None;
+        loop {
+            match self.frame.receive() {
+                // Replacing `newest` releases the older sample (two are
+                // borrowed for a moment, the service allows two).
+                Ok(Some(s)) => newest = Some(s),
+                Ok(None) => break,
+                Err(e) => {
+                    return Err(ReceiveError {
+                        node: self.ctx.node_name.clone(),
+                        service: names::frame(&self.ctx.run),
+                        kind: ReceiveErrorKind::Receive(e),
+                    });
+                }
+            }
+        }
+        let Some(sample) = newest else {
+            return Ok(None);
+        };
+        match decode_frame(sample.user_header(), sample.payload()) {
+            Ok(h) if h.width == self.width && h.height == self.height => {
+                Ok(Some(f(&h, sample.payload())))
+            }
+            _ => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                Ok(None)
+            }
+        }
+    }
+
+    /// Publishes the answer for frame `tick`, in which `robot`'s LED was lit:
+    /// its position, or "no fix" for `None`. `tick` and `robot` are what the
+    /// agents see; `fix.tick` and `fix.robot` are not read.
+    pub fn publish_fix(
+        &self,
+        tick: u64,
+        robot: AgentId,
+        fix: Option<Fix>,
+    ) -> Result<(), SendError> {
+        let err = |kind| SendError {
+            node: self.ctx.node_name.clone(),
+            service: names::fix(&self.ctx.run),
+            kind,
+        };
+        // A restarted agent's subscriber may be new (issue #1641).
+        self.fix
+            .update_connections()
+            .map_err(|e| err(SendErrorKind::Connection(e)))?;
+        self.fix
+            .send_copy(WireFix::new(tick, robot, fix.as_ref()))
+            .map_err(|e| err(SendErrorKind::Send(e)))?;
+        Ok(())
+    }
+
+    /// Tells the world the localizer is done with the current frame (or,
+    /// right after `create`, that it is ready).
+    pub fn notify_done(&self) -> Result<(), SendError> {
+        self.tick.notify_done()
+    }
+
+    /// Received samples dropped because they did not decode.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}

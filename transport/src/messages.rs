@@ -1,0 +1,60 @@
+//! Domain-side types of the port API that `swarm-common` does not have:
+//! what an agent reports with its command, what the world receives, and what
+//! a wait returns.
+
+use swarm_common::{AgentId, Command, RobotState};
+
+use crate::wire::COUNTERS;
+
+/// What an agent reports to the world with each command (the world records
+/// the run's statistics from it).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Telemetry {
+    pub estimate: RobotState,
+    /// The agent's trust in every agent, scenario order (length n).
+    pub trust: Vec<f64>,
+    pub in_degree: u32,
+    pub out_degree: u32,
+    /// Agent-defined counters (dropped messages, rejected fixes, ...).
+    pub counters: [u64; COUNTERS],
+}
+
+/// One command sample as the world sees it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CommandReport {
+    /// The agent whose command service the sample came in on.
+    pub agent: AgentId,
+    pub tick: u64,
+    pub command: Command,
+    pub telemetry: Telemetry,
+    /// True only if the sample was sent by a publisher port of a node named
+    /// `agent-{agent}` (iceoryx2 tells the receiver which port sent a sample)
+    /// and the header names the same agent. Each command service allows one
+    /// publisher, so while the real agent runs nobody else can publish there.
+    pub authentic: bool,
+}
+
+/// What `wait_tick` woke up for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wake {
+    /// The newest tick announced since the last wait.
+    Tick(u64),
+    /// The world stopped the run (wins over any pending tick).
+    Stop,
+    /// Nothing arrived before the timeout, or a signal interrupted the wait
+    /// (so the caller can check its own SIGTERM/SIGINT flag).
+    Timeout,
+}
+
+/// Event id of the `tick` event that announces a tick (the number is in the
+/// `clock` sample, see [`crate::wire::WireClock`]).
+pub const TICK_EVENT: usize = 0;
+/// Event id of the `tick` event that stops the run.
+pub const STOP_EVENT: usize = 1;
+/// Event id of the `tick` event the world sends once its `done` listener
+/// exists: every process waiting for ticks answers with its `done` again, so
+/// "ready" is never lost whatever the start order.
+pub const HELLO_EVENT: usize = 2;
+/// `done` event id of the camera-localizer; agent at scenario index `i`
+/// uses `i + 1`.
+pub const LOCALIZER_DONE: usize = 0;

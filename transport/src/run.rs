@@ -1,0 +1,249 @@
+//! The run id and the per-run iceoryx2 [`Config`].
+//!
+//! Isolation between runs rests on two things: every service name starts with
+//! `swarm/{run_id}/` (see [`crate::names`]), and every file iceoryx2 creates
+//! lives under a per-run `global.prefix` (in `/dev/shm`) and a per-run root
+//! path (under `/tmp/iceoryx2/`). The second makes "delete everything this
+//! run left behind" ([`crate::health::remove_run_files`]) a plain directory
+//! and prefix removal that cannot touch another run.
+//!
+//! iceoryx2 puts each event listener's Unix datagram socket at
+//! `{root}/{prefix}{listener id}.event`, and `sun_path` holds at most 108
+//! bytes. With a 39-digit listener id and a 40-character run id spelt out
+//! twice the path would be ~150 bytes and every listener creation fails
+//! (`SocketNameTooLong`). So the on-disk tag is short: at most 8 characters
+//! of the run id for people reading `/dev/shm`, plus a 48-bit hash of the
+//! whole id for uniqueness (`{head}-{hash:012x}`), which keeps the longest
+//! socket path at 103 bytes.
+
+use std::fmt;
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::sync::Once;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+
+/// Longest accepted run id.
+pub const RUN_ID_MAX_LEN: usize = 40;
+
+/// Where every run's iceoryx2 root directory is created.
+pub const RUNS_ROOT: &str = "/tmp/iceoryx2";
+
+/// Where POSIX shared memory objects appear on Linux.
+pub const SHM_DIR: &str = "/dev/shm";
+
+/// How many characters of the run id appear in file names.
+const TAG_HEAD_LEN: usize = 8;
+
+/// A validated run id: 1 to 40 ASCII alphanumerics, `-` or `_`.
+///
+/// These characters are safe in service names, file names and shell
+/// commands, so the id can be used everywhere without escaping.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct RunId(String);
+
+/// Why a string is not a valid [`RunId`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RunIdError {
+    #[error(
+        "invalid run id: it is empty (use 1 to {RUN_ID_MAX_LEN} characters from A-Z a-z 0-9 - _)"
+    )]
+    Empty,
+    #[error(
+        "invalid run id {id:?}: {len} characters, at most {RUN_ID_MAX_LEN} are allowed \
+         (iceoryx2 socket paths are limited to 108 bytes)"
+    )]
+    TooLong { id: String, len: usize },
+    #[error(
+        "invalid run id {id:?}: character {ch:?} at byte {index} is not allowed \
+         (use only A-Z a-z 0-9 - _)"
+    )]
+    InvalidChar { id: String, ch: char, index: usize },
+}
+
+impl RunId {
+    /// Validates `id`.
+    pub fn new(id: impl Into<String>) -> Result<Self, RunIdError> {
+        let id = id.into();
+        if id.is_empty() {
+            return Err(RunIdError::Empty);
+        }
+        if let Some((index, ch)) = id
+            .char_indices()
+            .find(|&(_, c)| !(c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+        {
+            return Err(RunIdError::InvalidChar { id, ch, index });
+        }
+        if id.len() > RUN_ID_MAX_LEN {
+            let len = id.len();
+            return Err(RunIdError::TooLong { id, len });
+        }
+        Ok(Self(id))
+    }
+
+    /// A run id that no other run on this machine has: `{label}-{pid}-{n}-{t}`
+    /// with the process id, a per-process counter and the clock's low bits.
+    /// Invalid characters in `label` become `-` and it is cut to 16 characters,
+    /// so this never fails. Meant for tests and ad-hoc runs.
+    pub fn unique(label: &str) -> Self {
+        static COUNTER: AtomicU64 = AtomicU64::new(0);
+        let label: String = label
+            .chars()
+            .take(16)
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '-'
+                }
+            })
+            .collect();
+        let label = if label.is_empty() {
+            "run".to_string()
+        } else {
+            label
+        };
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_nanos())
+            .unwrap_or(0);
+        let id = format!("{label}-{}-{n}-{t:x}", std::process::id());
+        let id: String = id.chars().take(RUN_ID_MAX_LEN).collect();
+        Self::new(id).expect("sanitised label, digits and '-' form a valid run id")
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The short, unique name used on disk: `{head}-{hash:012x}`.
+    pub fn file_tag(&self) -> String {
+        let head: String = self.0.chars().take(TAG_HEAD_LEN).collect();
+        format!("{head}-{:012x}", fnv1a_48(self.0.as_bytes()))
+    }
+
+    /// The iceoryx2 `global.prefix` of this run: every `/dev/shm` object of
+    /// the run starts with it.
+    pub fn shm_prefix(&self) -> String {
+        format!("{}_", self.file_tag())
+    }
+
+    /// The iceoryx2 root path of this run (nodes, services, event sockets).
+    pub fn root_path(&self) -> PathBuf {
+        PathBuf::from(RUNS_ROOT).join(self.file_tag())
+    }
+}
+
+impl fmt::Display for RunId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl FromStr for RunId {
+    type Err = RunIdError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::new(s)
+    }
+}
+
+/// FNV-1a, folded to 48 bits: stable across Rust releases and processes
+/// (unlike `DefaultHasher`), which is what a name on disk needs.
+fn fnv1a_48(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    (h ^ (h >> 48)) & 0xffff_ffff_ffff
+}
+
+/// Sets iceoryx2's log level once per process: `Warn`, or whatever
+/// `IOX2_LOG_LEVEL` says (handy when debugging a failing open).
+pub fn init_iceoryx_logging() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| set_log_level_from_env_or(LogLevel::Warn));
+}
+
+/// The iceoryx2 configuration every process of `run` uses. One function for
+/// all binaries, because processes that disagree on prefix or root simply do
+/// not see each other.
+///
+/// - per-run `global.prefix` and root path (isolation, safe file removal);
+/// - `cleanup_dead_nodes_on_open = false`: the default scans every node on
+///   every service open, which made an N = 100 start 4.6x slower; dead nodes
+///   are cleaned when a node is created (iceoryx2's default, kept) and by
+///   [`crate::health::cleanup_dead_nodes`];
+/// - `subscriber_expired_connection_buffer = 4` (default 128): each slot
+///   costs memory in every subscriber, and a departed publisher's unread
+///   samples are worth little here;
+/// - the log level is set ([`init_iceoryx_logging`]); passing this config to
+///   every `NodeBuilder` is what keeps iceoryx2 from looking for a config
+///   file and warning "No config file was loaded" on every start.
+pub fn iceoryx_config(run: &RunId) -> Config {
+    init_iceoryx_logging();
+    let mut config = Config::default();
+    // The tag is ASCII alphanumerics, '-' and '_' and at most 21 bytes, so
+    // both conversions always succeed.
+    config.global.prefix =
+        FileName::new(run.shm_prefix().as_bytes()).expect("run tag is a valid file name");
+    let root = format!("{RUNS_ROOT}/{}/", run.file_tag());
+    config
+        .global
+        .set_root_path(&Path::new(root.as_bytes()).expect("run root is a valid path"));
+    config.global.service.cleanup_dead_nodes_on_open = false;
+    config
+        .defaults
+        .publish_subscribe
+        .subscriber_expired_connection_buffer = 4;
+    config
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn accepts_the_allowed_alphabet() {
+        assert!(RunId::new("Run_01-abc").is_ok());
+        assert!(RunId::new("a".repeat(40)).is_ok());
+    }
+
+    #[test]
+    fn rejects_bad_ids_with_a_clear_message() {
+        assert_eq!(RunId::new(""), Err(RunIdError::Empty));
+        let e = RunId::new("a".repeat(41)).unwrap_err();
+        assert!(e.to_string().contains("41 characters"), "{e}");
+        let e = RunId::new("a/b").unwrap_err();
+        assert!(e.to_string().contains("'/'"), "{e}");
+        assert!(RunId::new("é").is_err());
+        assert!(RunId::new("a b").is_err());
+    }
+
+    #[test]
+    fn unique_ids_are_valid_and_distinct() {
+        let a = RunId::unique("some label with spaces and more than sixteen");
+        let b = RunId::unique("some label with spaces and more than sixteen");
+        assert_ne!(a, b);
+        assert!(a.as_str().len() <= RUN_ID_MAX_LEN);
+    }
+
+    #[test]
+    fn file_tag_is_short_and_distinguishes_ids_with_equal_heads() {
+        let a = RunId::new("a".repeat(40)).unwrap();
+        let b = RunId::new(format!("{}b", "a".repeat(39))).unwrap();
+        assert_ne!(a.file_tag(), b.file_tag());
+        assert_eq!(a.file_tag().len(), 8 + 1 + 12);
+        // root + "/" + prefix + 39-digit listener id + ".event" < 108
+        let socket = format!(
+            "{}/{}{}.event",
+            a.root_path().display(),
+            a.shm_prefix(),
+            u128::MAX
+        );
+        assert!(socket.len() < 108, "{} bytes", socket.len());
+    }
+}

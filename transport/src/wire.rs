@@ -1,0 +1,453 @@
+//! Fixed-size `#[repr(C)]` wire types and their conversions to the domain
+//! types of `swarm-common`.
+//!
+//! Why this shape:
+//! - iceoryx2 sends these types zero-copy: the publisher writes them straight
+//!   into shared memory and the subscriber reads them there, so they must be
+//!   plain data (`ZeroCopySend`, no pointers, no `Vec`).
+//! - Every padding byte is an explicit `reserved` field set to 0, so no
+//!   uninitialised byte ever reaches shared memory and the layout is the same
+//!   on every build; `const _: () = assert!(size_of::<T>() == N)` pins it.
+//! - `version` (always [`WIRE_VERSION`]) lets a receiver drop a sample written
+//!   by an incompatible build instead of misreading it. The `type_name`s carry
+//!   the version too, so mixing builds usually fails earlier, at service open,
+//!   with `IncompatibleTypes`.
+//! - Variable-length data (trust rows, pixels, the per-robot sensor packets)
+//!   is the sample's slice payload, with one of these types as its user
+//!   header.
+//!
+//! Numbers are carried bit for bit: f64 fields are stored as f64 and copied,
+//! never formatted or rounded, so −0.0, subnormals, infinities and NaNs
+//! (including their payload bits) arrive unchanged. NaN is *carried, not
+//! rejected*: the transport is transparent, and judging a peer's numbers
+//! (finite, in range) is the receiving agent's validation, which counts what it
+//! drops (DESIGN.md, "Agent").
+
+use iceoryx2::prelude::*;
+use swarm_common::{
+    AgentId, Command, Fix, FrameHeader, PeerState, Request, RobotState, SensorPacket,
+};
+
+use crate::messages::Telemetry;
+
+/// The version every wire type carries. Bump it (and the `type_name`s) when
+/// a layout or meaning changes.
+pub const WIRE_VERSION: u32 = 1;
+
+/// Inbox message kinds ([`InboxHeader::kind`]).
+pub const KIND_STATE: u32 = 0;
+pub const KIND_REQUEST: u32 = 1;
+
+/// Number of telemetry counters in a command.
+pub const COUNTERS: usize = 10;
+
+/// `[x y θ V ω]` (eq 81) on the wire.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v1.WireState")]
+pub struct WireState {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub v: f64,
+    pub omega: f64,
+}
+const _: () = assert!(size_of::<WireState>() == 40);
+
+impl From<RobotState> for WireState {
+    fn from(s: RobotState) -> Self {
+        Self {
+            x: s.x,
+            y: s.y,
+            theta: s.theta,
+            v: s.v,
+            omega: s.omega,
+        }
+    }
+}
+
+impl From<WireState> for RobotState {
+    fn from(s: WireState) -> Self {
+        Self {
+            x: s.x,
+            y: s.y,
+            theta: s.theta,
+            v: s.v,
+            omega: s.omega,
+        }
+    }
+}
+
+/// User header of a `sensors` sample; the payload is `n` [`WireSensor`]s,
+/// one per robot in scenario order.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v1.SensorsHeader")]
+pub struct SensorsHeader {
+    pub version: u32,
+    pub n: u32,
+    pub tick: u64,
+}
+const _: () = assert!(size_of::<SensorsHeader>() == 16);
+
+/// One robot's [`SensorPacket`] on the wire.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v1.WireSensor")]
+pub struct WireSensor {
+    pub tick: u64,
+    pub robot: u32,
+    pub reserved: u32,
+    pub accel: f64,
+    pub gyro: f64,
+    pub wheel_left: f64,
+    pub wheel_right: f64,
+}
+const _: () = assert!(size_of::<WireSensor>() == 48);
+
+impl From<&SensorPacket> for WireSensor {
+    fn from(p: &SensorPacket) -> Self {
+        Self {
+            tick: p.tick,
+            robot: p.robot,
+            reserved: 0,
+            accel: p.accel,
+            gyro: p.gyro,
+            wheel_left: p.wheel_left,
+            wheel_right: p.wheel_right,
+        }
+    }
+}
+
+impl From<&WireSensor> for SensorPacket {
+    fn from(w: &WireSensor) -> Self {
+        Self {
+            tick: w.tick,
+            robot: w.robot,
+            accel: w.accel,
+            gyro: w.gyro,
+            wheel_left: w.wheel_left,
+            wheel_right: w.wheel_right,
+        }
+    }
+}
+
+/// User header of a `frame` sample; the payload is `width * height` bytes of
+/// 8-bit grey, row-major.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("swarm.v1.FrameWireHeader")]
+pub struct FrameWireHeader {
+    pub version: u32,
+    pub lit_robot: u32,
+    pub tick: u64,
+    pub width: u32,
+    pub height: u32,
+}
+const _: () = assert!(size_of::<FrameWireHeader>() == 24);
+
+impl From<&FrameHeader> for FrameWireHeader {
+    fn from(h: &FrameHeader) -> Self {
+        Self {
+            version: WIRE_VERSION,
+            lit_robot: h.lit_robot,
+            tick: h.tick,
+            width: h.width,
+            height: h.height,
+        }
+    }
+}
+
+impl From<&FrameWireHeader> for FrameHeader {
+    fn from(h: &FrameWireHeader) -> Self {
+        Self {
+            tick: h.tick,
+            lit_robot: h.lit_robot,
+            width: h.width,
+            height: h.height,
+        }
+    }
+}
+
+/// A `fix` sample: the localizer's answer for one frame. `valid = 0` means
+/// "no fix" (robot out of view, spot too dim); x, y and quality are then 0.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v1.WireFix")]
+pub struct WireFix {
+    pub version: u32,
+    pub robot: u32,
+    /// Tick of the frame the fix was computed from.
+    pub tick: u64,
+    pub valid: u32,
+    pub reserved: u32,
+    pub x: f64,
+    pub y: f64,
+    pub quality: f64,
+}
+const _: () = assert!(size_of::<WireFix>() == 48);
+
+impl WireFix {
+    /// The answer for frame `tick` of `robot`: its position, or "no fix".
+    /// `tick` and `robot` name the frame; `fix.tick` and `fix.robot` are not
+    /// read.
+    pub fn new(tick: u64, robot: AgentId, fix: Option<&Fix>) -> Self {
+        let mut w = Self {
+            version: WIRE_VERSION,
+            robot,
+            tick,
+            ..Self::default()
+        };
+        if let Some(f) = fix {
+            w.valid = 1;
+            w.x = f.x;
+            w.y = f.y;
+            w.quality = f.quality;
+        }
+        w
+    }
+
+    /// The fix, or `None` for "no fix".
+    pub fn to_fix(&self) -> Option<Fix> {
+        (self.valid != 0).then_some(Fix {
+            tick: self.tick,
+            robot: self.robot,
+            x: self.x,
+            y: self.y,
+            quality: self.quality,
+        })
+    }
+}
+
+/// User header of an `agent/{id}/inbox` sample. The payload is the sender's
+/// trust row (`n` f64, scenario order) for [`KIND_STATE`] and empty for
+/// [`KIND_REQUEST`]; `hops` and `state` are 0 in a request.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v1.InboxHeader")]
+pub struct InboxHeader {
+    pub version: u32,
+    pub kind: u32,
+    pub from: u32,
+    pub to: u32,
+    pub tick: u64,
+    pub hops: u32,
+    pub in_degree: u32,
+    pub state: WireState,
+}
+const _: () = assert!(size_of::<InboxHeader>() == 72);
+
+impl InboxHeader {
+    pub fn for_state(m: &PeerState) -> Self {
+        Self {
+            version: WIRE_VERSION,
+            kind: KIND_STATE,
+            from: m.from,
+            to: m.to,
+            tick: m.tick,
+            hops: m.hops,
+            in_degree: m.in_degree,
+            state: m.state.into(),
+        }
+    }
+
+    pub fn for_request(m: &Request) -> Self {
+        Self {
+            version: WIRE_VERSION,
+            kind: KIND_REQUEST,
+            from: m.from,
+            to: m.to,
+            tick: m.tick,
+            hops: 0,
+            in_degree: m.in_degree,
+            state: WireState::default(),
+        }
+    }
+}
+
+/// What an inbox sample decodes to.
+#[derive(Clone, Debug, PartialEq)]
+pub enum InboxMessage {
+    State(PeerState),
+    Request(Request),
+}
+
+/// Why a received sample was dropped instead of handed to the caller.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum Malformed {
+    #[error("wire version {0}, expected {WIRE_VERSION}")]
+    Version(u32),
+    #[error("payload has {got} elements, expected {expected}")]
+    Length { expected: usize, got: usize },
+    #[error("unknown inbox message kind {0}")]
+    Kind(u32),
+    #[error("addressed to agent {got}, this inbox belongs to agent {expected}")]
+    Recipient { expected: AgentId, got: AgentId },
+    #[error("sent by robot {got} where robot {expected} was expected")]
+    Robot { expected: AgentId, got: AgentId },
+}
+
+fn check_version(version: u32) -> Result<(), Malformed> {
+    if version == WIRE_VERSION {
+        Ok(())
+    } else {
+        Err(Malformed::Version(version))
+    }
+}
+
+fn check_len(expected: usize, got: usize) -> Result<(), Malformed> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(Malformed::Length { expected, got })
+    }
+}
+
+impl InboxMessage {
+    /// Decodes an inbox sample for agent `me` in a swarm of `n` agents.
+    pub fn decode(
+        h: &InboxHeader,
+        trust: &[f64],
+        me: AgentId,
+        n: usize,
+    ) -> Result<Self, Malformed> {
+        check_version(h.version)?;
+        if h.to != me {
+            return Err(Malformed::Recipient {
+                expected: me,
+                got: h.to,
+            });
+        }
+        match h.kind {
+            KIND_STATE => {
+                check_len(n, trust.len())?;
+                Ok(Self::State(PeerState {
+                    from: h.from,
+                    to: h.to,
+                    tick: h.tick,
+                    state: h.state.into(),
+                    trust: trust.to_vec(),
+                    hops: h.hops,
+                    in_degree: h.in_degree,
+                }))
+            }
+            KIND_REQUEST => {
+                check_len(0, trust.len())?;
+                Ok(Self::Request(Request {
+                    from: h.from,
+                    to: h.to,
+                    tick: h.tick,
+                    in_degree: h.in_degree,
+                }))
+            }
+            k => Err(Malformed::Kind(k)),
+        }
+    }
+
+    pub fn from(&self) -> AgentId {
+        match self {
+            Self::State(m) => m.from,
+            Self::Request(m) => m.from,
+        }
+    }
+}
+
+/// User header of an `agent/{id}/command` sample; the payload is the agent's
+/// trust row (`n` f64), which the world records with the run's statistics.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v1.CommandHeader")]
+pub struct CommandHeader {
+    pub version: u32,
+    pub agent: u32,
+    pub tick: u64,
+    pub v_ref: f64,
+    pub omega_ref: f64,
+    pub estimate: WireState,
+    pub in_degree: u32,
+    pub out_degree: u32,
+    pub counters: [u64; COUNTERS],
+}
+const _: () = assert!(size_of::<CommandHeader>() == 160);
+
+impl CommandHeader {
+    pub fn new(agent: AgentId, tick: u64, command: Command, t: &Telemetry) -> Self {
+        Self {
+            version: WIRE_VERSION,
+            agent,
+            tick,
+            v_ref: command.v_ref,
+            omega_ref: command.omega_ref,
+            estimate: t.estimate.into(),
+            in_degree: t.in_degree,
+            out_degree: t.out_degree,
+            counters: t.counters,
+        }
+    }
+
+    /// The command and telemetry, for a swarm of `n` agents.
+    pub fn decode(&self, trust: &[f64], n: usize) -> Result<(Command, Telemetry), Malformed> {
+        check_version(self.version)?;
+        check_len(n, trust.len())?;
+        Ok((
+            Command {
+                v_ref: self.v_ref,
+                omega_ref: self.omega_ref,
+            },
+            Telemetry {
+                estimate: self.estimate.into(),
+                trust: trust.to_vec(),
+                in_degree: self.in_degree,
+                out_degree: self.out_degree,
+                counters: self.counters,
+            },
+        ))
+    }
+}
+
+/// A `clock` sample: the tick the `tick` event announces, or the stop.
+///
+/// Why the tick number is not the event id: iceoryx2 0.10's event state is a
+/// counting bit set with one `AtomicU64` per event id in every listener's
+/// shared memory, and each wait scans all of them. Ids up to 2^31 would be
+/// 16 GiB per listener. So the event only wakes (id [`crate::TICK_EVENT`] or
+/// [`crate::STOP_EVENT`]) and this sample, published just before the
+/// notification, says which tick it is.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("swarm.v1.WireClock")]
+pub struct WireClock {
+    pub version: u32,
+    /// 1 when the world stops the run; `tick` is then the last tick.
+    pub stop: u32,
+    pub tick: u64,
+}
+const _: () = assert!(size_of::<WireClock>() == 16);
+
+/// Checks a sensors sample and picks robot `me` (at `index` in scenario order).
+pub fn decode_sensors(
+    h: &SensorsHeader,
+    packets: &[WireSensor],
+    index: usize,
+    me: AgentId,
+    n: usize,
+) -> Result<(u64, SensorPacket), Malformed> {
+    check_version(h.version)?;
+    check_len(n, packets.len())?;
+    check_len(n, h.n as usize)?;
+    let p = &packets[index];
+    if p.robot != me {
+        return Err(Malformed::Robot {
+            expected: me,
+            got: p.robot,
+        });
+    }
+    Ok((h.tick, p.into()))
+}
+
+/// Checks a frame sample's header against its payload.
+pub fn decode_frame(h: &FrameWireHeader, pixels: &[u8]) -> Result<FrameHeader, Malformed> {
+    check_version(h.version)?;
+    check_len(h.width as usize * h.height as usize, pixels.len())?;
+    Ok(h.into())
+}

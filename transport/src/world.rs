@@ -1,0 +1,316 @@
+//! The world's ports: it publishes sensors, frames and the clock, wakes
+//! everyone with `tick`, waits for `done`, and drains every agent's commands.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use swarm_common::{AgentId, SensorPacket};
+
+use crate::error::{
+    CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
+};
+use crate::messages::{CommandReport, HELLO_EVENT, STOP_EVENT, TICK_EVENT};
+use crate::names;
+use crate::services::{CommandService, Ctx, Ipc, Provenance, sensors_preallocation};
+use crate::wire::{
+    CommandHeader, FrameWireHeader, SensorsHeader, WIRE_VERSION, WireClock, WireSensor,
+};
+
+struct CommandPort {
+    agent: AgentId,
+    name: String,
+    service: CommandService,
+    subscriber: Subscriber<Ipc, [f64], CommandHeader>,
+    provenance: Provenance,
+}
+
+/// The world's end of every service. Create it, then announce nothing: the
+/// world is the one who waits for the others' `done` ("ready") at start-up.
+pub struct WorldPorts {
+    ctx: Ctx,
+    width: u32,
+    height: u32,
+    sensors: Publisher<Ipc, [WireSensor], SensorsHeader>,
+    frame: Publisher<Ipc, [u8], FrameWireHeader>,
+    clock: Publisher<Ipc, WireClock, ()>,
+    tick: Notifier<Ipc>,
+    done: Listener<Ipc>,
+    commands: Vec<CommandPort>,
+    last_tick: AtomicU64,
+    dropped: AtomicU64,
+}
+
+impl WorldPorts {
+    /// Creates the node `world` and its ports. `ids` is the scenario's agent
+    /// list (its order is the order of sensor packets and trust rows).
+    pub fn create(
+        run: &crate::RunId,
+        ids: &[AgentId],
+        frame_width: u32,
+        frame_height: u32,
+    ) -> Result<Self, CreateError> {
+        let ctx = Ctx::new(run, names::WORLD_NODE.to_string(), ids)?;
+        let pixels = frame_width as usize * frame_height as usize;
+        if pixels == 0 {
+            return Err(ctx.invalid(format!(
+                "frame size {frame_width}x{frame_height} has no pixels"
+            )));
+        }
+        let sensors = ctx.slice_publisher(
+            &ctx.sensors()?,
+            &names::sensors(run),
+            ctx.n(),
+            sensors_preallocation(),
+        )?;
+        let frame = ctx.slice_publisher(&ctx.frame()?, &names::frame(run), pixels, None)?;
+        let clock = ctx.plain_publisher(&ctx.clock()?, &names::clock(run))?;
+        let tick = ctx.notifier(&ctx.tick()?, &names::tick(run))?;
+        let done = ctx.listener(&ctx.done()?, &names::done(run))?;
+        // Processes that announced "ready" before this listener existed
+        // announce it again when they see the hello (see `tick.rs`).
+        tick.notify_with_custom_event_id(EventId::new(HELLO_EVENT))
+            .map_err(|e| CreateError {
+                node: ctx.node_name.clone(),
+                service: Some(names::tick(run)),
+                kind: CreateErrorKind::Hello(e),
+            })?;
+        let mut commands = Vec::with_capacity(ids.len());
+        for &agent in ids {
+            let name = names::command(run, agent);
+            let service = ctx.command(agent)?;
+            let subscriber = service
+                .subscriber_builder()
+                .create()
+                .map_err(|e| ctx.err(&name, CreateErrorKind::Subscriber(e)))?;
+            commands.push(CommandPort {
+                agent,
+                name,
+                service,
+                subscriber,
+                provenance: Provenance::default(),
+            });
+        }
+        Ok(Self {
+            ctx,
+            width: frame_width,
+            height: frame_height,
+            sensors,
+            frame,
+            clock,
+            tick,
+            done,
+            commands,
+            last_tick: AtomicU64::new(0),
+            dropped: AtomicU64::new(0),
+        })
+    }
+
+    fn send_err(&self, service: String, kind: SendErrorKind) -> SendError {
+        SendError {
+            node: self.ctx.node_name.clone(),
+            service,
+            kind,
+        }
+    }
+
+    /// Publishes every robot's sensor packet for `tick`, in scenario order
+    /// (`packets[i].robot` must be `ids[i]`).
+    pub fn publish_sensors(&self, tick: u64, packets: &[SensorPacket]) -> Result<(), SendError> {
+        let name = || names::sensors(&self.ctx.run);
+        let n = self.ctx.n();
+        if packets.len() != n
+            || packets
+                .iter()
+                .zip(&self.ctx.ids)
+                .any(|(p, &id)| p.robot != id)
+        {
+            return Err(self.send_err(
+                name(),
+                SendErrorKind::Invalid(format!(
+                    "expected {n} packets for robots {:?} in that order, got robots {:?}",
+                    self.ctx.ids,
+                    packets.iter().map(|p| p.robot).collect::<Vec<_>>()
+                )),
+            ));
+        }
+        // A restarted agent's subscriber may be new (issue #1641).
+        self.sensors
+            .update_connections()
+            .map_err(|e| self.send_err(name(), SendErrorKind::Connection(e)))?;
+        let mut sample = self
+            .sensors
+            .loan_slice_uninit(n)
+            .map_err(|e| self.send_err(name(), SendErrorKind::Loan(e)))?;
+        *sample.user_header_mut() = SensorsHeader {
+            version: WIRE_VERSION,
+            n: n as u32,
+            tick,
+        };
+        let sample = sample.write_from_fn(|i| WireSensor::from(&packets[i]));
+        sample
+            .send()
+            .map_err(|e| self.send_err(name(), SendErrorKind::Send(e)))?;
+        Ok(())
+    }
+
+    /// Loans `width * height` bytes in shared memory, lets `render` draw the
+    /// frame into them in place, and sends them: the pixels are never copied
+    /// or serialised. The buffer is zeroed first, because handing out
+    /// uninitialised memory as `&mut [u8]` would be undefined behaviour.
+    pub fn publish_frame(
+        &self,
+        tick: u64,
+        lit_robot: AgentId,
+        render: impl FnOnce(&mut [u8]),
+    ) -> Result<(), SendError> {
+        let name = || names::frame(&self.ctx.run);
+        self.frame
+            .update_connections()
+            .map_err(|e| self.send_err(name(), SendErrorKind::Connection(e)))?;
+        let len = self.width as usize * self.height as usize;
+        let mut sample = self
+            .frame
+            .loan_slice(len)
+            .map_err(|e| self.send_err(name(), SendErrorKind::Loan(e)))?;
+        *sample.user_header_mut() = FrameWireHeader {
+            version: WIRE_VERSION,
+            lit_robot,
+            tick,
+            width: self.width,
+            height: self.height,
+        };
+        render(sample.payload_mut());
+        sample
+            .send()
+            .map_err(|e| self.send_err(name(), SendErrorKind::Send(e)))?;
+        Ok(())
+    }
+
+    fn publish_clock(&self, c: WireClock) -> Result<(), SendError> {
+        let name = || names::clock(&self.ctx.run);
+        self.clock
+            .update_connections()
+            .map_err(|e| self.send_err(name(), SendErrorKind::Connection(e)))?;
+        self.clock
+            .send_copy(c)
+            .map_err(|e| self.send_err(name(), SendErrorKind::Send(e)))?;
+        Ok(())
+    }
+
+    fn notify(&self, id: usize) -> Result<(), SendError> {
+        self.tick
+            .notify_with_custom_event_id(EventId::new(id))
+            .map_err(|e| self.send_err(names::tick(&self.ctx.run), SendErrorKind::Notify(e)))?;
+        Ok(())
+    }
+
+    /// Announces `tick`: publishes it on `clock`, then wakes every agent and
+    /// the localizer.
+    pub fn notify_tick(&self, tick: u64) -> Result<(), SendError> {
+        self.publish_clock(WireClock {
+            version: WIRE_VERSION,
+            stop: 0,
+            tick,
+        })?;
+        self.last_tick.store(tick, Ordering::Relaxed);
+        self.notify(TICK_EVENT)
+    }
+
+    /// Tells everyone the run is over (their `wait_tick` returns
+    /// [`crate::Wake::Stop`]).
+    pub fn notify_stop(&self) -> Result<(), SendError> {
+        self.publish_clock(WireClock {
+            version: WIRE_VERSION,
+            stop: 1,
+            tick: self.last_tick.load(Ordering::Relaxed),
+        })?;
+        self.notify(STOP_EVENT)
+    }
+
+    /// Blocks until at least one `done` notification arrives or `timeout`
+    /// passes; returns the ids seen, sorted and without repeats (agent
+    /// index plus 1, or 0 for the localizer). Empty on timeout, and when a
+    /// signal interrupts the wait. A `done` carries no tick: it is a
+    /// wake-up, the command sample says which tick an agent answered.
+    pub fn wait_done(&self, timeout: Duration) -> Result<Vec<usize>, ReceiveError> {
+        let deadline = Instant::now() + timeout;
+        let mut ids = Vec::new();
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.done.timed_wait(|e| ids.push(e.id.as_value()), left) {
+                Ok(_) => {}
+                Err(ListenerWaitError::InterruptSignal) => break,
+                Err(e) => {
+                    return Err(ReceiveError {
+                        node: self.ctx.node_name.clone(),
+                        service: names::done(&self.ctx.run),
+                        kind: ReceiveErrorKind::Wait(e),
+                    });
+                }
+            }
+            if !ids.is_empty() || Instant::now() >= deadline {
+                break;
+            }
+        }
+        ids.sort_unstable();
+        ids.dedup();
+        Ok(ids)
+    }
+
+    /// Drains every agent's command service and appends what arrived to
+    /// `out`, in scenario order of the agents (oldest sample first per
+    /// agent). Samples that do not decode (wrong version, a trust row of the
+    /// wrong length) are dropped and counted ([`Self::dropped`]); samples
+    /// from a port that is not the agent's own come out with
+    /// `authentic = false`.
+    pub fn receive_commands(&self, out: &mut Vec<CommandReport>) -> Result<(), ReceiveError> {
+        let n = self.ctx.n();
+        for port in &self.commands {
+            loop {
+                let sample = match port.subscriber.receive() {
+                    Ok(Some(s)) => s,
+                    Ok(None) => break,
+                    Err(e) => {
+                        return Err(ReceiveError {
+                            node: self.ctx.node_name.clone(),
+                            service: port.name.clone(),
+                            kind: ReceiveErrorKind::Receive(e),
+                        });
+                    }
+                };
+                let h = sample.user_header();
+                match h.decode(sample.payload(), n) {
+                    Ok((command, telemetry)) => {
+                        let sender = port.provenance.agent_of(&port.service, sample.origin());
+                        out.push(CommandReport {
+                            agent: port.agent,
+                            tick: h.tick,
+                            command,
+                            telemetry,
+                            authentic: sender == Some(port.agent) && h.agent == port.agent,
+                        });
+                    }
+                    Err(_) => {
+                        self.dropped.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Received samples dropped because they did not decode.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    pub fn ids(&self) -> &[AgentId] {
+        &self.ctx.ids
+    }
+}

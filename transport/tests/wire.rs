@@ -1,0 +1,276 @@
+//! Wire types: sizes are what the compile-time checks say, and every f64
+//! survives the trip bit for bit, both through the conversions and through
+//! real shared memory (NaN payloads are carried, not rejected; −0.0 and
+//! subnormals are kept).
+
+mod common;
+
+use std::mem::size_of;
+
+use common::{DEADLINE, IDS, TestRun};
+use swarm_common::{Command, Fix, FrameHeader, PeerState, Request, RobotState, SensorPacket};
+use transport::messages::Telemetry;
+use transport::wire::*;
+use transport::{AgentPorts, LocalizerPorts, Wake, WorldPorts};
+
+/// Values a lossy path would change: signed zero, subnormals, infinities,
+/// quiet and signalling NaNs with payload bits, extremes.
+fn specials() -> Vec<f64> {
+    vec![
+        -0.0,
+        0.0,
+        f64::from_bits(1),                      // smallest subnormal
+        f64::MIN_POSITIVE / 3.0,                // subnormal
+        -f64::from_bits(0x000f_ffff_ffff_ffff), // largest negative subnormal
+        f64::from_bits(0x7ff8_0000_dead_beef),  // quiet NaN, payload
+        f64::from_bits(0x7ff0_0000_0000_0001),  // signalling NaN
+        f64::from_bits(0xfff8_0000_0000_0042),  // negative NaN
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::MAX,
+        f64::MIN,
+        f64::EPSILON,
+        std::f64::consts::PI,
+        0.1 + 0.2,
+    ]
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+fn state_bits(s: &RobotState) -> [u64; 5] {
+    [s.x, s.y, s.theta, s.v, s.omega].map(f64::to_bits)
+}
+
+#[test]
+fn sizes_match_the_compile_time_checks() {
+    assert_eq!(size_of::<WireState>(), 40);
+    assert_eq!(size_of::<SensorsHeader>(), 16);
+    assert_eq!(size_of::<WireSensor>(), 48);
+    assert_eq!(size_of::<FrameWireHeader>(), 24);
+    assert_eq!(size_of::<WireFix>(), 48);
+    assert_eq!(size_of::<InboxHeader>(), 72);
+    assert_eq!(size_of::<CommandHeader>(), 160);
+    assert_eq!(size_of::<WireClock>(), 16);
+}
+
+#[test]
+fn conversions_are_bit_exact() {
+    let s = specials();
+    for w in s.windows(5) {
+        let state = RobotState {
+            x: w[0],
+            y: w[1],
+            theta: w[2],
+            v: w[3],
+            omega: w[4],
+        };
+        let back: RobotState = WireState::from(state).into();
+        assert_eq!(state_bits(&back), state_bits(&state));
+
+        let p = SensorPacket {
+            tick: u64::MAX,
+            robot: 7,
+            accel: w[0],
+            gyro: w[1],
+            wheel_left: w[2],
+            wheel_right: w[3],
+        };
+        let q = SensorPacket::from(&WireSensor::from(&p));
+        assert_eq!(
+            [q.accel, q.gyro, q.wheel_left, q.wheel_right].map(f64::to_bits),
+            [p.accel, p.gyro, p.wheel_left, p.wheel_right].map(f64::to_bits)
+        );
+        assert_eq!((q.tick, q.robot), (p.tick, p.robot));
+
+        let fix = Fix {
+            tick: 3,
+            robot: 7,
+            x: w[0],
+            y: w[1],
+            quality: w[2],
+        };
+        let f = WireFix::new(3, 7, Some(&fix)).to_fix().unwrap();
+        assert_eq!(
+            [f.x, f.y, f.quality].map(f64::to_bits),
+            [fix.x, fix.y, fix.quality].map(f64::to_bits)
+        );
+    }
+    assert_eq!(WireFix::new(3, 7, None).to_fix(), None);
+
+    let trust = specials();
+    let msg = PeerState {
+        from: 1,
+        to: 2,
+        tick: 9,
+        state: RobotState {
+            x: -0.0,
+            y: f64::from_bits(1),
+            theta: f64::NAN,
+            v: 1.0,
+            omega: -1.0,
+        },
+        trust: trust.clone(),
+        hops: 4,
+        in_degree: 2,
+    };
+    let h = InboxHeader::for_state(&msg);
+    match InboxMessage::decode(&h, &trust, 2, trust.len()).unwrap() {
+        InboxMessage::State(back) => {
+            assert_eq!(bits(&back.trust), bits(&msg.trust));
+            assert_eq!(state_bits(&back.state), state_bits(&msg.state));
+            assert_eq!(
+                (back.from, back.to, back.tick, back.hops, back.in_degree),
+                (1, 2, 9, 4, 2)
+            );
+        }
+        other => panic!("decoded {other:?}"),
+    }
+    let req = Request {
+        from: 3,
+        to: 2,
+        tick: 5,
+        in_degree: 1,
+    };
+    assert_eq!(
+        InboxMessage::decode(&InboxHeader::for_request(&req), &[], 2, 3),
+        Ok(InboxMessage::Request(req))
+    );
+
+    let header = FrameHeader {
+        tick: 1,
+        lit_robot: 2,
+        width: 3,
+        height: 4,
+    };
+    assert_eq!(FrameHeader::from(&FrameWireHeader::from(&header)), header);
+}
+
+#[test]
+fn decoding_rejects_what_does_not_fit() {
+    let req = Request {
+        from: 3,
+        to: 2,
+        tick: 5,
+        in_degree: 1,
+    };
+    let mut h = InboxHeader::for_request(&req);
+    assert_eq!(
+        InboxMessage::decode(&h, &[], 1, 3),
+        Err(Malformed::Recipient {
+            expected: 1,
+            got: 2
+        })
+    );
+    assert!(matches!(
+        InboxMessage::decode(&h, &[1.0], 2, 3),
+        Err(Malformed::Length { .. })
+    ));
+    h.kind = 7;
+    assert_eq!(InboxMessage::decode(&h, &[], 2, 3), Err(Malformed::Kind(7)));
+    h.version = WIRE_VERSION + 1;
+    assert!(matches!(
+        InboxMessage::decode(&h, &[], 2, 3),
+        Err(Malformed::Version(_))
+    ));
+}
+
+/// The same special values through real iceoryx2 services: sensors, inbox,
+/// command and fix.
+#[test]
+fn shared_memory_round_trip_is_bit_exact() {
+    let t = TestRun::new("wire-shm");
+    let a = AgentPorts::create(&t.run, 1, &IDS).unwrap();
+    let mut b = AgentPorts::create(&t.run, 2, &IDS).unwrap();
+    let world = WorldPorts::create(&t.run, &IDS, 4, 2).unwrap();
+    let loc = LocalizerPorts::create(&t.run, &IDS, 4, 2).unwrap();
+    let s = specials();
+
+    let packets: Vec<SensorPacket> = IDS
+        .iter()
+        .enumerate()
+        .map(|(i, &robot)| SensorPacket {
+            tick: 1,
+            robot,
+            accel: s[i],
+            gyro: s[i + 3],
+            wheel_left: s[i + 6],
+            wheel_right: s[i + 9],
+        })
+        .collect();
+    world.publish_sensors(1, &packets).unwrap();
+    world.notify_tick(1).unwrap();
+    assert_eq!(a.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
+    let (tick, got) = a.sensors().unwrap().unwrap();
+    assert_eq!(tick, 1);
+    assert_eq!(
+        [got.accel, got.gyro, got.wheel_left, got.wheel_right].map(f64::to_bits),
+        [s[0], s[3], s[6], s[9]].map(f64::to_bits)
+    );
+
+    let trust = vec![s[2], s[5], s[6]];
+    let msg = PeerState {
+        from: 2,
+        to: 1,
+        tick: 1,
+        state: RobotState {
+            x: s[0],
+            y: s[3],
+            theta: s[5],
+            v: s[6],
+            omega: s[7],
+        },
+        trust: trust.clone(),
+        hops: 1,
+        in_degree: 2,
+    };
+    b.send_state(&msg).unwrap();
+    let (mut states, mut requests) = (vec![], vec![]);
+    a.inbox(&mut states, &mut requests).unwrap();
+    assert_eq!(states.len(), 1);
+    assert_eq!(bits(&states[0].trust), bits(&trust));
+    assert_eq!(state_bits(&states[0].state), state_bits(&msg.state));
+
+    let telemetry = Telemetry {
+        estimate: msg.state,
+        trust: trust.clone(),
+        in_degree: 1,
+        out_degree: 2,
+        counters: [u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8],
+    };
+    let command = Command {
+        v_ref: s[5],
+        omega_ref: s[0],
+    };
+    b.send_command(1, command, &telemetry).unwrap();
+    let mut reports = vec![];
+    world.receive_commands(&mut reports).unwrap();
+    assert_eq!(reports.len(), 1);
+    let r = &reports[0];
+    assert_eq!(
+        [r.command.v_ref, r.command.omega_ref].map(f64::to_bits),
+        [command.v_ref, command.omega_ref].map(f64::to_bits)
+    );
+    assert_eq!(bits(&r.telemetry.trust), bits(&trust));
+    assert_eq!(
+        state_bits(&r.telemetry.estimate),
+        state_bits(&telemetry.estimate)
+    );
+    assert_eq!(r.telemetry.counters, telemetry.counters);
+
+    let fix = Fix {
+        tick: 1,
+        robot: 1,
+        x: s[3],
+        y: s[6],
+        quality: s[5],
+    };
+    loc.publish_fix(1, 1, Some(fix)).unwrap();
+    let fixes = a.fixes().unwrap();
+    assert_eq!(fixes.len(), 1);
+    assert_eq!(
+        [fixes[0].x, fixes[0].y, fixes[0].quality].map(f64::to_bits),
+        [fix.x, fix.y, fix.quality].map(f64::to_bits)
+    );
+}

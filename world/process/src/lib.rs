@@ -1,0 +1,282 @@
+//! The world process: each tick it publishes every robot's sensor packet and
+//! a camera frame rendered in place into shared memory, announces the tick,
+//! collects the agents' commands, and advances the physics.
+//!
+//! - `lockstep`: the tick advances when every live agent has sent its command
+//!   for it and the localizer has finished its frame; an agent whose process
+//!   is gone is not waited for (its robot stops by the command watchdog).
+//!   Deterministic: the same ground truth as `swarm sim`, bit for bit.
+//! - `realtime`: ticks follow the wall clock at 1/dt; a command that has not
+//!   arrived by the next tick is a missed deadline and the last one holds,
+//!   until the watchdog stops the robot.
+//!
+//! The world also keeps the run's statistics (the same [`Collector`] as
+//! `swarm sim`) from the telemetry the agents send with their commands, and
+//! writes them to `DIR/world-summary.json` for the launcher.
+
+use anyhow::{Context, Result, bail};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use swarm_common::camera::Camera;
+use swarm_common::results::{AgentCounters, Collector, Messages};
+use swarm_common::scenario::Scenario;
+use swarm_common::{Command, RobotState};
+use transport::{CommandReport, RunId, WorldPorts};
+use world::World;
+use world::render::FrameRenderer;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Lockstep,
+    Realtime,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "world",
+    about = "The world of a swarm (started by `swarm run`)"
+)]
+pub struct Args {
+    #[arg(long)]
+    pub run_id: String,
+    #[arg(long)]
+    pub scenario: PathBuf,
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: Mode,
+    /// Where world-summary.json goes.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// How long to wait for every process to be ready (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub startup_timeout: f64,
+}
+
+/// Ticks without a command after which a robot is stopped.
+pub const WATCHDOG_TICKS: u64 = 3;
+/// In lockstep, how long to wait for a missing agent before asking whether
+/// its process still exists.
+const LIVENESS_CHECK: Duration = Duration::from_millis(500);
+
+pub fn run(args: &Args) -> Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("install signal handler")?;
+    }
+    let scenario = Scenario::load(&args.scenario)?;
+    let run_id = RunId::new(&args.run_id)?;
+    let ids = scenario.agent_ids();
+    let n = ids.len();
+    let cam = &scenario.camera;
+    let ports = WorldPorts::create(&run_id, &ids, cam.width_px, cam.height_px)?;
+    let mut world = World::new(&scenario);
+    let mut renderer = FrameRenderer::new(
+        Camera::new(scenario.camera.clone(), scenario.arena.center()),
+        scenario.seed,
+    );
+    wait_until_ready(
+        &ports,
+        n,
+        Duration::from_secs_f64(args.startup_timeout),
+        &stop,
+    )?;
+
+    let started = Instant::now();
+    let mut collector = Collector::new(&scenario);
+    collector.record_truth(world.states());
+    let honest = collector.honest().to_vec();
+    let mut commands = vec![Command::STOP; n];
+    let mut last_command_tick: Vec<Option<u64>> = vec![None; n];
+    let mut telemetry: Vec<Option<transport::Telemetry>> = vec![None; n];
+    let mut alive = vec![true; n];
+    let mut reports: Vec<CommandReport> = Vec::new();
+    let mut counters = vec![AgentCounters::default(); n];
+    let mut forged = 0u64;
+    let mut deadline_misses = 0u64;
+
+    for tick in 0..scenario.ticks() {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let deadline = started + Duration::from_secs_f64((tick + 1) as f64 * scenario.dt);
+        let sensors = world.sensors();
+        ports.publish_sensors(tick, &sensors)?;
+        let lit = (tick % n as u64) as usize;
+        let led = world.states()[lit];
+        ports.publish_frame(tick, ids[lit], |pixels| {
+            renderer.render(tick, ids[lit], Some((led.x, led.y)), pixels);
+        })?;
+        ports.notify_tick(tick)?;
+
+        let mut answered = vec![false; n];
+        let mut localizer_done = false;
+        let mut waiting_since = Instant::now();
+        loop {
+            let remaining = match args.mode {
+                Mode::Lockstep => LIVENESS_CHECK,
+                Mode::Realtime => deadline.saturating_duration_since(Instant::now()),
+            };
+            let done = ports.wait_done(remaining.min(LIVENESS_CHECK))?;
+            localizer_done |= done.contains(&0);
+            reports.clear();
+            ports.receive_commands(&mut reports)?;
+            for r in reports.drain(..) {
+                let Some(i) = ids.iter().position(|&id| id == r.agent) else {
+                    continue;
+                };
+                if !r.authentic {
+                    forged += 1;
+                    continue;
+                }
+                if r.tick == tick {
+                    answered[i] = true;
+                    commands[i] = r.command;
+                    last_command_tick[i] = Some(tick);
+                    counters[i] = AgentCounters::from_array(r.telemetry.counters);
+                    telemetry[i] = Some(r.telemetry);
+                }
+            }
+            let everyone = (0..n).all(|i| answered[i] || !alive[i]);
+            match args.mode {
+                Mode::Lockstep if everyone && localizer_done => break,
+                Mode::Lockstep => {
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    if waiting_since.elapsed() >= LIVENESS_CHECK {
+                        // A process that is gone must not stall the swarm.
+                        let live = live_nodes(&run_id)?;
+                        for (i, id) in ids.iter().enumerate() {
+                            if !answered[i]
+                                && !live
+                                    .iter()
+                                    .any(|n| transport::names::agent_of_node(n) == Some(*id))
+                            {
+                                alive[i] = false;
+                            }
+                        }
+                        if !localizer_done
+                            && !live.iter().any(|n| n == transport::names::LOCALIZER_NODE)
+                        {
+                            bail!("the camera-localizer process is gone (tick {tick})");
+                        }
+                        waiting_since = Instant::now();
+                    }
+                }
+                Mode::Realtime => {
+                    if Instant::now() >= deadline {
+                        break;
+                    }
+                }
+            }
+        }
+        if args.mode == Mode::Realtime {
+            deadline_misses += answered
+                .iter()
+                .zip(&alive)
+                .filter(|(a, l)| !**a && **l)
+                .count() as u64;
+        }
+        for i in 0..n {
+            let silent_for = last_command_tick[i].map_or(tick + 1, |t| tick - t);
+            if silent_for >= WATCHDOG_TICKS {
+                commands[i] = Command::STOP;
+            }
+        }
+
+        let truth: Vec<RobotState> = world.states().to_vec();
+        for (i, t) in telemetry.iter().enumerate() {
+            if let Some(t) = t.as_ref().filter(|_| answered[i]) {
+                let (d_in, d_out) = (t.in_degree as usize, t.out_degree as usize);
+                collector.record_agent(i, &t.trust, &t.estimate, &truth[i], d_in, d_out);
+                collector.record_traffic(i, &counters[i], d_in, d_out);
+            }
+        }
+        let report = world.step(&commands);
+        collector.record_truth(world.states());
+        collector.record_step(
+            &report.new_contacts,
+            world.pair_distance_min(&honest),
+            world.states(),
+        );
+    }
+    ports.notify_stop()?;
+
+    let mut messages = Messages::default();
+    for c in &counters {
+        messages.add(c);
+    }
+    let mut summary = collector.finish(
+        run_id.as_str().to_string(),
+        args.mode.name(),
+        &scenario,
+        messages,
+        started.elapsed().as_secs_f64(),
+    );
+    summary.deadline_misses = deadline_misses;
+    summary.forged_commands = forged;
+    swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
+    Ok(())
+}
+
+/// Waits for the localizer (done id 0) and every agent (done id index + 1)
+/// to announce that their ports exist.
+fn wait_until_ready(
+    ports: &WorldPorts,
+    n: usize,
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> Result<()> {
+    let started = Instant::now();
+    let mut ready = vec![false; n + 1];
+    while !ready.iter().all(|r| *r) {
+        if stop.load(Ordering::Relaxed) {
+            bail!("stopped while waiting for the swarm to start");
+        }
+        if started.elapsed() > timeout {
+            let missing: Vec<String> = ready
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| !**r)
+                .map(|(i, _)| {
+                    if i == 0 {
+                        "camera-localizer".to_string()
+                    } else {
+                        format!("agent #{i}")
+                    }
+                })
+                .collect();
+            bail!(
+                "not ready after {:.0} s: {}",
+                timeout.as_secs_f64(),
+                missing.join(", ")
+            );
+        }
+        for id in ports.wait_done(Duration::from_millis(100))? {
+            if let Some(r) = ready.get_mut(id) {
+                *r = true;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Names of this run's nodes whose processes are alive (a process that exited
+/// normally has removed its node; a killed one shows as dead).
+fn live_nodes(run: &RunId) -> Result<Vec<String>> {
+    Ok(transport::list_nodes(run)?
+        .into_iter()
+        .filter(|n| n.status == transport::NodeStatus::Alive)
+        .map(|n| n.name)
+        .collect())
+}
