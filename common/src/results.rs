@@ -58,6 +58,9 @@ pub struct Summary {
     pub deadline_misses: u64,
     /// Commands that did not come from their agent's own publisher (dropped).
     pub forged_commands: u64,
+    /// Agent processes that died during the run (`swarm run`), with how.
+    #[serde(default)]
+    pub agent_failures: Vec<String>,
     /// Wall-clock length of the run (s) and its speed as a multiple of real time.
     pub wall_time_s: f64,
     pub speed_x_realtime: f64,
@@ -323,6 +326,7 @@ impl Collector {
             ground_truth_sha256: hex(&self.hasher.finalize()),
             deadline_misses: 0,
             forged_commands: 0,
+            agent_failures: Vec::new(),
             wall_time_s,
             speed_x_realtime: if wall_time_s > 0.0 {
                 sim_time / wall_time_s

@@ -161,6 +161,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         .with_context(|| format!("write {}", scenario_path.display()))?;
     let world_summary = options.out.join("world-summary.json");
     let _ = std::fs::remove_file(&world_summary);
+    let _ = std::fs::remove_file(options.out.join("world-ready"));
 
     let run_id = options.run_id.as_str().to_string();
     let scenario_arg = scenario_path.display().to_string();
@@ -194,19 +195,31 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         swarm.spawn(format!("agent-{id}"), &options.binaries.agent, &args, &logs)?;
     }
 
+    let ready_marker = options.out.join("world-ready");
     let mut early_exit: Option<(String, Instant)> = None;
+    let mut agent_failures: Vec<String> = Vec::new();
     loop {
         if interrupted.load(Ordering::Relaxed) {
             swarm.terminate(Duration::from_secs(3));
             bail!("interrupted; every process of run {run_id} was stopped");
         }
         swarm.reap();
-        if let Some(p) = swarm
-            .procs
-            .iter()
-            .find(|p| p.status.is_some_and(|s| !s.success()))
-        {
-            let (name, status, log) = (p.name.clone(), p.status.unwrap(), p.log.clone());
+        let world_ticking = ready_marker.exists();
+        for (k, p) in swarm.procs.iter().enumerate() {
+            let Some(status) = p.status.filter(|s| !s.success()) else {
+                continue;
+            };
+            let is_agent = k >= 2;
+            if is_agent && world_ticking {
+                // A dead agent does not stop the swarm: the world stops its
+                // robot (command watchdog) and the others carry on.
+                let failure = format!("{} ({status})", p.name);
+                if !agent_failures.contains(&failure) {
+                    agent_failures.push(failure);
+                }
+                continue;
+            }
+            let (name, log) = (p.name.clone(), p.log.clone());
             swarm.terminate(Duration::from_secs(3));
             bail!(
                 "{name} failed ({status}); its log ({}) ends with:\n{}",
@@ -217,15 +230,11 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         if swarm.procs[0].status.is_some() {
             break; // the world finished; the others stop on its stop event
         }
-        // The others exit on the world's stop event, so they may be reaped
+        // The localizer exits on the world's stop event, so it may be reaped
         // while the world is still writing its results; only a world that
-        // does not follow soon means one of them quit early.
-        if early_exit.is_none() {
-            early_exit = swarm
-                .procs
-                .iter()
-                .find(|p| p.status.is_some())
-                .map(|p| (p.name.clone(), Instant::now()));
+        // does not follow soon means it quit early.
+        if early_exit.is_none() && swarm.procs[1].status.is_some() {
+            early_exit = Some((swarm.procs[1].name.clone(), Instant::now()));
         }
         if let Some((name, since)) = &early_exit
             && since.elapsed() > Duration::from_secs(5)
@@ -244,6 +253,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
 
     let mut summary: Summary = summary::read_json(&world_summary)
         .with_context(|| format!("read the world's results {}", world_summary.display()))?;
+    summary.agent_failures = agent_failures;
     summary.wall_time_s = started.elapsed().as_secs_f64();
     summary.speed_x_realtime = summary.ticks as f64 * summary.dt / summary.wall_time_s.max(1e-9);
     Ok(summary)

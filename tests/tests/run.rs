@@ -203,3 +203,64 @@ unsafe extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
 }
+
+/// Fixture: an `agent` wrapper that runs the real agent, except that agent 3
+/// is SIGKILLed 0.3 s after the world starts ticking (the world writes
+/// `OUT/world-ready` then). Used by `a_killed_agent_does_not_stall_lockstep`.
+fn agent_killed_once_ticking(bins: &std::path::Path, out: &std::path::Path) {
+    let real = binary("agent");
+    let ready = out.join("world-ready");
+    let script = format!(
+        "#!/bin/sh\ncase \"$*\" in\n  *'--id 3'*) (while [ ! -e '{ready}' ]; do sleep 0.02; done; sleep 0.3; kill -9 $$) &\nesac\nexec '{real}' \"$@\"\n",
+        ready = ready.display(),
+        real = real.display()
+    );
+    std::fs::write(bins.join("agent"), script).unwrap();
+    std::fs::set_permissions(
+        bins.join("agent"),
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+    for name in ["world", "camera-localizer"] {
+        std::os::unix::fs::symlink(binary(name), bins.join(name)).unwrap();
+    }
+}
+
+#[test]
+fn a_killed_agent_does_not_stall_lockstep() {
+    let dir = Scratch::new("killed-agent");
+    let bins = dir.join("bin");
+    let out = dir.join("out");
+    std::fs::create_dir_all(&bins).unwrap();
+    agent_killed_once_ticking(&bins, &out);
+    let run_id = unique_run_id("killed");
+    // 200 s of scenario time: the kill lands mid-run however fast the machine is.
+    let o = swarm(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--duration",
+        "200",
+        "--run-id",
+        &run_id,
+        "--bin-dir",
+        bins.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "the swarm survives a dead agent: {}",
+        stderr(&o)
+    );
+    let s = read_summary(&out);
+    assert_eq!(s["ticks"], 4000, "the world ran to the end");
+    let failures = s["agent_failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    assert!(
+        failures[0].as_str().unwrap().starts_with("agent-3"),
+        "{failures:?}"
+    );
+    assert_nothing_left(&run_id);
+}

@@ -90,6 +90,11 @@ pub fn run(args: &Args) -> Result<()> {
         Duration::from_secs_f64(args.startup_timeout),
         &stop,
     )?;
+    // Tells the launcher the swarm is up: from now on an agent's death is
+    // something the swarm survives, not a failed start.
+    let ready_marker = args.out.join("world-ready");
+    std::fs::write(&ready_marker, b"")
+        .with_context(|| format!("write {}", ready_marker.display()))?;
 
     let started = Instant::now();
     let mut collector = Collector::new(&scenario);

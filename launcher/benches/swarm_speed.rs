@@ -1,0 +1,86 @@
+//! Multi-process speed, measured side by side in one run:
+//! - lockstep ticks per second (as a multiple of real time) for N = 5, 20,
+//!   100 agents vs `swarm sim` on the same scenario;
+//! - realtime mode at 20 Hz: deadline misses for growing N.
+//!
+//! `cargo bench -p launcher --bench swarm_speed` (builds the process
+//! binaries first). `SWARM_BENCH_REALTIME=50,100,200` picks the realtime sizes.
+
+use launcher::sim::{self, SimOptions};
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+use swarm_common::results::{Summary, read_json};
+use swarm_common::scenario::Scenario;
+
+fn swarm_run(n: usize, duration: f64, mode: &str, dir: &Path) -> (Summary, Summary) {
+    let _ = std::fs::remove_dir_all(dir);
+    let run_id = format!("bench-{mode}-{n}-{}", std::process::id());
+    let status = Command::new(swarm_tests::binary("swarm"))
+        .args([
+            "run",
+            "--quiet",
+            "--mode",
+            mode,
+            "--agents",
+            &n.to_string(),
+            "--duration",
+            &duration.to_string(),
+        ])
+        .args(["--run-id", &run_id, "--out"])
+        .arg(dir)
+        .status()
+        .expect("start swarm run");
+    assert!(
+        status.success(),
+        "swarm run failed; logs in {}",
+        dir.join("logs").display()
+    );
+    let total: Summary = read_json(&dir.join("summary.json")).expect("summary.json");
+    let world: Summary = read_json(&dir.join("world-summary.json")).expect("world-summary.json");
+    (total, world)
+}
+
+fn main() {
+    let scratch = std::env::temp_dir().join(format!("swarm-bench-{}", std::process::id()));
+    println!("lockstep vs sim (grid scenario, speed as a multiple of real time)");
+    println!(
+        "{:>5} {:>10} {:>16} {:>18} {:>12}",
+        "N", "sim", "lockstep ticks", "lockstep w/ start", "same bits"
+    );
+    for (n, duration) in [(5usize, 30.0), (20, 30.0), (100, 5.0)] {
+        let mut scenario = Scenario::grid(n, 1).expect("grid");
+        scenario.duration = duration;
+        let started = Instant::now();
+        let reference = sim::run(&scenario, SimOptions::default(), |_, _| {}).summary;
+        let sim_speed = duration / started.elapsed().as_secs_f64();
+        let (total, world) = swarm_run(
+            n,
+            duration,
+            "lockstep",
+            &scratch.join(format!("lockstep-{n}")),
+        );
+        println!(
+            "{n:>5} {sim_speed:>9.0}x {:>15.0}x {:>17.0}x {:>12}",
+            world.speed_x_realtime,
+            total.speed_x_realtime,
+            total.ground_truth_sha256 == reference.ground_truth_sha256
+        );
+    }
+    let sizes = std::env::var("SWARM_BENCH_REALTIME").unwrap_or_else(|_| "20,50,100,200".into());
+    println!("\nrealtime at 20 Hz, 10 s");
+    println!("{:>5} {:>16} {:>10}", "N", "deadline misses", "rate");
+    for n in sizes
+        .split(',')
+        .filter_map(|s| s.trim().parse::<usize>().ok())
+    {
+        let (total, _) = swarm_run(n, 10.0, "realtime", &scratch.join(format!("realtime-{n}")));
+        let slots = (n as u64 * total.ticks).max(1);
+        println!(
+            "{n:>5} {:>16} {:>9.2}%",
+            total.deadline_misses,
+            100.0 * total.deadline_misses as f64 / slots as f64
+        );
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+}
