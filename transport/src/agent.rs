@@ -230,6 +230,13 @@ impl AgentPorts {
         Ok(())
     }
 
+    /// Opens the publisher into `to`'s inbox now rather than on the first
+    /// send (opening costs about 2 ms; done before the run starts for the
+    /// peers an agent is likely to talk to, it does not cost a deadline).
+    pub fn connect_peer(&mut self, to: AgentId) -> Result<(), SendError> {
+        self.peer(to).map(|_| ())
+    }
+
     /// The publisher into `to`'s inbox, created on first use.
     fn peer(&mut self, to: AgentId) -> Result<&Publisher<Ipc, [f64], InboxHeader>, SendError> {
         if !self.peers.contains_key(&to) {

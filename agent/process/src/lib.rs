@@ -51,6 +51,14 @@ pub fn run(args: &Args) -> Result<()> {
     let run_id = RunId::new(&args.run_id)?;
     let ids = scenario.agent_ids();
     let mut ports = AgentPorts::create(&run_id, args.id, &ids)?;
+    // Peers within reach at the start are the likely first links: connect
+    // to them before the first tick.
+    let me = config.starts[config.index];
+    for (j, start) in config.starts.iter().enumerate() {
+        if j != config.index && start.distance_to(&me) < config.params.r_vis {
+            ports.connect_peer(ids[j])?;
+        }
+    }
     let mut agent = Agent::new(config);
     ports.notify_done()?;
 
