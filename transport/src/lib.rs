@@ -61,6 +61,7 @@ pub mod messages;
 pub mod names;
 pub mod run;
 pub mod services;
+pub mod signals;
 mod tick;
 pub mod wire;
 pub mod world;
@@ -79,5 +80,6 @@ pub use messages::{
     CommandReport, HELLO_EVENT, LOCALIZER_DONE, STOP_EVENT, TICK_EVENT, Telemetry, Wake,
 };
 pub use run::{RunId, RunIdError, iceoryx_config, init_iceoryx_logging};
+pub use signals::stop_on_signals;
 pub use wire::WIRE_VERSION;
 pub use world::WorldPorts;

@@ -12,8 +12,7 @@
 use agent::node::{Agent, AgentConfig, AgentInput};
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 use swarm_common::scenario::Scenario;
 use swarm_common::{AgentId, Fix, PeerState, Request};
@@ -40,10 +39,7 @@ pub struct Args {
 const POLL: Duration = Duration::from_millis(100);
 
 pub fn run(args: &Args) -> Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("install signal handler")?;
-    }
+    let stop = transport::stop_on_signals().context("install signal handlers")?;
     let scenario = Scenario::load(&args.scenario)?;
     let Some(config) = AgentConfig::from_scenario(&scenario, args.id) else {
         bail!("robot {} is not in {}", args.id, args.scenario.display());

@@ -6,8 +6,7 @@
 use anyhow::{Context, Result};
 use camera_localizer::Localizer;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 use swarm_common::camera::Camera;
 use swarm_common::scenario::Scenario;
@@ -28,10 +27,7 @@ pub struct Args {
 const POLL: Duration = Duration::from_millis(100);
 
 pub fn run(args: &Args) -> Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("install signal handler")?;
-    }
+    let stop = transport::stop_on_signals().context("install signal handlers")?;
     let scenario = Scenario::load(&args.scenario)?;
     let run_id = RunId::new(&args.run_id)?;
     let cam = &scenario.camera;

@@ -16,7 +16,6 @@
 
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarm_common::camera::Camera;
@@ -69,10 +68,7 @@ pub const WATCHDOG_TICKS: u64 = 3;
 const LIVENESS_CHECK: Duration = Duration::from_millis(500);
 
 pub fn run(args: &Args) -> Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).context("install signal handler")?;
-    }
+    let stop = transport::stop_on_signals().context("install signal handlers")?;
     let scenario = Scenario::load(&args.scenario)?;
     let run_id = RunId::new(&args.run_id)?;
     let ids = scenario.agent_ids();
