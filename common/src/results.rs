@@ -46,6 +46,12 @@ pub struct Summary {
     pub trust_min: Vec<Vec<f64>>,
     pub trust_final: Vec<Vec<f64>>,
     pub messages: Messages,
+    /// Peer messages (states + requests) each agent sent, in `agent_ids` order.
+    pub peer_sent_by_agent: Vec<u64>,
+    /// Per misbehaving agent: when and how well the honest agents caught it.
+    pub detection: Vec<Detection>,
+    /// Ordered honest–honest pairs (observer, target) whose final trust is negative.
+    pub false_positive_pairs: u64,
     pub max_in_degree: u32,
     pub max_out_degree: u32,
     /// (agent, tick) pairs in which an agent sent more states than its chosen
@@ -64,6 +70,30 @@ pub struct Summary {
     /// Wall-clock length of the run (s) and its speed as a multiple of real time.
     pub wall_time_s: f64,
     pub speed_x_realtime: f64,
+}
+
+/// How the honest agents caught one misbehaving agent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    pub id: AgentId,
+    pub mode: String,
+    /// Tick the misbehaviour started.
+    pub from_tick: u64,
+    /// Per honest observer (in `agent_ids` order): the first tick its trust
+    /// in this agent was below 0, or null.
+    pub first_negative_tick: Vec<ObserverTick>,
+    /// Of the honest observers that came within r_vis of it at some time, the
+    /// fraction that ended with negative trust in it; null if none came near.
+    pub detection_rate: Option<f64>,
+    /// Mean ticks from `from_tick` to the first negative trust, over the
+    /// observers whose trust went negative after it started; null if none.
+    pub mean_ticks_to_detect: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObserverTick {
+    pub observer: AgentId,
+    pub tick: Option<u64>,
 }
 
 /// Peer traffic, counted by the agents themselves.
@@ -165,6 +195,13 @@ pub struct Collector {
     max_out: u32,
     last_counters: Vec<AgentCounters>,
     link_violations: u64,
+    /// Per misbehaving agent: its index, mode name and start tick.
+    watched: Vec<(usize, String, u64)>,
+    /// `first_negative[w][i]`: first tick observer i's trust in watched w was < 0.
+    first_negative: Vec<Vec<Option<u64>>>,
+    /// `came_near[w][i]`: observer i was within r_vis of watched w at some tick.
+    came_near: Vec<Vec<bool>>,
+    r_vis: f64,
     ticks: u64,
 }
 
@@ -196,6 +233,21 @@ impl Collector {
             max_out: 0,
             last_counters: vec![AgentCounters::default(); n],
             link_violations: 0,
+            watched: scenario
+                .misbehaving
+                .iter()
+                .filter_map(|m| {
+                    let i = scenario.index_of(m.id)?;
+                    Some((
+                        i,
+                        m.mode.name().to_string(),
+                        (m.from / scenario.dt).round() as u64,
+                    ))
+                })
+                .collect(),
+            first_negative: vec![vec![None; n]; scenario.misbehaving.len()],
+            came_near: vec![vec![false; n]; scenario.misbehaving.len()],
+            r_vis: scenario.params.r_vis,
             ticks: 0,
         }
     }
@@ -222,6 +274,13 @@ impl Collector {
         honest_min_distance: f64,
         states: &[RobotState],
     ) {
+        for (w, (target, _, _)) in self.watched.iter().enumerate() {
+            for (i, s) in states.iter().enumerate() {
+                if s.distance_to(&states[*target]) < self.r_vis {
+                    self.came_near[w][i] = true;
+                }
+            }
+        }
         for (i, a) in states.iter().enumerate().filter(|(i, _)| self.honest[*i]) {
             for (b, _) in states.iter().zip(&self.honest).filter(|(_, h)| !**h) {
                 let d = a.distance_to(b);
@@ -253,6 +312,11 @@ impl Collector {
             self.trust_min[index][j] = self.trust_min[index][j].min(t);
         }
         self.trust_final[index].copy_from_slice(trust);
+        for (w, (target, _, _)) in self.watched.iter().enumerate() {
+            if trust[*target] < 0.0 && self.first_negative[w][index].is_none() {
+                self.first_negative[w][index] = Some(self.ticks);
+            }
+        }
         if self.honest[index] {
             self.ekf_sq_sum += (estimate.x - truth.x).powi(2) + (estimate.y - truth.y).powi(2);
             self.ekf_samples += 1;
@@ -287,6 +351,51 @@ impl Collector {
         wall_time_s: f64,
     ) -> Summary {
         let sim_time = self.ticks as f64 * scenario.dt;
+        let honest: Vec<usize> = (0..self.agent_ids.len())
+            .filter(|&i| self.honest[i])
+            .collect();
+        let detection = self
+            .watched
+            .iter()
+            .enumerate()
+            .map(|(w, (target, mode, from_tick))| {
+                let near: Vec<usize> = honest
+                    .iter()
+                    .copied()
+                    .filter(|&i| self.came_near[w][i])
+                    .collect();
+                let caught = near
+                    .iter()
+                    .filter(|&&i| self.trust_final[i][*target] < 0.0)
+                    .count();
+                let delays: Vec<f64> = honest
+                    .iter()
+                    .filter_map(|&i| self.first_negative[w][i])
+                    .filter(|t| t >= from_tick)
+                    .map(|t| (t - from_tick) as f64)
+                    .collect();
+                Detection {
+                    id: self.agent_ids[*target],
+                    mode: mode.clone(),
+                    from_tick: *from_tick,
+                    first_negative_tick: honest
+                        .iter()
+                        .map(|&i| ObserverTick {
+                            observer: self.agent_ids[i],
+                            tick: self.first_negative[w][i],
+                        })
+                        .collect(),
+                    detection_rate: (!near.is_empty()).then(|| caught as f64 / near.len() as f64),
+                    mean_ticks_to_detect: (!delays.is_empty())
+                        .then(|| delays.iter().sum::<f64>() / delays.len() as f64),
+                }
+            })
+            .collect();
+        let false_positive_pairs = honest
+            .iter()
+            .flat_map(|&i| honest.iter().map(move |&j| (i, j)))
+            .filter(|&(i, j)| i != j && self.trust_final[i][j] < 0.0)
+            .count() as u64;
         Summary {
             run_id,
             mode: mode.into(),
@@ -315,6 +424,13 @@ impl Collector {
             trust_min: self.trust_min,
             trust_final: self.trust_final,
             messages,
+            peer_sent_by_agent: self
+                .last_counters
+                .iter()
+                .map(|c| c.states_sent + c.requests_sent)
+                .collect(),
+            detection,
+            false_positive_pairs,
             max_in_degree: self.max_in,
             max_out_degree: self.max_out,
             link_violations: self.link_violations,

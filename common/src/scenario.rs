@@ -194,6 +194,43 @@ pub struct Misbehaviour {
     pub updates_trust: bool,
 }
 
+impl Misbehaviour {
+    /// `mode` from `from` seconds on, every other setting at its default.
+    pub fn new(id: AgentId, mode: MisbehaviourMode, from: f64) -> Self {
+        Self {
+            id,
+            mode,
+            from,
+            path: Vec::new(),
+            speed: default_forced_speed(),
+            lie_offset: default_lie_offset(),
+            updates_trust: false,
+        }
+    }
+
+    /// Parses the command line's `ID=MODE` or `ID=MODE@SECONDS`.
+    pub fn parse_flag(text: &str) -> Result<Self, String> {
+        let (id, rest) = text
+            .split_once('=')
+            .ok_or_else(|| format!("`{text}`: expected ID=MODE or ID=MODE@SECONDS"))?;
+        let id: AgentId = id
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{text}`: `{id}` is not a robot id"))?;
+        let (mode, from) = match rest.split_once('@') {
+            Some((mode, from)) => {
+                let from: f64 = from
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("`{text}`: `{from}` is not a number of seconds"))?;
+                (mode, from)
+            }
+            None => (rest, 0.0),
+        };
+        Ok(Self::new(id, mode.trim().parse()?, from))
+    }
+}
+
 fn default_forced_speed() -> f64 {
     0.15
 }
@@ -924,6 +961,29 @@ mod tests {
     fn bad_toml_reports_its_line() {
         let e = parse("dt = 0.05\nduration = = 3\n").unwrap_err();
         assert_eq!(e.line, Some(2), "{e}");
+    }
+
+    #[test]
+    fn misbehave_flag_parses_id_mode_and_start() {
+        let m = Misbehaviour::parse_flag("3=liar@2.5").unwrap();
+        assert_eq!((m.id, m.mode, m.from), (3, MisbehaviourMode::Liar, 2.5));
+        let m = Misbehaviour::parse_flag("7=silent").unwrap();
+        assert_eq!((m.id, m.mode, m.from), (7, MisbehaviourMode::Silent, 0.0));
+        assert!(
+            Misbehaviour::parse_flag("3")
+                .unwrap_err()
+                .contains("ID=MODE")
+        );
+        assert!(
+            Misbehaviour::parse_flag("x=liar")
+                .unwrap_err()
+                .contains("not a robot id")
+        );
+        assert!(
+            Misbehaviour::parse_flag("3=sneaky")
+                .unwrap_err()
+                .contains("unknown misbehaviour")
+        );
     }
 
     #[test]

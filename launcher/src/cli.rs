@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use swarm_common::scenario::Scenario;
+use swarm_common::scenario::{Misbehaviour, Scenario};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -71,6 +71,9 @@ pub struct RunArgs {
     /// Hold every trust value at 1 (the no-trust baseline).
     #[arg(long)]
     pub no_trust: bool,
+    /// Make robot ID misbehave: forced-path, liar, trust-attack, flood or silent, optionally from SECONDS on (repeatable).
+    #[arg(long, value_name = "ID=MODE[@SECONDS]", value_parser = parse_misbehave)]
+    pub misbehave: Vec<Misbehaviour>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -96,9 +99,17 @@ impl RunArgs {
         if self.no_trust {
             scenario.params.trust_enabled = false;
         }
+        for m in &self.misbehave {
+            scenario.misbehaving.retain(|old| old.id != m.id);
+            scenario.misbehaving.push(m.clone());
+        }
         scenario.validate(Path::new("command line"), None)?;
         Ok(scenario)
     }
+}
+
+fn parse_misbehave(text: &str) -> Result<Misbehaviour, String> {
+    Misbehaviour::parse_flag(text)
 }
 
 pub fn main() -> ExitCode {
