@@ -136,6 +136,8 @@ pub struct Agent {
     follower: Option<PathFollower>,
     /// Consecutive fixes the EKF gate rejected.
     rejected_in_a_row: u32,
+    /// The tick of the last step.
+    last_tick: Option<u64>,
     stats: AgentStats,
     // Scratch buffers reused every tick.
     positions: Vec<[f64; 2]>,
@@ -177,6 +179,7 @@ impl Agent {
             waypoint: 0,
             follower,
             rejected_in_a_row: 0,
+            last_tick: None,
             stats: AgentStats::default(),
             positions: vec![[0.0; 2]; n],
             controls: vec![Command::STOP; n],
@@ -359,8 +362,18 @@ impl Agent {
     fn update_own_estimate(&mut self, input: &AgentInput<'_>) {
         let s = &input.sensors;
         let mut ok = true;
-        if input.tick > 0 {
-            ok &= self.ekf.predict(s.accel, self.config.dt).is_ok();
+        // Normally one tick since the last step; a realtime agent that fell
+        // behind skips ticks, and its filter must cover all of them.
+        let elapsed = match self.last_tick {
+            Some(last) => input.tick.saturating_sub(last),
+            None => input.tick,
+        };
+        self.last_tick = Some(input.tick);
+        if elapsed > 0 {
+            ok &= self
+                .ekf
+                .predict(s.accel, elapsed as f64 * self.config.dt)
+                .is_ok();
         }
         ok &= self
             .ekf
@@ -510,5 +523,128 @@ impl Agent {
             states,
             requests,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_common::scenario::Misbehaviour;
+
+    fn agent(scenario: &Scenario, id: AgentId) -> Agent {
+        Agent::new(AgentConfig::from_scenario(scenario, id).unwrap())
+    }
+
+    fn state_from(scenario: &Scenario, from: AgentId, to: AgentId, tick: u64) -> PeerState {
+        let start = scenario.robots[scenario.index_of(from).unwrap()].start;
+        PeerState {
+            from,
+            to,
+            tick,
+            state: RobotState::at_rest(start[0], start[1], start[2]),
+            trust: vec![1.0; scenario.robots.len()],
+            hops: 1,
+            in_degree: 1,
+        }
+    }
+
+    fn step(a: &mut Agent, tick: u64, states: &[PeerState], requests: &[Request]) -> AgentOutput {
+        let sensors = SensorPacket {
+            tick,
+            robot: a.id(),
+            ..Default::default()
+        };
+        a.step(&AgentInput {
+            tick,
+            sensors,
+            fix: None,
+            states,
+            requests,
+        })
+    }
+
+    #[test]
+    fn state_is_accepted_only_from_a_node_asked_two_ticks_before() {
+        let s = Scenario::grid(5, 1).unwrap();
+        let mut a = agent(&s, 1);
+        let out = step(&mut a, 0, &[], &[]);
+        let asked: Vec<AgentId> = out.requests.iter().map(|r| r.to).collect();
+        assert!(!asked.is_empty(), "robot 1 asks its visible peers");
+        let other = s
+            .agent_ids()
+            .into_iter()
+            .find(|id| *id != 1 && !asked.contains(id));
+        assert!(other.is_some(), "d_max_in leaves someone unasked");
+        step(&mut a, 1, &[], &[]);
+        // Tick 2: answers to the tick-0 requests are solicited, the other's is not.
+        let mut inbox: Vec<PeerState> = asked.iter().map(|&p| state_from(&s, p, 1, 1)).collect();
+        inbox.extend(other.map(|o| state_from(&s, o, 1, 1)));
+        inbox.sort_by_key(|m| m.from);
+        step(&mut a, 2, &inbox, &[]);
+        assert_eq!(a.stats().states_received, asked.len() as u64);
+        assert_eq!(a.stats().dropped_unsolicited, 1);
+    }
+
+    #[test]
+    fn an_invalid_message_is_counted_and_not_trusted() {
+        let s = Scenario::grid(3, 1).unwrap();
+        let mut a = agent(&s, 1);
+        step(&mut a, 0, &[], &[]);
+        step(&mut a, 1, &[], &[]);
+        let mut forged = state_from(&s, 2, 1, 1);
+        forged.trust[2] = 7.0;
+        step(&mut a, 2, &[forged], &[]);
+        assert_eq!(a.stats().rejected_invalid, 1);
+        assert_eq!(a.stats().states_received, 0);
+    }
+
+    #[test]
+    fn skipped_ticks_are_covered_by_the_filter_prediction() {
+        // Regression: a realtime agent that missed ticks predicted one dt only.
+        let s = Scenario::grid(1, 1).unwrap();
+        let wheel = 0.1 / s.robots[0].kind.params().wheel_radius;
+        let moving = |tick| SensorPacket {
+            tick,
+            robot: 1,
+            wheel_left: wheel,
+            wheel_right: wheel,
+            ..Default::default()
+        };
+        let (mut every, mut skipping) = (agent(&s, 1), agent(&s, 1));
+        let run = |a: &mut Agent, ticks: &[u64]| {
+            for &tick in ticks {
+                a.step(&AgentInput {
+                    tick,
+                    sensors: moving(tick),
+                    fix: None,
+                    states: &[],
+                    requests: &[],
+                });
+            }
+        };
+        let warm_up: Vec<u64> = (0..40).collect();
+        run(&mut every, &warm_up);
+        run(&mut skipping, &warm_up);
+        run(&mut every, &[40, 41, 42, 43]);
+        run(&mut skipping, &[43]);
+        // Both have moved for 43 ticks at about 0.1 m/s; skipped ticks left
+        // unaccounted for would leave one about 1 cm behind.
+        let gap = (every.estimate().x - skipping.estimate().x).abs();
+        assert!(gap < 1e-3, "estimates {gap} m apart");
+    }
+
+    #[test]
+    fn silent_sends_nothing_and_flood_sends_to_every_visible_node() {
+        let mut s = Scenario::grid(4, 1).unwrap();
+        s.misbehaving = vec![Misbehaviour::new(1, MisbehaviourMode::Silent, 0.0)];
+        let out = step(&mut agent(&s, 1), 0, &[], &[]);
+        assert!(out.states.is_empty() && out.requests.is_empty());
+        s.misbehaving = vec![Misbehaviour::new(1, MisbehaviourMode::Flood, 0.0)];
+        let out = step(&mut agent(&s, 1), 0, &[], &[]);
+        let starts: Vec<[f64; 2]> = s.robots.iter().map(|r| [r.start[0], r.start[1]]).collect();
+        let visible = links::visible(&starts, 0, s.params.r_vis);
+        assert!(!visible.is_empty());
+        assert_eq!(out.states.len(), visible.len());
+        assert_eq!(out.requests.len(), visible.len());
     }
 }
