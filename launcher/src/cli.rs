@@ -199,6 +199,7 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         mode,
         out: out.clone(),
         binaries,
+        progress: !args.run.quiet && std::io::stderr().is_terminal(),
     };
     let summary = crate::run::run(&scenario, &options, &interrupted)?;
     let path = write_summary(&out, &summary)?;

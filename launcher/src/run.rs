@@ -58,6 +58,8 @@ pub struct RunOptions {
     pub mode: &'static str,
     pub out: PathBuf,
     pub binaries: Binaries,
+    /// Echo the world's once-a-second status line on the terminal.
+    pub progress: bool,
 }
 
 /// A child process of this run, with the name errors use for it.
@@ -196,6 +198,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     }
 
     let ready_marker = options.out.join("world-ready");
+    let world_log = swarm.procs[0].log.clone();
+    let mut last_status = Instant::now();
     let mut early_exit: Option<(String, Instant)> = None;
     let mut agent_failures: Vec<String> = Vec::new();
     loop {
@@ -243,7 +247,19 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             swarm.terminate(Duration::from_secs(3));
             bail!("{name} exited before the world finished");
         }
+        if options.progress && last_status.elapsed() >= Duration::from_secs(1) {
+            last_status = Instant::now();
+            // The world logs its tick once a second; echo the newest line.
+            let log = std::fs::read_to_string(&world_log).unwrap_or_default();
+            if let Some(line) = log.lines().rev().find(|l| l.contains(" tick ")) {
+                let status = line.split_once(" tick ").map_or(line, |(_, rest)| rest);
+                eprint!("\r\x1b[2K  tick {status}");
+            }
+        }
         std::thread::sleep(Duration::from_millis(20));
+    }
+    if options.progress {
+        eprint!("\r\x1b[2K");
     }
     let until = Instant::now() + Duration::from_secs(5);
     while swarm.reap() < swarm.procs.len() && Instant::now() < until {

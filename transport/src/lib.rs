@@ -57,6 +57,7 @@ pub mod agent;
 pub mod error;
 pub mod health;
 pub mod localizer;
+pub mod logging;
 pub mod messages;
 pub mod names;
 pub mod run;
@@ -76,6 +77,7 @@ pub use health::{
     run_file_count,
 };
 pub use localizer::LocalizerPorts;
+pub use logging::init_logging;
 pub use messages::{
     CommandReport, HELLO_EVENT, LOCALIZER_DONE, STOP_EVENT, TICK_EVENT, Telemetry, Wake,
 };

@@ -57,6 +57,7 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let mut agent = Agent::new(config);
     ports.notify_done()?;
+    tracing::info!(agent = args.id, run = run_id.as_str(), "ready");
 
     // Messages and fixes arrive while this agent is still on the tick before
     // (faster peers, the localizer on the current frame): keep them until
@@ -117,6 +118,7 @@ pub fn run(args: &Args) -> Result<()> {
         ports.send_command(tick, out.command, &telemetry)?;
         ports.notify_done()?;
     }
+    tracing::info!(agent = args.id, last_tick, "stopped");
     Ok(())
 }
 

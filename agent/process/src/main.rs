@@ -3,11 +3,12 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    transport::init_logging();
     let args = agent_process::Args::parse();
     match agent_process::run(&args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("agent {}: error: {e:#}", args.id);
+            tracing::error!("{e:#}");
             std::process::ExitCode::FAILURE
         }
     }

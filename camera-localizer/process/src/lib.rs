@@ -38,6 +38,7 @@ pub fn run(args: &Args) -> Result<()> {
         scenario.arena.center(),
     ));
     ports.notify_done()?;
+    tracing::info!(run = run_id.as_str(), "ready");
     let mut last_frame = None;
     while !stop.load(Ordering::Relaxed) {
         match ports.wait_tick(POLL)? {
@@ -62,5 +63,6 @@ pub fn run(args: &Args) -> Result<()> {
         ports.publish_fix(tick, robot, fix)?;
         ports.notify_done()?;
     }
+    tracing::info!(last_frame, "stopped");
     Ok(())
 }

@@ -3,11 +3,12 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    transport::init_logging();
     let args = camera_localizer_process::Args::parse();
     match camera_localizer_process::run(&args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("camera-localizer: error: {e:#}");
+            tracing::error!("{e:#}");
             std::process::ExitCode::FAILURE
         }
     }

@@ -92,7 +92,14 @@ pub fn run(args: &Args) -> Result<()> {
     std::fs::write(&ready_marker, b"")
         .with_context(|| format!("write {}", ready_marker.display()))?;
 
+    tracing::info!(
+        run = run_id.as_str(),
+        mode = args.mode.name(),
+        agents = n,
+        "swarm ready, ticking"
+    );
     let started = Instant::now();
+    let mut last_status = started;
     let mut collector = Collector::new(&scenario);
     collector.record_truth(world.states());
     let honest = collector.honest().to_vec();
@@ -159,11 +166,17 @@ pub fn run(args: &Args) -> Result<()> {
                         let live = live_nodes(&run_id)?;
                         for (i, id) in ids.iter().enumerate() {
                             if !answered[i]
+                                && alive[i]
                                 && !live
                                     .iter()
                                     .any(|n| transport::names::agent_of_node(n) == Some(*id))
                             {
                                 alive[i] = false;
+                                tracing::warn!(
+                                    agent = id,
+                                    tick,
+                                    "agent process is gone; its robot stops, the swarm goes on"
+                                );
                             }
                         }
                         if !localizer_done
@@ -203,6 +216,16 @@ pub fn run(args: &Args) -> Result<()> {
                 collector.record_traffic(i, &counters[i], d_in, d_out);
             }
         }
+        if last_status.elapsed() >= Duration::from_secs(1) {
+            last_status = Instant::now();
+            let elapsed = started.elapsed().as_secs_f64();
+            tracing::info!(
+                "tick {}/{} ({:.1}x real time), deadline misses {deadline_misses}",
+                tick + 1,
+                scenario.ticks(),
+                (tick + 1) as f64 * scenario.dt / elapsed.max(1e-9)
+            );
+        }
         let report = world.step(&commands);
         collector.record_truth(world.states());
         collector.record_step(
@@ -212,6 +235,7 @@ pub fn run(args: &Args) -> Result<()> {
         );
     }
     ports.notify_stop()?;
+    tracing::info!(ticks = world.tick(), deadline_misses, forged, "done");
 
     let mut messages = Messages::default();
     for c in &counters {

@@ -3,11 +3,12 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    transport::init_logging();
     let args = world_process::Args::parse();
     match world_process::run(&args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("world: error: {e:#}");
+            tracing::error!("{e:#}");
             std::process::ExitCode::FAILURE
         }
     }
