@@ -24,6 +24,8 @@ pub struct Cli {
 pub enum Command {
     /// Run a scenario in one process (the deterministic reference run).
     Sim(RunArgs),
+    /// List running swarms (`swarm run`s on this machine).
+    Ps(PsArgs),
     /// Run a scenario as separate processes (world, camera-localizer, one agent per robot) over iceoryx2.
     Run(MultiProcessArgs),
 }
@@ -42,6 +44,14 @@ pub struct MultiProcessArgs {
     /// Run id (default: generated); it prefixes every shared-memory service of the run.
     #[arg(long)]
     pub run_id: Option<String>,
+}
+
+/// `swarm ps`.
+#[derive(Debug, Args, Clone)]
+pub struct PsArgs {
+    /// Print only the run ids, one per line.
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -127,6 +137,10 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
         Command::Run(args) => run_processes(&args),
+        Command::Ps(args) => {
+            list_runs(&args);
+            Ok(())
+        }
     }
 }
 
@@ -162,6 +176,30 @@ fn run_sim(args: &RunArgs) -> Result<()> {
         print_summary(&result.summary, &path);
     }
     Ok(())
+}
+
+fn list_runs(args: &PsArgs) {
+    let runs = crate::registry::running();
+    if args.quiet {
+        for r in &runs {
+            println!("{}", r.run_id);
+        }
+        return;
+    }
+    println!(
+        "{:<40} {:>8} {:<9} {:>6}  OUT",
+        "RUN ID", "PID", "MODE", "AGENTS"
+    );
+    for r in &runs {
+        println!(
+            "{:<40} {:>8} {:<9} {:>6}  {}",
+            r.run_id,
+            r.pid,
+            r.mode,
+            r.agents,
+            r.out.display()
+        );
+    }
 }
 
 fn run_processes(args: &MultiProcessArgs) -> Result<()> {

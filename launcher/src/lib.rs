@@ -2,6 +2,7 @@
 //! results. `swarm sim` ([`sim`]) is the in-process reference run.
 
 pub mod cli;
+pub mod registry;
 pub mod run;
 pub mod sim;
 pub use swarm_common::results as summary;

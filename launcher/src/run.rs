@@ -173,6 +173,17 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         "--scenario".to_string(),
         scenario_arg,
     ];
+    let _registration = crate::registry::register(&crate::registry::Entry {
+        run_id: options.run_id.as_str().to_string(),
+        pid: std::process::id(),
+        mode: options.mode.to_string(),
+        agents: scenario.robots.len(),
+        out: options.out.clone(),
+        started: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs()),
+    })
+    .with_context(|| format!("register the run in {}", crate::registry::dir().display()))?;
     let mut swarm = Swarm {
         run_id: options.run_id.clone(),
         procs: Vec::new(),

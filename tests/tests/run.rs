@@ -157,7 +157,7 @@ fn a_failing_child_is_named_and_everything_is_cleaned_up() {
 }
 
 #[test]
-fn ctrl_c_stops_every_process_of_the_run() {
+fn ctrl_c_stops_every_process_of_the_run_and_ps_lists_it_while_it_runs() {
     let dir = Scratch::new("ctrl-c");
     let run_id = unique_run_id("ctrlc");
     let mut child = Command::new(binary("swarm"))
@@ -182,6 +182,13 @@ fn ctrl_c_stops_every_process_of_the_run() {
         std::thread::sleep(Duration::from_millis(50));
     }
     std::thread::sleep(Duration::from_millis(500));
+    let listed = |run_id: &str| {
+        let o = swarm(&["ps", "-q"]);
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .any(|l| l == run_id)
+    };
+    assert!(listed(&run_id), "`swarm ps -q` lists the running swarm");
     // SAFETY: SIGINT to the launcher we started, by its pid.
     unsafe { libc_kill(child.id() as i32, 2) };
     let deadline = Instant::now() + Duration::from_secs(20);
@@ -197,6 +204,7 @@ fn ctrl_c_stops_every_process_of_the_run() {
     assert!(!status.success(), "an interrupted run is not a success");
     assert!(err.contains("interrupted"), "{err}");
     assert_nothing_left(&run_id);
+    assert!(!listed(&run_id), "a stopped swarm is no longer listed");
 }
 
 unsafe extern "C" {
