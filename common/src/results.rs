@@ -64,12 +64,24 @@ pub struct Summary {
     pub deadline_misses: u64,
     /// Commands that did not come from their agent's own publisher (dropped).
     pub forged_commands: u64,
+    /// Scheduled faults as they happened.
+    #[serde(default)]
+    pub events: Vec<EventRecord>,
     /// Agent processes that died during the run (`swarm run`), with how.
     #[serde(default)]
     pub agent_failures: Vec<String>,
     /// Wall-clock length of the run (s) and its speed as a multiple of real time.
     pub wall_time_s: f64,
     pub speed_x_realtime: f64,
+}
+
+/// A fault that happened, and when.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EventRecord {
+    pub tick: u64,
+    /// "kill".
+    pub kind: String,
+    pub id: AgentId,
 }
 
 /// How the honest agents caught one misbehaving agent.
@@ -442,6 +454,7 @@ impl Collector {
             ground_truth_sha256: hex(&self.hasher.finalize()),
             deadline_misses: 0,
             forged_commands: 0,
+            events: Vec::new(),
             agent_failures: Vec::new(),
             wall_time_s,
             speed_x_realtime: if wall_time_s > 0.0 {

@@ -40,6 +40,8 @@ pub struct Scenario {
     pub leader: Leader,
     pub robots: Vec<RobotSpec>,
     pub misbehaving: Vec<Misbehaviour>,
+    /// Faults injected at scenario times (`swarm run` and `swarm sim` alike).
+    pub events: Vec<Event>,
     pub params: Params,
     pub ekf: EkfParams,
     pub noise: Noise,
@@ -58,6 +60,7 @@ impl Default for Scenario {
             leader: Leader::default(),
             robots: Vec::new(),
             misbehaving: Vec::new(),
+            events: Vec::new(),
             params: Params::default(),
             ekf: EkfParams::default(),
             noise: Noise::default(),
@@ -113,6 +116,49 @@ pub struct RobotSpec {
 
 fn default_kind() -> RobotKind {
     RobotKind::Small
+}
+
+/// What a scheduled event does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EventKind {
+    /// SIGKILL the agent's process (in `sim`: the agent stops stepping).
+    Kill,
+}
+
+/// A fault at a scenario time; it happens at the start of tick
+/// `round(at / dt)`, exactly, so runs with events stay deterministic.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Event {
+    pub kind: EventKind,
+    pub id: AgentId,
+    /// Scenario time (s).
+    pub at: f64,
+}
+
+impl Event {
+    /// Parses the command line's `ID@SECONDS`.
+    pub fn parse_flag(kind: EventKind, text: &str) -> Result<Self, String> {
+        let (id, at) = text
+            .split_once('@')
+            .ok_or_else(|| format!("`{text}`: expected ID@SECONDS"))?;
+        Ok(Self {
+            kind,
+            id: id
+                .trim()
+                .parse()
+                .map_err(|_| format!("`{text}`: `{id}` is not a robot id"))?,
+            at: at
+                .trim()
+                .parse()
+                .map_err(|_| format!("`{text}`: `{at}` is not a number of seconds"))?,
+        })
+    }
+
+    pub fn tick(&self, dt: f64) -> u64 {
+        (self.at / dt).round() as u64
+    }
 }
 
 /// The misbehaviours of DESIGN.md.
@@ -614,6 +660,28 @@ impl Scenario {
                 format!("waypoint [{}, {}] is outside the arena", w[0], w[1]),
             );
         }
+        for (i, e) in self.events.iter().enumerate() {
+            let at = |k: &str| {
+                vec![
+                    KeyPart::Key("events".into()),
+                    KeyPart::Index(i),
+                    KeyPart::Key(k.into()),
+                ]
+            };
+            v.check_at(
+                at("id"),
+                self.index_of(e.id).is_some(),
+                format!("event for robot {}, which is not one of the robots", e.id),
+            );
+            v.check_at(
+                at("at"),
+                e.at.is_finite() && e.at >= 0.0 && e.at < self.duration,
+                format!(
+                    "must be within the run, 0 ≤ at < duration = {} s (got {})",
+                    self.duration, e.at
+                ),
+            );
+        }
         for (i, m) in self.misbehaving.iter().enumerate() {
             let at = |k: &str| {
                 vec![
@@ -984,6 +1052,26 @@ mod tests {
                 .unwrap_err()
                 .contains("unknown misbehaviour")
         );
+    }
+
+    #[test]
+    fn events_parse_and_must_fall_within_the_run() {
+        let e = Event::parse_flag(EventKind::Kill, "4@10").unwrap();
+        assert_eq!(
+            (e.kind, e.id, e.at, e.tick(0.05)),
+            (EventKind::Kill, 4, 10.0, 200)
+        );
+        assert!(
+            Event::parse_flag(EventKind::Kill, "4")
+                .unwrap_err()
+                .contains("ID@SECONDS")
+        );
+        let text = format!("{MINIMAL}\n[[events]]\nkind = \"kill\"\nid = 1\nat = 99.0\n");
+        let e = parse(&text).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("events[0].at"), "{e}");
+        assert_eq!(e.line, Some(8), "{e}");
+        let text = format!("{MINIMAL}\n[[events]]\nkind = \"kill\"\nid = 9\nat = 1.0\n");
+        assert!(parse(&text).unwrap_err().message.contains("robot 9"));
     }
 
     #[test]

@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use swarm_common::scenario::{Misbehaviour, Scenario};
+use swarm_common::scenario::{Event, EventKind, Misbehaviour, Scenario};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -84,6 +84,9 @@ pub struct RunArgs {
     /// Make robot ID misbehave: forced-path, liar, trust-attack, flood or silent, optionally from SECONDS on (repeatable).
     #[arg(long, value_name = "ID=MODE[@SECONDS]", value_parser = parse_misbehave)]
     pub misbehave: Vec<Misbehaviour>,
+    /// SIGKILL robot ID's agent at SECONDS, exactly between two ticks (repeatable).
+    #[arg(long, value_name = "ID@SECONDS", value_parser = parse_kill)]
+    pub kill: Vec<Event>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -109,6 +112,7 @@ impl RunArgs {
         if self.no_trust {
             scenario.params.trust_enabled = false;
         }
+        scenario.events.extend(self.kill.iter().cloned());
         for m in &self.misbehave {
             scenario.misbehaving.retain(|old| old.id != m.id);
             scenario.misbehaving.push(m.clone());
@@ -116,6 +120,10 @@ impl RunArgs {
         scenario.validate(Path::new("command line"), None)?;
         Ok(scenario)
     }
+}
+
+fn parse_kill(text: &str) -> Result<Event, String> {
+    Event::parse_flag(EventKind::Kill, text)
 }
 
 fn parse_misbehave(text: &str) -> Result<Misbehaviour, String> {

@@ -68,6 +68,8 @@ struct Proc {
     child: Child,
     log: PathBuf,
     status: Option<ExitStatus>,
+    /// Killed because the scenario said so (not a failure).
+    killed_on_request: bool,
 }
 
 /// Everything the run started; dropping it ends what is still running and
@@ -108,6 +110,7 @@ impl Swarm {
             child,
             log,
             status: None,
+            killed_on_request: false,
         });
         Ok(())
     }
@@ -146,6 +149,36 @@ impl Drop for Swarm {
     }
 }
 
+/// Carries out the world's requests (files `kill-ID` in `dir`): SIGKILL the
+/// agent's process by pid, reap it, clean its iceoryx2 resources, then
+/// remove the request, which tells the world it is done.
+fn carry_out_requests(swarm: &mut Swarm, dir: &Path) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(id) = name.strip_prefix("kill-") else {
+            continue;
+        };
+        let proc_name = format!("agent-{id}");
+        if let Some(p) = swarm
+            .procs
+            .iter_mut()
+            .find(|p| p.name == proc_name && p.status.is_none())
+        {
+            p.killed_on_request = true;
+            let _ = p.child.kill();
+            p.status = p.child.wait().ok();
+        }
+        transport::cleanup_dead_nodes(&swarm.run_id)
+            .with_context(|| format!("clean up after killing {proc_name}"))?;
+        std::fs::remove_file(entry.path())
+            .with_context(|| format!("remove {}", entry.path().display()))?;
+    }
+    Ok(())
+}
+
 fn tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
@@ -164,6 +197,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let world_summary = options.out.join("world-summary.json");
     let _ = std::fs::remove_file(&world_summary);
     let _ = std::fs::remove_file(options.out.join("world-ready"));
+    let _ = std::fs::remove_dir_all(options.out.join("control"));
 
     let run_id = options.run_id.as_str().to_string();
     let scenario_arg = scenario_path.display().to_string();
@@ -220,11 +254,15 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         }
         swarm.reap();
         let world_ticking = ready_marker.exists();
+        carry_out_requests(&mut swarm, &options.out.join("control"))?;
         for (k, p) in swarm.procs.iter().enumerate() {
             let Some(status) = p.status.filter(|s| !s.success()) else {
                 continue;
             };
             let is_agent = k >= 2;
+            if is_agent && p.killed_on_request {
+                continue;
+            }
             if is_agent && world_ticking {
                 // A dead agent does not stop the swarm: the world stops its
                 // robot (command watchdog) and the others carry on.

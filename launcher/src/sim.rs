@@ -9,12 +9,12 @@
 //!    messages sent to it at k − 1 (sorted by sender id);
 //! 4. the world applies the commands over [k, k + 1).
 
-use crate::summary::{Collector, Messages, Summary};
+use crate::summary::{Collector, EventRecord, Messages, Summary};
 use agent::node::{Agent, AgentConfig, AgentInput};
 use camera_localizer::Localizer;
 use std::collections::HashMap;
 use swarm_common::camera::Camera;
-use swarm_common::scenario::Scenario;
+use swarm_common::scenario::{EventKind, Scenario};
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState};
 use world::World;
 use world::render::FrameRenderer;
@@ -68,6 +68,9 @@ pub struct Sim {
     next_requests: Vec<Vec<Request>>,
     pending_fix: Option<Fix>,
     commands: Vec<Command>,
+    last_command_tick: Vec<Option<u64>>,
+    alive: Vec<bool>,
+    events: Vec<EventRecord>,
     tick: u64,
 }
 
@@ -106,6 +109,9 @@ impl Sim {
             next_requests: vec![Vec::new(); n],
             pending_fix: None,
             commands: vec![Command::STOP; n],
+            last_command_tick: vec![None; n],
+            alive: vec![true; n],
+            events: Vec::new(),
             tick: 0,
             ids,
             scenario: scenario.clone(),
@@ -137,7 +143,28 @@ impl Sim {
                 .render(tick, self.ids[lit], Some((led.x, led.y)), &mut self.frame);
         let fix_now = self.localizer.locate(&header, &self.frame);
 
+        for e in self
+            .scenario
+            .events
+            .iter()
+            .filter(|e| e.tick(self.scenario.dt) == tick)
+        {
+            let i = self.index_of[&e.id];
+            match e.kind {
+                EventKind::Kill => {
+                    self.alive[i] = false;
+                    self.events.push(EventRecord {
+                        tick,
+                        kind: "kill".into(),
+                        id: e.id,
+                    });
+                }
+            }
+        }
         for (i, agent) in self.agents.iter_mut().enumerate() {
+            if !self.alive[i] {
+                continue; // a killed agent neither reads nor sends
+            }
             // Arrival order in shared memory is not deterministic; sender-id order is.
             self.inbox_states[i].sort_by_key(|m| m.from);
             self.inbox_requests[i].sort_by_key(|m| m.from);
@@ -168,7 +195,12 @@ impl Sim {
         self.pending_fix = fix_now;
 
         let truth = self.world.states();
-        for (i, agent) in self.agents.iter().enumerate() {
+        for (i, agent) in self
+            .agents
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| self.alive[*i])
+        {
             self.collector.record_agent(
                 i,
                 agent.trust(),
@@ -184,6 +216,12 @@ impl Sim {
                 agent.sent_to().len(),
             );
         }
+        for (last, alive) in self.last_command_tick.iter_mut().zip(&self.alive) {
+            if *alive {
+                *last = Some(tick);
+            }
+        }
+        world::apply_command_watchdog(tick, &self.last_command_tick, &mut self.commands);
         let report = self.world.step(&self.commands);
         self.collector.record_truth(self.world.states());
         self.collector.record_step(
@@ -209,13 +247,14 @@ impl Sim {
         for a in &self.agents {
             messages.add(a.stats());
         }
-        let summary = self.collector.finish(
+        let mut summary = self.collector.finish(
             self.options.run_id.clone(),
             "sim",
             &self.scenario,
             messages,
             self.started.elapsed().as_secs_f64(),
         );
+        summary.events = self.events;
         SimResult {
             summary,
             trace: self.trace,

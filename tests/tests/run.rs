@@ -272,3 +272,52 @@ fn a_killed_agent_does_not_stall_lockstep() {
     );
     assert_nothing_left(&run_id);
 }
+
+#[test]
+fn a_scheduled_kill_lands_on_its_tick_so_lockstep_stays_deterministic() {
+    let dirs: Vec<Scratch> = (0..4)
+        .map(|i| Scratch::new(&format!("kill-determinism-{i}")))
+        .collect();
+    let out = |i: usize| dirs[i].path().to_str().unwrap().to_string();
+    let ids = [unique_run_id("kill-a"), unique_run_id("kill-b")];
+    for (i, run_id) in ids.iter().enumerate() {
+        let o = swarm(&[
+            "run",
+            "--quiet",
+            "--kill",
+            "4@10",
+            "--run-id",
+            run_id,
+            "--out",
+            &out(i),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_nothing_left(run_id);
+    }
+    let o = swarm(&["sim", "--quiet", "--kill", "4@10", "--out", &out(2)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = swarm(&["sim", "--quiet", "--out", &out(3)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: Vec<serde_json::Value> = (0..4).map(|i| read_summary(dirs[i].path())).collect();
+    assert_eq!(
+        s[0]["ground_truth_sha256"], s[1]["ground_truth_sha256"],
+        "same kill, same bits, twice"
+    );
+    assert_eq!(
+        s[0]["ground_truth_sha256"], s[2]["ground_truth_sha256"],
+        "and the same as the reference"
+    );
+    assert_ne!(
+        s[0]["ground_truth_sha256"], s[3]["ground_truth_sha256"],
+        "the kill changed the run"
+    );
+    assert_eq!(
+        s[0]["events"],
+        serde_json::json!([{"tick": 200, "kind": "kill", "id": 4}])
+    );
+    assert_eq!(
+        s[0]["agent_failures"],
+        serde_json::json!([]),
+        "a scheduled kill is not a failure"
+    );
+}

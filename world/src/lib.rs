@@ -19,6 +19,26 @@ use sensors::SensorModel;
 use swarm_common::scenario::Scenario;
 use swarm_common::{AgentId, Command, RobotState, SensorPacket};
 
+/// Ticks without a fresh command after which a robot's body is stopped (the
+/// world-side command watchdog: a dead agent's robot does not drive on).
+pub const WATCHDOG_TICKS: u64 = 3;
+
+/// Stops every robot whose last command is [`WATCHDOG_TICKS`] or more ticks
+/// old at `tick`; `last_command_tick[i]` is the tick robot i's command was
+/// last refreshed (None: never).
+pub fn apply_command_watchdog(
+    tick: u64,
+    last_command_tick: &[Option<u64>],
+    commands: &mut [Command],
+) {
+    for (c, last) in commands.iter_mut().zip(last_command_tick) {
+        let silent_for = last.map_or(tick + 1, |t| tick - t);
+        if silent_for >= WATCHDOG_TICKS {
+            *c = Command::STOP;
+        }
+    }
+}
+
 /// What happened during one [`World::step`].
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct StepReport {

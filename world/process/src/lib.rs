@@ -19,8 +19,8 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarm_common::camera::Camera;
-use swarm_common::results::{AgentCounters, Collector, Messages};
-use swarm_common::scenario::Scenario;
+use swarm_common::results::{AgentCounters, Collector, EventRecord, Messages};
+use swarm_common::scenario::{EventKind, Scenario};
 use swarm_common::{Command, RobotState};
 use transport::{CommandReport, RunId, WorldPorts};
 use world::World;
@@ -61,8 +61,6 @@ pub struct Args {
     pub startup_timeout: f64,
 }
 
-/// Ticks without a command after which a robot is stopped.
-pub const WATCHDOG_TICKS: u64 = 3;
 /// In lockstep, how long to wait for a missing agent before asking whether
 /// its process still exists.
 const LIVENESS_CHECK: Duration = Duration::from_millis(500);
@@ -111,10 +109,30 @@ pub fn run(args: &Args) -> Result<()> {
     let mut counters = vec![AgentCounters::default(); n];
     let mut forged = 0u64;
     let mut deadline_misses = 0u64;
+    let mut events: Vec<EventRecord> = Vec::new();
 
     for tick in 0..scenario.ticks() {
         if stop.load(Ordering::Relaxed) {
             break;
+        }
+        for e in scenario
+            .events
+            .iter()
+            .filter(|e| e.tick(scenario.dt) == tick)
+        {
+            let i = scenario.index_of(e.id).expect("validated event");
+            match e.kind {
+                EventKind::Kill => {
+                    kill_agent(&args.out, &run_id, e.id, &stop)?;
+                    alive[i] = false;
+                    events.push(EventRecord {
+                        tick,
+                        kind: "kill".into(),
+                        id: e.id,
+                    });
+                    tracing::info!(agent = e.id, tick, "killed (scheduled)");
+                }
+            }
         }
         let deadline = started + Duration::from_secs_f64((tick + 1) as f64 * scenario.dt);
         let sensors = world.sensors();
@@ -201,12 +219,7 @@ pub fn run(args: &Args) -> Result<()> {
                 .filter(|(a, l)| !**a && **l)
                 .count() as u64;
         }
-        for i in 0..n {
-            let silent_for = last_command_tick[i].map_or(tick + 1, |t| tick - t);
-            if silent_for >= WATCHDOG_TICKS {
-                commands[i] = Command::STOP;
-            }
-        }
+        world::apply_command_watchdog(tick, &last_command_tick, &mut commands);
 
         let truth: Vec<RobotState> = world.states().to_vec();
         for (i, t) in telemetry.iter().enumerate() {
@@ -250,6 +263,7 @@ pub fn run(args: &Args) -> Result<()> {
     );
     summary.deadline_misses = deadline_misses;
     summary.forged_commands = forged;
+    summary.events = events;
     swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
     Ok(())
 }
@@ -304,4 +318,37 @@ fn live_nodes(run: &RunId) -> Result<Vec<String>> {
         .filter(|n| n.status == transport::NodeStatus::Alive)
         .map(|n| n.name)
         .collect())
+}
+
+/// How long the launcher may take to carry out a kill.
+const KILL_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Asks the launcher to SIGKILL agent `id` (a request file in
+/// `OUT/control/`, which the launcher polls) and waits until its process is
+/// gone, so the kill lands exactly between two ticks.
+fn kill_agent(
+    out: &std::path::Path,
+    run: &RunId,
+    id: swarm_common::AgentId,
+    stop: &AtomicBool,
+) -> Result<()> {
+    let dir = out.join("control");
+    std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
+    let request = dir.join(format!("kill-{id}"));
+    std::fs::write(&request, b"").with_context(|| format!("write {}", request.display()))?;
+    let node = transport::names::agent_node(id);
+    let started = Instant::now();
+    while live_nodes(run)?.contains(&node) || request.exists() {
+        if stop.load(Ordering::Relaxed) {
+            bail!("stopped while waiting for agent {id} to be killed");
+        }
+        if started.elapsed() > KILL_TIMEOUT {
+            bail!(
+                "agent {id} was not killed within {} s (is the launcher running?)",
+                KILL_TIMEOUT.as_secs()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Ok(())
 }
