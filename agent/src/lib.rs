@@ -7,6 +7,7 @@
 //! [`node::Agent::step`].
 
 pub mod behaviour;
+pub mod checkpoint;
 pub mod ekf;
 pub mod field;
 pub mod hops;

@@ -14,6 +14,7 @@
 //! (eq 183).
 
 use crate::behaviour::{self, PathFollower};
+use crate::checkpoint::Checkpoint;
 use crate::ekf::{Ekf, FixOutcome};
 use crate::validate::Validator;
 use crate::{field, hops, links, peers, predictability, trust};
@@ -138,6 +139,8 @@ pub struct Agent {
     rejected_in_a_row: u32,
     /// The tick of the last step.
     last_tick: Option<u64>,
+    /// A restarted agent holds still until its first fix re-anchors it.
+    waiting_for_fix: bool,
     stats: AgentStats,
     // Scratch buffers reused every tick.
     positions: Vec<[f64; 2]>,
@@ -180,6 +183,7 @@ impl Agent {
             follower,
             rejected_in_a_row: 0,
             last_tick: None,
+            waiting_for_fix: false,
             stats: AgentStats::default(),
             positions: vec![[0.0; 2]; n],
             controls: vec![Command::STOP; n],
@@ -222,6 +226,56 @@ impl Agent {
     }
     pub fn stats(&self) -> &AgentStats {
         &self.stats
+    }
+
+    /// Whether this agent is waiting for a fix before it moves (after a restart).
+    pub fn waiting_for_fix(&self) -> bool {
+        self.waiting_for_fix
+    }
+
+    /// Its state after the step at `tick`, for a restart.
+    pub fn checkpoint(&self, run_id: &str, tick: u64) -> Checkpoint {
+        Checkpoint {
+            version: crate::checkpoint::CHECKPOINT_VERSION,
+            run_id: run_id.to_string(),
+            agent: self.config.id,
+            tick,
+            own: self.ekf.state(),
+            estimates: self.estimates.clone(),
+            reported_trust: self.reported_trust.clone(),
+            trust: self.trust.clone(),
+            predictability: self.predictability.clone(),
+            hops: self.hops.clone(),
+            asked: self.asked.clone(),
+            sent_to: self.sent_to.clone(),
+            waypoint: self.waypoint,
+        }
+    }
+
+    /// An agent restarted at `tick`: from `checkpoint` when there is a usable
+    /// one, otherwise cold (its start pose and initial tables). Either way it
+    /// does not move until a fix re-anchors its own estimate.
+    pub fn restarted(config: AgentConfig, checkpoint: Option<&Checkpoint>, tick: u64) -> Self {
+        let mut agent = Agent::new(config);
+        if let Some(cp) = checkpoint.filter(|cp| cp.estimates.len() == agent.estimates.len()) {
+            // At rest: the world's watchdog stopped the robot while it was dead.
+            agent.ekf.reset(RobotState {
+                v: 0.0,
+                omega: 0.0,
+                ..cp.own
+            });
+            agent.estimates = cp.estimates.clone();
+            agent.reported_trust = cp.reported_trust.clone();
+            agent.trust = cp.trust.clone();
+            agent.predictability = cp.predictability.clone();
+            agent.hops = cp.hops.clone();
+            agent.asked = cp.asked.clone();
+            agent.sent_to = cp.sent_to.clone();
+            agent.waypoint = cp.waypoint;
+        }
+        agent.last_tick = tick.checked_sub(1);
+        agent.waiting_for_fix = true;
+        agent
     }
 
     /// The misbehaviour in force at `tick`, if any.
@@ -326,7 +380,11 @@ impl Agent {
         );
         self.reported_trust[me].copy_from_slice(&self.trust);
 
-        let command = self.steer(mode);
+        let command = if self.waiting_for_fix {
+            Command::STOP
+        } else {
+            self.steer(mode)
+        };
         let p = &self.config.params;
 
         // The game: whom to ask (IN, among visible nodes) and whom to answer
@@ -380,7 +438,14 @@ impl Agent {
             .update_odometry(s.wheel_left, s.wheel_right, s.gyro)
             .is_ok();
         if let Some(fix) = input.fix.filter(|f| f.robot == self.config.id) {
-            match self.ekf.update_fix(fix.x, fix.y, self.config.dt) {
+            let outcome = if std::mem::take(&mut self.waiting_for_fix) {
+                // A restarted agent's own estimate is stale: take the fix.
+                self.ekf.relocalize(fix.x, fix.y, self.config.dt);
+                Ok(FixOutcome::Fused { mahalanobis2: 0.0 })
+            } else {
+                self.ekf.update_fix(fix.x, fix.y, self.config.dt)
+            };
+            match outcome {
                 Ok(FixOutcome::Fused { .. }) => {
                     self.stats.fixes_fused += 1;
                     self.rejected_in_a_row = 0;
@@ -631,6 +696,51 @@ mod tests {
         // unaccounted for would leave one about 1 cm behind.
         let gap = (every.estimate().x - skipping.estimate().x).abs();
         assert!(gap < 1e-3, "estimates {gap} m apart");
+    }
+
+    #[test]
+    fn a_restarted_agent_holds_still_until_a_fix_then_takes_it() {
+        let s = Scenario::grid(3, 1).unwrap();
+        let config = AgentConfig::from_scenario(&s, 1).unwrap();
+        let mut before = Agent::new(config.clone());
+        for tick in 0..21 {
+            step(&mut before, tick, &[], &[]);
+        }
+        let cp = before.checkpoint("r", 20);
+        let mut a = Agent::restarted(config, Some(&cp), 30);
+        assert_eq!(
+            a.trust(),
+            before.trust(),
+            "tables come back from the checkpoint"
+        );
+        let out = step(&mut a, 30, &[], &[]);
+        assert_eq!(out.command, Command::STOP, "no fix yet: it does not move");
+        assert!(a.waiting_for_fix());
+        let fix = Fix {
+            tick: 30,
+            robot: 1,
+            x: 1.0,
+            y: 1.5,
+            quality: 200.0,
+        };
+        let sensors = SensorPacket {
+            tick: 31,
+            robot: 1,
+            ..Default::default()
+        };
+        a.step(&AgentInput {
+            tick: 31,
+            sensors,
+            fix: Some(fix),
+            states: &[],
+            requests: &[],
+        });
+        assert!(!a.waiting_for_fix());
+        let e = a.estimate();
+        assert!(
+            (e.x - 1.0).abs() < 1e-9 && (e.y - 1.5).abs() < 1e-9,
+            "re-anchored on the fix: {e:?}"
+        );
     }
 
     #[test]

@@ -64,9 +64,12 @@ pub struct Summary {
     pub deadline_misses: u64,
     /// Commands that did not come from their agent's own publisher (dropped).
     pub forged_commands: u64,
-    /// Scheduled faults as they happened.
+    /// Scheduled faults (and rejoins) as they happened.
     #[serde(default)]
     pub events: Vec<EventRecord>,
+    /// Per restart: ticks from the restart to the rejoin (its first fix).
+    #[serde(default)]
+    pub rejoin_ticks: Vec<u64>,
     /// Agent processes that died during the run (`swarm run`), with how.
     #[serde(default)]
     pub agent_failures: Vec<String>,
@@ -79,7 +82,7 @@ pub struct Summary {
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EventRecord {
     pub tick: u64,
-    /// "kill".
+    /// "kill", "restart" or "rejoin".
     pub kind: String,
     pub id: AgentId,
 }
@@ -170,6 +173,22 @@ impl AgentCounters {
             ekf_errors: a[8],
             relocalizations: a[9],
         }
+    }
+}
+
+/// The counters of an agent's earlier incarnations (before restarts).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RetiredCounters([u64; 10]);
+
+impl RetiredCounters {
+    pub fn add(&mut self, c: &AgentCounters) {
+        for (sum, v) in self.0.iter_mut().zip(c.to_array()) {
+            *sum += v;
+        }
+    }
+
+    pub fn counters(&self) -> AgentCounters {
+        AgentCounters::from_array(self.0)
     }
 }
 
@@ -455,6 +474,7 @@ impl Collector {
             deadline_misses: 0,
             forged_commands: 0,
             events: Vec::new(),
+            rejoin_ticks: Vec::new(),
             agent_failures: Vec::new(),
             wall_time_s,
             speed_x_realtime: if wall_time_s > 0.0 {

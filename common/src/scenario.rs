@@ -124,6 +124,17 @@ fn default_kind() -> RobotKind {
 pub enum EventKind {
     /// SIGKILL the agent's process (in `sim`: the agent stops stepping).
     Kill,
+    /// Start the agent again, from its last checkpoint.
+    Restart,
+}
+
+impl EventKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::Kill => "kill",
+            EventKind::Restart => "restart",
+        }
+    }
 }
 
 /// A fault at a scenario time; it happens at the start of tick

@@ -87,6 +87,9 @@ pub struct RunArgs {
     /// SIGKILL robot ID's agent at SECONDS, exactly between two ticks (repeatable).
     #[arg(long, value_name = "ID@SECONDS", value_parser = parse_kill)]
     pub kill: Vec<Event>,
+    /// Start robot ID's agent again at SECONDS, from its last checkpoint (repeatable).
+    #[arg(long, value_name = "ID@SECONDS", value_parser = parse_restart)]
+    pub restart: Vec<Event>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -112,7 +115,9 @@ impl RunArgs {
         if self.no_trust {
             scenario.params.trust_enabled = false;
         }
-        scenario.events.extend(self.kill.iter().cloned());
+        scenario
+            .events
+            .extend(self.kill.iter().chain(&self.restart).cloned());
         for m in &self.misbehave {
             scenario.misbehaving.retain(|old| old.id != m.id);
             scenario.misbehaving.push(m.clone());
@@ -124,6 +129,10 @@ impl RunArgs {
 
 fn parse_kill(text: &str) -> Result<Event, String> {
     Event::parse_flag(EventKind::Kill, text)
+}
+
+fn parse_restart(text: &str) -> Result<Event, String> {
+    Event::parse_flag(EventKind::Restart, text)
 }
 
 fn parse_misbehave(text: &str) -> Result<Misbehaviour, String> {

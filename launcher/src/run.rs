@@ -77,11 +77,30 @@ struct Proc {
 struct Swarm {
     run_id: RunId,
     procs: Vec<Proc>,
+    /// How to start an agent again: its program, the arguments all agents
+    /// share, and where logs go.
+    agent_program: PathBuf,
+    agent_args: Vec<String>,
+    logs: PathBuf,
 }
 
 impl Swarm {
     fn spawn(&mut self, name: String, program: &Path, args: &[String], logs: &Path) -> Result<()> {
-        let log = logs.join(format!("{name}.log"));
+        let log_name = name.clone();
+        self.spawn_as(name, log_name, program, args, logs)
+    }
+
+    /// Like `spawn`, with a log file name of its own (a restarted agent keeps
+    /// its earlier logs).
+    fn spawn_as(
+        &mut self,
+        name: String,
+        log_name: String,
+        program: &Path,
+        args: &[String],
+        logs: &Path,
+    ) -> Result<()> {
+        let log = logs.join(format!("{log_name}.log"));
         let out = File::create(&log).with_context(|| format!("create {}", log.display()))?;
         let err = out.try_clone()?;
         let mut cmd = Command::new(program);
@@ -158,6 +177,29 @@ fn carry_out_requests(swarm: &mut Swarm, dir: &Path) -> Result<()> {
     };
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
+        if let Some(id) = name.strip_prefix("restart-") {
+            let tick = std::fs::read_to_string(entry.path()).unwrap_or_default();
+            let proc_name = format!("agent-{id}");
+            let restarts = swarm.procs.iter().filter(|p| p.name == proc_name).count();
+            let mut args = swarm.agent_args.clone();
+            args.extend([
+                "--id".into(),
+                id.to_string(),
+                "--restart-tick".into(),
+                tick.trim().to_string(),
+            ]);
+            let (program, logs) = (swarm.agent_program.clone(), swarm.logs.clone());
+            swarm.spawn_as(
+                proc_name,
+                format!("agent-{id}.restart-{restarts}"),
+                &program,
+                &args,
+                &logs,
+            )?;
+            std::fs::remove_file(entry.path())
+                .with_context(|| format!("remove {}", entry.path().display()))?;
+            continue;
+        }
         let Some(id) = name.strip_prefix("kill-") else {
             continue;
         };
@@ -218,9 +260,16 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             .map_or(0, |d| d.as_secs()),
     })
     .with_context(|| format!("register the run in {}", crate::registry::dir().display()))?;
+    let checkpoints = options.out.join("checkpoints");
+    let _ = std::fs::remove_dir_all(&checkpoints);
+    let mut agent_args = common.to_vec();
+    agent_args.extend(["--checkpoint-dir".into(), checkpoints.display().to_string()]);
     let mut swarm = Swarm {
         run_id: options.run_id.clone(),
         procs: Vec::new(),
+        agent_program: options.binaries.agent.clone(),
+        agent_args,
+        logs: logs.clone(),
     };
     let mut world_args = common.to_vec();
     world_args.extend([
@@ -237,7 +286,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         &logs,
     )?;
     for id in scenario.agent_ids() {
-        let mut args = common.to_vec();
+        let mut args = swarm.agent_args.clone();
         args.extend(["--id".into(), id.to_string()]);
         swarm.spawn(format!("agent-{id}"), &options.binaries.agent, &args, &logs)?;
     }

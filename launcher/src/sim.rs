@@ -9,7 +9,8 @@
 //!    messages sent to it at k − 1 (sorted by sender id);
 //! 4. the world applies the commands over [k, k + 1).
 
-use crate::summary::{Collector, EventRecord, Messages, Summary};
+use crate::summary::{Collector, EventRecord, Messages, RetiredCounters, Summary};
+use agent::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
 use agent::node::{Agent, AgentConfig, AgentInput};
 use camera_localizer::Localizer;
 use std::collections::HashMap;
@@ -71,6 +72,13 @@ pub struct Sim {
     last_command_tick: Vec<Option<u64>>,
     alive: Vec<bool>,
     events: Vec<EventRecord>,
+    /// Each agent's last checkpoint (taken every CHECKPOINT_EVERY ticks).
+    checkpoints: Vec<Option<Checkpoint>>,
+    /// Counters of agents replaced by a restart.
+    retired: Vec<RetiredCounters>,
+    /// Restart tick of agents that have not rejoined yet.
+    rejoining: Vec<Option<u64>>,
+    rejoin_ticks: Vec<u64>,
     tick: u64,
 }
 
@@ -112,6 +120,10 @@ impl Sim {
             last_command_tick: vec![None; n],
             alive: vec![true; n],
             events: Vec::new(),
+            checkpoints: vec![None; n],
+            retired: vec![RetiredCounters::default(); n],
+            rejoining: vec![None; n],
+            rejoin_ticks: Vec::new(),
             tick: 0,
             ids,
             scenario: scenario.clone(),
@@ -151,16 +163,32 @@ impl Sim {
         {
             let i = self.index_of[&e.id];
             match e.kind {
-                EventKind::Kill => {
-                    self.alive[i] = false;
-                    self.events.push(EventRecord {
-                        tick,
-                        kind: "kill".into(),
-                        id: e.id,
-                    });
+                EventKind::Kill => self.alive[i] = false,
+                EventKind::Restart => {
+                    // As a new process would: it has missed what was sent to
+                    // it while it was dead, and the fix of the last frame.
+                    let config =
+                        AgentConfig::from_scenario(&self.scenario, e.id).expect("validated event");
+                    let old = std::mem::replace(
+                        &mut self.agents[i],
+                        Agent::restarted(config, self.checkpoints[i].as_ref(), tick),
+                    );
+                    self.retired[i].add(old.stats());
+                    self.inbox_states[i].clear();
+                    self.inbox_requests[i].clear();
+                    self.alive[i] = true;
+                    self.rejoining[i] = Some(tick);
                 }
             }
+            self.events.push(EventRecord {
+                tick,
+                kind: e.kind.name().into(),
+                id: e.id,
+            });
         }
+        let restarted_now: Vec<usize> = (0..self.ids.len())
+            .filter(|&i| self.rejoining[i] == Some(tick))
+            .collect();
         for (i, agent) in self.agents.iter_mut().enumerate() {
             if !self.alive[i] {
                 continue; // a killed agent neither reads nor sends
@@ -171,12 +199,28 @@ impl Sim {
             let input = AgentInput {
                 tick,
                 sensors: sensors[i],
-                fix: self.pending_fix.filter(|f| f.robot == self.ids[i]),
+                fix: self
+                    .pending_fix
+                    .filter(|f| f.robot == self.ids[i] && !restarted_now.contains(&i)),
                 states: &self.inbox_states[i],
                 requests: &self.inbox_requests[i],
             };
             let out = agent.step(&input);
             self.commands[i] = out.command;
+            if tick.is_multiple_of(CHECKPOINT_EVERY) {
+                self.checkpoints[i] = Some(agent.checkpoint(&self.options.run_id, tick));
+            }
+            if let Some(since) = self.rejoining[i]
+                && agent.stats().fixes_fused > 0
+            {
+                self.rejoining[i] = None;
+                self.events.push(EventRecord {
+                    tick,
+                    kind: "rejoin".into(),
+                    id: self.ids[i],
+                });
+                self.rejoin_ticks.push(tick - since);
+            }
             for m in out.states {
                 if let Some(&j) = self.index_of.get(&m.to) {
                     self.next_states[j].push(m);
@@ -244,8 +288,9 @@ impl Sim {
 
     pub fn finish(self) -> SimResult {
         let mut messages = Messages::default();
-        for a in &self.agents {
+        for (a, retired) in self.agents.iter().zip(&self.retired) {
             messages.add(a.stats());
+            messages.add(&retired.counters());
         }
         let mut summary = self.collector.finish(
             self.options.run_id.clone(),
@@ -255,6 +300,7 @@ impl Sim {
             self.started.elapsed().as_secs_f64(),
         );
         summary.events = self.events;
+        summary.rejoin_ticks = self.rejoin_ticks;
         SimResult {
             summary,
             trace: self.trace,

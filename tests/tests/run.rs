@@ -321,3 +321,55 @@ fn a_scheduled_kill_lands_on_its_tick_so_lockstep_stays_deterministic() {
         "a scheduled kill is not a failure"
     );
 }
+
+#[test]
+fn a_restarted_agent_recovers_its_checkpoint_and_rejoins_deterministically() {
+    let dirs: Vec<Scratch> = (0..3)
+        .map(|i| Scratch::new(&format!("restart-{i}")))
+        .collect();
+    let out = |i: usize| dirs[i].path().to_str().unwrap().to_string();
+    let events = ["--kill", "4@10", "--restart", "4@15"];
+    for (i, run_id) in [unique_run_id("restart-a"), unique_run_id("restart-b")]
+        .iter()
+        .enumerate()
+    {
+        let mut args = vec!["run", "--quiet", "--run-id", run_id, "--out"];
+        let o_dir = out(i);
+        args.push(&o_dir);
+        args.extend_from_slice(&events);
+        let o = swarm(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_nothing_left(run_id);
+        let log = std::fs::read_to_string(dirs[i].join("logs/agent-4.restart-1.log")).unwrap();
+        assert!(log.contains("restarting from checkpoint"), "{log}");
+    }
+    let sim_dir = out(2);
+    let mut args = vec!["sim", "--quiet", "--out", &sim_dir];
+    args.extend_from_slice(&events);
+    assert!(swarm(&args).status.success());
+    let s: Vec<serde_json::Value> = (0..3).map(|i| read_summary(dirs[i].path())).collect();
+    assert_eq!(
+        s[0]["ground_truth_sha256"], s[1]["ground_truth_sha256"],
+        "same faults, same bits, twice"
+    );
+    assert_eq!(
+        s[0]["ground_truth_sha256"], s[2]["ground_truth_sha256"],
+        "and the same as the reference"
+    );
+    assert_eq!(s[0]["messages"], s[2]["messages"]);
+    let kinds: Vec<(u64, &str)> = s[0]["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["tick"].as_u64().unwrap(), e["kind"].as_str().unwrap()))
+        .collect();
+    assert_eq!(kinds[..2], [(200, "kill"), (300, "restart")]);
+    // It rejoins on its first fix: within one camera round robin (5 robots).
+    assert_eq!(kinds[2].1, "rejoin");
+    let rejoin = s[0]["rejoin_ticks"][0].as_u64().unwrap();
+    assert!(
+        (1..=5).contains(&rejoin),
+        "rejoined {rejoin} ticks after the restart"
+    );
+    assert_eq!(s[0]["agent_failures"], serde_json::json!([]));
+}

@@ -9,6 +9,7 @@
 //! not arrived by then is late and dropped (counted by the world as a missed
 //! deadline of its sender).
 
+use agent::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
 use agent::node::{Agent, AgentConfig, AgentInput};
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
@@ -33,6 +34,13 @@ pub struct Args {
     /// The resolved scenario (written by the launcher).
     #[arg(long)]
     pub scenario: PathBuf,
+    /// Where this agent writes its checkpoint (`agent-ID.bin`) every
+    /// CHECKPOINT_EVERY ticks, and reads it back when restarted.
+    #[arg(long)]
+    pub checkpoint_dir: Option<PathBuf>,
+    /// This process is a restart, joining at this tick.
+    #[arg(long)]
+    pub restart_tick: Option<u64>,
 }
 
 /// How long one wait for the world's tick lasts before the stop flag is checked.
@@ -55,7 +63,41 @@ pub fn run(args: &Args) -> Result<()> {
             ports.connect_peer(ids[j])?;
         }
     }
-    let mut agent = Agent::new(config);
+    let checkpoint_path = args
+        .checkpoint_dir
+        .as_ref()
+        .map(|d| d.join(format!("agent-{}.bin", args.id)));
+    let mut agent = match args.restart_tick {
+        None => Agent::new(config),
+        Some(tick) => {
+            let checkpoint = checkpoint_path.as_ref().and_then(|path| {
+                match std::fs::read(path)
+                    .map_err(|e| e.to_string())
+                    .and_then(|bytes| {
+                        Checkpoint::decode(&bytes, run_id.as_str(), args.id)
+                            .map_err(|e| e.to_string())
+                    }) {
+                    Ok(cp) => {
+                        tracing::info!(
+                            agent = args.id,
+                            from_tick = cp.tick,
+                            "restarting from checkpoint"
+                        );
+                        Some(cp)
+                    }
+                    Err(e) => {
+                        tracing::warn!(
+                            agent = args.id,
+                            "cold start: no usable checkpoint at {}: {e}",
+                            path.display()
+                        );
+                        None
+                    }
+                }
+            });
+            Agent::restarted(config, checkpoint.as_ref(), tick)
+        }
+    };
     ports.notify_done()?;
     tracing::info!(agent = args.id, run = run_id.as_str(), "ready");
 
@@ -116,10 +158,29 @@ pub fn run(args: &Args) -> Result<()> {
             counters: agent.stats().to_array(),
         };
         ports.send_command(tick, out.command, &telemetry)?;
+        if let Some(path) = checkpoint_path
+            .as_ref()
+            .filter(|_| tick.is_multiple_of(CHECKPOINT_EVERY))
+        {
+            write_atomically(path, &agent.checkpoint(run_id.as_str(), tick).encode())
+                .with_context(|| format!("write checkpoint {}", path.display()))?;
+        }
         ports.notify_done()?;
     }
     tracing::info!(agent = args.id, last_tick, "stopped");
     Ok(())
+}
+
+/// Writes `bytes` to a temporary file beside `path`, then renames it: a
+/// reader (a restarted agent) sees the old checkpoint or the new one, never
+/// half of one.
+fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = path.with_extension("bin.tmp");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
 }
 
 /// Moves the messages sent at `tick − 1` from `pending` into `now` (cleared

@@ -19,7 +19,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarm_common::camera::Camera;
-use swarm_common::results::{AgentCounters, Collector, EventRecord, Messages};
+use swarm_common::results::{AgentCounters, Collector, EventRecord, Messages, RetiredCounters};
 use swarm_common::scenario::{EventKind, Scenario};
 use swarm_common::{Command, RobotState};
 use transport::{CommandReport, RunId, WorldPorts};
@@ -110,6 +110,9 @@ pub fn run(args: &Args) -> Result<()> {
     let mut forged = 0u64;
     let mut deadline_misses = 0u64;
     let mut events: Vec<EventRecord> = Vec::new();
+    let mut retired = vec![RetiredCounters::default(); n];
+    let mut rejoining: Vec<Option<u64>> = vec![None; n];
+    let mut rejoin_ticks: Vec<u64> = Vec::new();
 
     for tick in 0..scenario.ticks() {
         if stop.load(Ordering::Relaxed) {
@@ -125,14 +128,21 @@ pub fn run(args: &Args) -> Result<()> {
                 EventKind::Kill => {
                     kill_agent(&args.out, &run_id, e.id, &stop)?;
                     alive[i] = false;
-                    events.push(EventRecord {
-                        tick,
-                        kind: "kill".into(),
-                        id: e.id,
-                    });
-                    tracing::info!(agent = e.id, tick, "killed (scheduled)");
+                }
+                EventKind::Restart => {
+                    restart_agent(&ports, &args.out, e.id, i, tick, &stop)?;
+                    retired[i].add(&counters[i]);
+                    counters[i] = AgentCounters::default();
+                    alive[i] = true;
+                    rejoining[i] = Some(tick);
                 }
             }
+            tracing::info!(agent = e.id, tick, "{} (scheduled)", e.kind.name());
+            events.push(EventRecord {
+                tick,
+                kind: e.kind.name().into(),
+                id: e.id,
+            });
         }
         let deadline = started + Duration::from_secs_f64((tick + 1) as f64 * scenario.dt);
         let sensors = world.sensors();
@@ -165,6 +175,18 @@ pub fn run(args: &Args) -> Result<()> {
                     continue;
                 }
                 if r.tick == tick {
+                    if let Some(since) = rejoining[i]
+                        && r.telemetry.counters[6] > 0
+                    {
+                        // Its first fix (fixes_fused): it moves again.
+                        rejoining[i] = None;
+                        rejoin_ticks.push(tick - since);
+                        events.push(EventRecord {
+                            tick,
+                            kind: "rejoin".into(),
+                            id: r.agent,
+                        });
+                    }
                     answered[i] = true;
                     commands[i] = r.command;
                     last_command_tick[i] = Some(tick);
@@ -251,8 +273,9 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(ticks = world.tick(), deadline_misses, forged, "done");
 
     let mut messages = Messages::default();
-    for c in &counters {
+    for (c, r) in counters.iter().zip(&retired) {
         messages.add(c);
+        messages.add(&r.counters());
     }
     let mut summary = collector.finish(
         run_id.as_str().to_string(),
@@ -264,6 +287,7 @@ pub fn run(args: &Args) -> Result<()> {
     summary.deadline_misses = deadline_misses;
     summary.forged_commands = forged;
     summary.events = events;
+    summary.rejoin_ticks = rejoin_ticks;
     swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
     Ok(())
 }
@@ -351,4 +375,44 @@ fn kill_agent(
         std::thread::sleep(Duration::from_millis(5));
     }
     Ok(())
+}
+
+/// How long a restarted agent may take to be up.
+const RESTART_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Asks the launcher to start agent `id` again (a request file in
+/// `OUT/control/` holding the tick) and waits for the new process's ready,
+/// so it joins exactly at `tick`.
+fn restart_agent(
+    ports: &WorldPorts,
+    out: &std::path::Path,
+    id: swarm_common::AgentId,
+    index: usize,
+    tick: u64,
+    stop: &AtomicBool,
+) -> Result<()> {
+    let dir = out.join("control");
+    std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
+    let request = dir.join(format!("restart-{id}"));
+    let tmp = dir.join(format!(".restart-{id}"));
+    std::fs::write(&tmp, tick.to_string()).with_context(|| format!("write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &request).with_context(|| format!("write {}", request.display()))?;
+    let started = Instant::now();
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            bail!("stopped while waiting for agent {id} to restart");
+        }
+        if started.elapsed() > RESTART_TIMEOUT {
+            bail!(
+                "agent {id} did not come back within {} s",
+                RESTART_TIMEOUT.as_secs()
+            );
+        }
+        if ports
+            .wait_done(Duration::from_millis(50))?
+            .contains(&(index + 1))
+        {
+            return Ok(());
+        }
+    }
 }
