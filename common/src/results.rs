@@ -70,6 +70,11 @@ pub struct Summary {
     /// Per restart: ticks from the restart to the rejoin (its first fix).
     #[serde(default)]
     pub rejoin_ticks: Vec<u64>,
+    /// `swarm run`: this run's files in /dev/shm and /tmp/iceoryx2 when the
+    /// swarm started ticking and after its last tick, every process still up
+    /// (equal unless something leaks, e.g. over many restarts).
+    #[serde(default)]
+    pub shm_files: [Option<usize>; 2],
     /// Agent processes that died during the run (`swarm run`), with how.
     #[serde(default)]
     pub agent_failures: Vec<String>,
@@ -475,6 +480,7 @@ impl Collector {
             forged_commands: 0,
             events: Vec::new(),
             rejoin_ticks: Vec::new(),
+            shm_files: [None, None],
             agent_failures: Vec::new(),
             wall_time_s,
             speed_x_realtime: if wall_time_s > 0.0 {

@@ -296,6 +296,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut last_status = Instant::now();
     let mut early_exit: Option<(String, Instant)> = None;
     let mut agent_failures: Vec<String> = Vec::new();
+
     loop {
         if interrupted.load(Ordering::Relaxed) {
             swarm.terminate(Duration::from_secs(3));
@@ -303,6 +304,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         }
         swarm.reap();
         let world_ticking = ready_marker.exists();
+
         carry_out_requests(&mut swarm, &options.out.join("control"))?;
         for (k, p) in swarm.procs.iter().enumerate() {
             let Some(status) = p.status.filter(|s| !s.success()) else {
@@ -368,6 +370,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut summary: Summary = summary::read_json(&world_summary)
         .with_context(|| format!("read the world's results {}", world_summary.display()))?;
     summary.agent_failures = agent_failures;
+
     summary.wall_time_s = started.elapsed().as_secs_f64();
     summary.speed_x_realtime = summary.ticks as f64 * summary.dt / summary.wall_time_s.max(1e-9);
     Ok(summary)

@@ -373,3 +373,72 @@ fn a_restarted_agent_recovers_its_checkpoint_and_rejoins_deterministically() {
     );
     assert_eq!(s[0]["agent_failures"], serde_json::json!([]));
 }
+
+/// The default scenario, 65 s long, with `cycles` kill/restart cycles of
+/// agents 2–5 in turn (a kill every 0.6 s, its restart 0.3 s later).
+fn soak_scenario(dir: &std::path::Path, cycles: usize) -> std::path::PathBuf {
+    let base =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/thesis-fig56.toml");
+    let mut text = std::fs::read_to_string(base)
+        .unwrap()
+        .replace("duration = 40.0", "duration = 65.0");
+    for c in 0..cycles {
+        let (id, at) = (2 + c % 4, 1.0 + c as f64 * 0.6);
+        text += &format!("\n[[events]]\nkind = \"kill\"\nid = {id}\nat = {at:.2}\n");
+        text += &format!(
+            "\n[[events]]\nkind = \"restart\"\nid = {id}\nat = {:.2}\n",
+            at + 0.3
+        );
+    }
+    let path = dir.join(format!("soak-{cycles}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn a_hundred_kill_restart_cycles_leak_nothing_and_all_rejoin() {
+    let dir = Scratch::new("soak");
+    let mut files_at_end = Vec::new();
+    for cycles in [0, 100] {
+        let scenario = soak_scenario(dir.path(), cycles);
+        let out = dir.join(&format!("out-{cycles}"));
+        let run_id = unique_run_id(&format!("soak{cycles}"));
+        let o = swarm(&[
+            "run",
+            "--quiet",
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--run-id",
+            &run_id,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_nothing_left(&run_id);
+        let s = read_summary(&out);
+        let restarts = s["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["kind"] == "restart")
+            .count();
+        assert_eq!(restarts, cycles);
+        let rejoins = s["rejoin_ticks"].as_array().unwrap();
+        assert_eq!(rejoins.len(), cycles, "every restart rejoined");
+        assert!(
+            rejoins.iter().all(|t| t.as_u64().unwrap() <= 5),
+            "each within a camera round robin: {rejoins:?}"
+        );
+        assert_eq!(s["agent_failures"], serde_json::json!([]));
+        files_at_end.push(s["shm_files"][1].as_u64().unwrap());
+    }
+    // Links formed during the run add files either way (measured: 272 at the
+    // start, 296 at the end, with or without restarts); a leak of one file
+    // per cycle would add 100.
+    assert!(
+        files_at_end[1] <= files_at_end[0] + 8,
+        "shared-memory files after the run: {} with 100 restarts, {} without",
+        files_at_end[1],
+        files_at_end[0]
+    );
+}

@@ -96,6 +96,7 @@ pub fn run(args: &Args) -> Result<()> {
         agents = n,
         "swarm ready, ticking"
     );
+    let shm_files_start = transport::run_file_count(&run_id);
     let started = Instant::now();
     let mut last_status = started;
     let mut collector = Collector::new(&scenario);
@@ -269,6 +270,8 @@ pub fn run(args: &Args) -> Result<()> {
             world.states(),
         );
     }
+    // Counted while every process is still up: what a long run accumulated.
+    let shm_files_end = transport::run_file_count(&run_id);
     ports.notify_stop()?;
     tracing::info!(ticks = world.tick(), deadline_misses, forged, "done");
 
@@ -288,6 +291,7 @@ pub fn run(args: &Args) -> Result<()> {
     summary.forged_commands = forged;
     summary.events = events;
     summary.rejoin_ticks = rejoin_ticks;
+    summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
     swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
     Ok(())
 }
