@@ -168,9 +168,10 @@ impl Drop for Swarm {
     }
 }
 
-/// Carries out the world's requests (files `kill-ID` in `dir`): SIGKILL the
-/// agent's process by pid, reap it, clean its iceoryx2 resources, then
-/// remove the request, which tells the world it is done.
+/// Carries out the world's requests, files in `dir`: `kill-ID` (SIGKILL the
+/// agent's process by pid, reap it, clean its iceoryx2 resources) and
+/// `restart-ID` holding the tick (start the agent again from its
+/// checkpoint). Removing the request tells the world it is done.
 fn carry_out_requests(swarm: &mut Swarm, dir: &Path) -> Result<()> {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return Ok(());

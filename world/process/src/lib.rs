@@ -131,6 +131,10 @@ pub fn run(args: &Args) -> Result<()> {
                     alive[i] = false;
                 }
                 EventKind::Restart => {
+                    if alive[i] {
+                        // Restarting a live agent means replacing its process.
+                        kill_agent(&args.out, &run_id, e.id, &stop)?;
+                    }
                     restart_agent(&ports, &args.out, e.id, i, tick, &stop)?;
                     retired[i].add(&counters[i]);
                     counters[i] = AgentCounters::default();
