@@ -442,3 +442,15 @@ fn a_hundred_kill_restart_cycles_leak_nothing_and_all_rejoin() {
         files_at_end[0]
     );
 }
+
+#[test]
+fn restarting_a_live_agent_replaces_its_process_at_that_tick() {
+    let (sim, run) = sim_and_run("restart-live", &["--restart", "3@5", "--duration", "10"]);
+    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
+    assert_eq!(
+        run["events"][0],
+        serde_json::json!({"tick": 100, "kind": "restart", "id": 3})
+    );
+    assert_eq!(run["events"][1]["kind"], "rejoin");
+    assert_eq!(run["agent_failures"], serde_json::json!([]));
+}
