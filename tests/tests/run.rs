@@ -190,7 +190,7 @@ fn ctrl_c_stops_every_process_of_the_run_and_ps_lists_it_while_it_runs() {
     };
     assert!(listed(&run_id), "`swarm ps -q` lists the running swarm");
     // SAFETY: SIGINT to the launcher we started, by its pid.
-    unsafe { libc_kill(child.id() as i32, 2) };
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
     let deadline = Instant::now() + Duration::from_secs(20);
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -205,11 +205,6 @@ fn ctrl_c_stops_every_process_of_the_run_and_ps_lists_it_while_it_runs() {
     assert!(err.contains("interrupted"), "{err}");
     assert_nothing_left(&run_id);
     assert!(!listed(&run_id), "a stopped swarm is no longer listed");
-}
-
-unsafe extern "C" {
-    #[link_name = "kill"]
-    fn libc_kill(pid: i32, sig: i32) -> i32;
 }
 
 /// Fixture: an `agent` wrapper that runs the real agent, except that agent 3
