@@ -20,6 +20,7 @@ use crate::validate::Validator;
 use crate::{field, hops, links, peers, predictability, trust};
 use swarm_common::robot_type::RobotTypeParams;
 use swarm_common::scenario::{EkfParams, MisbehaviourMode, Params, Scenario};
+use swarm_common::snapshot::AgentSnapshot;
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState, SensorPacket};
 
 /// Consecutive rejected fixes after which the EKF re-anchors on the camera.
@@ -226,6 +227,24 @@ impl Agent {
     }
     pub fn stats(&self) -> &AgentStats {
         &self.stats
+    }
+
+    /// What it reports of itself after its step at `tick` (recording, view).
+    pub fn snapshot(&self, tick: u64) -> AgentSnapshot {
+        let ids = &self.config.agent_ids;
+        let mut peer_estimates = self.estimates.clone();
+        peer_estimates[self.config.index] = self.estimate();
+        AgentSnapshot {
+            mode: self.mode_at(tick).map(|m| m.name().to_string()),
+            estimate: self.estimate(),
+            hops: self.hops(),
+            trust: self.trust.clone(),
+            predictability: self.predictability.clone(),
+            peer_estimates,
+            asked: self.asked().iter().map(|&j| ids[j]).collect(),
+            sent_to: self.sent_to.iter().map(|&j| ids[j]).collect(),
+            counters: self.stats,
+        }
     }
 
     /// Whether this agent is waiting for a fix before it moves (after a restart).

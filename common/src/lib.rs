@@ -10,6 +10,7 @@ pub mod results;
 pub mod rng;
 pub mod robot_type;
 pub mod scenario;
+pub mod snapshot;
 pub mod types;
 
 pub use types::*;

@@ -135,7 +135,7 @@ pub struct Messages {
 
 /// An agent's traffic and filter counters, in the order the agent process
 /// reports them on the wire.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct AgentCounters {
     pub states_sent: u64,
     pub requests_sent: u64,

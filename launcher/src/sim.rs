@@ -16,6 +16,7 @@ use camera_localizer::Localizer;
 use std::collections::HashMap;
 use swarm_common::camera::Camera;
 use swarm_common::scenario::{EventKind, Scenario};
+use swarm_common::snapshot::{FrameView, TickSnapshot};
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState};
 use world::World;
 use world::render::FrameRenderer;
@@ -26,6 +27,8 @@ pub struct SimOptions {
     pub run_id: String,
     /// Keep a per-tick trace (for tests and plots; O(ticks·N²) memory).
     pub trace: bool,
+    /// Build a [`TickSnapshot`] every tick (recording, live view).
+    pub snapshots: bool,
 }
 
 /// Per-tick record of a run.
@@ -79,6 +82,7 @@ pub struct Sim {
     /// Restart tick of agents that have not rejoined yet.
     rejoining: Vec<Option<u64>>,
     rejoin_ticks: Vec<u64>,
+    snapshot: Option<TickSnapshot>,
     tick: u64,
 }
 
@@ -124,6 +128,7 @@ impl Sim {
             retired: vec![RetiredCounters::default(); n],
             rejoining: vec![None; n],
             rejoin_ticks: Vec::new(),
+            snapshot: None,
             tick: 0,
             ids,
             scenario: scenario.clone(),
@@ -144,9 +149,28 @@ impl Sim {
         &self.world
     }
 
+    /// The last tick's snapshot (with `SimOptions::snapshots`).
+    pub fn snapshot(&self) -> Option<&TickSnapshot> {
+        self.snapshot.as_ref()
+    }
+
+    /// The camera frame of the last tick.
+    pub fn frame(&self) -> FrameView<'_> {
+        let tick = self.tick.saturating_sub(1);
+        FrameView {
+            tick,
+            lit: self.ids[(tick % self.ids.len() as u64) as usize],
+            width: self.scenario.camera.width_px,
+            height: self.scenario.camera.height_px,
+            pixels: &self.frame,
+        }
+    }
+
     /// Advances the whole swarm by one tick.
     pub fn step(&mut self) {
         let tick = self.tick;
+        let events_before = self.events.len();
+        let truth_before = self.options.snapshots.then(|| self.world.states().to_vec());
         let sensors = self.world.sensors();
         let lit = (tick % self.ids.len() as u64) as usize;
         let led = self.world.states()[lit];
@@ -274,6 +298,21 @@ impl Sim {
             self.world.states(),
         );
 
+        if let Some(truth) = truth_before {
+            self.snapshot = Some(TickSnapshot {
+                tick,
+                time_s: tick as f64 * self.scenario.dt,
+                truth,
+                agents: self
+                    .agents
+                    .iter()
+                    .zip(&self.alive)
+                    .map(|(a, alive)| alive.then(|| a.snapshot(tick)))
+                    .collect(),
+                events: self.events[events_before..].to_vec(),
+                contacts: report.new_contacts.clone(),
+            });
+        }
         if let Some(t) = self.trace.as_mut() {
             t.trust
                 .push(self.agents.iter().map(|a| a.trust().to_vec()).collect());
