@@ -297,6 +297,37 @@ impl Agent {
         agent
     }
 
+    /// Switches this agent to misbehaviour `mode` (None: honest) from `tick`
+    /// on, as `swarm ctl misbehave` / `honest` do on a running swarm. Settings
+    /// the scenario gave for this agent (path, speed, lie offset) are kept;
+    /// otherwise the defaults apply (a forced path along the arena diagonal).
+    pub fn set_mode(&mut self, mode: Option<MisbehaviourMode>, tick: u64) {
+        let Some(mode) = mode else {
+            self.config.misbehaviour = None;
+            self.follower = None;
+            return;
+        };
+        let margin = 2.0 * self.config.params.r_robot;
+        let [w, h] = self.config.arena;
+        let defaults = swarm_common::scenario::Misbehaviour::new(self.config.id, mode, 0.0);
+        let plan = self.config.misbehaviour.take().unwrap_or(MisbehaviourPlan {
+            mode,
+            from_tick: tick,
+            path: vec![[margin, margin], [w - margin, h - margin]],
+            speed: defaults.speed,
+            lie_offset: defaults.lie_offset,
+            updates_trust: defaults.updates_trust,
+        });
+        let plan = MisbehaviourPlan {
+            mode,
+            from_tick: tick,
+            ..plan
+        };
+        self.follower = (mode == MisbehaviourMode::ForcedPath)
+            .then(|| PathFollower::new(plan.path.clone(), plan.speed));
+        self.config.misbehaviour = Some(plan);
+    }
+
     /// The misbehaviour in force at `tick`, if any.
     pub fn mode_at(&self, tick: u64) -> Option<MisbehaviourMode> {
         self.config
@@ -667,6 +698,29 @@ mod tests {
         step(&mut a, 2, &inbox, &[]);
         assert_eq!(a.stats().states_received, asked.len() as u64);
         assert_eq!(a.stats().dropped_unsolicited, 1);
+    }
+
+    #[test]
+    fn a_live_mode_switch_takes_effect_at_its_tick_and_honest_undoes_it() {
+        let s = Scenario::grid(6, 1).unwrap();
+        let mut a = agent(&s, 2);
+        assert_eq!(a.mode_at(0), None);
+        a.set_mode(Some(MisbehaviourMode::Silent), 5);
+        assert_eq!(a.mode_at(4), None);
+        assert_eq!(a.mode_at(5), Some(MisbehaviourMode::Silent));
+        assert_eq!(a.snapshot(5).mode.as_deref(), Some("silent"));
+        let out = step(&mut a, 5, &[], &[]);
+        assert!(
+            out.states.is_empty() && out.requests.is_empty(),
+            "silent sends nothing"
+        );
+        a.set_mode(Some(MisbehaviourMode::ForcedPath), 6);
+        assert!(a.follower.is_some(), "a forced path gets a path to follow");
+        a.set_mode(None, 7);
+        assert_eq!(a.mode_at(7), None);
+        assert!(a.follower.is_none());
+        let out = step(&mut a, 7, &[], &[]);
+        assert!(!out.requests.is_empty(), "honest again: it asks its peers");
     }
 
     #[test]

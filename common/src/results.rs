@@ -7,7 +7,7 @@
 //! tick-major, robots in `agent_ids` order, each state as x, y, θ, V, ω, each
 //! an f64 as its 8 little-endian IEEE-754 bytes.
 
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, Target};
 use crate::{AgentId, RobotState};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -78,18 +78,53 @@ pub struct Summary {
     /// Agent processes that died during the run (`swarm run`), with how.
     #[serde(default)]
     pub agent_failures: Vec<String>,
+    /// `swarm run`: per process that ended unasked, its failures, the
+    /// supervisor's restarts and whether it was left down as failed.
+    #[serde(default)]
+    pub supervision: Vec<ProcessRecord>,
     /// Wall-clock length of the run (s) and its speed as a multiple of real time.
     pub wall_time_s: f64,
     pub speed_x_realtime: f64,
+}
+
+/// One supervised process's record, for the summary.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ProcessRecord {
+    /// A robot id, or "localizer".
+    pub id: Target,
+    /// Times it ended unasked (crash, outside kill, hang).
+    pub failures: u32,
+    /// Restarts the supervisor made.
+    pub restarts: u32,
+    /// Past its restart intensity and left down.
+    pub failed: bool,
 }
 
 /// A fault that happened, and when.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EventRecord {
     pub tick: u64,
-    /// "kill", "restart" or "rejoin".
+    /// "kill", "restart", "rejoin" (a restarted agent's first fix), "hung"
+    /// (killed for silence), "failed" (past its restart intensity),
+    /// "misbehave" / "honest" (live mode changes, `detail` the mode), "lost"
+    /// (a process died unasked).
     pub kind: String,
-    pub id: AgentId,
+    /// A robot id, or "localizer".
+    pub id: Target,
+    /// Extra words, e.g. the misbehaviour mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
+}
+
+impl EventRecord {
+    pub fn new(tick: u64, kind: &str, id: Target) -> Self {
+        Self {
+            tick,
+            kind: kind.into(),
+            id,
+            detail: None,
+        }
+    }
 }
 
 /// How the honest agents caught one misbehaving agent.
@@ -482,6 +517,7 @@ impl Collector {
             rejoin_ticks: Vec::new(),
             shm_files: [None, None],
             agent_failures: Vec::new(),
+            supervision: Vec::new(),
             wall_time_s,
             speed_x_realtime: if wall_time_s > 0.0 {
                 sim_time / wall_time_s

@@ -46,6 +46,8 @@ pub struct Scenario {
     pub ekf: EkfParams,
     pub noise: Noise,
     pub camera: CameraConfig,
+    /// What `swarm run` does when a process fails.
+    pub supervision: Supervision,
 }
 
 impl Default for Scenario {
@@ -65,7 +67,76 @@ impl Default for Scenario {
             ekf: EkfParams::default(),
             noise: Noise::default(),
             camera: CameraConfig::default(),
+            supervision: Supervision::default(),
         }
+    }
+}
+
+/// When `swarm run` starts a failed process again.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// A failed process stays down.
+    Never,
+    /// Restart after a crash, a kill from outside or a hang; not after a
+    /// clean exit.
+    OnFailure,
+    /// Restart whenever the process ends before the run does.
+    Always,
+}
+
+impl RestartPolicy {
+    pub fn name(self) -> &'static str {
+        match self {
+            RestartPolicy::Never => "never",
+            RestartPolicy::OnFailure => "on-failure",
+            RestartPolicy::Always => "always",
+        }
+    }
+}
+
+/// Supervision of the agents and the camera-localizer, as Erlang/OTP
+/// supervisors do it: a restart policy, an intensity limit (at most
+/// `max_restarts` restarts in any `window` seconds, past which the process is
+/// marked failed and left down), and capped exponential backoff between a
+/// failure and its restart. Faults a scenario or `swarm ctl` asks for are
+/// not failures.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Supervision {
+    pub agents: RestartPolicy,
+    pub localizer: RestartPolicy,
+    pub max_restarts: u32,
+    /// Intensity window P (s, wall clock).
+    pub window: f64,
+    /// Delay before the first restart after a failure (s); doubles with each
+    /// further restart inside the window.
+    pub backoff: f64,
+    /// Cap of the backoff (s).
+    pub backoff_max: f64,
+    /// An agent whose process is alive but has sent no command for this long
+    /// (s, wall clock) is hung: it is killed and counts as failed.
+    pub hang_timeout: f64,
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        Self {
+            agents: RestartPolicy::Never,
+            localizer: RestartPolicy::OnFailure,
+            max_restarts: 3,
+            window: 10.0,
+            backoff: 0.1,
+            backoff_max: 2.0,
+            hang_timeout: 3.0,
+        }
+    }
+}
+
+impl Supervision {
+    /// Backoff before restart number `n` (0-based) inside the window.
+    pub fn backoff_for(&self, n: u32) -> f64 {
+        (self.backoff * 2f64.powi(n.min(30) as i32)).min(self.backoff_max)
     }
 }
 
@@ -137,29 +208,75 @@ impl EventKind {
     }
 }
 
+/// What an event acts on: an agent (by robot id) or the camera-localizer
+/// (`id = "localizer"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Target {
+    Agent(AgentId),
+    Process(ProcessKind),
+}
+
+/// Processes of a swarm other than the agents that an event or `swarm ctl`
+/// can act on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProcessKind {
+    Localizer,
+}
+
+impl Target {
+    pub fn agent(self) -> Option<AgentId> {
+        match self {
+            Target::Agent(id) => Some(id),
+            Target::Process(_) => None,
+        }
+    }
+}
+
+impl fmt::Display for Target {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Target::Agent(id) => write!(f, "agent {id}"),
+            Target::Process(ProcessKind::Localizer) => f.write_str("camera-localizer"),
+        }
+    }
+}
+
+impl std::str::FromStr for Target {
+    type Err = String;
+    /// A robot id, or `localizer`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "localizer" | "camera-localizer" => Ok(Target::Process(ProcessKind::Localizer)),
+            id => id
+                .parse()
+                .map(Target::Agent)
+                .map_err(|_| format!("`{id}` is not a robot id or `localizer`")),
+        }
+    }
+}
+
 /// A fault at a scenario time; it happens at the start of tick
 /// `round(at / dt)`, exactly, so runs with events stay deterministic.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Event {
     pub kind: EventKind,
-    pub id: AgentId,
+    pub id: Target,
     /// Scenario time (s).
     pub at: f64,
 }
 
 impl Event {
-    /// Parses the command line's `ID@SECONDS`.
+    /// Parses the command line's `ID@SECONDS` (ID a robot id or `localizer`).
     pub fn parse_flag(kind: EventKind, text: &str) -> Result<Self, String> {
         let (id, at) = text
             .split_once('@')
             .ok_or_else(|| format!("`{text}`: expected ID@SECONDS"))?;
         Ok(Self {
             kind,
-            id: id
-                .trim()
-                .parse()
-                .map_err(|_| format!("`{text}`: `{id}` is not a robot id"))?,
+            id: id.parse().map_err(|e| format!("`{text}`: {e}"))?,
             at: at
                 .trim()
                 .parse()
@@ -594,6 +711,17 @@ impl Scenario {
             self.substeps >= 1,
             format!("must be at least 1 (got {})", self.substeps),
         );
+        let sv = &self.supervision;
+        v.positive(&["supervision", "window"], sv.window);
+        v.positive(&["supervision", "hang_timeout"], sv.hang_timeout);
+        v.check(
+            &["supervision", "backoff"],
+            sv.backoff.is_finite() && sv.backoff >= 0.0 && sv.backoff <= sv.backoff_max,
+            format!(
+                "must be within 0 ≤ backoff ≤ backoff_max = {} s (got {})",
+                sv.backoff_max, sv.backoff
+            ),
+        );
         v.positive(&["arena", "width"], self.arena.width);
         v.positive(&["arena", "height"], self.arena.height);
         v.check(
@@ -681,8 +809,11 @@ impl Scenario {
             };
             v.check_at(
                 at("id"),
-                self.index_of(e.id).is_some(),
-                format!("event for robot {}, which is not one of the robots", e.id),
+                e.id.agent().is_none_or(|id| self.index_of(id).is_some()),
+                format!(
+                    "event for robot {}, which is not one of the robots",
+                    e.id.agent().unwrap_or_default()
+                ),
             );
             v.check_at(
                 at("at"),
@@ -1070,7 +1201,7 @@ mod tests {
         let e = Event::parse_flag(EventKind::Kill, "4@10").unwrap();
         assert_eq!(
             (e.kind, e.id, e.at, e.tick(0.05)),
-            (EventKind::Kill, 4, 10.0, 200)
+            (EventKind::Kill, Target::Agent(4), 10.0, 200)
         );
         assert!(
             Event::parse_flag(EventKind::Kill, "4")
@@ -1083,6 +1214,43 @@ mod tests {
         assert_eq!(e.line, Some(8), "{e}");
         let text = format!("{MINIMAL}\n[[events]]\nkind = \"kill\"\nid = 9\nat = 1.0\n");
         assert!(parse(&text).unwrap_err().message.contains("robot 9"));
+    }
+
+    #[test]
+    fn events_name_agents_or_the_localizer() {
+        let e = Event::parse_flag(EventKind::Kill, "localizer@2.5").unwrap();
+        assert_eq!(e.id, Target::Process(ProcessKind::Localizer));
+        assert_eq!(e.tick(0.05), 50);
+        let text =
+            format!("{MINIMAL}\n[[events]]\nkind = \"restart\"\nid = \"localizer\"\nat = 1.0\n");
+        assert_eq!(
+            parse(&text).unwrap().events[0].id,
+            Target::Process(ProcessKind::Localizer)
+        );
+        assert!(
+            Event::parse_flag(EventKind::Kill, "world@1")
+                .unwrap_err()
+                .contains("`world` is not a robot id or `localizer`")
+        );
+    }
+
+    #[test]
+    fn supervision_parses_and_backoff_doubles_up_to_its_cap() {
+        let text = format!(
+            "{MINIMAL}\n[supervision]\nagents = \"on-failure\"\nmax_restarts = 2\nbackoff = 0.5\nbackoff_max = 1.5\n"
+        );
+        let s = parse(&text).unwrap();
+        assert_eq!(s.supervision.agents, RestartPolicy::OnFailure);
+        assert_eq!(s.supervision.max_restarts, 2);
+        let delays: Vec<f64> = (0..4).map(|n| s.supervision.backoff_for(n)).collect();
+        assert_eq!(delays, vec![0.5, 1.0, 1.5, 1.5]);
+        let text = format!("{MINIMAL}\n[supervision]\nagents = \"sometimes\"\n");
+        assert!(parse(&text).unwrap_err().to_string().contains("sometimes"));
+        let text = format!("{MINIMAL}\n[supervision]\nbackoff = 5.0\nbackoff_max = 1.0\n");
+        assert_eq!(
+            parse(&text).unwrap_err().key.as_deref(),
+            Some("supervision.backoff")
+        );
     }
 
     #[test]

@@ -50,7 +50,7 @@ pub struct TickSnapshot {
 }
 
 /// One agent's state after its step.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct AgentSnapshot {
     /// Its misbehaviour mode in force at this tick (DESIGN.md names), or None
     /// when honest.
@@ -82,4 +82,20 @@ pub struct FrameView<'a> {
     pub width: u32,
     pub height: u32,
     pub pixels: &'a [u8],
+}
+
+/// Where the world of a `swarm run` writes its [`LiveStatus`] (a few times
+/// a second), in the run directory.
+pub const LIVE_STATUS_FILE: &str = "live.json";
+
+/// The world's view of a running swarm, for `swarm ctl status`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LiveStatus {
+    pub tick: u64,
+    pub ticks: u64,
+    pub localizer_alive: bool,
+    pub alive: Vec<bool>,
+    /// What each live agent last reported.
+    pub agents: Vec<Option<AgentSnapshot>>,
+    pub events: Vec<EventRecord>,
 }

@@ -28,6 +28,21 @@ pub enum Command {
     Ps(PsArgs),
     /// Run a scenario as separate processes (world, camera-localizer, one agent per robot) over iceoryx2.
     Run(MultiProcessArgs),
+    /// Control a running swarm: status, kill ID|localizer|world, restart ID|localizer, misbehave ID MODE, honest ID, stop.
+    Ctl(CtlArgs),
+}
+
+/// `swarm ctl`.
+#[derive(Debug, Args, Clone)]
+pub struct CtlArgs {
+    /// The swarm's run id (`swarm ps` lists them).
+    pub run_id: String,
+    /// status | kill ID|localizer|world | restart ID|localizer | misbehave ID MODE | honest ID | stop
+    #[arg(required = true, num_args = 1..)]
+    pub request: Vec<String>,
+    /// Print the answer as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `swarm run`: the scenario flags plus how to run the processes.
@@ -84,10 +99,10 @@ pub struct RunArgs {
     /// Make robot ID misbehave: forced-path, liar, trust-attack, flood or silent, optionally from SECONDS on (repeatable).
     #[arg(long, value_name = "ID=MODE[@SECONDS]", value_parser = parse_misbehave)]
     pub misbehave: Vec<Misbehaviour>,
-    /// SIGKILL robot ID's agent at SECONDS, exactly between two ticks (repeatable).
+    /// SIGKILL robot ID's agent (or the camera-localizer: `localizer@SECONDS`) at SECONDS, exactly between two ticks (repeatable).
     #[arg(long, value_name = "ID@SECONDS", value_parser = parse_kill)]
     pub kill: Vec<Event>,
-    /// Start robot ID's agent again at SECONDS, from its last checkpoint (repeatable).
+    /// Start robot ID's agent (or the localizer) again at SECONDS; an agent resumes from its last checkpoint (repeatable).
     #[arg(long, value_name = "ID@SECONDS", value_parser = parse_restart)]
     pub restart: Vec<Event>,
     /// Print nothing but errors.
@@ -158,7 +173,24 @@ pub fn run(cli: Cli) -> Result<()> {
             list_runs(&args);
             Ok(())
         }
+        Command::Ctl(args) => control(&args),
     }
+}
+
+fn control(args: &CtlArgs) -> Result<()> {
+    let request = args.request.join(" ");
+    let reply = crate::ctl::request(&args.run_id, &request)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&reply)?);
+    } else if let Some(status) = &reply.status {
+        print!("{}", crate::ctl::format_status(status));
+    } else if reply.ok {
+        println!("{}", reply.message);
+    }
+    if !reply.ok {
+        bail!("{}: {}", args.run_id, reply.message);
+    }
+    Ok(())
 }
 
 fn new_run_id(prefix: &str) -> String {

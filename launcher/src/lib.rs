@@ -2,7 +2,9 @@
 //! results. `swarm sim` ([`sim`]) is the in-process reference run.
 
 pub mod cli;
+pub mod ctl;
 pub mod registry;
 pub mod run;
 pub mod sim;
+pub mod supervise;
 pub use swarm_common::results as summary;

@@ -59,6 +59,7 @@ pub fn running() -> Vec<Entry> {
                 Some(entry)
             } else {
                 let _ = std::fs::remove_file(e.path());
+                let _ = std::fs::remove_file(e.path().with_extension("sock"));
                 None
             }
         })

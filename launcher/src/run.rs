@@ -4,7 +4,9 @@
 //! failure), ends every child it started, by pid, and removes the run's
 //! shared-memory files.
 
+use crate::ctl::{AgentStatus, ProcessStatus, Reply, Status};
 use crate::summary::{self, Summary};
+use crate::supervise::{Decision, Supervisor};
 use anyhow::{Context, Result, bail};
 use std::fs::File;
 use std::os::unix::process::CommandExt;
@@ -12,8 +14,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use swarm_common::scenario::Scenario;
+use swarm_common::scenario::{ProcessKind, Scenario, Target};
+use swarm_common::snapshot::{LIVE_STATUS_FILE, LiveStatus};
 use transport::RunId;
+use transport::control::{ControlDir, ProcessRequest, WorldCommand};
 
 /// The three binaries a swarm is made of.
 #[derive(Clone, Debug)]
@@ -65,11 +69,18 @@ pub struct RunOptions {
 /// A child process of this run, with the name errors use for it.
 struct Proc {
     name: String,
+    /// What events and `swarm ctl` call it; None for the world.
+    target: Option<Target>,
     child: Child,
     log: PathBuf,
     status: Option<ExitStatus>,
-    /// Killed because the scenario said so (not a failure).
+    /// Killed because the scenario or `swarm ctl` said so (not a failure).
     killed_on_request: bool,
+    /// Killed by the world because it was alive but silent (a failure).
+    hung: bool,
+    /// Its end has been looked at by the supervisor.
+    handled: bool,
+    exited_at: Option<Instant>,
 }
 
 /// Everything the run started; dropping it ends what is still running and
@@ -77,30 +88,31 @@ struct Proc {
 struct Swarm {
     run_id: RunId,
     procs: Vec<Proc>,
-    /// How to start an agent again: its program, the arguments all agents
-    /// share, and where logs go.
+    /// How to start an agent or the localizer again: its program, the
+    /// arguments all share, and where logs go.
     agent_program: PathBuf,
     agent_args: Vec<String>,
+    localizer_program: PathBuf,
+    localizer_args: Vec<String>,
     logs: PathBuf,
 }
 
 impl Swarm {
-    fn spawn(&mut self, name: String, program: &Path, args: &[String], logs: &Path) -> Result<()> {
-        let log_name = name.clone();
-        self.spawn_as(name, log_name, program, args, logs)
-    }
-
-    /// Like `spawn`, with a log file name of its own (a restarted agent keeps
-    /// its earlier logs).
-    fn spawn_as(
+    /// Starts a process; a process started again under the same name keeps
+    /// its earlier logs (`NAME.restart-K.log`).
+    fn spawn(
         &mut self,
         name: String,
-        log_name: String,
+        target: Option<Target>,
         program: &Path,
         args: &[String],
-        logs: &Path,
     ) -> Result<()> {
-        let log = logs.join(format!("{log_name}.log"));
+        let starts = self.procs.iter().filter(|p| p.name == name).count();
+        let log_name = match starts {
+            0 => name.clone(),
+            k => format!("{name}.restart-{k}"),
+        };
+        let log = self.logs.join(format!("{log_name}.log"));
         let out = File::create(&log).with_context(|| format!("create {}", log.display()))?;
         let err = out.try_clone()?;
         let mut cmd = Command::new(program);
@@ -126,12 +138,48 @@ impl Swarm {
             .with_context(|| format!("start {name} ({})", program.display()))?;
         self.procs.push(Proc {
             name,
+            target,
             child,
             log,
             status: None,
             killed_on_request: false,
+            hung: false,
+            handled: false,
+            exited_at: None,
         });
         Ok(())
+    }
+
+    fn spawn_target(&mut self, t: Target, restart_tick: Option<u64>) -> Result<()> {
+        match t {
+            Target::Agent(id) => {
+                let mut args = self.agent_args.clone();
+                args.extend(["--id".into(), id.to_string()]);
+                if let Some(tick) = restart_tick {
+                    args.extend(["--restart-tick".into(), tick.to_string()]);
+                }
+                let program = self.agent_program.clone();
+                self.spawn(format!("agent-{id}"), Some(t), &program, &args)
+            }
+            Target::Process(ProcessKind::Localizer) => {
+                let (program, args) = (self.localizer_program.clone(), self.localizer_args.clone());
+                self.spawn("camera-localizer".into(), Some(t), &program, &args)
+            }
+        }
+    }
+
+    /// The running process of `t`, if any.
+    fn live(&mut self, t: Target) -> Option<&mut Proc> {
+        self.procs
+            .iter_mut()
+            .find(|p| p.target == Some(t) && p.status.is_none())
+    }
+
+    /// SIGKILLs a child by pid and reaps it.
+    fn kill(p: &mut Proc) {
+        let _ = p.child.kill();
+        p.status = p.child.wait().ok();
+        p.exited_at = Some(Instant::now());
     }
 
     /// SIGTERM to every child still running, then SIGKILL after `grace`.
@@ -145,8 +193,7 @@ impl Swarm {
             std::thread::sleep(Duration::from_millis(20));
         }
         for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
-            let _ = p.child.kill();
-            p.status = p.child.wait().ok();
+            Self::kill(p);
         }
     }
 
@@ -155,6 +202,7 @@ impl Swarm {
         for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
             if let Ok(Some(s)) = p.child.try_wait() {
                 p.status = Some(s);
+                p.exited_at = Some(Instant::now());
             }
         }
         self.procs.iter().filter(|p| p.status.is_some()).count()
@@ -168,56 +216,28 @@ impl Drop for Swarm {
     }
 }
 
-/// Carries out the world's requests, files in `dir`: `kill-ID` (SIGKILL the
-/// agent's process by pid, reap it, clean its iceoryx2 resources) and
-/// `restart-ID` holding the tick (start the agent again from its
-/// checkpoint). Removing the request tells the world it is done.
-fn carry_out_requests(swarm: &mut Swarm, dir: &Path) -> Result<()> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Ok(());
-    };
-    for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if let Some(id) = name.strip_prefix("restart-") {
-            let tick = std::fs::read_to_string(entry.path()).unwrap_or_default();
-            let proc_name = format!("agent-{id}");
-            let restarts = swarm.procs.iter().filter(|p| p.name == proc_name).count();
-            let mut args = swarm.agent_args.clone();
-            args.extend([
-                "--id".into(),
-                id.to_string(),
-                "--restart-tick".into(),
-                tick.trim().to_string(),
-            ]);
-            let (program, logs) = (swarm.agent_program.clone(), swarm.logs.clone());
-            swarm.spawn_as(
-                proc_name,
-                format!("agent-{id}.restart-{restarts}"),
-                &program,
-                &args,
-                &logs,
-            )?;
-            std::fs::remove_file(entry.path())
-                .with_context(|| format!("remove {}", entry.path().display()))?;
-            continue;
+/// Carries out the world's requests (see [`transport::control`]): kill
+/// (SIGKILL by pid, reap, clean the dead node's iceoryx2 resources), hung
+/// (the same, as a failure), restart (start it again, joining at a tick).
+/// Removing the request tells the world it is done.
+fn carry_out_requests(swarm: &mut Swarm, ctl: &ControlDir) -> Result<()> {
+    for (request, path) in ctl
+        .pending_requests()
+        .context("read the world's requests")?
+    {
+        match request {
+            ProcessRequest::Kill(t) | ProcessRequest::Hung(t) => {
+                if let Some(p) = swarm.live(t) {
+                    p.killed_on_request = matches!(request, ProcessRequest::Kill(_));
+                    p.hung = matches!(request, ProcessRequest::Hung(_));
+                    Swarm::kill(p);
+                }
+                transport::cleanup_dead_nodes(&swarm.run_id)
+                    .with_context(|| format!("clean up after killing {t}"))?;
+            }
+            ProcessRequest::Restart(t, tick) => swarm.spawn_target(t, Some(tick))?,
         }
-        let Some(id) = name.strip_prefix("kill-") else {
-            continue;
-        };
-        let proc_name = format!("agent-{id}");
-        if let Some(p) = swarm
-            .procs
-            .iter_mut()
-            .find(|p| p.name == proc_name && p.status.is_none())
-        {
-            p.killed_on_request = true;
-            let _ = p.child.kill();
-            p.status = p.child.wait().ok();
-        }
-        transport::cleanup_dead_nodes(&swarm.run_id)
-            .with_context(|| format!("clean up after killing {proc_name}"))?;
-        std::fs::remove_file(entry.path())
-            .with_context(|| format!("remove {}", entry.path().display()))?;
+        std::fs::remove_file(&path).with_context(|| format!("remove {}", path.display()))?;
     }
     Ok(())
 }
@@ -227,6 +247,20 @@ fn tail(path: &Path, lines: usize) -> String {
     let all: Vec<&str> = text.lines().collect();
     all[all.len().saturating_sub(lines)..].join("\n")
 }
+
+/// A `swarm ctl` request waiting for the world's answer.
+struct PendingCtl {
+    stream: std::os::unix::net::UnixStream,
+    seq: u64,
+    deadline: Instant,
+}
+
+/// How long the world may take to answer a forwarded `swarm ctl` request.
+const CTL_TIMEOUT: Duration = Duration::from_secs(45);
+
+/// A clean exit this long before the world's end is the end of the run,
+/// not a process quitting early.
+const CLEAN_EXIT_GRACE: Duration = Duration::from_secs(2);
 
 /// Runs `scenario` as separate processes and returns its summary.
 pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) -> Result<Summary> {
@@ -240,7 +274,10 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let world_summary = options.out.join("world-summary.json");
     let _ = std::fs::remove_file(&world_summary);
     let _ = std::fs::remove_file(options.out.join("world-ready"));
-    let _ = std::fs::remove_dir_all(options.out.join("control"));
+    let _ = std::fs::remove_file(options.out.join(LIVE_STATUS_FILE));
+    let ctl = ControlDir::new(&options.out);
+    ctl.reset()
+        .with_context(|| format!("create {}", ctl.path().display()))?;
 
     let run_id = options.run_id.as_str().to_string();
     let scenario_arg = scenario_path.display().to_string();
@@ -261,6 +298,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             .map_or(0, |d| d.as_secs()),
     })
     .with_context(|| format!("register the run in {}", crate::registry::dir().display()))?;
+    let server = crate::ctl::Server::bind(&run_id)?;
     let checkpoints = options.out.join("checkpoints");
     let _ = std::fs::remove_dir_all(&checkpoints);
     let mut agent_args = common.to_vec();
@@ -270,6 +308,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         procs: Vec::new(),
         agent_program: options.binaries.agent.clone(),
         agent_args,
+        localizer_program: options.binaries.localizer.clone(),
+        localizer_args: common.to_vec(),
         logs: logs.clone(),
     };
     let mut world_args = common.to_vec();
@@ -279,24 +319,20 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         "--out".into(),
         options.out.display().to_string(),
     ]);
-    swarm.spawn("world".into(), &options.binaries.world, &world_args, &logs)?;
-    swarm.spawn(
-        "camera-localizer".into(),
-        &options.binaries.localizer,
-        &common,
-        &logs,
-    )?;
+    swarm.spawn("world".into(), None, &options.binaries.world, &world_args)?;
+    swarm.spawn_target(Target::Process(ProcessKind::Localizer), None)?;
     for id in scenario.agent_ids() {
-        let mut args = swarm.agent_args.clone();
-        args.extend(["--id".into(), id.to_string()]);
-        swarm.spawn(format!("agent-{id}"), &options.binaries.agent, &args, &logs)?;
+        swarm.spawn_target(Target::Agent(id), None)?;
     }
 
     let ready_marker = options.out.join("world-ready");
     let world_log = swarm.procs[0].log.clone();
     let mut last_status = Instant::now();
-    let mut early_exit: Option<(String, Instant)> = None;
     let mut agent_failures: Vec<String> = Vec::new();
+    let mut supervisor = Supervisor::new(&scenario.supervision);
+    let mut restart_queue: Vec<(Target, Instant)> = Vec::new();
+    let mut pending_ctl: Vec<PendingCtl> = Vec::new();
+    let mut next_seq = 1u64;
 
     loop {
         if interrupted.load(Ordering::Relaxed) {
@@ -305,49 +341,106 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         }
         swarm.reap();
         let world_ticking = ready_marker.exists();
+        carry_out_requests(&mut swarm, &ctl)?;
 
-        carry_out_requests(&mut swarm, &options.out.join("control"))?;
-        for (k, p) in swarm.procs.iter().enumerate() {
-            let Some(status) = p.status.filter(|s| !s.success()) else {
+        let world_done = swarm.procs[0].status;
+        if let Some(status) = world_done.filter(|s| !s.success()) {
+            return Err(world_died(&mut swarm, status, &options.out));
+        }
+        let now = Instant::now();
+        for k in 1..swarm.procs.len() {
+            let p = &swarm.procs[k];
+            let Some(status) = p.status.filter(|_| !p.handled) else {
                 continue;
             };
-            let is_agent = k >= 2;
-            if is_agent && p.killed_on_request {
+            if p.killed_on_request {
+                swarm.procs[k].handled = true;
                 continue;
             }
-            if is_agent && world_ticking {
-                // A dead agent does not stop the swarm: the world stops its
-                // robot (command watchdog) and the others carry on.
-                let failure = format!("{} ({status})", p.name);
-                if !agent_failures.contains(&failure) {
-                    agent_failures.push(failure);
-                }
+            if !world_ticking {
+                let (name, log) = (p.name.clone(), p.log.clone());
+                swarm.terminate(Duration::from_secs(3));
+                bail!(
+                    "{name} failed ({status}); its log ({}) ends with:\n{}",
+                    log.display(),
+                    tail(&log, 10)
+                );
+            }
+            let failure = p.hung || !status.success();
+            // Every process exits cleanly when the run ends, a little before
+            // the world does: a clean exit is judged after a grace period.
+            if !failure && p.exited_at.is_some_and(|at| now - at < CLEAN_EXIT_GRACE) {
                 continue;
             }
-            let (name, log) = (p.name.clone(), p.log.clone());
-            swarm.terminate(Duration::from_secs(3));
-            bail!(
-                "{name} failed ({status}); its log ({}) ends with:\n{}",
-                log.display(),
-                tail(&log, 10)
+            let how = if p.hung {
+                "hung: killed for silence".to_string()
+            } else {
+                status.to_string()
+            };
+            let failure_note = format!(
+                "{} ({how}) at {:.1} s",
+                p.name,
+                started.elapsed().as_secs_f64()
             );
+            let target = p.target.expect("only the world has no target");
+            swarm.procs[k].handled = true;
+            if world_done.is_some() {
+                continue;
+            }
+            if failure && !agent_failures.contains(&failure_note) {
+                agent_failures.push(failure_note.clone());
+            }
+            let at = started.elapsed().as_secs_f64();
+            match supervisor.ended(target, at, failure) {
+                Decision::RestartAt(when) => {
+                    tracing::warn!("{failure_note}; restarting it in {:.2} s", when - at);
+                    restart_queue.push((target, started + Duration::from_secs_f64(when)));
+                }
+                Decision::GiveUp => tracing::warn!(
+                    "{failure_note}; past its restart intensity ({} in {} s): left down as failed",
+                    scenario.supervision.max_restarts,
+                    scenario.supervision.window
+                ),
+                Decision::LeaveDown => tracing::warn!("{failure_note}; left down"),
+            }
         }
-        if swarm.procs[0].status.is_some() {
+        if world_done.is_some() {
             break; // the world finished; the others stop on its stop event
         }
-        // The localizer exits on the world's stop event, so it may be reaped
-        // while the world is still writing its results; only a world that
-        // does not follow soon means it quit early.
-        if early_exit.is_none() && swarm.procs[1].status.is_some() {
-            early_exit = Some((swarm.procs[1].name.clone(), Instant::now()));
+        // Due restarts go through the world, which joins them between ticks.
+        let (due, later): (Vec<_>, Vec<_>) =
+            restart_queue.drain(..).partition(|(_, at)| *at <= now);
+        restart_queue = later;
+        for (t, _) in due {
+            ctl.send_command(next_seq, WorldCommand::Restart(t))?;
+            next_seq += 1;
         }
-        if let Some((name, since)) = &early_exit
-            && since.elapsed() > Duration::from_secs(5)
-        {
-            let name = name.clone();
-            swarm.terminate(Duration::from_secs(3));
-            bail!("{name} exited before the world finished");
+        while let Some((text, stream)) = server.accept() {
+            match handle_ctl(&text, scenario, options, &mut swarm, &supervisor) {
+                CtlAction::Reply(reply) => crate::ctl::answer(stream, &reply),
+                CtlAction::Forward(command) => {
+                    ctl.send_command(next_seq, command)?;
+                    pending_ctl.push(PendingCtl {
+                        stream,
+                        seq: next_seq,
+                        deadline: Instant::now() + CTL_TIMEOUT,
+                    });
+                    next_seq += 1;
+                }
+            }
         }
+        let mut still_pending = Vec::new();
+        for p in pending_ctl.drain(..) {
+            match ctl.take_reply(p.seq)? {
+                Some(Ok(m)) => crate::ctl::answer(p.stream, &Reply::ok(m)),
+                Some(Err(m)) => crate::ctl::answer(p.stream, &Reply::error(m)),
+                None if Instant::now() > p.deadline => {
+                    crate::ctl::answer(p.stream, &Reply::error("the world did not answer in time"))
+                }
+                None => still_pending.push(p),
+            }
+        }
+        pending_ctl = still_pending;
         if options.progress && last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
             // The world logs its tick once a second; echo the newest line.
@@ -362,6 +455,15 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     if options.progress {
         eprint!("\r\x1b[2K");
     }
+    for p in pending_ctl {
+        // `stop` is answered just before the world exits.
+        let reply = match ctl.take_reply(p.seq).ok().flatten() {
+            Some(Ok(m)) => Reply::ok(m),
+            Some(Err(m)) => Reply::error(m),
+            None => Reply::error("the run ended"),
+        };
+        crate::ctl::answer(p.stream, &reply);
+    }
     let until = Instant::now() + Duration::from_secs(5);
     while swarm.reap() < swarm.procs.len() && Instant::now() < until {
         std::thread::sleep(Duration::from_millis(20));
@@ -371,8 +473,157 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut summary: Summary = summary::read_json(&world_summary)
         .with_context(|| format!("read the world's results {}", world_summary.display()))?;
     summary.agent_failures = agent_failures;
+    summary.supervision = supervisor.records().to_vec();
 
     summary.wall_time_s = started.elapsed().as_secs_f64();
     summary.speed_x_realtime = summary.ticks as f64 * summary.dt / summary.wall_time_s.max(1e-9);
     Ok(summary)
+}
+
+/// What to do with a `swarm ctl` request.
+enum CtlAction {
+    Reply(Reply),
+    /// Hand it to the world and answer with the world's answer.
+    Forward(WorldCommand),
+}
+
+fn handle_ctl(
+    text: &str,
+    scenario: &Scenario,
+    options: &RunOptions,
+    swarm: &mut Swarm,
+    supervisor: &Supervisor,
+) -> CtlAction {
+    if text == "status" {
+        let mut reply = Reply::ok("status");
+        reply.status = Some(status(scenario, options, swarm, supervisor));
+        return CtlAction::Reply(reply);
+    }
+    if text == "kill world" {
+        let world = &mut swarm.procs[0];
+        if world.status.is_some() {
+            return CtlAction::Reply(Reply::error("the world is not running"));
+        }
+        world.killed_on_request = true;
+        Swarm::kill(world);
+        return CtlAction::Reply(Reply::ok("world killed; the agents stop on their own"));
+    }
+    let command: WorldCommand = match text.parse() {
+        Ok(c) => c,
+        Err(e) => {
+            return CtlAction::Reply(Reply::error(format!("{e} (or status, kill world)")));
+        }
+    };
+    let agent = match command {
+        WorldCommand::Kill(t) | WorldCommand::Restart(t) => t.agent(),
+        WorldCommand::Misbehave(id, _) | WorldCommand::Honest(id) => Some(id),
+        WorldCommand::Stop => None,
+    };
+    if let Some(id) = agent.filter(|id| scenario.index_of(*id).is_none()) {
+        return CtlAction::Reply(Reply::error(format!(
+            "robot {id} is not in this swarm (robots {:?})",
+            scenario.agent_ids()
+        )));
+    }
+    if !options.out.join("world-ready").exists() {
+        return CtlAction::Reply(Reply::error("the swarm is still starting; try again"));
+    }
+    CtlAction::Forward(command)
+}
+
+fn status(
+    scenario: &Scenario,
+    options: &RunOptions,
+    swarm: &Swarm,
+    supervisor: &Supervisor,
+) -> Status {
+    let live: Option<LiveStatus> = summary::read_json(&options.out.join(LIVE_STATUS_FILE)).ok();
+    let starts = |name: &str| swarm.procs.iter().filter(|p| p.name == name).count() as u32;
+    let running = |name: &str| {
+        swarm
+            .procs
+            .iter()
+            .rev()
+            .find(|p| p.name == name)
+            .filter(|p| p.status.is_none())
+            .map(|p| p.child.id())
+    };
+    let failed = |t: Target| supervisor.records().iter().any(|r| r.id == t && r.failed);
+    let loc = Target::Process(ProcessKind::Localizer);
+    let processes = ["world", "camera-localizer"]
+        .into_iter()
+        .map(|name| ProcessStatus {
+            name: name.into(),
+            pid: running(name),
+            alive: running(name).is_some(),
+            restarts: starts(name).saturating_sub(1),
+            failed: name == "camera-localizer" && failed(loc),
+        })
+        .collect();
+    let agents = scenario
+        .agent_ids()
+        .into_iter()
+        .enumerate()
+        .map(|(i, id)| {
+            let name = format!("agent-{id}");
+            let report = live
+                .as_ref()
+                .and_then(|l| l.agents.get(i).cloned().flatten());
+            AgentStatus {
+                id,
+                alive: running(&name).is_some(),
+                pid: running(&name),
+                mode: report
+                    .as_ref()
+                    .map(|r| r.mode.clone().unwrap_or_else(|| "honest".into())),
+                restarts: starts(&name).saturating_sub(1),
+                failed: failed(Target::Agent(id)),
+                asked: report.as_ref().map(|r| r.asked.clone()).unwrap_or_default(),
+                sent_to: report
+                    .as_ref()
+                    .map(|r| r.sent_to.clone())
+                    .unwrap_or_default(),
+                trust: report.map(|r| r.trust).unwrap_or_default(),
+            }
+        })
+        .collect();
+    Status {
+        run_id: options.run_id.as_str().to_string(),
+        mode: options.mode.to_string(),
+        tick: live.as_ref().map(|l| l.tick),
+        ticks: scenario.ticks(),
+        processes,
+        agents,
+    }
+}
+
+/// The world ended abnormally: give the others a moment to notice and stop
+/// on their own (they must), then say what happened.
+fn world_died(swarm: &mut Swarm, status: ExitStatus, out: &Path) -> anyhow::Error {
+    let tick = summary::read_json::<LiveStatus>(&out.join(LIVE_STATUS_FILE))
+        .map(|l| format!("after tick {}", l.tick))
+        .unwrap_or_else(|_| "before it ticked".into());
+    let asked = swarm.procs[0].killed_on_request;
+    let until = Instant::now() + Duration::from_secs(5);
+    while swarm.reap() < swarm.procs.len() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let others: Vec<&Proc> = swarm.procs[1..].iter().filter(|p| !p.handled).collect();
+    let stopped = others
+        .iter()
+        .filter(|p| p.status.is_some_and(|s| s.success()))
+        .count();
+    let total = others.len();
+    let log = swarm.procs[0].log.clone();
+    swarm.terminate(Duration::from_secs(3));
+    anyhow::anyhow!(
+        "the world {} ({status}) {tick}; {stopped} of {total} other processes stopped on their own; no summary was written. The world's log ({}) ends with:\n{}",
+        if asked {
+            "was killed on request"
+        } else {
+            "died"
+        },
+        log.display(),
+        tail(&log, 5)
+    )
 }

@@ -15,7 +15,7 @@ use agent::node::{Agent, AgentConfig, AgentInput};
 use camera_localizer::Localizer;
 use std::collections::HashMap;
 use swarm_common::camera::Camera;
-use swarm_common::scenario::{EventKind, Scenario};
+use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, TickSnapshot};
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState};
 use world::World;
@@ -83,6 +83,7 @@ pub struct Sim {
     rejoining: Vec<Option<u64>>,
     rejoin_ticks: Vec<u64>,
     snapshot: Option<TickSnapshot>,
+    localizer_alive: bool,
     tick: u64,
 }
 
@@ -129,6 +130,7 @@ impl Sim {
             rejoining: vec![None; n],
             rejoin_ticks: Vec::new(),
             snapshot: None,
+            localizer_alive: true,
             tick: 0,
             ids,
             scenario: scenario.clone(),
@@ -177,39 +179,48 @@ impl Sim {
         let header =
             self.renderer
                 .render(tick, self.ids[lit], Some((led.x, led.y)), &mut self.frame);
-        let fix_now = self.localizer.locate(&header, &self.frame);
-
         for e in self
             .scenario
             .events
             .iter()
             .filter(|e| e.tick(self.scenario.dt) == tick)
         {
-            let i = self.index_of[&e.id];
-            match e.kind {
-                EventKind::Kill => self.alive[i] = false,
-                EventKind::Restart => {
-                    // As a new process would: it has missed what was sent to
-                    // it while it was dead, and the fix of the last frame.
-                    let config =
-                        AgentConfig::from_scenario(&self.scenario, e.id).expect("validated event");
-                    let old = std::mem::replace(
-                        &mut self.agents[i],
-                        Agent::restarted(config, self.checkpoints[i].as_ref(), tick),
-                    );
-                    self.retired[i].add(old.stats());
-                    self.inbox_states[i].clear();
-                    self.inbox_requests[i].clear();
-                    self.alive[i] = true;
-                    self.rejoining[i] = Some(tick);
+            match e.id {
+                Target::Process(ProcessKind::Localizer) => {
+                    // A restarted localizer sees this tick's frame; a killed
+                    // one has already published the last frame's fix.
+                    self.localizer_alive = e.kind == EventKind::Restart;
+                }
+                Target::Agent(id) => {
+                    let i = self.index_of[&id];
+                    match e.kind {
+                        EventKind::Kill => self.alive[i] = false,
+                        EventKind::Restart => {
+                            // As a new process would: it has missed what was
+                            // sent to it while it was dead, and the fix of
+                            // the last frame.
+                            let config = AgentConfig::from_scenario(&self.scenario, id)
+                                .expect("validated event");
+                            let old = std::mem::replace(
+                                &mut self.agents[i],
+                                Agent::restarted(config, self.checkpoints[i].as_ref(), tick),
+                            );
+                            self.retired[i].add(old.stats());
+                            self.inbox_states[i].clear();
+                            self.inbox_requests[i].clear();
+                            self.alive[i] = true;
+                            self.rejoining[i] = Some(tick);
+                        }
+                    }
                 }
             }
-            self.events.push(EventRecord {
-                tick,
-                kind: e.kind.name().into(),
-                id: e.id,
-            });
+            self.events
+                .push(EventRecord::new(tick, e.kind.name(), e.id));
         }
+        let fix_now = self
+            .localizer_alive
+            .then(|| self.localizer.locate(&header, &self.frame))
+            .flatten();
         let restarted_now: Vec<usize> = (0..self.ids.len())
             .filter(|&i| self.rejoining[i] == Some(tick))
             .collect();
@@ -238,11 +249,8 @@ impl Sim {
                 && agent.stats().fixes_fused > 0
             {
                 self.rejoining[i] = None;
-                self.events.push(EventRecord {
-                    tick,
-                    kind: "rejoin".into(),
-                    id: self.ids[i],
-                });
+                self.events
+                    .push(EventRecord::new(tick, "rejoin", Target::Agent(self.ids[i])));
                 self.rejoin_ticks.push(tick - since);
             }
             for m in out.states {

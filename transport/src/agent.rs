@@ -21,13 +21,13 @@ use swarm_common::{AgentId, Command, Fix, PeerState, Request, SensorPacket};
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
-use crate::messages::{Telemetry, Wake};
+use crate::messages::{ModeControl, Telemetry, Wake};
 use crate::names;
 use crate::services::{Ctx, InboxService, Ipc, Provenance};
 use crate::tick::TickWaiter;
 use crate::wire::{
-    CommandHeader, InboxHeader, InboxMessage, SensorsHeader, WIRE_VERSION, WireFix, WireSensor,
-    decode_sensors,
+    CommandHeader, InboxHeader, InboxMessage, SensorsHeader, WIRE_VERSION, WireFix, WirePeerRow,
+    WireSensor, decode_sensors, peer_rows,
 };
 
 /// One agent's end of every service it uses.
@@ -47,7 +47,7 @@ pub struct AgentPorts {
     inbox_provenance: Provenance,
     /// Publishers into peers' inboxes, created on the first send to a peer.
     peers: HashMap<AgentId, Publisher<Ipc, [f64], InboxHeader>>,
-    command: Publisher<Ipc, [f64], CommandHeader>,
+    command: Publisher<Ipc, [WirePeerRow], CommandHeader>,
     dropped: AtomicU64,
     impostors: AtomicU64,
 }
@@ -128,9 +128,10 @@ impl AgentPorts {
         self.tick.wait(timeout, &self.dropped)
     }
 
-    /// The newest sensor sample: its tick and this agent's packet. `None` if
-    /// nothing arrived since the last call.
-    pub fn sensors(&self) -> Result<Option<(u64, SensorPacket)>, ReceiveError> {
+    /// The newest sensor sample: its tick, this agent's packet and what the
+    /// world says about its mode. `None` if nothing arrived since the last
+    /// call.
+    pub fn sensors(&self) -> Result<Option<(u64, SensorPacket, ModeControl)>, ReceiveError> {
         let mut newest = None;
         loop {
             let sample = match self.sensors.receive() {
@@ -354,8 +355,9 @@ impl AgentPorts {
             .loan_slice_uninit(n)
             .map_err(|e| self.send_err(name(), SendErrorKind::Loan(e)))?;
         *sample.user_header_mut() = CommandHeader::new(self.me, tick, command, telemetry);
+        let mut rows = peer_rows(telemetry, &self.ctx.ids);
         sample
-            .write_from_slice(&telemetry.trust)
+            .write_from_fn(|_| rows.next().expect("one row per agent"))
             .send()
             .map_err(|e| self.send_err(name(), SendErrorKind::Send(e)))?;
         Ok(())

@@ -179,3 +179,36 @@ pub fn remove_run_files(run: &RunId) -> io::Result<usize> {
     }
     Ok(removed)
 }
+/// Notices that a process this one depends on (the world) is gone: after
+/// `silence` without hearing from it, looks its node up, at most once per
+/// `silence`. Slow ticks alone never count: only a node that is dead or
+/// missing does.
+#[derive(Debug)]
+pub struct PeerWatch {
+    silence: std::time::Duration,
+    last_heard: std::time::Instant,
+}
+
+impl PeerWatch {
+    pub fn new(silence: std::time::Duration) -> Self {
+        Self {
+            silence,
+            last_heard: std::time::Instant::now(),
+        }
+    }
+
+    pub fn heard(&mut self) {
+        self.last_heard = std::time::Instant::now();
+    }
+
+    /// Whether `node` of `run` is gone (checked only after the silence).
+    pub fn is_gone(&mut self, run: &RunId, node: &str) -> Result<bool, HealthError> {
+        if self.last_heard.elapsed() < self.silence {
+            return Ok(false);
+        }
+        self.heard(); // next lookup after another silence
+        Ok(!list_nodes(run)?
+            .iter()
+            .any(|n| n.name == node && n.status == NodeStatus::Alive))
+    }
+}

@@ -54,6 +54,7 @@
 //! agent's sends, which may create and cache a publisher.
 
 pub mod agent;
+pub mod control;
 pub mod error;
 pub mod health;
 pub mod localizer;
@@ -73,13 +74,14 @@ pub use error::{
     SendErrorKind,
 };
 pub use health::{
-    CleanupReport, NodeInfo, NodeStatus, cleanup_dead_nodes, list_nodes, remove_run_files,
-    run_file_count,
+    CleanupReport, NodeInfo, NodeStatus, PeerWatch, cleanup_dead_nodes, list_nodes,
+    remove_run_files, run_file_count,
 };
 pub use localizer::LocalizerPorts;
 pub use logging::init_logging;
 pub use messages::{
-    CommandReport, HELLO_EVENT, LOCALIZER_DONE, STOP_EVENT, TICK_EVENT, Telemetry, Wake,
+    CommandReport, HELLO_EVENT, LOCALIZER_DONE, ModeControl, STOP_EVENT, TICK_EVENT, Telemetry,
+    Wake,
 };
 pub use run::{RunId, RunIdError, iceoryx_config, init_iceoryx_logging};
 pub use signals::stop_on_signals;

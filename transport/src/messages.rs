@@ -2,21 +2,50 @@
 //! what an agent reports with its command, what the world receives, and what
 //! a wait returns.
 
-use swarm_common::{AgentId, Command, RobotState};
+use swarm_common::scenario::MisbehaviourMode;
+use swarm_common::{AgentId, Command};
 
-use crate::wire::COUNTERS;
+/// What an agent reports to the world with each command: everything the
+/// run's statistics, recording, live view and `swarm ctl status` show of it.
+pub type Telemetry = swarm_common::snapshot::AgentSnapshot;
 
-/// What an agent reports to the world with each command (the world records
-/// the run's statistics from it).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Telemetry {
-    pub estimate: RobotState,
-    /// The agent's trust in every agent, scenario order (length n).
-    pub trust: Vec<f64>,
-    pub in_degree: u32,
-    pub out_degree: u32,
-    /// Agent-defined counters (dropped messages, rejected fixes, ...).
-    pub counters: [u64; COUNTERS],
+/// What the world tells an agent about its misbehaviour with each sensor
+/// packet (`swarm ctl misbehave` / `honest` on a running swarm).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ModeControl {
+    /// As the scenario says.
+    #[default]
+    Scenario,
+    Honest,
+    Misbehave(MisbehaviourMode),
+}
+
+impl ModeControl {
+    pub fn to_wire(self) -> u32 {
+        match self {
+            ModeControl::Scenario => 0,
+            ModeControl::Honest => 1,
+            ModeControl::Misbehave(m) => 2 + mode_index(m),
+        }
+    }
+
+    /// None for a value no build of this version writes.
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(ModeControl::Scenario),
+            1 => Some(ModeControl::Honest),
+            v => MisbehaviourMode::ALL
+                .get(v as usize - 2)
+                .map(|&m| ModeControl::Misbehave(m)),
+        }
+    }
+}
+
+pub(crate) fn mode_index(m: MisbehaviourMode) -> u32 {
+    MisbehaviourMode::ALL
+        .iter()
+        .position(|&x| x == m)
+        .expect("every mode is in ALL") as u32
 }
 
 /// One command sample as the world sees it.

@@ -53,7 +53,8 @@ use crate::messages::HELLO_EVENT;
 use crate::names;
 use crate::run::{RunId, iceoryx_config};
 use crate::wire::{
-    CommandHeader, FrameWireHeader, InboxHeader, SensorsHeader, WireClock, WireFix, WireSensor,
+    CommandHeader, FrameWireHeader, InboxHeader, SensorsHeader, WireClock, WireFix, WirePeerRow,
+    WireSensor,
 };
 
 /// The iceoryx2 service variant every port uses. Its ports are `Send`
@@ -77,7 +78,7 @@ pub(crate) type FrameService = PubSubFactory<Ipc, [u8], FrameWireHeader>;
 pub(crate) type FixService = PubSubFactory<Ipc, WireFix, ()>;
 pub(crate) type ClockService = PubSubFactory<Ipc, WireClock, ()>;
 pub(crate) type InboxService = PubSubFactory<Ipc, [f64], InboxHeader>;
-pub(crate) type CommandService = PubSubFactory<Ipc, [f64], CommandHeader>;
+pub(crate) type CommandService = PubSubFactory<Ipc, [WirePeerRow], CommandHeader>;
 
 #[derive(Clone, Copy, Debug)]
 struct PubSub {

@@ -28,11 +28,13 @@ use swarm_common::{
     AgentId, Command, Fix, FrameHeader, PeerState, Request, RobotState, SensorPacket,
 };
 
-use crate::messages::Telemetry;
+use crate::messages::{ModeControl, Telemetry, mode_index};
+use swarm_common::results::AgentCounters;
+use swarm_common::scenario::MisbehaviourMode;
 
 /// The version every wire type carries. Bump it (and the `type_name`s) when
 /// a layout or meaning changes.
-pub const WIRE_VERSION: u32 = 1;
+pub const WIRE_VERSION: u32 = 2;
 
 /// Inbox message kinds ([`InboxHeader::kind`]).
 pub const KIND_STATE: u32 = 0;
@@ -93,11 +95,13 @@ const _: () = assert!(size_of::<SensorsHeader>() == 16);
 /// One robot's [`SensorPacket`] on the wire.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v1.WireSensor")]
+#[type_name("swarm.v2.WireSensor")]
 pub struct WireSensor {
     pub tick: u64,
     pub robot: u32,
-    pub reserved: u32,
+    /// [`crate::ModeControl`] on the wire: what the world tells this robot's
+    /// agent about its misbehaviour.
+    pub mode_control: u32,
     pub accel: f64,
     pub gyro: f64,
     pub wheel_left: f64,
@@ -110,7 +114,7 @@ impl From<&SensorPacket> for WireSensor {
         Self {
             tick: p.tick,
             robot: p.robot,
-            reserved: 0,
+            mode_control: 0,
             accel: p.accel,
             gyro: p.gyro,
             wheel_left: p.wheel_left,
@@ -285,6 +289,8 @@ pub enum Malformed {
     Recipient { expected: AgentId, got: AgentId },
     #[error("sent by robot {got} where robot {expected} was expected")]
     Robot { expected: AgentId, got: AgentId },
+    #[error("unknown misbehaviour mode {0}")]
+    Mode(u32),
 }
 
 fn check_version(version: u32) -> Result<(), Malformed> {
@@ -352,11 +358,12 @@ impl InboxMessage {
     }
 }
 
-/// User header of an `agent/{id}/command` sample; the payload is the agent's
-/// trust row (`n` f64), which the world records with the run's statistics.
+/// User header of an `agent/{id}/command` sample; the payload is one
+/// [`WirePeerRow`] per agent (scenario order): the agent's view of each peer,
+/// which the world records with the run's statistics.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v1.CommandHeader")]
+#[type_name("swarm.v2.CommandHeader")]
 pub struct CommandHeader {
     pub version: u32,
     pub agent: u32,
@@ -364,11 +371,30 @@ pub struct CommandHeader {
     pub v_ref: f64,
     pub omega_ref: f64,
     pub estimate: WireState,
-    pub in_degree: u32,
-    pub out_degree: u32,
+    pub hops: u32,
+    /// 0 honest, 1 + index in `MisbehaviourMode::ALL` otherwise.
+    pub mode: u32,
     pub counters: [u64; COUNTERS],
 }
 const _: () = assert!(size_of::<CommandHeader>() == 160);
+
+/// [`WirePeerRow::links`] bit: the agent asked this peer for data this tick.
+pub const LINK_ASKED: u32 = 1;
+/// [`WirePeerRow::links`] bit: the agent sent this peer its state this tick.
+pub const LINK_SENT: u32 = 2;
+
+/// An agent's view of one peer, in its command's payload.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v2.WirePeerRow")]
+pub struct WirePeerRow {
+    pub trust: f64,
+    pub predictability: f64,
+    pub estimate: WireState,
+    pub links: u32,
+    pub reserved: u32,
+}
+const _: () = assert!(size_of::<WirePeerRow>() == 64);
 
 impl CommandHeader {
     pub fn new(agent: AgentId, tick: u64, command: Command, t: &Telemetry) -> Self {
@@ -379,30 +405,76 @@ impl CommandHeader {
             v_ref: command.v_ref,
             omega_ref: command.omega_ref,
             estimate: t.estimate.into(),
-            in_degree: t.in_degree,
-            out_degree: t.out_degree,
-            counters: t.counters,
+            hops: t.hops,
+            mode: t
+                .mode
+                .as_deref()
+                .and_then(|m| m.parse::<MisbehaviourMode>().ok())
+                .map_or(0, |m| 1 + mode_index(m)),
+            counters: t.counters.to_array(),
         }
     }
 
-    /// The command and telemetry, for a swarm of `n` agents.
-    pub fn decode(&self, trust: &[f64], n: usize) -> Result<(Command, Telemetry), Malformed> {
+    /// The command and telemetry, for the swarm `ids`.
+    pub fn decode(
+        &self,
+        rows: &[WirePeerRow],
+        ids: &[AgentId],
+    ) -> Result<(Command, Telemetry), Malformed> {
         check_version(self.version)?;
-        check_len(n, trust.len())?;
+        check_len(ids.len(), rows.len())?;
+        let mode = match self.mode {
+            0 => None,
+            m => Some(
+                MisbehaviourMode::ALL
+                    .get(m as usize - 1)
+                    .ok_or(Malformed::Mode(m))?
+                    .name()
+                    .to_string(),
+            ),
+        };
+        let linked = |bit: u32| -> Vec<AgentId> {
+            rows.iter()
+                .zip(ids)
+                .filter(|(r, _)| r.links & bit != 0)
+                .map(|(_, &id)| id)
+                .collect()
+        };
         Ok((
             Command {
                 v_ref: self.v_ref,
                 omega_ref: self.omega_ref,
             },
             Telemetry {
+                mode,
                 estimate: self.estimate.into(),
-                trust: trust.to_vec(),
-                in_degree: self.in_degree,
-                out_degree: self.out_degree,
-                counters: self.counters,
+                hops: self.hops,
+                trust: rows.iter().map(|r| r.trust).collect(),
+                predictability: rows.iter().map(|r| r.predictability).collect(),
+                peer_estimates: rows.iter().map(|r| r.estimate.into()).collect(),
+                asked: linked(LINK_ASKED),
+                sent_to: linked(LINK_SENT),
+                counters: AgentCounters::from_array(self.counters),
             },
         ))
     }
+}
+
+/// The payload rows of a command with telemetry `t`, for the swarm `ids`.
+/// `t.trust` must have one entry per agent; a missing predictability or
+/// estimate entry is sent as 0.
+pub fn peer_rows<'a>(
+    t: &'a Telemetry,
+    ids: &'a [AgentId],
+) -> impl Iterator<Item = WirePeerRow> + 'a {
+    ids.iter().enumerate().map(move |(j, id)| WirePeerRow {
+        trust: t.trust[j],
+        predictability: t.predictability.get(j).copied().unwrap_or(0.0),
+        estimate: t.peer_estimates.get(j).copied().unwrap_or_default().into(),
+        links: if t.asked.contains(id) { LINK_ASKED } else { 0 }
+            | if t.sent_to.contains(id) { LINK_SENT } else { 0 },
+        reserved: 0,
+    })
 }
 
 /// A `clock` sample: the tick the `tick` event announces, or the stop.
@@ -431,7 +503,7 @@ pub fn decode_sensors(
     index: usize,
     me: AgentId,
     n: usize,
-) -> Result<(u64, SensorPacket), Malformed> {
+) -> Result<(u64, SensorPacket, ModeControl), Malformed> {
     check_version(h.version)?;
     check_len(n, packets.len())?;
     check_len(n, h.n as usize)?;
@@ -442,7 +514,8 @@ pub fn decode_sensors(
             got: p.robot,
         });
     }
-    Ok((h.tick, p.into()))
+    let control = ModeControl::from_wire(p.mode_control).ok_or(Malformed::Mode(p.mode_control))?;
+    Ok((h.tick, p.into(), control))
 }
 
 /// Checks a frame sample's header against its payload.

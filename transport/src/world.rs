@@ -15,18 +15,18 @@ use swarm_common::{AgentId, SensorPacket};
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
-use crate::messages::{CommandReport, HELLO_EVENT, STOP_EVENT, TICK_EVENT};
+use crate::messages::{CommandReport, HELLO_EVENT, ModeControl, STOP_EVENT, TICK_EVENT};
 use crate::names;
 use crate::services::{CommandService, Ctx, Ipc, Provenance, sensors_preallocation};
 use crate::wire::{
-    CommandHeader, FrameWireHeader, SensorsHeader, WIRE_VERSION, WireClock, WireSensor,
+    CommandHeader, FrameWireHeader, SensorsHeader, WIRE_VERSION, WireClock, WirePeerRow, WireSensor,
 };
 
 struct CommandPort {
     agent: AgentId,
     name: String,
     service: CommandService,
-    subscriber: Subscriber<Ipc, [f64], CommandHeader>,
+    subscriber: Subscriber<Ipc, [WirePeerRow], CommandHeader>,
     provenance: Provenance,
 }
 
@@ -121,10 +121,17 @@ impl WorldPorts {
 
     /// Publishes every robot's sensor packet for `tick`, in scenario order
     /// (`packets[i].robot` must be `ids[i]`).
-    pub fn publish_sensors(&self, tick: u64, packets: &[SensorPacket]) -> Result<(), SendError> {
+    /// `controls[i]` goes to agent i with its packet.
+    pub fn publish_sensors(
+        &self,
+        tick: u64,
+        packets: &[SensorPacket],
+        controls: &[ModeControl],
+    ) -> Result<(), SendError> {
         let name = || names::sensors(&self.ctx.run);
         let n = self.ctx.n();
         if packets.len() != n
+            || controls.len() != n
             || packets
                 .iter()
                 .zip(&self.ctx.ids)
@@ -152,7 +159,10 @@ impl WorldPorts {
             n: n as u32,
             tick,
         };
-        let sample = sample.write_from_fn(|i| WireSensor::from(&packets[i]));
+        let sample = sample.write_from_fn(|i| WireSensor {
+            mode_control: controls[i].to_wire(),
+            ..WireSensor::from(&packets[i])
+        });
         sample
             .send()
             .map_err(|e| self.send_err(name(), SendErrorKind::Send(e)))?;
@@ -270,7 +280,6 @@ impl WorldPorts {
     /// from a port that is not the agent's own come out with
     /// `authentic = false`.
     pub fn receive_commands(&self, out: &mut Vec<CommandReport>) -> Result<(), ReceiveError> {
-        let n = self.ctx.n();
         for port in &self.commands {
             loop {
                 let sample = match port.subscriber.receive() {
@@ -285,7 +294,7 @@ impl WorldPorts {
                     }
                 };
                 let h = sample.user_header();
-                match h.decode(sample.payload(), n) {
+                match h.decode(sample.payload(), &self.ctx.ids) {
                     Ok((command, telemetry)) => {
                         let sender = port.provenance.agent_of(&port.service, sample.origin());
                         out.push(CommandReport {

@@ -11,7 +11,7 @@ use iceoryx2::prelude::*;
 use swarm_common::{Command, PeerState, RobotState};
 use transport::messages::Telemetry;
 use transport::services::Ipc;
-use transport::wire::{CommandHeader, InboxHeader};
+use transport::wire::{CommandHeader, InboxHeader, WirePeerRow};
 use transport::{AgentPorts, CreateErrorKind, RunId, WorldPorts, iceoryx_config, names};
 
 fn rogue_node(run: &RunId) -> Node<Ipc> {
@@ -39,7 +39,7 @@ fn a_second_command_publisher_cannot_be_created() {
     let rogue = rogue_node(&t.run);
     let service = rogue
         .service_builder(&names::command(&t.run, 2).as_str().try_into().unwrap())
-        .publish_subscribe::<[f64]>()
+        .publish_subscribe::<[WirePeerRow]>()
         .user_header::<CommandHeader>()
         .open()
         .unwrap();
@@ -76,7 +76,7 @@ fn commands_from_a_foreign_port_are_not_authentic() {
     let rogue = rogue_node(&t.run);
     let service = rogue
         .service_builder(&names::command(&t.run, 2).as_str().try_into().unwrap())
-        .publish_subscribe::<[f64]>()
+        .publish_subscribe::<[WirePeerRow]>()
         .user_header::<CommandHeader>()
         .open()
         .unwrap();
@@ -87,7 +87,13 @@ fn commands_from_a_foreign_port_are_not_authentic() {
         .unwrap();
     let mut sample = publisher.loan_slice_uninit(IDS.len()).unwrap();
     *sample.user_header_mut() = CommandHeader::new(2, 7, Command::STOP, &telemetry());
-    sample.write_from_fn(|_| 1.0).send().unwrap();
+    sample
+        .write_from_fn(|_| WirePeerRow {
+            trust: 1.0,
+            ..Default::default()
+        })
+        .send()
+        .unwrap();
 
     // Agent 1, genuine, for comparison.
     let a = AgentPorts::create(&t.run, 1, &IDS).unwrap();
@@ -116,7 +122,7 @@ fn commands_naming_another_agent_are_not_authentic() {
     let rogue = rogue_node(&t.run);
     let service = rogue
         .service_builder(&names::command(&t.run, 3).as_str().try_into().unwrap())
-        .publish_subscribe::<[f64]>()
+        .publish_subscribe::<[WirePeerRow]>()
         .user_header::<CommandHeader>()
         .open()
         .unwrap();
@@ -128,7 +134,7 @@ fn commands_naming_another_agent_are_not_authentic() {
         .unwrap();
     let mut s = p.loan_slice_uninit(3).unwrap();
     *s.user_header_mut() = CommandHeader::new(1, 2, Command::STOP, &telemetry());
-    s.write_from_fn(|_| 0.0).send().unwrap();
+    s.write_from_fn(|_| WirePeerRow::default()).send().unwrap();
     reports.clear();
     world.receive_commands(&mut reports).unwrap();
     assert_eq!(reports.len(), 1);

@@ -7,7 +7,7 @@ use std::time::Duration;
 use common::{DEADLINE, IDS, TestRun};
 use swarm_common::{Command, PeerState, RobotState, SensorPacket};
 use transport::messages::Telemetry;
-use transport::{AgentPorts, Wake, WorldPorts};
+use transport::{AgentPorts, ModeControl, Wake, WorldPorts};
 
 #[test]
 fn two_runs_with_the_same_ids_do_not_see_each_other() {
@@ -29,7 +29,9 @@ fn two_runs_with_the_same_ids_do_not_see_each_other() {
             ..SensorPacket::default()
         })
         .collect();
-    world1.publish_sensors(1, &packets).unwrap();
+    world1
+        .publish_sensors(1, &packets, &[ModeControl::Scenario; IDS.len()])
+        .unwrap();
     world1.notify_tick(1).unwrap();
     assert_eq!(a1.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
     assert_eq!(

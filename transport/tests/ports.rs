@@ -9,9 +9,10 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use common::{DEADLINE, IDS, TestRun};
+use swarm_common::results::AgentCounters;
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState, SensorPacket};
 use transport::messages::Telemetry;
-use transport::{AgentPorts, LOCALIZER_DONE, LocalizerPorts, Wake, WorldPorts};
+use transport::{AgentPorts, LOCALIZER_DONE, LocalizerPorts, ModeControl, Wake, WorldPorts};
 
 const W: u32 = 64;
 const H: u32 = 48;
@@ -55,9 +56,13 @@ fn telemetry(agent: AgentId) -> Telemetry {
     Telemetry {
         estimate: RobotState::at_rest(agent as f64, 2.0, 0.25),
         trust: vec![1.0, agent as f64 / 10.0, -1.0],
-        in_degree: agent,
-        out_degree: 2,
-        counters: [agent as u64; 10],
+        predictability: vec![0.5; 3],
+        peer_estimates: vec![RobotState::at_rest(1.0, 1.0, 0.0); 3],
+        hops: agent,
+        asked: vec![1],
+        sent_to: vec![2, 3],
+        counters: AgentCounters::from_array([agent as u64; 10]),
+        mode: None,
     }
 }
 
@@ -104,7 +109,9 @@ fn every_service_delivers_to_the_right_receiver() {
     wait_all_done(&world, &everyone());
 
     // tick 1: sensors, frame, tick
-    world.publish_sensors(1, &packets(1)).unwrap();
+    world
+        .publish_sensors(1, &packets(1), &[ModeControl::Scenario; 3])
+        .unwrap();
     let mut rendered = Vec::new();
     world
         .publish_frame(1, 2, |px| {
@@ -119,7 +126,10 @@ fn every_service_delivers_to_the_right_receiver() {
 
     for (agent, expected) in [&a, &b, &c].into_iter().zip(packets(1)) {
         assert_eq!(agent.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
-        assert_eq!(agent.sensors().unwrap(), Some((1, expected)));
+        assert_eq!(
+            agent.sensors().unwrap(),
+            Some((1, expected, ModeControl::Scenario))
+        );
         assert_eq!(agent.sensors().unwrap(), None, "each sample is read once");
     }
     assert_eq!(loc.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
@@ -273,7 +283,7 @@ fn lockstep_over_threads() {
                     Wake::Timeout => panic!("agent {me}: no tick within {DEADLINE:?}"),
                     Wake::Tick(k) => {
                         ticks += 1;
-                        let (tick, packet) = ports.sensors().unwrap().expect("sensors");
+                        let (tick, packet, _) = ports.sensors().unwrap().expect("sensors");
                         assert_eq!((tick, packet.robot), (k, me));
                         // A peer's state of tick k may arrive during k
                         // (peers run concurrently) but must be here by k + 1.
@@ -330,7 +340,9 @@ fn lockstep_over_threads() {
     wait_all_done(&world, &everyone());
     let mut reports = vec![];
     for k in 1..=TICKS {
-        world.publish_sensors(k, &packets(k)).unwrap();
+        world
+            .publish_sensors(k, &packets(k), &[ModeControl::Scenario; 3])
+            .unwrap();
         let lit = IDS[k as usize % IDS.len()];
         world
             .publish_frame(k, lit, |px| {

@@ -7,7 +7,7 @@ mod common;
 use common::{DEADLINE, TestRun};
 use swarm_common::{AgentId, Command, PeerState, SensorPacket};
 use transport::messages::Telemetry;
-use transport::{AgentPorts, LocalizerPorts, Wake, WorldPorts};
+use transport::{AgentPorts, LocalizerPorts, ModeControl, Wake, WorldPorts};
 
 const N: AgentId = 100;
 const PEERS: usize = 4;
@@ -37,14 +37,16 @@ fn a_hundred_agents_tick_together() {
                 ..SensorPacket::default()
             })
             .collect();
-        world.publish_sensors(k, &packets).unwrap();
+        world
+            .publish_sensors(k, &packets, &vec![ModeControl::Scenario; packets.len()])
+            .unwrap();
         world
             .publish_frame(k, ids[k as usize % n], |px| px[0] = 255)
             .unwrap();
         world.notify_tick(k).unwrap();
         for a in agents.iter_mut() {
             assert_eq!(a.wait_tick(DEADLINE).unwrap(), Wake::Tick(k));
-            let (tick, packet) = a.sensors().unwrap().unwrap();
+            let (tick, packet, _) = a.sensors().unwrap().unwrap();
             assert_eq!((tick, packet.robot), (k, a.me()));
             let me = a.me();
             // the next PEERS agents, wrapping around

@@ -8,10 +8,12 @@ mod common;
 use std::mem::size_of;
 
 use common::{DEADLINE, IDS, TestRun};
+use swarm_common::results::AgentCounters;
+use swarm_common::scenario::MisbehaviourMode;
 use swarm_common::{Command, Fix, FrameHeader, PeerState, Request, RobotState, SensorPacket};
 use transport::messages::Telemetry;
 use transport::wire::*;
-use transport::{AgentPorts, LocalizerPorts, Wake, WorldPorts};
+use transport::{AgentPorts, LocalizerPorts, ModeControl, Wake, WorldPorts};
 
 /// Values a lossy path would change: signed zero, subnormals, infinities,
 /// quiet and signalling NaNs with payload bits, extremes.
@@ -199,11 +201,18 @@ fn shared_memory_round_trip_is_bit_exact() {
             wheel_right: s[i + 9],
         })
         .collect();
-    world.publish_sensors(1, &packets).unwrap();
+    let controls = [
+        ModeControl::Misbehave(MisbehaviourMode::Liar),
+        ModeControl::Honest,
+        ModeControl::Scenario,
+    ];
+    world.publish_sensors(1, &packets, &controls).unwrap();
     world.notify_tick(1).unwrap();
     assert_eq!(a.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
-    let (tick, got) = a.sensors().unwrap().unwrap();
+    let (tick, got, control) = a.sensors().unwrap().unwrap();
     assert_eq!(tick, 1);
+    assert_eq!(control, controls[0], "each agent gets its own mode control");
+    assert_eq!(b.sensors().unwrap().unwrap().2, controls[1]);
     assert_eq!(
         [got.accel, got.gyro, got.wheel_left, got.wheel_right].map(f64::to_bits),
         [s[0], s[3], s[6], s[9]].map(f64::to_bits)
@@ -233,11 +242,15 @@ fn shared_memory_round_trip_is_bit_exact() {
     assert_eq!(state_bits(&states[0].state), state_bits(&msg.state));
 
     let telemetry = Telemetry {
+        mode: Some("trust-attack".into()),
         estimate: msg.state,
+        hops: 3,
         trust: trust.clone(),
-        in_degree: 1,
-        out_degree: 2,
-        counters: [u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8],
+        predictability: vec![s[1], s[4], s[8]],
+        peer_estimates: vec![msg.state, RobotState::default(), msg.state],
+        asked: vec![1, 3],
+        sent_to: vec![3],
+        counters: AgentCounters::from_array([u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8]),
     };
     let command = Command {
         v_ref: s[5],
@@ -258,6 +271,27 @@ fn shared_memory_round_trip_is_bit_exact() {
         state_bits(&telemetry.estimate)
     );
     assert_eq!(r.telemetry.counters, telemetry.counters);
+    assert_eq!(
+        bits(&r.telemetry.predictability),
+        bits(&telemetry.predictability)
+    );
+    assert_eq!(
+        r.telemetry
+            .peer_estimates
+            .iter()
+            .map(state_bits)
+            .collect::<Vec<_>>(),
+        telemetry
+            .peer_estimates
+            .iter()
+            .map(state_bits)
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(
+        (&r.telemetry.asked, &r.telemetry.sent_to, r.telemetry.hops),
+        (&telemetry.asked, &telemetry.sent_to, 3)
+    );
+    assert_eq!(r.telemetry.mode.as_deref(), Some("trust-attack"));
 
     let fix = Fix {
         tick: 1,

@@ -17,7 +17,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 use swarm_common::scenario::Scenario;
 use swarm_common::{AgentId, Fix, PeerState, Request};
-use transport::{AgentPorts, RunId, Telemetry, Wake};
+use transport::{AgentPorts, ModeControl, RunId, Wake};
 
 #[derive(Debug, clap::Parser)]
 #[command(
@@ -45,6 +45,9 @@ pub struct Args {
 
 /// How long one wait for the world's tick lasts before the stop flag is checked.
 const POLL: Duration = Duration::from_millis(100);
+
+/// Silence from the world after which its process is looked for.
+const WORLD_SILENCE: Duration = Duration::from_secs(1);
 
 pub fn run(args: &Args) -> Result<()> {
     let stop = transport::stop_on_signals().context("install signal handlers")?;
@@ -110,19 +113,39 @@ pub fn run(args: &Args) -> Result<()> {
     let mut states: Vec<PeerState> = Vec::new();
     let mut requests: Vec<Request> = Vec::new();
     let mut last_tick = None;
+    let mut control = ModeControl::Scenario;
+    let mut world_watch = transport::PeerWatch::new(WORLD_SILENCE);
     while !stop.load(Ordering::Relaxed) {
         match ports.wait_tick(POLL)? {
-            Wake::Tick(_) => {}
+            Wake::Tick(_) => world_watch.heard(),
             Wake::Stop => break,
-            Wake::Timeout => continue,
+            Wake::Timeout => {
+                if world_watch.is_gone(&run_id, transport::names::WORLD_NODE)? {
+                    // Its robot's body lives in the world: without it there
+                    // is nothing to steer. Stop cleanly, as on the stop event.
+                    tracing::warn!(agent = args.id, last_tick, "the world is gone; stopping");
+                    break;
+                }
+                continue;
+            }
         }
-        let Some((tick, sensors)) = ports.sensors()? else {
+        let Some((tick, sensors, new_control)) = ports.sensors()? else {
             continue;
         };
         if last_tick.is_some_and(|t| tick <= t) {
             continue; // already answered
         }
         last_tick = Some(tick);
+        if new_control != control {
+            control = new_control;
+            let mode = match control {
+                ModeControl::Scenario => scenario.misbehaviour_of(args.id).map(|m| m.mode),
+                ModeControl::Honest => None,
+                ModeControl::Misbehave(m) => Some(m),
+            };
+            tracing::info!(agent = args.id, tick, ?mode, "mode changed by the world");
+            agent.set_mode(mode, tick);
+        }
         pending_fixes.extend(ports.fixes()?);
         ports.inbox(&mut pending_states, &mut pending_requests)?;
         // What was sent at k − 1 is read at k; anything older is late.
@@ -150,14 +173,7 @@ pub fn run(args: &Args) -> Result<()> {
         for r in &out.requests {
             ports.send_request(r)?;
         }
-        let telemetry = Telemetry {
-            estimate: agent.estimate(),
-            trust: agent.trust().to_vec(),
-            in_degree: agent.asked().len() as u32,
-            out_degree: agent.sent_to().len() as u32,
-            counters: agent.stats().to_array(),
-        };
-        ports.send_command(tick, out.command, &telemetry)?;
+        ports.send_command(tick, out.command, &agent.snapshot(tick))?;
         if let Some(path) = checkpoint_path
             .as_ref()
             .filter(|_| tick.is_multiple_of(CHECKPOINT_EVERY))

@@ -26,6 +26,9 @@ pub struct Args {
 
 const POLL: Duration = Duration::from_millis(100);
 
+/// Silence from the world after which its process is looked for.
+const WORLD_SILENCE: Duration = Duration::from_secs(1);
+
 pub fn run(args: &Args) -> Result<()> {
     let stop = transport::stop_on_signals().context("install signal handlers")?;
     let scenario = Scenario::load(&args.scenario)?;
@@ -40,11 +43,18 @@ pub fn run(args: &Args) -> Result<()> {
     ports.notify_done()?;
     tracing::info!(run = run_id.as_str(), "ready");
     let mut last_frame = None;
+    let mut world_watch = transport::PeerWatch::new(WORLD_SILENCE);
     while !stop.load(Ordering::Relaxed) {
         match ports.wait_tick(POLL)? {
-            Wake::Tick(_) => {}
+            Wake::Tick(_) => world_watch.heard(),
             Wake::Stop => break,
-            Wake::Timeout => continue,
+            Wake::Timeout => {
+                if world_watch.is_gone(&run_id, transport::names::WORLD_NODE)? {
+                    tracing::warn!(last_frame, "the world is gone; stopping");
+                    break;
+                }
+                continue;
+            }
         }
         let Some((tick, robot, fix)) = ports.with_frame(|header, pixels| {
             (

@@ -20,9 +20,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarm_common::camera::Camera;
 use swarm_common::results::{AgentCounters, Collector, EventRecord, Messages, RetiredCounters};
-use swarm_common::scenario::{EventKind, Scenario};
-use swarm_common::{Command, RobotState};
-use transport::{CommandReport, RunId, WorldPorts};
+use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
+use swarm_common::snapshot::LiveStatus;
+use swarm_common::{AgentId, Command, RobotState};
+use transport::control::{ControlDir, ProcessRequest, WorldCommand};
+use transport::{CommandReport, LOCALIZER_DONE, ModeControl, RunId, WorldPorts};
 use world::World;
 use world::render::FrameRenderer;
 
@@ -96,62 +98,84 @@ pub fn run(args: &Args) -> Result<()> {
         agents = n,
         "swarm ready, ticking"
     );
+    let hang_timeout = Duration::from_secs_f64(scenario.supervision.hang_timeout);
     let shm_files_start = transport::run_file_count(&run_id);
+    let mut s = Swarm {
+        ctl: ControlDir::new(&args.out),
+        run: run_id.clone(),
+        stop: &stop,
+        ids: ids.clone(),
+        alive: vec![true; n],
+        localizer_alive: true,
+        controls: vec![ModeControl::Scenario; n],
+        events: Vec::new(),
+        counters: vec![AgentCounters::default(); n],
+        retired: vec![RetiredCounters::default(); n],
+        rejoining: vec![None; n],
+        blocked: Duration::ZERO,
+    };
     let started = Instant::now();
     let mut last_status = started;
+    let mut last_live = started;
     let mut collector = Collector::new(&scenario);
     collector.record_truth(world.states());
     let honest = collector.honest().to_vec();
     let mut commands = vec![Command::STOP; n];
     let mut last_command_tick: Vec<Option<u64>> = vec![None; n];
+    let mut last_answer = vec![Instant::now(); n];
+    // Across ticks: realtime judges silence over many short ticks.
+    let mut last_check = Instant::now();
     let mut telemetry: Vec<Option<transport::Telemetry>> = vec![None; n];
-    let mut alive = vec![true; n];
     let mut reports: Vec<CommandReport> = Vec::new();
-    let mut counters = vec![AgentCounters::default(); n];
     let mut forged = 0u64;
     let mut deadline_misses = 0u64;
-    let mut events: Vec<EventRecord> = Vec::new();
-    let mut retired = vec![RetiredCounters::default(); n];
-    let mut rejoining: Vec<Option<u64>> = vec![None; n];
     let mut rejoin_ticks: Vec<u64> = Vec::new();
 
-    for tick in 0..scenario.ticks() {
+    'ticks: for tick in 0..scenario.ticks() {
         if stop.load(Ordering::Relaxed) {
             break;
         }
+        let blocked_before = s.blocked;
         for e in scenario
             .events
             .iter()
             .filter(|e| e.tick(scenario.dt) == tick)
         {
-            let i = scenario.index_of(e.id).expect("validated event");
-            match e.kind {
-                EventKind::Kill => {
-                    kill_agent(&args.out, &run_id, e.id, &stop)?;
-                    alive[i] = false;
-                }
-                EventKind::Restart => {
-                    if alive[i] {
-                        // Restarting a live agent means replacing its process.
-                        kill_agent(&args.out, &run_id, e.id, &stop)?;
-                    }
-                    restart_agent(&ports, &args.out, e.id, i, tick, &stop)?;
-                    retired[i].add(&counters[i]);
-                    counters[i] = AgentCounters::default();
-                    alive[i] = true;
-                    rejoining[i] = Some(tick);
-                }
-            }
-            tracing::info!(agent = e.id, tick, "{} (scheduled)", e.kind.name());
-            events.push(EventRecord {
-                tick,
-                kind: e.kind.name().into(),
-                id: e.id,
-            });
+            let what = match e.kind {
+                EventKind::Kill => WorldCommand::Kill(e.id),
+                EventKind::Restart => WorldCommand::Restart(e.id),
+            };
+            s.execute(&ports, what, tick)?;
+            tracing::info!(tick, "{what} (scheduled)");
         }
-        let deadline = started + Duration::from_secs_f64((tick + 1) as f64 * scenario.dt);
+        for (seq, command) in s.ctl.take_commands().context("read control commands")? {
+            let result = match command {
+                Ok(WorldCommand::Stop) => {
+                    s.ctl.reply(seq, &Ok(format!("stopping at tick {tick}")))?;
+                    tracing::info!(tick, "stop (asked)");
+                    break 'ticks;
+                }
+                Ok(c) => {
+                    tracing::info!(tick, "{c} (asked)");
+                    s.execute(&ports, c, tick)
+                        .map(|()| format!("{c}: done at tick {tick}"))
+                        .map_err(|e| format!("{e:#}"))
+                }
+                Err(e) => Err(e),
+            };
+            s.ctl.reply(seq, &result)?;
+        }
+        for (answer, rejoin) in last_answer.iter_mut().zip(&s.rejoining) {
+            if *rejoin == Some(tick) {
+                *answer = Instant::now();
+            }
+        }
+        // Realtime: time spent waiting for restarts is not the swarm's lateness.
+        let clock_start = started + s.blocked;
+        let deadline = clock_start + Duration::from_secs_f64((tick + 1) as f64 * scenario.dt);
+        let truth_now: Vec<RobotState> = world.states().to_vec();
         let sensors = world.sensors();
-        ports.publish_sensors(tick, &sensors)?;
+        ports.publish_sensors(tick, &sensors, &s.controls)?;
         let lit = (tick % n as u64) as usize;
         let led = world.states()[lit];
         ports.publish_frame(tick, ids[lit], |pixels| {
@@ -160,15 +184,15 @@ pub fn run(args: &Args) -> Result<()> {
         ports.notify_tick(tick)?;
 
         let mut answered = vec![false; n];
-        let mut localizer_done = false;
-        let mut waiting_since = Instant::now();
+        let mut localizer_done = !s.localizer_alive;
+        let tick_started = Instant::now();
         loop {
             let remaining = match args.mode {
                 Mode::Lockstep => LIVENESS_CHECK,
                 Mode::Realtime => deadline.saturating_duration_since(Instant::now()),
             };
             let done = ports.wait_done(remaining.min(LIVENESS_CHECK))?;
-            localizer_done |= done.contains(&0);
+            localizer_done |= done.contains(&LOCALIZER_DONE);
             reports.clear();
             ports.receive_commands(&mut reports)?;
             for r in reports.drain(..) {
@@ -180,91 +204,96 @@ pub fn run(args: &Args) -> Result<()> {
                     continue;
                 }
                 if r.tick == tick {
-                    if let Some(since) = rejoining[i]
-                        && r.telemetry.counters[6] > 0
+                    if let Some(since) = s.rejoining[i]
+                        && r.telemetry.counters.fixes_fused > 0
                     {
-                        // Its first fix (fixes_fused): it moves again.
-                        rejoining[i] = None;
+                        // Its first fix: it moves again.
+                        s.rejoining[i] = None;
                         rejoin_ticks.push(tick - since);
-                        events.push(EventRecord {
-                            tick,
-                            kind: "rejoin".into(),
-                            id: r.agent,
-                        });
+                        s.events
+                            .push(EventRecord::new(tick, "rejoin", Target::Agent(r.agent)));
                     }
                     answered[i] = true;
+                    last_answer[i] = Instant::now();
                     commands[i] = r.command;
                     last_command_tick[i] = Some(tick);
-                    counters[i] = AgentCounters::from_array(r.telemetry.counters);
+                    s.counters[i] = r.telemetry.counters;
                     telemetry[i] = Some(r.telemetry);
                 }
             }
-            let everyone = (0..n).all(|i| answered[i] || !alive[i]);
-            match args.mode {
-                Mode::Lockstep if everyone && localizer_done => break,
-                Mode::Lockstep => {
-                    if stop.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    if waiting_since.elapsed() >= LIVENESS_CHECK {
-                        // A process that is gone must not stall the swarm.
-                        let live = live_nodes(&run_id)?;
-                        for (i, id) in ids.iter().enumerate() {
-                            if !answered[i]
-                                && alive[i]
-                                && !live
-                                    .iter()
-                                    .any(|n| transport::names::agent_of_node(n) == Some(*id))
-                            {
-                                alive[i] = false;
-                                tracing::warn!(
-                                    agent = id,
-                                    tick,
-                                    "agent process is gone; its robot stops, the swarm goes on"
-                                );
-                            }
-                        }
-                        if !localizer_done
-                            && !live.iter().any(|n| n == transport::names::LOCALIZER_NODE)
-                        {
-                            bail!("the camera-localizer process is gone (tick {tick})");
-                        }
-                        waiting_since = Instant::now();
-                    }
+            let everyone = (0..n).all(|i| answered[i] || !s.alive[i]);
+            if args.mode == Mode::Lockstep && everyone && localizer_done {
+                break;
+            }
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            if last_check.elapsed() >= LIVENESS_CHECK {
+                last_check = Instant::now();
+                // A process that is gone or hung must not stall the swarm.
+                let waited = match args.mode {
+                    Mode::Lockstep => tick_started.elapsed(),
+                    Mode::Realtime => Duration::MAX, // silence since the last answer
+                };
+                s.check_liveness(tick, &answered, &last_answer, waited, hang_timeout)?;
+                if !s.localizer_alive {
+                    localizer_done = true;
+                } else if !localizer_done && args.mode == Mode::Lockstep && waited >= hang_timeout {
+                    s.hung(Target::Process(ProcessKind::Localizer), tick)?;
+                    localizer_done = true;
                 }
-                Mode::Realtime => {
-                    if Instant::now() >= deadline {
-                        break;
-                    }
-                }
+            }
+            if args.mode == Mode::Realtime && Instant::now() >= deadline {
+                break;
             }
         }
         if args.mode == Mode::Realtime {
             deadline_misses += answered
                 .iter()
-                .zip(&alive)
+                .zip(&s.alive)
                 .filter(|(a, l)| !**a && **l)
                 .count() as u64;
+            // Realtime agents are judged by how long since their last
+            // answer, across ticks.
+            if last_check.elapsed() >= LIVENESS_CHECK {
+                s.check_liveness(tick, &answered, &last_answer, Duration::MAX, hang_timeout)?;
+            }
         }
         world::apply_command_watchdog(tick, &last_command_tick, &mut commands);
 
-        let truth: Vec<RobotState> = world.states().to_vec();
         for (i, t) in telemetry.iter().enumerate() {
             if let Some(t) = t.as_ref().filter(|_| answered[i]) {
-                let (d_in, d_out) = (t.in_degree as usize, t.out_degree as usize);
-                collector.record_agent(i, &t.trust, &t.estimate, &truth[i], d_in, d_out);
-                collector.record_traffic(i, &counters[i], d_in, d_out);
+                let (d_in, d_out) = (t.asked.len(), t.sent_to.len());
+                collector.record_agent(i, &t.trust, &t.estimate, &truth_now[i], d_in, d_out);
+                collector.record_traffic(i, &s.counters[i], d_in, d_out);
             }
         }
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
-            let elapsed = started.elapsed().as_secs_f64();
+            let elapsed = (started.elapsed() - (s.blocked - blocked_before)).as_secs_f64();
             tracing::info!(
                 "tick {}/{} ({:.1}x real time), deadline misses {deadline_misses}",
                 tick + 1,
                 scenario.ticks(),
                 (tick + 1) as f64 * scenario.dt / elapsed.max(1e-9)
             );
+        }
+        if last_live.elapsed() >= LIVE_EVERY {
+            last_live = Instant::now();
+            let live = LiveStatus {
+                tick,
+                ticks: scenario.ticks(),
+                localizer_alive: s.localizer_alive,
+                alive: s.alive.clone(),
+                agents: (0..n)
+                    .map(|i| telemetry[i].clone().filter(|_| s.alive[i]))
+                    .collect(),
+                events: s.events.clone(),
+            };
+            swarm_common::results::write_json(
+                &args.out.join(swarm_common::snapshot::LIVE_STATUS_FILE),
+                &live,
+            )?;
         }
         let report = world.step(&commands);
         collector.record_truth(world.states());
@@ -280,7 +309,7 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(ticks = world.tick(), deadline_misses, forged, "done");
 
     let mut messages = Messages::default();
-    for (c, r) in counters.iter().zip(&retired) {
+    for (c, r) in s.counters.iter().zip(&s.retired) {
         messages.add(c);
         messages.add(&r.counters());
     }
@@ -291,13 +320,228 @@ pub fn run(args: &Args) -> Result<()> {
         messages,
         started.elapsed().as_secs_f64(),
     );
+    summary.ticks = world.tick();
     summary.deadline_misses = deadline_misses;
     summary.forged_commands = forged;
-    summary.events = events;
+    summary.events = s.events;
     summary.rejoin_ticks = rejoin_ticks;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
     swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
     Ok(())
+}
+
+const LIVE_EVERY: Duration = Duration::from_millis(200);
+
+/// What the world knows and does about the swarm's processes.
+struct Swarm<'a> {
+    ctl: ControlDir,
+    run: RunId,
+    stop: &'a AtomicBool,
+    ids: Vec<AgentId>,
+    alive: Vec<bool>,
+    localizer_alive: bool,
+    controls: Vec<ModeControl>,
+    events: Vec<EventRecord>,
+    counters: Vec<AgentCounters>,
+    retired: Vec<RetiredCounters>,
+    /// Restart tick of agents that have not rejoined yet.
+    rejoining: Vec<Option<u64>>,
+    /// Wall time spent waiting for the launcher to kill and restart.
+    blocked: Duration,
+}
+
+impl Swarm<'_> {
+    fn index(&self, id: AgentId) -> Result<usize> {
+        self.ids
+            .iter()
+            .position(|&x| x == id)
+            .with_context(|| format!("robot {id} is not in this swarm (robots {:?})", self.ids))
+    }
+
+    /// Carries out `what` between ticks (before `tick`), as scheduled events
+    /// and `swarm ctl` ask.
+    fn execute(&mut self, ports: &WorldPorts, what: WorldCommand, tick: u64) -> Result<()> {
+        let blocked_from = Instant::now();
+        let record = |s: &mut Self, kind: &str, id: Target, detail: Option<String>| {
+            s.events.push(EventRecord {
+                detail,
+                ..EventRecord::new(tick, kind, id)
+            });
+        };
+        match what {
+            WorldCommand::Kill(t) => {
+                match t {
+                    Target::Agent(id) => {
+                        let i = self.index(id)?;
+                        self.kill(ProcessRequest::Kill(t), &transport::names::agent_node(id))?;
+                        self.alive[i] = false;
+                    }
+                    Target::Process(ProcessKind::Localizer) => {
+                        self.kill(ProcessRequest::Kill(t), transport::names::LOCALIZER_NODE)?;
+                        self.localizer_alive = false;
+                    }
+                }
+                record(self, "kill", t, None);
+            }
+            WorldCommand::Restart(t) => {
+                match t {
+                    Target::Agent(id) => {
+                        let i = self.index(id)?;
+                        if self.alive[i] {
+                            // Restarting a live agent means replacing its process.
+                            self.kill(ProcessRequest::Kill(t), &transport::names::agent_node(id))?;
+                        }
+                        self.restart(ports, t, i + 1, tick)?;
+                        self.retired[i].add(&self.counters[i]);
+                        self.counters[i] = AgentCounters::default();
+                        self.alive[i] = true;
+                        self.rejoining[i] = Some(tick);
+                    }
+                    Target::Process(ProcessKind::Localizer) => {
+                        if self.localizer_alive {
+                            self.kill(ProcessRequest::Kill(t), transport::names::LOCALIZER_NODE)?;
+                        }
+                        self.restart(ports, t, LOCALIZER_DONE, tick)?;
+                        self.localizer_alive = true;
+                    }
+                }
+                record(self, "restart", t, None);
+            }
+            WorldCommand::Misbehave(id, mode) => {
+                let i = self.index(id)?;
+                self.controls[i] = ModeControl::Misbehave(mode);
+                record(self, "misbehave", Target::Agent(id), Some(mode.to_string()));
+            }
+            WorldCommand::Honest(id) => {
+                let i = self.index(id)?;
+                self.controls[i] = ModeControl::Honest;
+                record(self, "honest", Target::Agent(id), None);
+            }
+            WorldCommand::Stop => {}
+        }
+        self.blocked += blocked_from.elapsed();
+        Ok(())
+    }
+
+    /// Marks processes that are gone as lost and kills those alive but
+    /// silent for `hang_timeout` (by `waited` this tick, or since their last
+    /// answer when `waited` is `Duration::MAX`).
+    fn check_liveness(
+        &mut self,
+        tick: u64,
+        answered: &[bool],
+        last_answer: &[Instant],
+        waited: Duration,
+        hang_timeout: Duration,
+    ) -> Result<()> {
+        let live = live_nodes(&self.run)?;
+        for i in 0..self.ids.len() {
+            let id = self.ids[i];
+            if answered[i] || !self.alive[i] {
+                continue;
+            }
+            let silent = if waited == Duration::MAX {
+                last_answer[i].elapsed()
+            } else {
+                waited
+            };
+            let node_alive = live
+                .iter()
+                .any(|n| transport::names::agent_of_node(n) == Some(id));
+            if !node_alive {
+                self.alive[i] = false;
+                self.events
+                    .push(EventRecord::new(tick, "lost", Target::Agent(id)));
+                tracing::warn!(
+                    agent = id,
+                    tick,
+                    "agent process is gone; its robot stops, the swarm goes on"
+                );
+            } else if silent >= hang_timeout {
+                self.hung(Target::Agent(id), tick)?;
+            }
+        }
+        if self.localizer_alive && !live.iter().any(|n| n == transport::names::LOCALIZER_NODE) {
+            self.localizer_alive = false;
+            self.events.push(EventRecord::new(
+                tick,
+                "lost",
+                Target::Process(ProcessKind::Localizer),
+            ));
+            tracing::warn!(
+                tick,
+                "the camera-localizer is gone; agents dead-reckon until it is back"
+            );
+        }
+        Ok(())
+    }
+
+    /// Has a hung process killed (the launcher counts it as failed).
+    fn hung(&mut self, t: Target, tick: u64) -> Result<()> {
+        tracing::warn!(tick, "{t} is alive but silent; killing it");
+        let node = match t {
+            Target::Agent(id) => transport::names::agent_node(id),
+            Target::Process(ProcessKind::Localizer) => transport::names::LOCALIZER_NODE.into(),
+        };
+        let started = Instant::now();
+        self.kill(ProcessRequest::Hung(t), &node)?;
+        self.blocked += started.elapsed();
+        match t {
+            Target::Agent(id) => {
+                let i = self.index(id)?;
+                self.alive[i] = false;
+            }
+            Target::Process(ProcessKind::Localizer) => self.localizer_alive = false,
+        }
+        self.events.push(EventRecord::new(tick, "hung", t));
+        Ok(())
+    }
+
+    /// Asks the launcher to SIGKILL a process and waits until it is gone, so
+    /// the kill lands exactly between two ticks.
+    fn kill(&self, request: ProcessRequest, node: &str) -> Result<()> {
+        let path = self.ctl.request(request).context("write a kill request")?;
+        let started = Instant::now();
+        while live_nodes(&self.run)?.iter().any(|n| n == node) || path.exists() {
+            if self.stop.load(Ordering::Relaxed) {
+                bail!("stopped while waiting for {node} to be killed");
+            }
+            if started.elapsed() > KILL_TIMEOUT {
+                bail!(
+                    "{node} was not killed within {} s (is the launcher running?)",
+                    KILL_TIMEOUT.as_secs()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Ok(())
+    }
+
+    /// Asks the launcher to start a process again and waits for its ready
+    /// (`done` id `done_id`), so it joins exactly at `tick`.
+    fn restart(&self, ports: &WorldPorts, t: Target, done_id: usize, tick: u64) -> Result<()> {
+        self.ctl
+            .request(ProcessRequest::Restart(t, tick))
+            .context("write a restart request")?;
+        let started = Instant::now();
+        loop {
+            if self.stop.load(Ordering::Relaxed) {
+                bail!("stopped while waiting for {t} to restart");
+            }
+            if started.elapsed() > RESTART_TIMEOUT {
+                bail!(
+                    "{t} did not come back within {} s",
+                    RESTART_TIMEOUT.as_secs()
+                );
+            }
+            if ports
+                .wait_done(Duration::from_millis(50))?
+                .contains(&done_id)
+            {
+                return Ok(());
+            }
+        }
+    }
 }
 
 /// Waits for the localizer (done id 0) and every agent (done id index + 1)
@@ -355,72 +599,5 @@ fn live_nodes(run: &RunId) -> Result<Vec<String>> {
 /// How long the launcher may take to carry out a kill.
 const KILL_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// Asks the launcher to SIGKILL agent `id` (a request file in
-/// `OUT/control/`, which the launcher polls) and waits until its process is
-/// gone, so the kill lands exactly between two ticks.
-fn kill_agent(
-    out: &std::path::Path,
-    run: &RunId,
-    id: swarm_common::AgentId,
-    stop: &AtomicBool,
-) -> Result<()> {
-    let dir = out.join("control");
-    std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
-    let request = dir.join(format!("kill-{id}"));
-    std::fs::write(&request, b"").with_context(|| format!("write {}", request.display()))?;
-    let node = transport::names::agent_node(id);
-    let started = Instant::now();
-    while live_nodes(run)?.contains(&node) || request.exists() {
-        if stop.load(Ordering::Relaxed) {
-            bail!("stopped while waiting for agent {id} to be killed");
-        }
-        if started.elapsed() > KILL_TIMEOUT {
-            bail!(
-                "agent {id} was not killed within {} s (is the launcher running?)",
-                KILL_TIMEOUT.as_secs()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    Ok(())
-}
-
-/// How long a restarted agent may take to be up.
+/// How long a restarted process may take to be up.
 const RESTART_TIMEOUT: Duration = Duration::from_secs(30);
-
-/// Asks the launcher to start agent `id` again (a request file in
-/// `OUT/control/` holding the tick) and waits for the new process's ready,
-/// so it joins exactly at `tick`.
-fn restart_agent(
-    ports: &WorldPorts,
-    out: &std::path::Path,
-    id: swarm_common::AgentId,
-    index: usize,
-    tick: u64,
-    stop: &AtomicBool,
-) -> Result<()> {
-    let dir = out.join("control");
-    std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
-    let request = dir.join(format!("restart-{id}"));
-    let tmp = dir.join(format!(".restart-{id}"));
-    std::fs::write(&tmp, tick.to_string()).with_context(|| format!("write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &request).with_context(|| format!("write {}", request.display()))?;
-    let started = Instant::now();
-    loop {
-        if stop.load(Ordering::Relaxed) {
-            bail!("stopped while waiting for agent {id} to restart");
-        }
-        if started.elapsed() > RESTART_TIMEOUT {
-            bail!(
-                "agent {id} did not come back within {} s",
-                RESTART_TIMEOUT.as_secs()
-            );
-        }
-        if ports
-            .wait_done(Duration::from_millis(50))?
-            .contains(&(index + 1))
-        {
-            return Ok(());
-        }
-    }
-}
