@@ -1,0 +1,184 @@
+//! Reading `recording.mcap` back.
+
+use crate::error::RecordingError;
+use crate::{FORMAT_VERSION, METADATA_NAME, SNAPSHOT_ENCODING, SNAPSHOT_TOPIC};
+use mcap::parse_record;
+use mcap::records::{Metadata, Record};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use std::fs::File;
+use std::io::{BufReader, Read, Seek, SeekFrom};
+use std::path::Path;
+use swarm_common::snapshot::{RunInfo, TickSnapshot};
+
+/// A recording as read back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recording {
+    pub info: RunInfo,
+    /// Every recorded tick, in the order written.
+    pub ticks: Vec<TickSnapshot>,
+    /// False when the file was cut off (the writer died before finishing):
+    /// `ticks` then holds what was flushed before.
+    pub complete: bool,
+}
+
+/// Reads the run's metadata and every tick snapshot.
+///
+/// A file cut off after its metadata (a crashed run) is read up to its last
+/// complete chunk and returned with `complete == false`; damage inside a
+/// complete file is an error.
+pub fn read(path: &Path) -> Result<Recording, RecordingError> {
+    let mut info = None;
+    let mut snapshot_channel = None;
+    let mut ticks = Vec::new();
+    let mut complete = false;
+    scan(path, |record| {
+        match record {
+            Record::Metadata(m) if m.name == METADATA_NAME => {
+                info = Some(parse_metadata(path, &m)?);
+            }
+            Record::Channel(c) if c.topic == SNAPSHOT_TOPIC => {
+                if c.message_encoding != SNAPSHOT_ENCODING {
+                    return Err(RecordingError::BadMetadata {
+                        path: path.into(),
+                        what: format!(
+                            "channel {SNAPSHOT_TOPIC} has message encoding {:?}, expected {SNAPSHOT_ENCODING:?}",
+                            c.message_encoding
+                        ),
+                    });
+                }
+                snapshot_channel = Some(c.id);
+            }
+            Record::Message { header, data } if Some(header.channel_id) == snapshot_channel => {
+                let bad = |what: String| RecordingError::BadSnapshot {
+                    path: path.into(),
+                    index: ticks.len(),
+                    log_time_ns: header.log_time,
+                    what,
+                };
+                let mut rest: &[u8] = &data;
+                let snap: TickSnapshot =
+                    ciborium::from_reader(&mut rest).map_err(|e| bad(e.to_string()))?;
+                if !rest.is_empty() {
+                    return Err(bad(format!(
+                        "{} trailing bytes after the snapshot",
+                        rest.len()
+                    )));
+                }
+                ticks.push(snap);
+            }
+            Record::Footer(_) => complete = true,
+            _ => {}
+        }
+        Ok(Flow::Continue)
+    })?;
+    let info = info.ok_or_else(|| RecordingError::NoMetadata { path: path.into() })?;
+    Ok(Recording {
+        info,
+        ticks,
+        complete,
+    })
+}
+
+/// Reads only the run's metadata (it is the first record after the header,
+/// so this stops early and ignores anything cut off later).
+pub fn read_info(path: &Path) -> Result<RunInfo, RecordingError> {
+    let mut info = None;
+    scan(path, |record| match record {
+        Record::Metadata(m) if m.name == METADATA_NAME => {
+            info = Some(parse_metadata(path, &m)?);
+            Ok(Flow::Stop)
+        }
+        _ => Ok(Flow::Continue),
+    })?;
+    info.ok_or_else(|| RecordingError::NoMetadata { path: path.into() })
+}
+
+enum Flow {
+    Continue,
+    Stop,
+}
+
+/// Streams the records of the file at `path` (chunks decompressed, each
+/// chunk's CRC checked before any of its records is visited) until `visit`
+/// says stop or the data ends. A file without the closing magic bytes was cut
+/// off by a crash: its first unreadable record ends the scan quietly, since
+/// everything before it is intact.
+fn scan(
+    path: &Path,
+    mut visit: impl FnMut(Record<'_>) -> Result<Flow, RecordingError>,
+) -> Result<(), RecordingError> {
+    let io = |source| RecordingError::Io {
+        path: path.into(),
+        action: "read",
+        source,
+    };
+    let mut file = File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    let mut magic = [0u8; 8];
+    if file.read_exact(&mut magic).is_err() || magic[..] != *mcap::MAGIC {
+        return Err(RecordingError::NotMcap { path: path.into() });
+    }
+    let cut_off = len < 16 || {
+        file.seek(SeekFrom::End(-8)).map_err(io)?;
+        file.read_exact(&mut magic).map_err(io)?;
+        magic[..] != *mcap::MAGIC
+    };
+    file.seek(SeekFrom::Start(0)).map_err(io)?;
+
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(cut_off)
+            .with_prevalidate_chunk_crcs(true)
+            // Chunks close at about 1 MiB (plus one message); the limit only
+            // stops damaged length fields from allocating gigabytes.
+            .with_record_length_limit(256 << 20),
+    );
+    let mut file = BufReader::new(file);
+    while let Some(event) = reader.next_event() {
+        let record = match event.and_then(|event| match event {
+            LinearReadEvent::ReadRequest(need) => Ok(Err(need)),
+            LinearReadEvent::Record { opcode, data } => parse_record(opcode, data).map(Ok),
+        }) {
+            Ok(Ok(record)) => record,
+            Ok(Err(need)) => {
+                let n = file.read(reader.insert(need)).map_err(io)?;
+                reader.notify_read(n);
+                continue;
+            }
+            Err(_) if cut_off => return Ok(()),
+            Err(source) => return Err(corrupt(path, source)),
+        };
+        if let Flow::Stop = visit(record)? {
+            break;
+        }
+    }
+    Ok(())
+}
+
+fn corrupt(path: &Path, source: mcap::McapError) -> RecordingError {
+    RecordingError::Corrupt {
+        path: path.into(),
+        source,
+    }
+}
+
+fn parse_metadata(path: &Path, m: &Metadata) -> Result<RunInfo, RecordingError> {
+    let format = m.metadata.get("format").map(String::as_str).unwrap_or("");
+    if format != FORMAT_VERSION {
+        return Err(RecordingError::UnsupportedFormat {
+            path: path.into(),
+            found: format!("{format:?}"),
+        });
+    }
+    let json = m
+        .metadata
+        .get("run_info_json")
+        .ok_or_else(|| RecordingError::BadMetadata {
+            path: path.into(),
+            what: "no run_info_json key".into(),
+        })?;
+    serde_json::from_str(json).map_err(|e| RecordingError::BadMetadata {
+        path: path.into(),
+        what: format!("run_info_json: {e}"),
+    })
+}

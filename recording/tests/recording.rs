@@ -1,0 +1,288 @@
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use swarm_common::scenario::Scenario;
+use swarm_common::snapshot::{FrameView, RunInfo, TickSnapshot};
+use swarm_recording::{RecordOptions, Recorder, RecordingError, read, read_info};
+
+const TICKS: u64 = 12;
+const W: u32 = 32;
+const H: u32 = 24;
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("swarm-recording-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Writes `ticks` ticks (with a frame offered on every tick) and returns
+/// the recorder unfinished.
+fn write_ticks(
+    path: &Path,
+    info: &RunInfo,
+    options: RecordOptions,
+    ticks: std::ops::Range<u64>,
+    recorder: Option<Recorder>,
+) -> (Recorder, Vec<TickSnapshot>) {
+    let mut rec = recorder.unwrap_or_else(|| Recorder::create(path, info, options).unwrap());
+    let mut snaps = Vec::new();
+    for tick in ticks {
+        let pixels = common::frame_pixels(tick, W, H);
+        rec.record_frame(&FrameView {
+            tick,
+            lit: 1,
+            width: W,
+            height: H,
+            pixels: &pixels,
+        })
+        .unwrap();
+        let snap = common::snapshot(info, tick);
+        rec.record(&snap).unwrap();
+        snaps.push(snap);
+    }
+    (rec, snaps)
+}
+
+fn options(frame_every: u64) -> RecordOptions {
+    RecordOptions {
+        frame_every,
+        flush_interval: Duration::from_secs(3600),
+    }
+}
+
+/// (topic, log time) of every message, in file order.
+fn messages(path: &Path) -> Vec<(String, u64)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (m.channel.topic.clone(), m.log_time)
+        })
+        .collect()
+}
+
+fn swarm_metadata(path: &Path) -> BTreeMap<String, String> {
+    let bytes = std::fs::read(path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("summary");
+    let index = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "swarm")
+        .expect("swarm metadata index");
+    mcap::read::metadata(&bytes, index).unwrap().metadata
+}
+
+#[test]
+fn read_gives_back_exactly_what_was_written() {
+    let info = common::info(3);
+    let path = tmp("roundtrip.mcap");
+    let (rec, snaps) = write_ticks(&path, &info, options(4), 0..TICKS, None);
+    rec.finish().unwrap();
+
+    let back = read(&path).unwrap();
+    assert!(back.complete);
+    assert_eq!(back.info, info);
+    assert_eq!(back.ticks, snaps);
+    // PartialEq cannot see the sign of zero; the bits must survive too.
+    let bits = |s: &[TickSnapshot]| -> Vec<u64> {
+        s.iter()
+            .flat_map(|t| {
+                t.truth
+                    .iter()
+                    .flat_map(|r| [r.v.to_bits(), r.omega.to_bits()])
+            })
+            .collect()
+    };
+    assert_eq!(bits(&back.ticks), bits(&snaps));
+    assert!(back.ticks[0].truth[0].v.is_sign_negative());
+    assert_eq!(read_info(&path).unwrap(), info);
+
+    // The TOML and JSON in the metadata each reproduce the scenario.
+    let meta = swarm_metadata(&path);
+    let from_toml: Scenario = toml::from_str(&meta["scenario_toml"]).unwrap();
+    assert_eq!(from_toml, info.scenario);
+    assert_eq!(meta["format"], "1");
+    assert_eq!(meta["run_id"], "test-run");
+    assert_eq!(meta["agent_ids"], "[1,2,3]");
+}
+
+#[test]
+fn frames_are_kept_on_decimated_ticks_only() {
+    let info = common::info(3);
+    let path = tmp("frames.mcap");
+    let rec = Recorder::create(&path, &info, options(5)).unwrap();
+    assert_eq!(
+        (0..12).filter(|&t| rec.wants_frame(t)).collect::<Vec<_>>(),
+        [0, 5, 10]
+    );
+    let (rec, _) = write_ticks(&path, &info, options(5), 0..TICKS, Some(rec));
+    rec.finish().unwrap();
+    let dt_ns = 50_000_000;
+    let camera: Vec<u64> = messages(&path)
+        .into_iter()
+        .filter(|(topic, _)| topic == "/camera")
+        .map(|(_, t)| t / dt_ns)
+        .collect();
+    assert_eq!(camera, [0, 5, 10]);
+
+    let none = Recorder::create(&tmp("no-frames.mcap"), &info, options(0)).unwrap();
+    assert!(!(0..100).any(|t| none.wants_frame(t)));
+}
+
+#[test]
+fn bad_inputs_are_refused_with_a_reason() {
+    let info = common::info(3);
+    let path = tmp("bad-input.mcap");
+    let mut rec = Recorder::create(&path, &info, options(1)).unwrap();
+    let err = rec
+        .record_frame(&FrameView {
+            tick: 0,
+            lit: 1,
+            width: W,
+            height: H,
+            pixels: &[0; 10],
+        })
+        .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("32x24 mono8 (768 bytes) but has 10 bytes"),
+        "{err}"
+    );
+    let mut snap = common::snapshot(&info, 0);
+    snap.truth.pop();
+    let err = rec.record(&snap).unwrap_err();
+    assert!(
+        err.to_string().contains("has 2 truths and 3 agents"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_crash_keeps_everything_up_to_the_last_flush() {
+    let info = common::info(3);
+    let path = tmp("crash.mcap");
+    let (mut rec, snaps) = write_ticks(&path, &info, options(4), 0..6, None);
+    rec.flush().unwrap();
+    let (rec, _) = write_ticks(&path, &info, options(4), 6..TICKS, Some(rec));
+    // A crash: no drop, no finish; the ticks after the flush are lost.
+    std::mem::forget(rec);
+
+    let back = read(&path).unwrap();
+    assert!(!back.complete);
+    assert_eq!(back.info, info);
+    assert_eq!(back.ticks, snaps);
+    assert_eq!(read_info(&path).unwrap(), info);
+}
+
+#[test]
+fn the_flush_interval_bounds_what_a_crash_loses() {
+    let info = common::info(2);
+    let path = tmp("flush-every-tick.mcap");
+    let every_tick = RecordOptions {
+        frame_every: 3,
+        flush_interval: Duration::ZERO,
+    };
+    let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
+    std::mem::forget(rec);
+    let back = read(&path).unwrap();
+    assert!(!back.complete);
+    assert_eq!(back.ticks, snaps);
+}
+
+#[test]
+fn a_recorder_dropped_without_finish_still_closes_the_file() {
+    let info = common::info(3);
+    let path = tmp("dropped.mcap");
+    let (rec, snaps) = write_ticks(&path, &info, options(4), 0..TICKS, None);
+    drop(rec);
+    let back = read(&path).unwrap();
+    assert!(back.complete);
+    assert_eq!(back.ticks, snaps);
+}
+
+#[test]
+fn a_file_cut_anywhere_reads_as_a_prefix_or_fails_clearly() {
+    let info = common::info(2);
+    let path = tmp("whole.mcap");
+    let every_tick = RecordOptions {
+        frame_every: 3,
+        flush_interval: Duration::ZERO,
+    };
+    let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
+    rec.finish().unwrap();
+    let whole = std::fs::read(&path).unwrap();
+    let cut_path = tmp("cut.mcap");
+    let mut prefixes_seen = std::collections::BTreeSet::new();
+    for len in (0..whole.len()).step_by(97) {
+        std::fs::write(&cut_path, &whole[..len]).unwrap();
+        match read(&cut_path) {
+            Ok(back) => {
+                assert!(!back.complete, "cut at {len}");
+                assert_eq!(back.info, info);
+                assert_eq!(back.ticks[..], snaps[..back.ticks.len()], "cut at {len}");
+                prefixes_seen.insert(back.ticks.len());
+            }
+            Err(RecordingError::NotMcap { .. } | RecordingError::NoMetadata { .. }) => {
+                // Only before the metadata is on disk.
+                assert!(len < 4096, "cut at {len} of {}", whole.len());
+            }
+            Err(e) => panic!("cut at {len}: {e}"),
+        }
+    }
+    // Cuts land in many places: the prefix grows with the cut.
+    assert!(prefixes_seen.len() > 5, "{prefixes_seen:?}");
+    assert!(prefixes_seen.contains(&snaps.len()));
+}
+
+#[test]
+fn wrong_files_are_named_and_explained() {
+    let text = tmp("not-mcap.txt");
+    std::fs::write(&text, "tick,x,y\n").unwrap();
+    let err = read(&text).unwrap_err().to_string();
+    assert!(err.contains("not-mcap.txt"), "{err}");
+    assert!(err.contains("not an MCAP file"), "{err}");
+    let err = read_info(&text).unwrap_err().to_string();
+    assert!(err.contains("not an MCAP file"), "{err}");
+
+    let missing = tmp("missing.mcap");
+    let err = read(&missing).unwrap_err().to_string();
+    assert!(err.contains("missing.mcap: cannot read"), "{err}");
+
+    // A valid MCAP file from some other program.
+    let other = tmp("other.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&other).unwrap(),
+    ))
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let err = read(&other).unwrap_err().to_string();
+    assert!(err.contains("other.mcap"), "{err}");
+    assert!(err.contains("no swarm metadata"), "{err}");
+    let err = read_info(&other).unwrap_err().to_string();
+    assert!(err.contains("no swarm metadata"), "{err}");
+}
+
+#[test]
+fn damage_inside_a_complete_file_is_an_error() {
+    let info = common::info(2);
+    let path = tmp("damaged.mcap");
+    let (rec, _) = write_ticks(&path, &info, options(3), 0..TICKS, None);
+    rec.finish().unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let chunk = summary.chunk_indexes.last().unwrap();
+    // Middle of the chunk's compressed records: its CRC no longer holds.
+    let at = (chunk.chunk_start_offset + chunk.chunk_length / 2) as usize;
+    bytes[at] ^= 0x55;
+    std::fs::write(&path, &bytes).unwrap();
+    let err = read(&path).unwrap_err();
+    assert!(matches!(err, RecordingError::Corrupt { .. }), "{err}");
+    assert!(
+        err.to_string().contains("damaged.mcap: corrupt MCAP data"),
+        "{err}"
+    );
+}
