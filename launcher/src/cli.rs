@@ -1,10 +1,11 @@
 //! The `swarm` command line: parse, pick the scenario, run, report.
 
-use crate::sim::{self, SimOptions};
+use crate::sim::{Sim, SimOptions};
+use swarm_common::snapshot::RunInfo;
 use crate::summary::Summary;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
-use std::io::{IsTerminal, Write};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use swarm_common::scenario::{Event, EventKind, Misbehaviour, Scenario};
@@ -30,6 +31,18 @@ pub enum Command {
     Run(MultiProcessArgs),
     /// Control a running swarm: status, kill ID|localizer|world, restart ID|localizer, misbehave ID MODE, honest ID, stop.
     Ctl(CtlArgs),
+    /// (Re)generate DIR/report/ (PNG and SVG plots) from DIR/recording.mcap.
+    Report(ReportArgs),
+}
+
+/// `swarm report`.
+#[derive(Debug, Args, Clone)]
+pub struct ReportArgs {
+    /// A run directory (holding recording.mcap) or a recording file.
+    pub dir: PathBuf,
+    /// Where the plots go (default: report/ beside the recording).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
 }
 
 /// `swarm ctl`.
@@ -79,13 +92,16 @@ pub enum Mode {
 #[derive(Debug, Args, Clone)]
 pub struct RunArgs {
     /// Scenario file (TOML). Without it: the built-in thesis Figures 56–59 experiment, or a grid with --agents.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "from")]
     pub scenario: Option<PathBuf>,
+    /// Reproduce a recorded run: take the scenario (every parameter and seed) from its recording.mcap.
+    #[arg(long, value_name = "RECORDING")]
+    pub from: Option<PathBuf>,
     /// Override the scenario's seed.
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
     /// N honest robots (ids 1..N) on a grid, robot 1 the leader with a goal across the arena.
-    #[arg(long, value_name = "N", conflicts_with = "scenario")]
+    #[arg(long, value_name = "N", conflicts_with_all = ["scenario", "from"])]
     pub agents: Option<usize>,
     /// Override the run length (seconds).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
@@ -108,15 +124,25 @@ pub struct RunArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Do not write DIR/recording.mcap and DIR/report/.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Serve a live view of the run (`swarm sim` then runs at real time).
+    #[arg(long)]
+    pub view: bool,
+    /// Address of the live view.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:0")]
+    pub view_addr: std::net::SocketAddr,
 }
 
 impl RunArgs {
     /// The scenario these arguments select, with overrides applied and validated.
     pub fn scenario(&self) -> Result<Scenario> {
-        let mut scenario = match (&self.scenario, self.agents) {
-            (Some(path), _) => Scenario::load(path)?,
-            (None, Some(n)) => Scenario::grid(n, 1).context("--agents")?,
-            (None, None) => Scenario::thesis_fig56(),
+        let mut scenario = match (&self.scenario, self.agents, &self.from) {
+            (_, _, Some(recording)) => swarm_recording::read_info(recording)?.scenario,
+            (Some(path), _, None) => Scenario::load(path)?,
+            (None, Some(n), None) => Scenario::grid(n, 1).context("--agents")?,
+            (None, None, None) => Scenario::thesis_fig56(),
         };
         if let Some(seed) = self.seed {
             scenario.seed = seed;
@@ -156,6 +182,12 @@ fn parse_misbehave(text: &str) -> Result<Misbehaviour, String> {
 
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    let quiet = match &cli.command {
+        Command::Sim(a) => a.quiet,
+        Command::Run(a) => a.run.quiet,
+        _ => false,
+    };
+    transport::init_terminal_logging(if quiet { "error" } else { "warn" });
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -174,7 +206,47 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Ctl(args) => control(&args),
+        Command::Report(args) => report(&args),
     }
+}
+
+fn report(args: &ReportArgs) -> Result<()> {
+    let recording = if args.dir.is_dir() {
+        args.dir.join(swarm_recording::RECORDING_FILE)
+    } else {
+        args.dir.clone()
+    };
+    let out = args.out.clone().unwrap_or_else(|| {
+        recording
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(REPORT_DIR)
+    });
+    let written = write_report_from(&recording, &out)?;
+    println!("{} files in {}", written, out.display());
+    Ok(())
+}
+
+/// The plots' directory in a run directory.
+pub const REPORT_DIR: &str = "report";
+
+/// Reads `recording` and writes its plots into `out`; returns how many files.
+pub fn write_report_from(recording: &Path, out: &Path) -> Result<usize> {
+    let run = swarm_recording::read(recording)?;
+    if !run.complete {
+        tracing::warn!(
+            "{} is cut off (the run did not finish): plotting its {} ticks",
+            recording.display(),
+            run.ticks.len()
+        );
+    }
+    let written = swarm_report::write_report(
+        out,
+        &run.info,
+        &run.ticks,
+        &swarm_report::ReportOptions::default(),
+    )?;
+    Ok(written.len())
 }
 
 fn control(args: &CtlArgs) -> Result<()> {
@@ -210,21 +282,76 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     // Fail before the run, not after it, if results cannot be written.
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
-    let mut progress = Progress::new(!args.quiet && std::io::stderr().is_terminal());
-    let result = sim::run(
+    write_scenario(&out, &scenario)?;
+    let info = RunInfo::new(&run_id, "sim", &scenario);
+    let recording = out.join(swarm_recording::RECORDING_FILE);
+    let mut recorder = match args.no_record {
+        true => None,
+        false => Some(swarm_recording::Recorder::create(
+            &recording,
+            &info,
+            Default::default(),
+        )?),
+    };
+    let view = match args.view {
+        true => {
+            let view = swarm_view::ViewServer::start(args.view_addr, &info)
+                .with_context(|| format!("serve the live view on {}", args.view_addr))?;
+            eprintln!("live view: {} (the run goes at real time)", view.url());
+            Some(view)
+        }
+        false => None,
+    };
+    let mut progress = crate::progress::Progress::new(!args.quiet && std::io::stderr().is_terminal());
+    let ticks = scenario.ticks();
+    let mut sim = Sim::new(
         &scenario,
         SimOptions {
             run_id,
+            snapshots: recorder.is_some() || view.is_some(),
             ..Default::default()
         },
-        |done, all| progress.update(done, all, scenario.dt),
     );
+    let started = std::time::Instant::now();
+    while sim.tick() < ticks {
+        sim.step();
+        let tick = sim.tick() - 1;
+        if let Some(r) = recorder.as_mut() {
+            if r.wants_frame(tick) {
+                r.record_frame(&sim.frame())?;
+            }
+            r.record(sim.snapshot().expect("snapshots on"))?;
+        }
+        if let Some(v) = &view {
+            v.publish(sim.snapshot().expect("snapshots on"));
+            // A live view of a run that is over in a blink shows nothing.
+            let due = started + std::time::Duration::from_secs_f64(sim.tick() as f64 * scenario.dt);
+            std::thread::sleep(due.saturating_duration_since(std::time::Instant::now()));
+        }
+        progress.update(sim.tick(), ticks, scenario.dt);
+    }
     progress.clear();
+    let result = sim.finish();
+    if let Some(r) = recorder {
+        r.finish()?;
+        write_report_from(&recording, &out.join(REPORT_DIR))?;
+    }
+    if let Some(v) = view {
+        v.shutdown();
+    }
     let path = write_summary(&out, &result.summary)?;
     if !args.quiet {
         print_summary(&result.summary, &path);
     }
     Ok(())
+}
+
+/// Writes the resolved scenario beside the results, so the run can be
+/// repeated with `--scenario DIR/scenario.toml`.
+fn write_scenario(out: &Path, scenario: &Scenario) -> Result<()> {
+    let path = out.join("scenario.toml");
+    let text = toml::to_string(scenario).context("serialise the scenario")?;
+    std::fs::write(&path, text).with_context(|| format!("write {}", path.display()))
 }
 
 fn list_runs(args: &PsArgs) {
@@ -287,8 +414,16 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         out: out.clone(),
         binaries,
         progress: !args.run.quiet && std::io::stderr().is_terminal(),
+        record: !args.run.no_record,
+        view: args.run.view.then_some(args.run.view_addr),
     };
     let summary = crate::run::run(&scenario, &options, &interrupted)?;
+    if options.record {
+        write_report_from(
+            &out.join(swarm_recording::RECORDING_FILE),
+            &out.join(REPORT_DIR),
+        )?;
+    }
     let path = write_summary(&out, &summary)?;
     if !args.run.quiet {
         print_summary(&summary, &path);
@@ -356,6 +491,39 @@ fn print_summary(s: &Summary, path: &Path) {
             .collect();
         println!("  trust in misbehaving {m} (min/final): {}", row.join("  "));
     }
+    for d in &s.detection {
+        println!(
+            "  detection of {} ({}): rate {}  mean ticks to detect {}",
+            d.id,
+            d.mode,
+            d.detection_rate
+                .map_or("n/a".into(), |r| format!("{:.0} %", 100.0 * r)),
+            d.mean_ticks_to_detect
+                .map_or("n/a".into(), |t| format!("{t:.0}")),
+        );
+    }
+    if !s.misbehaving.is_empty() {
+        println!("  false-positive honest pairs {}", s.false_positive_pairs);
+    }
+    let count = |kind: &str| s.events.iter().filter(|e| e.kind == kind).count();
+    if !s.events.is_empty() || !s.supervision.is_empty() {
+        let failed: Vec<String> = s
+            .supervision
+            .iter()
+            .filter(|r| r.failed)
+            .map(|r| r.id.to_string())
+            .collect();
+        println!(
+            "  kills {}  restarts {} (by the supervisor {})  rejoins {}  lost {}  hung {}  failed: {}",
+            count("kill"),
+            count("restart"),
+            s.supervision.iter().map(|r| r.restarts).sum::<u32>(),
+            count("rejoin"),
+            count("lost"),
+            count("hung"),
+            if failed.is_empty() { "none".into() } else { failed.join(", ") }
+        );
+    }
     if s.mode == "realtime" {
         let slots = (n.max(1) as u64 * s.ticks.max(1)) as f64;
         println!(
@@ -366,55 +534,4 @@ fn print_summary(s: &Summary, path: &Path) {
     }
     println!("  ground truth sha256 {}", s.ground_truth_sha256);
     println!("  summary: {}", path.display());
-}
-
-/// A one-line progress indication on a terminal, redrawn at most 5 times a second.
-struct Progress {
-    enabled: bool,
-    started: std::time::Instant,
-    last_draw: Option<std::time::Instant>,
-}
-
-impl Progress {
-    fn new(enabled: bool) -> Self {
-        Self {
-            enabled,
-            started: std::time::Instant::now(),
-            last_draw: None,
-        }
-    }
-
-    fn update(&mut self, done: u64, all: u64, dt: f64) {
-        if !self.enabled
-            || self
-                .last_draw
-                .is_some_and(|t| t.elapsed().as_millis() < 200)
-        {
-            return;
-        }
-        self.last_draw = Some(std::time::Instant::now());
-        let elapsed = self.started.elapsed().as_secs_f64();
-        let speed = if elapsed > 0.0 {
-            done as f64 * dt / elapsed
-        } else {
-            0.0
-        };
-        let eta = if done > 0 {
-            elapsed * (all - done) as f64 / done as f64
-        } else {
-            0.0
-        };
-        eprint!(
-            "\r  tick {done}/{all} ({:.0}%)  {:.1} s simulated  {speed:.0}x real time  ETA {eta:.0} s ",
-            100.0 * done as f64 / all.max(1) as f64,
-            done as f64 * dt
-        );
-        let _ = std::io::stderr().flush();
-    }
-
-    fn clear(&self) {
-        if self.enabled && self.last_draw.is_some() {
-            eprint!("\r\x1b[2K");
-        }
-    }
 }

@@ -64,6 +64,10 @@ pub struct RunOptions {
     pub binaries: Binaries,
     /// Echo the world's once-a-second status line on the terminal.
     pub progress: bool,
+    /// Have the world write `OUT/recording.mcap`.
+    pub record: bool,
+    /// Have the world serve the live view on this address.
+    pub view: Option<std::net::SocketAddr>,
 }
 
 /// A child process of this run, with the name errors use for it.
@@ -319,6 +323,12 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         "--out".into(),
         options.out.display().to_string(),
     ]);
+    if options.record {
+        world_args.push("--record".into());
+    }
+    if let Some(addr) = options.view {
+        world_args.extend(["--view".into(), addr.to_string()]);
+    }
     swarm.spawn("world".into(), None, &options.binaries.world, &world_args)?;
     swarm.spawn_target(Target::Process(ProcessKind::Localizer), None)?;
     for id in scenario.agent_ids() {
@@ -328,6 +338,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let ready_marker = options.out.join("world-ready");
     let world_log = swarm.procs[0].log.clone();
     let mut last_status = Instant::now();
+    let mut progress = crate::progress::Progress::new(options.progress);
+    let mut view_url: Option<String> = None;
     let mut agent_failures: Vec<String> = Vec::new();
     let mut supervisor = Supervisor::new(&scenario.supervision);
     let mut restart_queue: Vec<(Target, Instant)> = Vec::new();
@@ -441,18 +453,33 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             }
         }
         pending_ctl = still_pending;
-        if options.progress && last_status.elapsed() >= Duration::from_secs(1) {
+        if view_url.is_none() && options.view.is_some() {
+            view_url = std::fs::read_to_string(options.out.join("view-url")).ok();
+            if let Some(url) = &view_url {
+                eprintln!("live view: {url}");
+            }
+        }
+        if options.progress && options.mode == "lockstep" {
+            // A bar from the world's live status (refreshed 5 times a second).
+            if let Ok(live) =
+                summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
+            {
+                progress.update(live.tick + 1, live.ticks, scenario.dt);
+            }
+        } else if options.progress && last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
-            // The world logs its tick once a second; echo the newest line.
+            // Realtime: the world logs its tick once a second; echo the newest line.
             let log = std::fs::read_to_string(&world_log).unwrap_or_default();
             if let Some(line) = log.lines().rev().find(|l| l.contains(" tick ")) {
                 let status = line.split_once(" tick ").map_or(line, |(_, rest)| rest);
                 eprint!("\r\x1b[2K  tick {status}");
+                transport::logging::PROGRESS_LINE_SHOWN.store(true, Ordering::Relaxed);
             }
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    if options.progress {
+    progress.clear();
+    if options.progress && transport::logging::PROGRESS_LINE_SHOWN.swap(false, Ordering::Relaxed) {
         eprint!("\r\x1b[2K");
     }
     for p in pending_ctl {

@@ -3,7 +3,9 @@ use std::path::PathBuf;
 /// What went wrong with a recording; every message names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
-    #[error("{}: cannot {action}: {source}", path.display())]
+    // The source is not in the message: it is the error's source, which
+    // reports (anyhow's `{:#}`) print after it.
+    #[error("{}: cannot {action}", path.display())]
     Io {
         path: PathBuf,
         action: &'static str,
@@ -25,7 +27,7 @@ pub enum RecordingError {
         crate::FORMAT_VERSION
     )]
     UnsupportedFormat { path: PathBuf, found: String },
-    #[error("{}: corrupt MCAP data: {source}", path.display())]
+    #[error("{}: corrupt MCAP data", path.display())]
     Corrupt {
         path: PathBuf,
         source: mcap::McapError,
@@ -37,7 +39,7 @@ pub enum RecordingError {
         log_time_ns: u64,
         what: String,
     },
-    #[error("{}: writing MCAP: {source}", path.display())]
+    #[error("{}: writing MCAP", path.display())]
     Write {
         path: PathBuf,
         source: mcap::McapError,

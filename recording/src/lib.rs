@@ -24,6 +24,9 @@ pub use writer::{RecordOptions, Recorder};
 /// [`RunInfo`](swarm_common::snapshot::RunInfo).
 pub const METADATA_NAME: &str = "swarm";
 
+/// The recording's file name in a run directory.
+pub const RECORDING_FILE: &str = "recording.mcap";
+
 /// Version of the layout described in `recording/README.md`; bumped when a
 /// reader of the old layout could no longer read a new file.
 pub const FORMAT_VERSION: &str = "1";

@@ -78,7 +78,7 @@ pub use health::{
     remove_run_files, run_file_count,
 };
 pub use localizer::LocalizerPorts;
-pub use logging::init_logging;
+pub use logging::{init_logging, init_terminal_logging};
 pub use messages::{
     CommandReport, HELLO_EVENT, LOCALIZER_DONE, ModeControl, STOP_EVENT, TICK_EVENT, Telemetry,
     Wake,

@@ -21,7 +21,8 @@ use std::time::{Duration, Instant};
 use swarm_common::camera::Camera;
 use swarm_common::results::{AgentCounters, Collector, EventRecord, Messages, RetiredCounters};
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
-use swarm_common::snapshot::LiveStatus;
+use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo, TickSnapshot};
+use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
 use swarm_common::{AgentId, Command, RobotState};
 use transport::control::{ControlDir, ProcessRequest, WorldCommand};
 use transport::{CommandReport, LOCALIZER_DONE, ModeControl, RunId, WorldPorts};
@@ -61,6 +62,12 @@ pub struct Args {
     /// How long to wait for every process to be ready (s).
     #[arg(long, default_value_t = 60.0)]
     pub startup_timeout: f64,
+    /// Write OUT/recording.mcap.
+    #[arg(long)]
+    pub record: bool,
+    /// Serve the live view on this address (its URL goes to OUT/view-url).
+    #[arg(long, value_name = "ADDR")]
+    pub view: Option<std::net::SocketAddr>,
 }
 
 /// In lockstep, how long to wait for a missing agent before asking whether
@@ -99,6 +106,27 @@ pub fn run(args: &Args) -> Result<()> {
         "swarm ready, ticking"
     );
     let hang_timeout = Duration::from_secs_f64(scenario.supervision.hang_timeout);
+    let info = RunInfo::new(run_id.as_str(), args.mode.name(), &scenario);
+    let mut recorder = match args.record {
+        true => Some(Recorder::create(
+            &args.out.join(RECORDING_FILE),
+            &info,
+            RecordOptions::default(),
+        )?),
+        false => None,
+    };
+    let view = match args.view {
+        Some(addr) => {
+            let view = swarm_view::ViewServer::start(addr, &info)
+                .with_context(|| format!("serve the live view on {addr}"))?;
+            let url_file = args.out.join("view-url");
+            std::fs::write(&url_file, view.url())
+                .with_context(|| format!("write {}", url_file.display()))?;
+            tracing::info!("live view at {}", view.url());
+            Some(view)
+        }
+        None => None,
+    };
     let shm_files_start = transport::run_file_count(&run_id);
     let mut s = Swarm {
         ctl: ControlDir::new(&args.out),
@@ -136,6 +164,7 @@ pub fn run(args: &Args) -> Result<()> {
             break;
         }
         let blocked_before = s.blocked;
+        let events_before = s.events.len();
         for e in scenario
             .events
             .iter()
@@ -178,9 +207,20 @@ pub fn run(args: &Args) -> Result<()> {
         ports.publish_sensors(tick, &sensors, &s.controls)?;
         let lit = (tick % n as u64) as usize;
         let led = world.states()[lit];
+        let mut frame_recorded = Ok(());
         ports.publish_frame(tick, ids[lit], |pixels| {
             renderer.render(tick, ids[lit], Some((led.x, led.y)), pixels);
+            if let Some(r) = recorder.as_mut().filter(|r| r.wants_frame(tick)) {
+                frame_recorded = r.record_frame(&FrameView {
+                    tick,
+                    lit: ids[lit],
+                    width: cam.width_px,
+                    height: cam.height_px,
+                    pixels,
+                });
+            }
         })?;
+        frame_recorded?;
         ports.notify_tick(tick)?;
 
         let mut answered = vec![false; n];
@@ -296,6 +336,24 @@ pub fn run(args: &Args) -> Result<()> {
             )?;
         }
         let report = world.step(&commands);
+        if recorder.is_some() || view.is_some() {
+            let snapshot = TickSnapshot {
+                tick,
+                time_s: tick as f64 * scenario.dt,
+                truth: truth_now,
+                agents: (0..n)
+                    .map(|i| telemetry[i].clone().filter(|_| answered[i] && s.alive[i]))
+                    .collect(),
+                events: s.events[events_before..].to_vec(),
+                contacts: report.new_contacts.clone(),
+            };
+            if let Some(r) = recorder.as_mut() {
+                r.record(&snapshot)?;
+            }
+            if let Some(v) = &view {
+                v.publish(&snapshot);
+            }
+        }
         collector.record_truth(world.states());
         collector.record_step(
             &report.new_contacts,
@@ -326,6 +384,12 @@ pub fn run(args: &Args) -> Result<()> {
     summary.events = s.events;
     summary.rejoin_ticks = rejoin_ticks;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    if let Some(v) = view {
+        v.shutdown();
+    }
     swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
     Ok(())
 }

@@ -1,0 +1,711 @@
+//! Faults a running swarm must survive, driven from outside as an operator
+//! would: `swarm ctl`, signals to the pids `swarm ctl status` reports, and
+//! scheduled events. Each test has its own run id, its own registry
+//! (`SWARM_RUNS_DIR`, so `swarm ctl` and `swarm ps` see only its swarm), a
+//! deadline on every wait, and checks that nothing of its run is left.
+
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
+use swarm_tests::{
+    Scratch, binary, processes_mentioning, read_summary, swarm, unique_run_id, wait_for,
+};
+
+/// Generous: the machine is shared and the binaries are debug builds.
+const STARTUP: Duration = Duration::from_secs(40);
+const SHORT: Duration = Duration::from_secs(15);
+
+fn assert_nothing_left(run_id: &str) {
+    let run = transport::RunId::new(run_id).unwrap();
+    assert_eq!(
+        transport::run_file_count(&run),
+        0,
+        "shared-memory files of {run_id} left behind"
+    );
+    assert!(
+        processes_mentioning(run_id).is_empty(),
+        "processes of {run_id} left behind"
+    );
+}
+
+fn pid_exists(pid: u64) -> bool {
+    Path::new(&format!("/proc/{pid}")).exists()
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// A `swarm run` in the background, with a registry of its own. Dropping it
+/// (also when a test fails) SIGKILLs the launcher by pid if it still runs;
+/// its children die with it (they have PR_SET_PDEATHSIG).
+struct Launcher {
+    child: Child,
+    run_id: String,
+    runs: PathBuf,
+    out: PathBuf,
+    stderr: PathBuf,
+}
+
+impl Launcher {
+    /// `swarm run --quiet --run-id ID --out DIR` plus `args`.
+    fn start(scratch: &Scratch, run_id: &str, args: &[&str]) -> Self {
+        // A short path: the control socket lives here (sun_path is 108 bytes).
+        let runs = scratch.join("r");
+        let out = scratch.join("out");
+        let stderr = scratch.join("launcher.err");
+        let child = Command::new(binary("swarm"))
+            .args(["run", "--quiet", "--run-id", run_id, "--out"])
+            .arg(&out)
+            .args(args)
+            .env("SWARM_RUNS_DIR", &runs)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .expect("start swarm run");
+        Self {
+            child,
+            run_id: run_id.to_string(),
+            runs,
+            out,
+            stderr,
+        }
+    }
+
+    /// `swarm ctl` against this run's registry.
+    fn ctl_raw(&self, run_id: &str, request: &[&str]) -> Output {
+        Command::new(binary("swarm"))
+            .arg("ctl")
+            .arg(run_id)
+            .args(request)
+            .env("SWARM_RUNS_DIR", &self.runs)
+            .output()
+            .expect("start swarm ctl")
+    }
+
+    fn ctl(&self, request: &[&str]) -> Output {
+        self.ctl_raw(&self.run_id, request)
+    }
+
+    /// A request that must succeed; its stdout.
+    fn ctl_ok(&self, request: &[&str]) -> String {
+        let o = self.ctl(request);
+        assert!(
+            o.status.success(),
+            "swarm ctl {request:?} failed: {}{}",
+            text(&o.stdout),
+            text(&o.stderr)
+        );
+        text(&o.stdout)
+    }
+
+    /// `status --json`'s `status`, or None while the swarm cannot answer.
+    fn try_status(&self) -> Option<Value> {
+        let o = self.ctl(&["status", "--json"]);
+        if !o.status.success() {
+            return None;
+        }
+        let reply: Value = serde_json::from_slice(&o.stdout).expect("status --json is JSON");
+        Some(reply["status"].clone())
+    }
+
+    fn status(&self) -> Value {
+        self.try_status().expect("status answers")
+    }
+
+    /// Waits until the world ticks and every agent is alive, has a pid and
+    /// has reported (mode honest); returns that status.
+    fn wait_ticking(&self) -> Value {
+        wait_for("the swarm to tick with every agent up", STARTUP, || {
+            let s = self.try_status()?;
+            s["tick"].as_u64()?;
+            let all_up = s["agents"].as_array()?.iter().all(|a| {
+                a["alive"] == true && a["pid"].is_u64() && a["mode"] == "honest"
+            });
+            all_up.then_some(s)
+        })
+    }
+
+    /// The world's live view (`DIR/live.json`, written atomically).
+    fn live(&self) -> Option<Value> {
+        let t = std::fs::read_to_string(self.out.join("live.json")).ok()?;
+        serde_json::from_str(&t).ok()
+    }
+
+    /// The events the world has recorded so far.
+    fn live_events(&self) -> Vec<Value> {
+        self.live()
+            .and_then(|l| l["events"].as_array().cloned())
+            .unwrap_or_default()
+    }
+
+    /// Waits until the live events hold `count` events of `kind` for `id`.
+    fn wait_event(&self, kind: &str, id: Value, count: usize, timeout: Duration) {
+        wait_for(&format!("{count} × event {kind} {id}"), timeout, || {
+            let n = self
+                .live_events()
+                .iter()
+                .filter(|e| e["kind"] == kind && e["id"] == id)
+                .count();
+            (n >= count).then_some(())
+        })
+    }
+
+    /// Waits for the launcher to exit; its status and stderr.
+    fn wait_exit(&mut self, timeout: Duration) -> (ExitStatus, String) {
+        let status = wait_for("the launcher to exit", timeout, || {
+            self.child.try_wait().unwrap()
+        });
+        (status, std::fs::read_to_string(&self.stderr).unwrap_or_default())
+    }
+
+    /// `ctl stop`, then the launcher must exit 0; returns the summary.
+    fn stop(&mut self) -> Value {
+        let answer = self.ctl_ok(&["stop"]);
+        assert!(answer.contains("stopping at tick"), "{answer}");
+        let (status, err) = self.wait_exit(SHORT);
+        assert!(status.success(), "a stopped run is a success: {err}");
+        read_summary(&self.out)
+    }
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// SIGSTOPs a process and, whatever happens to the test, SIGKILLs it when
+/// dropped if it still runs (a stopped process ignores the launcher's
+/// SIGTERM and must never be left behind).
+struct Stopped {
+    pid: u64,
+    run_id: String,
+}
+
+impl Stopped {
+    fn new(pid: u64, run_id: &str) -> Self {
+        // SAFETY: SIGSTOP to a child of our launcher, by the pid it reports.
+        unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) };
+        Self {
+            pid,
+            run_id: run_id.into(),
+        }
+    }
+}
+
+impl Drop for Stopped {
+    fn drop(&mut self) {
+        // Only if the pid is still one of this run's processes (not reused).
+        let ours = std::fs::read(format!("/proc/{}/cmdline", self.pid))
+            .is_ok_and(|c| text(&c).contains(&self.run_id));
+        if ours {
+            // SAFETY: SIGKILL to the process we stopped, by pid.
+            unsafe { libc::kill(self.pid as libc::pid_t, libc::SIGKILL) };
+        }
+    }
+}
+
+fn sigkill(pid: u64) {
+    // SAFETY: SIGKILL to a process of the test's own swarm, by pid.
+    let r = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    assert_eq!(r, 0, "kill {pid}");
+}
+
+fn agent(status: &Value, id: u64) -> Value {
+    status["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|a| a["id"] == id)
+        .unwrap_or_else(|| panic!("agent {id} in {status}"))
+        .clone()
+}
+
+fn process(status: &Value, name: &str) -> Value {
+    status["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("process {name} in {status}"))
+        .clone()
+}
+
+fn wait_gone(pid: u64) {
+    wait_for(&format!("pid {pid} to be gone"), SHORT, || {
+        (!pid_exists(pid)).then_some(())
+    });
+}
+
+/// Events as (kind, id, detail), the ticks left out.
+fn event_list(events: &Value) -> Vec<(String, Value, Option<String>)> {
+    events
+        .as_array()
+        .expect("events")
+        .iter()
+        .map(|e| {
+            (
+                e["kind"].as_str().unwrap().to_string(),
+                e["id"].clone(),
+                e["detail"].as_str().map(str::to_string),
+            )
+        })
+        .collect()
+}
+
+fn ev(kind: &str, id: Value, detail: Option<&str>) -> (String, Value, Option<String>) {
+    (kind.to_string(), id, detail.map(str::to_string))
+}
+
+/// Fixture: four honest robots (ids 1–4, robot 3 the leader) 60 s long,
+/// with `supervision` as the scenario's `[supervision]` section. Four
+/// agents keep a realtime swarm light on a small machine.
+fn scenario_file(dir: &Scratch, supervision: &str) -> PathBuf {
+    let mut t = String::from(
+        "name = \"resilience\"\nseed = 8\ndt = 0.05\nduration = 60.0\n\n\
+         [arena]\nwidth = 3.0\nheight = 2.25\n\n[leader]\nid = 3\n",
+    );
+    let robots = [
+        (1, "medium", "[1.05, 0.78, 1.2]"),
+        (2, "small", "[0.6, 1.2, 0.0]"),
+        (3, "large", "[1.55, 1.0, 2.0]"),
+        (4, "medium", "[1.95, 1.45, 3.0]"),
+    ];
+    for (id, kind, start) in robots {
+        t += &format!("\n[[robots]]\nid = {id}\ntype = \"{kind}\"\nstart = {start}\n");
+    }
+    t += &format!("\n[supervision]\n{supervision}\n");
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, t).unwrap();
+    path
+}
+
+/// Every `swarm ctl` request on a live realtime swarm, and its errors.
+#[test]
+fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
+    let dir = Scratch::new("ctl");
+    let run_id = unique_run_id("ctl");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "realtime", "--agents", "4", "--duration", "60"],
+    );
+    let s = l.wait_ticking();
+    assert_eq!(s["run_id"], run_id.as_str());
+    assert_eq!(s["mode"], "realtime");
+    assert_eq!(s["ticks"], 1200);
+    assert_eq!(s["agents"].as_array().unwrap().len(), 4);
+    for name in ["world", "camera-localizer"] {
+        let p = process(&s, name);
+        assert_eq!(p["alive"], true, "{p}");
+        assert!(pid_exists(p["pid"].as_u64().unwrap()), "{p}");
+    }
+
+    // Errors name what is wrong and change nothing.
+    let o = l.ctl_raw("nonexistent", &["status"]);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(e.contains("no swarm `nonexistent` is running"), "{e}");
+    assert!(e.contains(&run_id), "and lists the running one: {e}");
+    let o = l.ctl(&["kill", "99"]);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("robot 99"), "{}", text(&o.stderr));
+    let o = l.ctl(&["dance"]);
+    assert!(!o.status.success(), "a bad request fails");
+
+    // Modes: the agent's own report shows the change (live.json ~5 Hz).
+    l.ctl_ok(&["misbehave", "2", "liar"]);
+    wait_for("agent 2 to report liar", SHORT, || {
+        (agent(&l.status(), 2)["mode"] == "liar").then_some(())
+    });
+    l.ctl_ok(&["honest", "2"]);
+    wait_for("agent 2 to report honest", SHORT, || {
+        (agent(&l.status(), 2)["mode"] == "honest").then_some(())
+    });
+
+    // Kill and restart an agent: the answer comes once it is done.
+    let old = agent(&l.status(), 3)["pid"].as_u64().unwrap();
+    l.ctl_ok(&["kill", "3"]);
+    let a = agent(&l.status(), 3);
+    assert_eq!((a["alive"].clone(), a["pid"].clone()), (json!(false), Value::Null), "{a}");
+    wait_gone(old);
+    l.ctl_ok(&["restart", "3"]);
+    let a = agent(&l.status(), 3);
+    assert_eq!(a["alive"], true, "{a}");
+    assert_eq!(a["restarts"], 1, "{a}");
+    let new = a["pid"].as_u64().unwrap();
+    assert_ne!(new, old);
+    assert!(pid_exists(new));
+    // It rejoins on its first fix; wait, so that the order of events is fixed.
+    l.wait_event("rejoin", json!(3), 1, SHORT);
+
+    // The same for the localizer.
+    let old = process(&l.status(), "camera-localizer")["pid"]
+        .as_u64()
+        .unwrap();
+    l.ctl_ok(&["kill", "localizer"]);
+    let p = process(&l.status(), "camera-localizer");
+    assert_eq!(p["alive"], false, "{p}");
+    wait_gone(old);
+    l.ctl_ok(&["restart", "localizer"]);
+    let p = process(&l.status(), "camera-localizer");
+    assert_eq!((p["alive"].clone(), p["restarts"].clone()), (json!(true), json!(1)), "{p}");
+    assert_ne!(p["pid"].as_u64().unwrap(), old);
+
+    let s = l.stop();
+    let ticks = s["ticks"].as_u64().unwrap();
+    assert!(ticks > 0 && ticks < 1200, "stopped early, at tick {ticks}");
+    assert_eq!(
+        event_list(&s["events"]),
+        [
+            ev("misbehave", json!(2), Some("liar")),
+            ev("honest", json!(2), None),
+            ev("kill", json!(3), None),
+            ev("restart", json!(3), None),
+            ev("rejoin", json!(3), None),
+            ev("kill", json!("localizer"), None),
+            ev("restart", json!("localizer"), None),
+        ],
+        "{}",
+        s["events"]
+    );
+    let ticks_of: Vec<u64> = s["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["tick"].as_u64().unwrap())
+        .collect();
+    assert!(ticks_of.is_sorted(), "{ticks_of:?}");
+    assert_eq!(s["rejoin_ticks"].as_array().unwrap().len(), 1);
+    assert_eq!(s["agent_failures"], json!([]), "asked kills are not failures");
+
+    let o = l.ctl(&["status"]);
+    assert!(!o.status.success(), "a finished swarm does not answer");
+    assert!(text(&o.stderr).contains(&run_id), "{}", text(&o.stderr));
+    assert_nothing_left(&run_id);
+}
+
+/// Fixture: `scenario_file` with agents restarted on failure at most twice
+/// in 60 s (so the third failure is past the limit), 0.2 s backoff.
+#[test]
+fn past_its_restart_intensity_an_agent_is_left_down_and_the_swarm_goes_on() {
+    let dir = Scratch::new("limit");
+    let scenario = scenario_file(
+        &dir,
+        "agents = \"on-failure\"\nmax_restarts = 2\nwindow = 60.0\nbackoff = 0.2",
+    );
+    let run_id = unique_run_id("limit");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "realtime", "--scenario", scenario.to_str().unwrap()],
+    );
+    l.wait_ticking();
+    let mut pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
+    for restart in 1..=2u64 {
+        sigkill(pid);
+        // Back in the swarm: the world has joined it (its restart event).
+        l.wait_event("restart", json!(2), restart as usize, SHORT);
+        let a = agent(&l.status(), 2);
+        assert_eq!(a["alive"], true, "{a}");
+        assert_eq!(a["restarts"], restart, "{a}");
+        let new = a["pid"].as_u64().unwrap();
+        assert_ne!(new, pid);
+        pid = new;
+    }
+    sigkill(pid);
+    let a = wait_for("agent 2 to be marked failed", SHORT, || {
+        let a = agent(&l.status(), 2);
+        (a["failed"] == true).then_some(a)
+    });
+    assert_eq!(a["alive"], false, "{a}");
+    // It stays down: well past the 0.8 s a third backoff would have been.
+    let tick_then = l.status()["tick"].as_u64().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let s = l.status();
+    let a = agent(&s, 2);
+    assert_eq!((a["alive"].clone(), a["restarts"].clone()), (json!(false), json!(2)), "{a}");
+    let tick_now = s["tick"].as_u64().unwrap();
+    assert!(
+        tick_now >= tick_then + 10,
+        "the others go on ticking: {tick_then} → {tick_now} in 2 s"
+    );
+    for id in [1, 3, 4] {
+        assert_eq!(agent(&s, id)["alive"], true, "agent {id}");
+    }
+
+    let s = l.stop();
+    let records = s["supervision"].as_array().unwrap();
+    let rec = records
+        .iter()
+        .find(|r| r["id"] == 2)
+        .unwrap_or_else(|| panic!("agent 2 in {records:?}"));
+    assert_eq!(
+        rec,
+        &json!({"id": 2, "failures": 3, "restarts": 2, "failed": true})
+    );
+    assert_eq!(records.len(), 1, "only agent 2 failed: {records:?}");
+    let failures: Vec<&str> = s["agent_failures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    assert_eq!(failures.len(), 3, "{failures:?}");
+    assert!(
+        failures
+            .iter()
+            .all(|f| f.starts_with("agent-2 (signal: 9 (SIGKILL))")),
+        "{failures:?}"
+    );
+    assert_nothing_left(&run_id);
+}
+
+/// The default policy for agents is `never`: a crashed agent stays down.
+#[test]
+fn by_default_a_crashed_agent_stays_down_and_the_run_finishes() {
+    let dir = Scratch::new("never");
+    let run_id = unique_run_id("never");
+    // 8 s of realtime: long enough to kill an agent mid-run.
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "realtime", "--agents", "4", "--duration", "8"],
+    );
+    l.wait_ticking();
+    let pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
+    sigkill(pid);
+    l.wait_event("lost", json!(2), 1, SHORT);
+    let a = agent(&l.status(), 2);
+    assert_eq!((a["alive"].clone(), a["restarts"].clone()), (json!(false), json!(0)), "{a}");
+    let (status, err) = l.wait_exit(Duration::from_secs(30));
+    assert!(status.success(), "the swarm survives a dead agent: {err}");
+    let s = read_summary(&l.out);
+    assert_eq!(s["ticks"], 160, "ran to the end");
+    assert_eq!(event_list(&s["events"]), [ev("lost", json!(2), None)]);
+    assert_eq!(
+        s["supervision"],
+        json!([{"id": 2, "failures": 1, "restarts": 0, "failed": false}])
+    );
+    let failures = s["agent_failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    assert!(
+        failures[0]
+            .as_str()
+            .unwrap()
+            .starts_with("agent-2 (signal: 9 (SIGKILL))"),
+        "{failures:?}"
+    );
+    assert_nothing_left(&run_id);
+}
+
+/// Fixture: agent 2 SIGSTOPped (alive, silent) in a realtime swarm whose
+/// scenario restarts failed agents and calls 1 s of silence a hang.
+#[test]
+fn a_hung_agent_is_killed_and_restarted() {
+    let dir = Scratch::new("hung");
+    let scenario = scenario_file(&dir, "agents = \"on-failure\"\nhang_timeout = 1.0");
+    let run_id = unique_run_id("hung");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "realtime", "--scenario", scenario.to_str().unwrap()],
+    );
+    l.wait_ticking();
+    let pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
+    let stopped_at = Instant::now();
+    let _stopped = Stopped::new(pid, &run_id);
+    l.wait_event("hung", json!(2), 1, SHORT);
+    let noticed = stopped_at.elapsed();
+    wait_gone(pid);
+    l.wait_event("restart", json!(2), 1, SHORT);
+    let a = agent(&l.status(), 2);
+    assert_eq!((a["alive"].clone(), a["restarts"].clone()), (json!(true), json!(1)), "{a}");
+    let new = a["pid"].as_u64().unwrap();
+    assert_ne!(new, pid);
+    assert!(pid_exists(new));
+    // 1 s of silence, judged every 0.5 s, and live.json every 0.2 s.
+    assert!(
+        noticed >= Duration::from_millis(900) && noticed < Duration::from_secs(5),
+        "hung noticed after {noticed:?}"
+    );
+
+    let s = l.stop();
+    let kinds: Vec<_> = event_list(&s["events"])
+        .into_iter()
+        .filter(|(_, id, _)| id == &json!(2))
+        .map(|(k, _, _)| k)
+        .collect();
+    assert_eq!(kinds[..2], ["hung", "restart"], "{}", s["events"]);
+    assert_eq!(
+        s["supervision"],
+        json!([{"id": 2, "failures": 1, "restarts": 1, "failed": false}])
+    );
+    let failures = s["agent_failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    assert!(
+        failures[0]
+            .as_str()
+            .unwrap()
+            .starts_with("agent-2 (hung: killed for silence)"),
+        "{failures:?}"
+    );
+    assert_nothing_left(&run_id);
+}
+
+/// Scheduled localizer faults keep lockstep deterministic and cost fixes.
+#[test]
+fn a_scheduled_localizer_outage_is_deterministic_and_costs_fixes() {
+    let dirs: Vec<Scratch> = ["run", "sim", "base"]
+        .iter()
+        .map(|d| Scratch::new(&format!("loc-{d}")))
+        .collect();
+    let out = |i: usize| dirs[i].path().to_str().unwrap().to_string();
+    let events = [
+        "--duration",
+        "8",
+        "--kill",
+        "localizer@2",
+        "--restart",
+        "localizer@4",
+    ];
+    let run_id = unique_run_id("loc");
+    let o0 = out(0);
+    let mut args = vec!["run", "--quiet", "--run-id", &run_id, "--out", &o0];
+    args.extend_from_slice(&events);
+    let o = swarm(&args);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_nothing_left(&run_id);
+    let o1 = out(1);
+    let mut args = vec!["sim", "--quiet", "--out", &o1];
+    args.extend_from_slice(&events);
+    let o = swarm(&args);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    // The baseline without the outage (sim equals lockstep: run.rs).
+    let o = swarm(&["sim", "--quiet", "--duration", "8", "--out", &out(2)]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let [run, sim, base] = [0, 1, 2].map(|i| read_summary(dirs[i].path()));
+
+    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
+    assert_eq!(run["events"], sim["events"]);
+    assert_eq!(
+        run["events"],
+        json!([
+            {"tick": 40, "kind": "kill", "id": "localizer"},
+            {"tick": 80, "kind": "restart", "id": "localizer"},
+        ])
+    );
+    assert_eq!(run["messages"], sim["messages"]);
+    assert_eq!(run["ticks"], 160, "the robots kept going");
+    assert_eq!(run["agent_failures"], json!([]));
+    assert_ne!(run["ground_truth_sha256"], base["ground_truth_sha256"]);
+    // One fix per tick (the camera's round robin) and none for 40 ticks.
+    let fused = |s: &Value| s["messages"]["fixes_fused"].as_u64().unwrap();
+    let (with, without) = (fused(&run), fused(&base));
+    assert!(
+        without >= with + 30 && without <= with + 45,
+        "fixes fused: {with} with the outage, {without} without"
+    );
+}
+
+/// Sum of the fixes the live agents have fused (from live.json).
+fn fixes_fused(l: &Launcher) -> Option<u64> {
+    let live = l.live()?;
+    Some(
+        live["agents"]
+            .as_array()?
+            .iter()
+            .filter_map(|a| a["counters"]["fixes_fused"].as_u64())
+            .sum(),
+    )
+}
+
+/// The localizer's default policy (on-failure) brings it back after a crash.
+#[test]
+fn a_crashed_localizer_is_restarted_and_fixes_resume() {
+    let dir = Scratch::new("locrt");
+    let run_id = unique_run_id("locrt");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "realtime", "--agents", "4", "--duration", "60"],
+    );
+    let s = l.wait_ticking();
+    let pid = process(&s, "camera-localizer")["pid"].as_u64().unwrap();
+    sigkill(pid);
+    l.wait_event("restart", json!("localizer"), 1, SHORT);
+    let p = process(&l.status(), "camera-localizer");
+    assert_eq!((p["alive"].clone(), p["restarts"].clone()), (json!(true), json!(1)), "{p}");
+    assert_ne!(p["pid"].as_u64().unwrap(), pid);
+    let before = fixes_fused(&l).unwrap();
+    wait_for("fixes to resume after the restart", SHORT, || {
+        (fixes_fused(&l)? >= before + 10).then_some(())
+    });
+
+    let s = l.stop();
+    let loc: Vec<String> = event_list(&s["events"])
+        .into_iter()
+        .filter(|(_, id, _)| id == &json!("localizer"))
+        .map(|(k, _, _)| k)
+        .collect();
+    assert_eq!(loc, ["lost", "restart"], "{}", s["events"]);
+    assert_eq!(
+        s["supervision"],
+        json!([{"id": "localizer", "failures": 1, "restarts": 1, "failed": false}])
+    );
+    assert_nothing_left(&run_id);
+}
+
+/// Starts a realtime swarm of 3 agents, has `kill_world` end the world, and
+/// checks that everything else stops on its own; the launcher's error.
+fn world_dies(test: &str, kill_world: impl FnOnce(&Launcher, u64)) -> String {
+    let dir = Scratch::new(test);
+    let run_id = unique_run_id(test);
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "realtime", "--agents", "3", "--duration", "60"],
+    );
+    let s = l.wait_ticking();
+    let world = process(&s, "world")["pid"].as_u64().unwrap();
+    let killed_at = Instant::now();
+    kill_world(&l, world);
+    let (status, err) = l.wait_exit(Duration::from_secs(15));
+    let took = killed_at.elapsed();
+    assert!(!status.success(), "a run without its world fails: {err}");
+    assert!(took < Duration::from_secs(10), "the launcher took {took:?}");
+    assert!(
+        err.contains("4 of 4 other processes stopped on their own"),
+        "{err}"
+    );
+    assert!(err.contains("no summary was written"), "{err}");
+    assert!(!l.out.join("summary.json").exists());
+    let logs = l.out.join("logs");
+    for name in ["agent-1", "agent-2", "agent-3", "camera-localizer"] {
+        let log = std::fs::read_to_string(logs.join(format!("{name}.log"))).unwrap();
+        assert!(log.contains("the world is gone; stopping"), "{name}: {log}");
+    }
+    assert_nothing_left(&run_id);
+    err
+}
+
+#[test]
+fn when_the_world_is_killed_everything_stops_on_its_own() {
+    let err = world_dies("wkill", |_, pid| sigkill(pid));
+    assert!(err.contains("the world died (signal: 9 (SIGKILL))"), "{err}");
+}
+
+#[test]
+fn ctl_kill_world_ends_the_run_as_killed_on_request() {
+    let err = world_dies("wctl", |l, _| {
+        let answer = l.ctl_ok(&["kill", "world"]);
+        assert!(answer.contains("world killed"), "{answer}");
+    });
+    assert!(err.contains("the world was killed on request"), "{err}");
+}
