@@ -1,7 +1,6 @@
 //! The `swarm` command line: parse, pick the scenario, run, report.
 
 use crate::sim::{Sim, SimOptions};
-use swarm_common::snapshot::RunInfo;
 use crate::summary::Summary;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
@@ -9,6 +8,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use swarm_common::scenario::{Event, EventKind, Misbehaviour, Scenario};
+use swarm_common::snapshot::RunInfo;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -302,7 +302,8 @@ fn run_sim(args: &RunArgs) -> Result<()> {
         }
         false => None,
     };
-    let mut progress = crate::progress::Progress::new(!args.quiet && std::io::stderr().is_terminal());
+    let mut progress =
+        crate::progress::Progress::new(!args.quiet && std::io::stderr().is_terminal());
     let ticks = scenario.ticks();
     let mut sim = Sim::new(
         &scenario,
@@ -521,7 +522,11 @@ fn print_summary(s: &Summary, path: &Path) {
             count("rejoin"),
             count("lost"),
             count("hung"),
-            if failed.is_empty() { "none".into() } else { failed.join(", ") }
+            if failed.is_empty() {
+                "none".into()
+            } else {
+                failed.join(", ")
+            }
         );
     }
     if s.mode == "realtime" {

@@ -55,7 +55,10 @@ pub fn render(done: u64, all: u64, dt: f64, elapsed: f64) -> String {
         0.0
     };
     let eta = if done > 0 {
-        format!("{:.0} s", elapsed * (all.saturating_sub(done)) as f64 / done as f64)
+        format!(
+            "{:.0} s",
+            elapsed * (all.saturating_sub(done)) as f64 / done as f64
+        )
     } else {
         "-".into()
     };
@@ -75,8 +78,14 @@ mod tests {
     #[test]
     fn the_line_shows_the_fraction_speed_and_time_left() {
         let line = render(200, 800, 0.05, 2.0);
-        assert!(line.contains(&format!("[{}{}]", "#".repeat(8), "-".repeat(22))), "{line}");
-        assert!(line.contains(" 25%  tick 200/800  10.0 s simulated  5.0x real time  ETA 6 s"), "{line}");
+        assert!(
+            line.contains(&format!("[{}{}]", "#".repeat(8), "-".repeat(22))),
+            "{line}"
+        );
+        assert!(
+            line.contains(" 25%  tick 200/800  10.0 s simulated  5.0x real time  ETA 6 s"),
+            "{line}"
+        );
         assert!(render(0, 800, 0.05, 0.0).contains("ETA -"));
         assert!(render(800, 800, 0.05, 4.0).contains(&format!("[{}]", "#".repeat(BAR_WIDTH))));
     }

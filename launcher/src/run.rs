@@ -461,8 +461,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         }
         if options.progress && options.mode == "lockstep" {
             // A bar from the world's live status (refreshed 5 times a second).
-            if let Ok(live) =
-                summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
+            if let Ok(live) = summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
             {
                 progress.update(live.tick + 1, live.ticks, scenario.dt);
             }

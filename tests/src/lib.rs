@@ -122,7 +122,11 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
 
 /// Polls `probe` every 50 ms until it gives a value; panics naming `what`
 /// after `timeout`.
-pub fn wait_for<T>(what: &str, timeout: std::time::Duration, mut probe: impl FnMut() -> Option<T>) -> T {
+pub fn wait_for<T>(
+    what: &str,
+    timeout: std::time::Duration,
+    mut probe: impl FnMut() -> Option<T>,
+) -> T {
     let deadline = std::time::Instant::now() + timeout;
     loop {
         if let Some(v) = probe() {

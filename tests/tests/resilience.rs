@@ -121,9 +121,10 @@ impl Launcher {
         wait_for("the swarm to tick with every agent up", STARTUP, || {
             let s = self.try_status()?;
             s["tick"].as_u64()?;
-            let all_up = s["agents"].as_array()?.iter().all(|a| {
-                a["alive"] == true && a["pid"].is_u64() && a["mode"] == "honest"
-            });
+            let all_up = s["agents"]
+                .as_array()?
+                .iter()
+                .all(|a| a["alive"] == true && a["pid"].is_u64() && a["mode"] == "honest");
             all_up.then_some(s)
         })
     }
@@ -158,7 +159,10 @@ impl Launcher {
         let status = wait_for("the launcher to exit", timeout, || {
             self.child.try_wait().unwrap()
         });
-        (status, std::fs::read_to_string(&self.stderr).unwrap_or_default())
+        (
+            status,
+            std::fs::read_to_string(&self.stderr).unwrap_or_default(),
+        )
     }
 
     /// `ctl stop`, then the launcher must exit 0; returns the summary.
@@ -333,7 +337,11 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
     let old = agent(&l.status(), 3)["pid"].as_u64().unwrap();
     l.ctl_ok(&["kill", "3"]);
     let a = agent(&l.status(), 3);
-    assert_eq!((a["alive"].clone(), a["pid"].clone()), (json!(false), Value::Null), "{a}");
+    assert_eq!(
+        (a["alive"].clone(), a["pid"].clone()),
+        (json!(false), Value::Null),
+        "{a}"
+    );
     wait_gone(old);
     l.ctl_ok(&["restart", "3"]);
     let a = agent(&l.status(), 3);
@@ -355,7 +363,11 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
     wait_gone(old);
     l.ctl_ok(&["restart", "localizer"]);
     let p = process(&l.status(), "camera-localizer");
-    assert_eq!((p["alive"].clone(), p["restarts"].clone()), (json!(true), json!(1)), "{p}");
+    assert_eq!(
+        (p["alive"].clone(), p["restarts"].clone()),
+        (json!(true), json!(1)),
+        "{p}"
+    );
     assert_ne!(p["pid"].as_u64().unwrap(), old);
 
     let s = l.stop();
@@ -383,7 +395,11 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
         .collect();
     assert!(ticks_of.is_sorted(), "{ticks_of:?}");
     assert_eq!(s["rejoin_ticks"].as_array().unwrap().len(), 1);
-    assert_eq!(s["agent_failures"], json!([]), "asked kills are not failures");
+    assert_eq!(
+        s["agent_failures"],
+        json!([]),
+        "asked kills are not failures"
+    );
 
     let o = l.ctl(&["status"]);
     assert!(!o.status.success(), "a finished swarm does not answer");
@@ -404,7 +420,12 @@ fn past_its_restart_intensity_an_agent_is_left_down_and_the_swarm_goes_on() {
     let mut l = Launcher::start(
         &dir,
         &run_id,
-        &["--mode", "realtime", "--scenario", scenario.to_str().unwrap()],
+        &[
+            "--mode",
+            "realtime",
+            "--scenario",
+            scenario.to_str().unwrap(),
+        ],
     );
     l.wait_ticking();
     let mut pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
@@ -430,7 +451,11 @@ fn past_its_restart_intensity_an_agent_is_left_down_and_the_swarm_goes_on() {
     std::thread::sleep(Duration::from_secs(2));
     let s = l.status();
     let a = agent(&s, 2);
-    assert_eq!((a["alive"].clone(), a["restarts"].clone()), (json!(false), json!(2)), "{a}");
+    assert_eq!(
+        (a["alive"].clone(), a["restarts"].clone()),
+        (json!(false), json!(2)),
+        "{a}"
+    );
     let tick_now = s["tick"].as_u64().unwrap();
     assert!(
         tick_now >= tick_then + 10,
@@ -483,7 +508,11 @@ fn by_default_a_crashed_agent_stays_down_and_the_run_finishes() {
     sigkill(pid);
     l.wait_event("lost", json!(2), 1, SHORT);
     let a = agent(&l.status(), 2);
-    assert_eq!((a["alive"].clone(), a["restarts"].clone()), (json!(false), json!(0)), "{a}");
+    assert_eq!(
+        (a["alive"].clone(), a["restarts"].clone()),
+        (json!(false), json!(0)),
+        "{a}"
+    );
     let (status, err) = l.wait_exit(Duration::from_secs(30));
     assert!(status.success(), "the swarm survives a dead agent: {err}");
     let s = read_summary(&l.out);
@@ -515,7 +544,12 @@ fn a_hung_agent_is_killed_and_restarted() {
     let mut l = Launcher::start(
         &dir,
         &run_id,
-        &["--mode", "realtime", "--scenario", scenario.to_str().unwrap()],
+        &[
+            "--mode",
+            "realtime",
+            "--scenario",
+            scenario.to_str().unwrap(),
+        ],
     );
     l.wait_ticking();
     let pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
@@ -526,7 +560,11 @@ fn a_hung_agent_is_killed_and_restarted() {
     wait_gone(pid);
     l.wait_event("restart", json!(2), 1, SHORT);
     let a = agent(&l.status(), 2);
-    assert_eq!((a["alive"].clone(), a["restarts"].clone()), (json!(true), json!(1)), "{a}");
+    assert_eq!(
+        (a["alive"].clone(), a["restarts"].clone()),
+        (json!(true), json!(1)),
+        "{a}"
+    );
     let new = a["pid"].as_u64().unwrap();
     assert_ne!(new, pid);
     assert!(pid_exists(new));
@@ -641,7 +679,11 @@ fn a_crashed_localizer_is_restarted_and_fixes_resume() {
     sigkill(pid);
     l.wait_event("restart", json!("localizer"), 1, SHORT);
     let p = process(&l.status(), "camera-localizer");
-    assert_eq!((p["alive"].clone(), p["restarts"].clone()), (json!(true), json!(1)), "{p}");
+    assert_eq!(
+        (p["alive"].clone(), p["restarts"].clone()),
+        (json!(true), json!(1)),
+        "{p}"
+    );
     assert_ne!(p["pid"].as_u64().unwrap(), pid);
     let before = fixes_fused(&l).unwrap();
     wait_for("fixes to resume after the restart", SHORT, || {
@@ -698,7 +740,10 @@ fn world_dies(test: &str, kill_world: impl FnOnce(&Launcher, u64)) -> String {
 #[test]
 fn when_the_world_is_killed_everything_stops_on_its_own() {
     let err = world_dies("wkill", |_, pid| sigkill(pid));
-    assert!(err.contains("the world died (signal: 9 (SIGKILL))"), "{err}");
+    assert!(
+        err.contains("the world died (signal: 9 (SIGKILL))"),
+        "{err}"
+    );
 }
 
 #[test]

@@ -1,0 +1,335 @@
+//! What a run leaves for people to look at: `recording.mcap` (checked with an
+//! independent reader, recording/tests/read_mcap.py on the PyPI `mcap`
+//! packages), the report's plots, and reproduction from a recording.
+
+use launcher::sim::{self, SimOptions};
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+use swarm_common::RobotState;
+use swarm_common::scenario::{Event, EventKind, Scenario};
+use swarm_tests::{Scratch, read_summary, swarm, unique_run_id};
+
+fn ok(o: std::process::Output) {
+    assert!(
+        o.status.success(),
+        "swarm failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// recording/tests/read_mcap.py's JSON report of `mcap`.
+fn python_report(mcap: &Path) -> Value {
+    let python = std::env::var("SWARM_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../recording/tests/read_mcap.py");
+    let out = Command::new(&python)
+        .arg(&script)
+        .arg(mcap)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run `{python}` (set SWARM_PYTHON): {e}"));
+    assert!(
+        out.status.success(),
+        "{} failed ({}); its packages install with \
+         `python3 -m pip install -r recording/tests/requirements.txt`:\n{}",
+        script.display(),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("read_mcap.py prints JSON")
+}
+
+fn channel<'a>(report: &'a Value, topic: &str) -> &'a Value {
+    report["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == topic)
+        .unwrap_or_else(|| panic!("no channel {topic}"))
+}
+
+#[test]
+fn an_independent_reader_sees_the_true_poses_of_a_sim_run() {
+    let dir = Scratch::new("rec-python");
+    ok(swarm(&[
+        "sim",
+        "--quiet",
+        "--duration",
+        "5",
+        "--kill",
+        "3@2",
+        "--restart",
+        "3@3",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]));
+    let report = python_report(&dir.join("recording.mcap"));
+
+    let mut scenario = Scenario::thesis_fig56();
+    scenario.duration = 5.0;
+    scenario.events = vec![
+        Event::parse_flag(EventKind::Kill, "3@2").unwrap(),
+        Event::parse_flag(EventKind::Restart, "3@3").unwrap(),
+    ];
+    let ticks = scenario.ticks() as usize;
+    let ids = scenario.agent_ids();
+    for (topic, schema) in [
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/truth", "foxglove.PosesInFrame"),
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/events", "foxglove.Log"),
+        ("/camera", "foxglove.RawImage"),
+    ] {
+        assert_eq!(channel(&report, topic)["schema_name"], schema, "{topic}");
+        assert_eq!(channel(&report, topic)["message_encoding"], "protobuf");
+    }
+    for id in &ids {
+        // Agent 3 is dead for the second between its kill and its restart.
+        let alive_ticks = if *id == 3 { ticks - 20 } else { ticks };
+        let estimate = channel(&report, &format!("/agent/{id}/estimate"));
+        assert_eq!(estimate["schema_name"], "foxglove.PoseInFrame");
+        assert_eq!(estimate["message_count"], alive_ticks, "agent {id}");
+        let status = channel(&report, &format!("/agent/{id}/status"));
+        assert_eq!(status["message_count"], alive_ticks, "agent {id}");
+    }
+    let events: Vec<(&str, u64)> = report["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["message"].as_str().unwrap(),
+                e["log_time"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(events.len(), 3, "kill, restart, rejoin: {events:?}");
+    assert!(
+        events[0].0.contains("kill") && events[0].1 == 2_000_000_000,
+        "{events:?}"
+    );
+    assert!(
+        events[1].0.contains("restart") && events[1].1 == 3_000_000_000,
+        "{events:?}"
+    );
+    assert!(events[2].0.contains("rejoin"), "{events:?}");
+    assert_eq!(channel(&report, "/truth")["message_count"], ticks);
+    assert_eq!(channel(&report, "/tf")["message_count"], ticks);
+    assert_eq!(
+        channel(&report, "/camera")["message_count"],
+        ticks / 20,
+        "one camera frame a second"
+    );
+    let camera = &report["camera"][0];
+    assert_eq!(
+        (camera["width"].as_u64(), camera["height"].as_u64()),
+        (Some(640), Some(480))
+    );
+    assert_eq!(camera["encoding"], "mono8");
+
+    // The truth at the start of tick k is the state after step k − 1.
+    let trace = sim::run(
+        &scenario,
+        SimOptions {
+            trace: true,
+            ..Default::default()
+        },
+        |_, _| {},
+    )
+    .trace
+    .unwrap();
+    let starts: Vec<RobotState> = scenario
+        .robots
+        .iter()
+        .map(|r| RobotState::at_rest(r.start[0], r.start[1], r.start[2]))
+        .collect();
+    let truth = report["truth"].as_array().unwrap();
+    assert_eq!(truth.len(), ticks);
+    for (k, msg) in truth.iter().enumerate() {
+        let expected = if k == 0 { &starts } else { &trace.truth[k - 1] };
+        assert_eq!(msg["timestamp"], (k as u64) * 50_000_000, "sim time stamps");
+        for (i, pose) in msg["poses"].as_array().unwrap().iter().enumerate() {
+            assert_eq!(
+                pose["x"].as_f64(),
+                Some(expected[i].x),
+                "tick {k} robot {i}"
+            );
+            assert_eq!(
+                pose["y"].as_f64(),
+                Some(expected[i].y),
+                "tick {k} robot {i}"
+            );
+            let yaw_error =
+                swarm_common::angle::wrap(pose["yaw"].as_f64().unwrap() - expected[i].theta);
+            assert!(
+                yaw_error.abs() < 1e-9,
+                "tick {k} robot {i} yaw off by {yaw_error}"
+            );
+        }
+    }
+    let scenario_toml = report["metadata"]["swarm"]["scenario_toml"]
+        .as_str()
+        .expect("the scenario is in the metadata");
+    let recorded = Scenario::from_toml_str(scenario_toml, Path::new("metadata")).unwrap();
+    assert_eq!(recorded, scenario);
+}
+
+/// Checks a PNG's signature and size and that it is more than a blank.
+fn assert_png(path: &Path) {
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let width = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    let height = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+    assert_eq!((width, height), (1200, 800), "{}", path.display());
+    assert!(
+        bytes.len() > 20_000,
+        "{} is {} bytes",
+        path.display(),
+        bytes.len()
+    );
+}
+
+const FIGURES: [&str; 6] = [
+    "trajectories",
+    "trust-in-misbehaving",
+    "trust-honest",
+    "min-distance",
+    "links",
+    "ekf-error",
+];
+
+#[test]
+fn the_report_is_written_and_regenerated_from_the_recording() {
+    let dir = Scratch::new("rec-report");
+    ok(swarm(&[
+        "sim",
+        "--quiet",
+        "--duration",
+        "6",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]));
+    let report = dir.join("report");
+    for name in FIGURES {
+        assert_png(&report.join(format!("{name}.png")));
+        let svg = std::fs::read_to_string(report.join(format!("{name}.svg"))).unwrap();
+        assert!(svg.trim_start().starts_with("<svg"), "{name}.svg");
+        assert!(svg.contains("<text") && svg.contains("time (s)") || name == "trajectories");
+        assert!(svg.trim_end().ends_with("</svg>"), "{name}.svg is complete");
+    }
+    std::fs::remove_dir_all(&report).unwrap();
+    let o = swarm(&["report", dir.path().to_str().unwrap()]);
+    ok(o.clone());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("12 files"));
+    for name in FIGURES {
+        assert_png(&report.join(format!("{name}.png")));
+    }
+
+    let o = swarm(&["report", dir.join("missing").to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing"));
+}
+
+#[test]
+fn a_recording_reproduces_its_run() {
+    let [first, again, from_toml, lockstep] =
+        ["rec-a", "rec-b", "rec-c", "rec-d"].map(Scratch::new);
+    ok(swarm(&[
+        "sim",
+        "--quiet",
+        "--seed",
+        "3",
+        "--duration",
+        "5",
+        "--misbehave",
+        "2=liar@1",
+        "--kill",
+        "4@2",
+        "--restart",
+        "4@3",
+        "--no-trust",
+        "--out",
+        first.path().to_str().unwrap(),
+    ]));
+    let recording = first.join("recording.mcap");
+    ok(swarm(&[
+        "sim",
+        "--quiet",
+        "--from",
+        recording.to_str().unwrap(),
+        "--out",
+        again.path().to_str().unwrap(),
+    ]));
+    ok(swarm(&[
+        "sim",
+        "--quiet",
+        "--scenario",
+        first.join("scenario.toml").to_str().unwrap(),
+        "--out",
+        from_toml.path().to_str().unwrap(),
+    ]));
+    let run_id = unique_run_id("rec-from");
+    ok(swarm(&[
+        "run",
+        "--quiet",
+        "--run-id",
+        &run_id,
+        "--from",
+        recording.to_str().unwrap(),
+        "--out",
+        lockstep.path().to_str().unwrap(),
+    ]));
+    let sha = |d: &Scratch| read_summary(d.path())["ground_truth_sha256"].clone();
+    assert_eq!(sha(&again), sha(&first), "--from the recording");
+    assert_eq!(sha(&from_toml), sha(&first), "--scenario DIR/scenario.toml");
+    assert_eq!(
+        sha(&lockstep),
+        sha(&first),
+        "swarm run --from the recording"
+    );
+    assert_eq!(read_summary(again.path())["trust_enabled"], false);
+
+    let o = swarm(&[
+        "sim",
+        "--from",
+        first.join("summary.json").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success(), "a JSON file is not a recording");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"));
+}
+
+#[test]
+fn a_lockstep_recording_equals_the_sim_recording_tick_for_tick() {
+    let [sim_dir, run_dir] = ["rec-eq-sim", "rec-eq-run"].map(Scratch::new);
+    let flags = ["--duration", "4", "--kill", "3@1", "--restart", "3@2"];
+    let mut args = vec!["sim", "--quiet", "--out", sim_dir.path().to_str().unwrap()];
+    args.extend(flags);
+    ok(swarm(&args));
+    let run_id = unique_run_id("rec-eq");
+    let mut args = vec![
+        "run",
+        "--quiet",
+        "--run-id",
+        &run_id,
+        "--out",
+        run_dir.path().to_str().unwrap(),
+    ];
+    args.extend(flags);
+    ok(swarm(&args));
+    let sim = swarm_recording::read(&sim_dir.join("recording.mcap")).unwrap();
+    let run = swarm_recording::read(&run_dir.join("recording.mcap")).unwrap();
+    assert!(sim.complete && run.complete);
+    assert_eq!(run.info.mode, "lockstep");
+    assert_eq!(run.info.scenario, sim.info.scenario);
+    assert_eq!(run.ticks.len(), sim.ticks.len());
+    for (r, s) in run.ticks.iter().zip(&sim.ticks) {
+        // Every agent's whole view (trust, predictability, peer estimates,
+        // links, counters) crosses the wire bit for bit.
+        assert_eq!(r, s, "tick {}", s.tick);
+    }
+    let dead = &sim.ticks[25];
+    assert!(
+        dead.agents[2].is_none(),
+        "agent 3 is dead between 1 s and 2 s"
+    );
+}
