@@ -47,6 +47,14 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
     let ids = info.scenario.agent_ids();
     let dir = std::env::temp_dir().join(format!("swarm-recording-py-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
+    // Removes the scratch directory also when an assertion fails.
+    struct Cleanup<'a>(&'a Path);
+    impl Drop for Cleanup<'_> {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(self.0);
+        }
+    }
+    let _cleanup = Cleanup(&dir);
     let path = dir.join("recording.mcap");
     let mut rec = Recorder::create(
         &path,
@@ -285,5 +293,4 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
             .unwrap()
             .starts_with("swarm-recording")
     );
-    std::fs::remove_dir_all(&dir).ok();
 }

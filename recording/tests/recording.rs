@@ -11,10 +11,36 @@ const TICKS: u64 = 12;
 const W: u32 = 32;
 const H: u32 = 24;
 
-fn tmp(name: &str) -> PathBuf {
+/// A scratch file, removed (with its directory, once empty) when dropped,
+/// also when the test fails.
+struct TmpFile(PathBuf);
+
+impl std::ops::Deref for TmpFile {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TmpFile {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TmpFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+        if let Some(dir) = self.0.parent() {
+            let _ = std::fs::remove_dir(dir); // only succeeds once empty
+        }
+    }
+}
+
+fn tmp(name: &str) -> TmpFile {
     let dir = std::env::temp_dir().join(format!("swarm-recording-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+    TmpFile(dir.join(name))
 }
 
 /// Writes `ticks` ticks (with a frame offered on every tick) and returns
@@ -128,7 +154,8 @@ fn frames_are_kept_on_decimated_ticks_only() {
         .collect();
     assert_eq!(camera, [0, 5, 10]);
 
-    let none = Recorder::create(&tmp("no-frames.mcap"), &info, options(0)).unwrap();
+    let no_frames = tmp("no-frames.mcap");
+    let none = Recorder::create(&no_frames, &info, options(0)).unwrap();
     assert!(!(0..100).any(|t| none.wants_frame(t)));
 }
 
