@@ -14,6 +14,7 @@
 
 mod error;
 mod reader;
+mod snapshot;
 mod writer;
 
 pub use error::RecordingError;
@@ -28,14 +29,20 @@ pub const METADATA_NAME: &str = "swarm";
 pub const RECORDING_FILE: &str = "recording.mcap";
 
 /// Version of the layout described in `recording/README.md`; bumped when a
-/// reader of the old layout could no longer read a new file.
-pub const FORMAT_VERSION: &str = "1";
+/// reader of the old layout could no longer read a new file. Format 2 stores
+/// the snapshot's O(N) per-agent rows as typed arrays (see `snapshot.rs`);
+/// [`read`] still reads format 1 files.
+pub const FORMAT_VERSION: &str = "2";
+
+/// The previous layout, still read: the snapshot as plain serde → CBOR.
+const FORMAT_VERSION_1: &str = "1";
 
 /// Topic of the lossless per-tick snapshot.
 pub const SNAPSHOT_TOPIC: &str = "/swarm/snapshot";
 
 /// Message encoding of [`SNAPSHOT_TOPIC`]: the snapshot serialised with serde
-/// into CBOR (self-describing, so no schema record).
+/// into CBOR (self-describing, so no schema record), its large float rows as
+/// CBOR typed arrays.
 pub const SNAPSHOT_ENCODING: &str = "cbor";
 
 /// Log time of a tick: tick · dt in nanoseconds.

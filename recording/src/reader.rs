@@ -1,7 +1,7 @@
 //! Reading `recording.mcap` back.
 
 use crate::error::RecordingError;
-use crate::{FORMAT_VERSION, METADATA_NAME, SNAPSHOT_ENCODING, SNAPSHOT_TOPIC};
+use crate::{FORMAT_VERSION, FORMAT_VERSION_1, METADATA_NAME, SNAPSHOT_ENCODING, SNAPSHOT_TOPIC};
 use mcap::parse_record;
 use mcap::records::{Metadata, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
@@ -28,6 +28,7 @@ pub struct Recording {
 /// complete file is an error.
 pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     let mut info = None;
+    let mut format_1 = false;
     let mut snapshot_channel = None;
     let mut ticks = Vec::new();
     let mut complete = false;
@@ -35,6 +36,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
         match record {
             Record::Metadata(m) if m.name == METADATA_NAME => {
                 info = Some(parse_metadata(path, &m)?);
+                format_1 = m.metadata.get("format").map(String::as_str) == Some(FORMAT_VERSION_1);
             }
             Record::Channel(c) if c.topic == SNAPSHOT_TOPIC => {
                 if c.message_encoding != SNAPSHOT_ENCODING {
@@ -55,15 +57,12 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
                     log_time_ns: header.log_time,
                     what,
                 };
-                let mut rest: &[u8] = &data;
-                let snap: TickSnapshot =
-                    ciborium::from_reader(&mut rest).map_err(|e| bad(e.to_string()))?;
-                if !rest.is_empty() {
-                    return Err(bad(format!(
-                        "{} trailing bytes after the snapshot",
-                        rest.len()
-                    )));
+                let snap = if format_1 {
+                    decode_format_1(&data)
+                } else {
+                    crate::snapshot::decode(&data)
                 }
+                .map_err(bad)?;
                 ticks.push(snap);
             }
             Record::Footer(_) => complete = true,
@@ -162,9 +161,19 @@ fn corrupt(path: &Path, source: mcap::McapError) -> RecordingError {
     }
 }
 
+/// A format-1 snapshot: plain serde → CBOR of the shared type.
+fn decode_format_1(data: &[u8]) -> Result<TickSnapshot, String> {
+    let mut rest = data;
+    let snap = ciborium::from_reader(&mut rest).map_err(|e| e.to_string())?;
+    if !rest.is_empty() {
+        return Err(format!("{} trailing bytes after the snapshot", rest.len()));
+    }
+    Ok(snap)
+}
+
 fn parse_metadata(path: &Path, m: &Metadata) -> Result<RunInfo, RecordingError> {
     let format = m.metadata.get("format").map(String::as_str).unwrap_or("");
-    if format != FORMAT_VERSION {
+    if format != FORMAT_VERSION && format != FORMAT_VERSION_1 {
         return Err(RecordingError::UnsupportedFormat {
             path: path.into(),
             found: format!("{format:?}"),

@@ -9,12 +9,14 @@ use foxglove::messages::{
     TextPrimitive, Timestamp, Vector3, line_primitive, log,
 };
 use mcap::records::{MessageHeader, Metadata};
+use serde::Serialize;
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use swarm_common::results::AgentCounters;
 use swarm_common::snapshot::{AgentSnapshot, FrameView, RunInfo, TickSnapshot};
 use swarm_common::{AgentId, RobotState};
 
@@ -228,7 +230,7 @@ impl Recorder {
                 pose: Some(pose(&agent.estimate)),
             };
             self.write_proto(self.channels.estimate[i], tick, time, &estimate)?;
-            let status = status_json(tick, agent, &snap.truth[i]);
+            let status = Status::new(tick, agent, &snap.truth[i]);
             self.write_json(self.channels.status[i], tick, time, &status)?;
         }
 
@@ -259,11 +261,10 @@ impl Recorder {
             self.write_proto(self.channels.events, tick, time, &entry)?;
         }
 
-        self.buf.clear();
-        ciborium::into_writer(snap, &mut self.buf).map_err(|e| RecordingError::Encode {
+        crate::snapshot::encode(snap, &mut self.buf).map_err(|reason| RecordingError::Encode {
             path: self.path.clone(),
             what: format!("snapshot of tick {tick}"),
-            reason: e.to_string(),
+            reason,
         })?;
         self.write_buf(self.channels.snapshot, tick, time)?;
 
@@ -434,12 +435,12 @@ impl Recorder {
         self.write_buf(channel, tick, time)
     }
 
-    fn write_json(
+    fn write_json<T: Serialize>(
         &mut self,
         channel: u16,
         tick: u64,
         time: u64,
-        value: &serde_json::Value,
+        value: &T,
     ) -> Result<(), RecordingError> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, value).map_err(|e| RecordingError::Encode {
@@ -509,23 +510,56 @@ fn pose(s: &RobotState) -> Pose {
     }
 }
 
-fn state_json(s: &RobotState) -> serde_json::Value {
-    json!({"x": s.x, "y": s.y, "theta": s.theta, "v": s.v, "omega": s.omega})
+/// A `/agent/ID/status` message, serialised straight from the snapshot: at
+/// 50 robots a `serde_json::Value` tree of its two N-long rows cost more than
+/// writing the JSON. Fields are in the alphabetical order the `Value` maps
+/// produced (`counters` in its declaration order; JSON readers ignore order).
+#[derive(Serialize)]
+struct Status<'a> {
+    asked: &'a [AgentId],
+    counters: &'a AgentCounters,
+    estimate: StateJson,
+    hops: u32,
+    mode: &'a Option<String>,
+    position_error_m: f64,
+    predictability: &'a [f64],
+    sent_to: &'a [AgentId],
+    tick: u64,
+    trust: &'a [f64],
 }
 
-fn status_json(tick: u64, a: &AgentSnapshot, truth: &RobotState) -> serde_json::Value {
-    json!({
-        "tick": tick,
-        "mode": a.mode,
-        "hops": a.hops,
-        "estimate": state_json(&a.estimate),
-        "position_error_m": a.estimate.distance_to(truth),
-        "trust": a.trust,
-        "predictability": a.predictability,
-        "asked": a.asked,
-        "sent_to": a.sent_to,
-        "counters": a.counters,
-    })
+impl<'a> Status<'a> {
+    fn new(tick: u64, a: &'a AgentSnapshot, truth: &RobotState) -> Self {
+        let s = &a.estimate;
+        Status {
+            asked: &a.asked,
+            counters: &a.counters,
+            estimate: StateJson {
+                omega: s.omega,
+                theta: s.theta,
+                v: s.v,
+                x: s.x,
+                y: s.y,
+            },
+            hops: a.hops,
+            mode: &a.mode,
+            position_error_m: s.distance_to(truth),
+            predictability: &a.predictability,
+            sent_to: &a.sent_to,
+            tick,
+            trust: &a.trust,
+        }
+    }
+}
+
+/// A state in the status message (alphabetical, as above).
+#[derive(Serialize)]
+struct StateJson {
+    omega: f64,
+    theta: f64,
+    v: f64,
+    x: f64,
+    y: f64,
 }
 
 fn links_json(ids: &[AgentId], snap: &TickSnapshot) -> serde_json::Value {

@@ -275,7 +275,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
     let meta = &report["metadata"]["swarm"];
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["mode"], "sim");
-    assert_eq!(meta["format"], "1");
+    assert_eq!(meta["format"], "2");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
     let scenario: swarm_common::scenario::Scenario =
         toml::from_str(meta["scenario_toml"].as_str().unwrap()).unwrap();

@@ -130,9 +130,55 @@ fn read_gives_back_exactly_what_was_written() {
     let meta = swarm_metadata(&path);
     let from_toml: Scenario = toml::from_str(&meta["scenario_toml"]).unwrap();
     assert_eq!(from_toml, info.scenario);
-    assert_eq!(meta["format"], "1");
+    assert_eq!(meta["format"], "2");
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
+}
+
+#[test]
+fn format_1_files_still_read() {
+    // Format 1 stored the snapshot as plain serde → CBOR of the shared type;
+    // build such a file by hand, as the writer of then did.
+    let info = common::info(3);
+    let snaps: Vec<TickSnapshot> = (0..TICKS).map(|t| common::snapshot(&info, t)).collect();
+    let path = tmp("format1.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&path).unwrap(),
+    ))
+    .unwrap();
+    w.write_metadata(&mcap::records::Metadata {
+        name: "swarm".into(),
+        metadata: BTreeMap::from([
+            ("format".into(), "1".into()),
+            (
+                "run_info_json".into(),
+                serde_json::to_string(&info).unwrap(),
+            ),
+        ]),
+    })
+    .unwrap();
+    let channel = w
+        .add_channel(0, "/swarm/snapshot", "cbor", &BTreeMap::new())
+        .unwrap();
+    for snap in &snaps {
+        let mut data = Vec::new();
+        ciborium::into_writer(snap, &mut data).unwrap();
+        let time = swarm_recording::log_time_ns(snap.tick, info.scenario.dt);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: snap.tick as u32,
+            log_time: time,
+            publish_time: time,
+        };
+        w.write_to_known_channel(&header, &data).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+
+    let back = read(&path).unwrap();
+    assert!(back.complete);
+    assert_eq!(back.info, info);
+    assert_eq!(back.ticks, snaps);
 }
 
 #[test]
