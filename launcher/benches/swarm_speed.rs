@@ -20,6 +20,8 @@ fn swarm_run(n: usize, duration: f64, mode: &str, dir: &Path) -> (Summary, Summa
         .args([
             "run",
             "--quiet",
+            // The transport's speed, without the recording's cost.
+            "--no-record",
             "--mode",
             mode,
             "--agents",

@@ -84,6 +84,8 @@ struct Proc {
     hung: bool,
     /// Its end has been looked at by the supervisor.
     handled: bool,
+    /// The world has been told it ended (see `ControlDir::report_gone`).
+    gone_reported: bool,
     exited_at: Option<Instant>,
 }
 
@@ -149,6 +151,7 @@ impl Swarm {
             killed_on_request: false,
             hung: false,
             handled: false,
+            gone_reported: false,
             exited_at: None,
         });
         Ok(())
@@ -369,6 +372,14 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
                 swarm.procs[k].handled = true;
                 continue;
             }
+            if !p.gone_reported
+                && let Some(t) = p.target
+            {
+                // A world waiting for this process to be ready stops waiting.
+                ctl.report_gone(t)?;
+                swarm.procs[k].gone_reported = true;
+            }
+            let p = &swarm.procs[k];
             if !world_ticking {
                 let (name, log) = (p.name.clone(), p.log.clone());
                 swarm.terminate(Duration::from_secs(3));

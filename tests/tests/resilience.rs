@@ -178,6 +178,14 @@ impl Launcher {
 impl Drop for Launcher {
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
+            // SIGTERM first: the launcher then ends its children and removes
+            // the run's shared-memory files; SIGKILL only if it cannot.
+            // SAFETY: kill(2) on the pid of the launcher we started.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(10);
+            while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(50));
+            }
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
@@ -311,6 +319,14 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
         assert!(pid_exists(p["pid"].as_u64().unwrap()), "{p}");
     }
 
+    // Its own registry: `swarm ps` sees this swarm and no other.
+    let ps = Command::new(binary("swarm"))
+        .args(["ps", "-q"])
+        .env("SWARM_RUNS_DIR", &l.runs)
+        .output()
+        .unwrap();
+    assert_eq!(text(&ps.stdout), format!("{run_id}\n"));
+
     // Errors name what is wrong and change nothing.
     let o = l.ctl_raw("nonexistent", &["status"]);
     assert!(!o.status.success());
@@ -394,7 +410,13 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
         .map(|e| e["tick"].as_u64().unwrap())
         .collect();
     assert!(ticks_of.is_sorted(), "{ticks_of:?}");
-    assert_eq!(s["rejoin_ticks"].as_array().unwrap().len(), 1);
+    let rejoin = s["rejoin_ticks"].as_array().unwrap();
+    eprintln!("rejoin ticks: {rejoin:?}");
+    // Its first fix comes within a camera round robin (4 robots) or two.
+    assert!(
+        rejoin.len() == 1 && rejoin[0].as_u64().unwrap() <= 8,
+        "{rejoin:?}"
+    );
     assert_eq!(
         s["agent_failures"],
         json!([]),
@@ -403,7 +425,11 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
 
     let o = l.ctl(&["status"]);
     assert!(!o.status.success(), "a finished swarm does not answer");
-    assert!(text(&o.stderr).contains(&run_id), "{}", text(&o.stderr));
+    let e = text(&o.stderr);
+    assert!(
+        e.contains(&format!("no swarm `{run_id}` is running")),
+        "{e}"
+    );
     assert_nothing_left(&run_id);
 }
 
@@ -492,16 +518,99 @@ fn past_its_restart_intensity_an_agent_is_left_down_and_the_swarm_goes_on() {
     assert_nothing_left(&run_id);
 }
 
+/// Fixture: a `--bin-dir` whose `agent` runs the real agent when first
+/// started but exits 1 at once when started again (`--restart-tick`): a
+/// crash loop on restart, as a corrupt install or a poisoned checkpoint
+/// would give.
+fn agent_crashing_on_restart(bins: &Path) {
+    std::fs::create_dir_all(bins).unwrap();
+    for name in ["world", "camera-localizer"] {
+        std::os::unix::fs::symlink(binary(name), bins.join(name)).unwrap();
+    }
+    let script = format!(
+        "#!/bin/sh\ncase \"$*\" in\n  *--restart-tick*) echo 'crash on restart' >&2; exit 1;;\nesac\nexec '{}' \"$@\"\n",
+        binary("agent").display()
+    );
+    std::fs::write(bins.join("agent"), script).unwrap();
+    std::fs::set_permissions(
+        bins.join("agent"),
+        std::os::unix::fs::PermissionsExt::from_mode(0o755),
+    )
+    .unwrap();
+}
+
+/// A restart that never comes up is a failure like any other: with the
+/// default intensity (3 restarts in 10 s, 0.1 s backoff) agent 2 is given
+/// up in well under a second of retries, and the swarm goes on.
+#[test]
+fn an_agent_crashing_on_every_restart_is_given_up_and_the_swarm_goes_on() {
+    let dir = Scratch::new("loop");
+    let bins = dir.join("bin");
+    agent_crashing_on_restart(&bins);
+    let scenario = scenario_file(&dir, "agents = \"on-failure\"");
+    let run_id = unique_run_id("loop");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &[
+            "--mode",
+            "realtime",
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--bin-dir",
+            bins.to_str().unwrap(),
+        ],
+    );
+    let s = l.wait_ticking();
+    let others: Vec<Value> = [1, 3, 4].map(|id| agent(&s, id)["pid"].clone()).into();
+    sigkill(agent(&s, 2)["pid"].as_u64().unwrap());
+    let tick_at_kill = l.status()["tick"].as_u64().unwrap();
+    // 2 s of realtime ticks, given 10 s: the world is not held up by the
+    // restarts.
+    wait_for(
+        "the world to keep ticking while agent 2 crash-loops",
+        Duration::from_secs(10),
+        || (l.status()["tick"].as_u64()? >= tick_at_kill + 40).then_some(()),
+    );
+    let a = wait_for("agent 2 to be given up", SHORT, || {
+        let a = agent(&l.status(), 2);
+        (a["failed"] == true).then_some(a)
+    });
+    assert_eq!(
+        (a["alive"].clone(), a["restarts"].clone()),
+        (json!(false), json!(3)),
+        "{a}"
+    );
+    let s = l.status();
+    let now: Vec<Value> = [1, 3, 4].map(|id| agent(&s, id)["pid"].clone()).into();
+    assert_eq!(now, others, "the healthy agents were never touched");
+
+    let s = l.stop();
+    assert_eq!(
+        s["supervision"],
+        json!([{"id": 2, "failures": 4, "restarts": 3, "failed": true}])
+    );
+    let failures = s["agent_failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 4, "{failures:?}");
+    assert!(
+        failures
+            .iter()
+            .all(|f| f.as_str().unwrap().starts_with("agent-2 ")),
+        "{failures:?}"
+    );
+    assert_nothing_left(&run_id);
+}
+
 /// The default policy for agents is `never`: a crashed agent stays down.
 #[test]
 fn by_default_a_crashed_agent_stays_down_and_the_run_finishes() {
     let dir = Scratch::new("never");
     let run_id = unique_run_id("never");
-    // 8 s of realtime: long enough to kill an agent mid-run.
+    // 5 s of realtime: long enough to kill an agent mid-run.
     let mut l = Launcher::start(
         &dir,
         &run_id,
-        &["--mode", "realtime", "--agents", "4", "--duration", "8"],
+        &["--mode", "realtime", "--agents", "4", "--duration", "5"],
     );
     l.wait_ticking();
     let pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
@@ -516,7 +625,7 @@ fn by_default_a_crashed_agent_stays_down_and_the_run_finishes() {
     let (status, err) = l.wait_exit(Duration::from_secs(30));
     assert!(status.success(), "the swarm survives a dead agent: {err}");
     let s = read_summary(&l.out);
-    assert_eq!(s["ticks"], 160, "ran to the end");
+    assert_eq!(s["ticks"], 100, "ran to the end");
     assert_eq!(event_list(&s["events"]), [ev("lost", json!(2), None)]);
     assert_eq!(
         s["supervision"],
@@ -557,6 +666,7 @@ fn a_hung_agent_is_killed_and_restarted() {
     let _stopped = Stopped::new(pid, &run_id);
     l.wait_event("hung", json!(2), 1, SHORT);
     let noticed = stopped_at.elapsed();
+    eprintln!("hung noticed after {noticed:?}");
     wait_gone(pid);
     l.wait_event("restart", json!(2), 1, SHORT);
     let a = agent(&l.status(), 2);
@@ -643,11 +753,14 @@ fn a_scheduled_localizer_outage_is_deterministic_and_costs_fixes() {
     assert_eq!(run["ticks"], 160, "the robots kept going");
     assert_eq!(run["agent_failures"], json!([]));
     assert_ne!(run["ground_truth_sha256"], base["ground_truth_sha256"]);
-    // One fix per tick (the camera's round robin) and none for 40 ticks.
+    // One fix per frame (the camera's round robin), and frames 40–79 have
+    // no localizer.
     let fused = |s: &Value| s["messages"]["fixes_fused"].as_u64().unwrap();
     let (with, without) = (fused(&run), fused(&base));
-    assert!(
-        without >= with + 30 && without <= with + 45,
+    eprintln!("fixes fused: {with} with the outage, {without} without");
+    assert_eq!(
+        without - with,
+        40,
         "fixes fused: {with} with the outage, {without} without"
     );
 }
@@ -720,6 +833,7 @@ fn world_dies(test: &str, kill_world: impl FnOnce(&Launcher, u64)) -> String {
     kill_world(&l, world);
     let (status, err) = l.wait_exit(Duration::from_secs(15));
     let took = killed_at.elapsed();
+    eprintln!("launcher exited {took:?} after the world's end");
     assert!(!status.success(), "a run without its world fails: {err}");
     assert!(took < Duration::from_secs(10), "the launcher took {took:?}");
     assert!(

@@ -14,6 +14,8 @@
 //!   `localizer`): process work only the launcher can do. `restart-X` holds
 //!   the tick the new process joins at. The launcher removes the file when
 //!   done.
+//! - `gone/X` (launcher → world): a process of X ended unasked, so a world
+//!   waiting for a restarted X to be ready stops waiting.
 
 use std::fmt;
 use std::io;
@@ -120,6 +122,25 @@ impl ControlDir {
         }
         std::fs::create_dir_all(self.root.join("inbox"))?;
         std::fs::create_dir_all(self.root.join("outbox"))
+    }
+
+    /// Launcher: a process of `t` ended without being asked to.
+    pub fn report_gone(&self, t: Target) -> io::Result<()> {
+        write_atomically(&self.root.join("gone").join(target_key(t)), b"")
+    }
+
+    /// World: whether a process of `t` ended unasked since the last
+    /// [`Self::clear_gone`].
+    pub fn is_gone(&self, t: Target) -> bool {
+        self.root.join("gone").join(target_key(t)).exists()
+    }
+
+    /// World: forgets earlier ends of `t` (before starting it again).
+    pub fn clear_gone(&self, t: Target) -> io::Result<()> {
+        match std::fs::remove_file(self.root.join("gone").join(target_key(t))) {
+            Err(e) if e.kind() != io::ErrorKind::NotFound => Err(e),
+            _ => Ok(()),
+        }
     }
 
     /// Launcher: queues command `seq` for the world.
@@ -299,6 +320,13 @@ mod tests {
             vec![ProcessRequest::Hung(Target::Agent(4)), r]
         );
         assert!(pending.iter().any(|(_, p)| *p == path));
+        let loc = Target::Process(ProcessKind::Localizer);
+        assert!(!c.is_gone(loc));
+        c.report_gone(loc).unwrap();
+        assert!(c.is_gone(loc) && !c.is_gone(Target::Agent(4)));
+        assert_eq!(c.pending_requests().unwrap().len(), 2, "not a request");
+        c.clear_gone(loc).unwrap();
+        assert!(!c.is_gone(loc));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -194,10 +194,9 @@ pub fn run(args: &Args) -> Result<()> {
             };
             s.ctl.reply(seq, &result)?;
         }
-        for (answer, rejoin) in last_answer.iter_mut().zip(&s.rejoining) {
-            if *rejoin == Some(tick) {
-                *answer = Instant::now();
-            }
+        if s.blocked > blocked_before {
+            // Nobody could answer while the world itself was waiting.
+            last_answer.iter_mut().for_each(|a| *a = Instant::now());
         }
         // Realtime: time spent waiting for restarts is not the swarm's lateness.
         let clock_start = started + s.blocked;
@@ -448,27 +447,34 @@ impl Swarm<'_> {
                 record(self, "kill", t, None);
             }
             WorldCommand::Restart(t) => {
-                match t {
-                    Target::Agent(id) => {
-                        let i = self.index(id)?;
-                        if self.alive[i] {
-                            // Restarting a live agent means replacing its process.
-                            self.kill(ProcessRequest::Kill(t), &transport::names::agent_node(id))?;
-                        }
-                        self.restart(ports, t, i + 1, tick)?;
-                        self.retired[i].add(&self.counters[i]);
-                        self.counters[i] = AgentCounters::default();
-                        self.alive[i] = true;
-                        self.rejoining[i] = Some(tick);
-                    }
+                let (node, done_id) = match t {
+                    Target::Agent(id) => (transport::names::agent_node(id), self.index(id)? + 1),
                     Target::Process(ProcessKind::Localizer) => {
-                        if self.localizer_alive {
-                            self.kill(ProcessRequest::Kill(t), transport::names::LOCALIZER_NODE)?;
-                        }
-                        self.restart(ports, t, LOCALIZER_DONE, tick)?;
-                        self.localizer_alive = true;
+                        (transport::names::LOCALIZER_NODE.to_string(), LOCALIZER_DONE)
                     }
+                };
+                let believed_alive = match t {
+                    Target::Agent(_) => self.alive[done_id - 1],
+                    Target::Process(_) => self.localizer_alive,
+                };
+                if believed_alive {
+                    if live_nodes(&self.run)?.contains(&node) {
+                        // Restarting a live process means replacing it.
+                        self.kill(ProcessRequest::Kill(t), &node)?;
+                    } else {
+                        // It died before the liveness check noticed.
+                        record(self, "lost", t, None);
+                    }
+                    self.set_alive(t, false);
                 }
+                self.restart(ports, t, done_id, tick)?;
+                if let Target::Agent(_) = t {
+                    let i = done_id - 1;
+                    self.retired[i].add(&self.counters[i]);
+                    self.counters[i] = AgentCounters::default();
+                    self.rejoining[i] = Some(tick);
+                }
+                self.set_alive(t, true);
                 record(self, "restart", t, None);
             }
             WorldCommand::Misbehave(id, mode) => {
@@ -540,6 +546,17 @@ impl Swarm<'_> {
         Ok(())
     }
 
+    fn set_alive(&mut self, t: Target, alive: bool) {
+        match t {
+            Target::Agent(id) => {
+                if let Ok(i) = self.index(id) {
+                    self.alive[i] = alive;
+                }
+            }
+            Target::Process(ProcessKind::Localizer) => self.localizer_alive = alive,
+        }
+    }
+
     /// Has a hung process killed (the launcher counts it as failed).
     fn hung(&mut self, t: Target, tick: u64) -> Result<()> {
         tracing::warn!(tick, "{t} is alive but silent; killing it");
@@ -585,12 +602,18 @@ impl Swarm<'_> {
     /// (`done` id `done_id`), so it joins exactly at `tick`.
     fn restart(&self, ports: &WorldPorts, t: Target, done_id: usize, tick: u64) -> Result<()> {
         self.ctl
+            .clear_gone(t)
+            .context("clear the control directory")?;
+        self.ctl
             .request(ProcessRequest::Restart(t, tick))
             .context("write a restart request")?;
         let started = Instant::now();
         loop {
             if self.stop.load(Ordering::Relaxed) {
                 bail!("stopped while waiting for {t} to restart");
+            }
+            if self.ctl.is_gone(t) {
+                bail!("{t} exited before it was ready");
             }
             if started.elapsed() > RESTART_TIMEOUT {
                 bail!(
