@@ -140,6 +140,7 @@ pub fn run(args: &Args) -> Result<()> {
         counters: vec![AgentCounters::default(); n],
         retired: vec![RetiredCounters::default(); n],
         rejoining: vec![None; n],
+        answered_once: vec![false; n],
         blocked: Duration::ZERO,
     };
     let started = Instant::now();
@@ -253,6 +254,7 @@ pub fn run(args: &Args) -> Result<()> {
                             .push(EventRecord::new(tick, "rejoin", Target::Agent(r.agent)));
                     }
                     answered[i] = true;
+                    s.answered_once[i] = true;
                     last_answer[i] = Instant::now();
                     commands[i] = r.command;
                     last_command_tick[i] = Some(tick);
@@ -409,6 +411,8 @@ struct Swarm<'a> {
     retired: Vec<RetiredCounters>,
     /// Restart tick of agents that have not rejoined yet.
     rejoining: Vec<Option<u64>>,
+    /// Whether each agent's current process has sent a command yet.
+    answered_once: Vec<bool>,
     /// Wall time spent waiting for the launcher to kill and restart.
     blocked: Duration,
 }
@@ -470,6 +474,7 @@ impl Swarm<'_> {
                 self.restart(ports, t, done_id, tick)?;
                 if let Target::Agent(_) = t {
                     let i = done_id - 1;
+                    self.answered_once[i] = false;
                     self.retired[i].add(&self.counters[i]);
                     self.counters[i] = AgentCounters::default();
                     self.rejoining[i] = Some(tick);
@@ -527,7 +532,9 @@ impl Swarm<'_> {
                     tick,
                     "agent process is gone; its robot stops, the swarm goes on"
                 );
-            } else if silent >= hang_timeout {
+            } else if silent >= hang_timeout && self.answered_once[i] {
+                // Before its first answer an agent is still starting (its
+                // first tick connects it to its peers), not hung.
                 self.hung(Target::Agent(id), tick)?;
             }
         }
@@ -583,15 +590,19 @@ impl Swarm<'_> {
     fn kill(&self, request: ProcessRequest, node: &str) -> Result<()> {
         let path = self.ctl.request(request).context("write a kill request")?;
         let started = Instant::now();
+        let mut warned_at = KILL_WARN_EVERY;
         while live_nodes(&self.run)?.iter().any(|n| n == node) || path.exists() {
             if self.stop.load(Ordering::Relaxed) {
                 bail!("stopped while waiting for {node} to be killed");
             }
-            if started.elapsed() > KILL_TIMEOUT {
-                bail!(
-                    "{node} was not killed within {} s (is the launcher running?)",
-                    KILL_TIMEOUT.as_secs()
+            // A slow launcher (an overloaded machine) is waited for: the
+            // world dies with the launcher anyway (parent-death signal).
+            if started.elapsed() > warned_at {
+                tracing::warn!(
+                    "{node} not killed after {:.0} s; still waiting for the launcher",
+                    started.elapsed().as_secs_f64()
                 );
+                warned_at += KILL_WARN_EVERY;
             }
             std::thread::sleep(Duration::from_millis(5));
         }
@@ -683,8 +694,8 @@ fn live_nodes(run: &RunId) -> Result<Vec<String>> {
         .collect())
 }
 
-/// How long the launcher may take to carry out a kill.
-const KILL_TIMEOUT: Duration = Duration::from_secs(10);
+/// How often the world says it is still waiting for a kill.
+const KILL_WARN_EVERY: Duration = Duration::from_secs(10);
 
 /// How long a restarted process may take to be up.
 const RESTART_TIMEOUT: Duration = Duration::from_secs(30);
