@@ -311,7 +311,7 @@ pub fn run(args: &Args) -> Result<()> {
         }
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
-            let elapsed = (started.elapsed() - (s.blocked - blocked_before)).as_secs_f64();
+            let elapsed = started.elapsed().saturating_sub(s.blocked).as_secs_f64();
             tracing::info!(
                 "tick {}/{} ({:.1}x real time), deadline misses {deadline_misses}",
                 tick + 1,
