@@ -227,6 +227,20 @@ fn report(args: &ReportArgs) -> Result<()> {
     Ok(())
 }
 
+/// Draws the plots of a finished run; a failure there is a warning, since
+/// the run's results are already written.
+fn report_after_run(out: &Path) {
+    if let Err(e) = write_report_from(
+        &out.join(swarm_recording::RECORDING_FILE),
+        &out.join(REPORT_DIR),
+    ) {
+        tracing::warn!(
+            "no report: {e:#} (`swarm report {}` tries again)",
+            out.display()
+        );
+    }
+}
+
 /// The plots' directory in a run directory.
 pub const REPORT_DIR: &str = "report";
 
@@ -333,14 +347,14 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     }
     progress.clear();
     let result = sim.finish();
-    if let Some(r) = recorder {
-        r.finish()?;
-        write_report_from(&recording, &out.join(REPORT_DIR))?;
-    }
     if let Some(v) = view {
         v.shutdown();
     }
     let path = write_summary(&out, &result.summary)?;
+    if let Some(r) = recorder {
+        r.finish()?;
+        report_after_run(&out);
+    }
     if !args.quiet {
         print_summary(&result.summary, &path);
     }
@@ -385,6 +399,17 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         Some(id) => transport::RunId::new(id)?,
         None => transport::RunId::new(new_run_id("run"))?,
     };
+    if let Some(other) = crate::registry::running()
+        .into_iter()
+        .find(|e| e.run_id == run_id.as_str())
+    {
+        bail!(
+            "run id `{}` is already running (launcher pid {}, output {}): choose another --run-id",
+            other.run_id,
+            other.pid,
+            other.out.display()
+        );
+    }
     let binaries = crate::run::Binaries::find(args.bin_dir.as_deref())?;
     let out = args
         .run
@@ -419,13 +444,10 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         view: args.run.view.then_some(args.run.view_addr),
     };
     let summary = crate::run::run(&scenario, &options, &interrupted)?;
-    if options.record {
-        write_report_from(
-            &out.join(swarm_recording::RECORDING_FILE),
-            &out.join(REPORT_DIR),
-        )?;
-    }
     let path = write_summary(&out, &summary)?;
+    if options.record {
+        report_after_run(&out);
+    }
     if !args.run.quiet {
         print_summary(&summary, &path);
     }

@@ -110,7 +110,11 @@ impl Server {
     pub fn accept(&self) -> Option<(String, UnixStream)> {
         let (stream, _) = self.listener.accept().ok()?;
         stream.set_nonblocking(false).ok()?;
-        stream.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+        // Clients write their line at once; a slow one must not hold up
+        // the launcher's loop (and the world waiting on it) for long.
+        stream
+            .set_read_timeout(Some(Duration::from_millis(200)))
+            .ok()?;
         let mut line = String::new();
         BufReader::new(&stream).read_line(&mut line).ok()?;
         Some((line.trim().to_string(), stream))

@@ -242,7 +242,11 @@ fn carry_out_requests(swarm: &mut Swarm, ctl: &ControlDir) -> Result<()> {
                 transport::cleanup_dead_nodes(&swarm.run_id)
                     .with_context(|| format!("clean up after killing {t}"))?;
             }
-            ProcessRequest::Restart(t, tick) => swarm.spawn_target(t, Some(tick))?,
+            ProcessRequest::Restart(t, tick) => {
+                // `gone/X` speaks of the newest process of X only.
+                ctl.clear_gone(t)?;
+                swarm.spawn_target(t, Some(tick))?;
+            }
         }
         std::fs::remove_file(&path).with_context(|| format!("remove {}", path.display()))?;
     }
@@ -347,6 +351,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut supervisor = Supervisor::new(&scenario.supervision);
     let mut restart_queue: Vec<(Target, Instant)> = Vec::new();
     let mut pending_ctl: Vec<PendingCtl> = Vec::new();
+    // (request seq, target) of the supervisor's restarts the world has not answered.
+    let mut supervised_restarts: Vec<(u64, Target)> = Vec::new();
     let mut next_seq = 1u64;
 
     loop {
@@ -372,7 +378,10 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
                 swarm.procs[k].handled = true;
                 continue;
             }
+            // A process that a restart has already replaced.
+            let superseded = swarm.procs[k + 1..].iter().any(|q| q.target == p.target);
             if !p.gone_reported
+                && !superseded
                 && let Some(t) = p.target
             {
                 // A world waiting for this process to be ready stops waiting.
@@ -413,6 +422,10 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             if failure && !agent_failures.contains(&failure_note) {
                 agent_failures.push(failure_note.clone());
             }
+            if superseded {
+                tracing::warn!("{failure_note}; already replaced by a restart");
+                continue;
+            }
             let at = started.elapsed().as_secs_f64();
             match supervisor.ended(target, at, failure) {
                 Decision::RestartAt(when) => {
@@ -436,8 +449,21 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         restart_queue = later;
         for (t, _) in due {
             ctl.send_command(next_seq, WorldCommand::Restart(t))?;
+            supervised_restarts.push((next_seq, t));
             next_seq += 1;
         }
+        supervised_restarts.retain(|&(seq, t)| match ctl.take_reply(seq) {
+            Ok(None) => true,
+            Ok(Some(Ok(_))) => false,
+            Ok(Some(Err(e))) => {
+                tracing::warn!("supervised restart of {t} failed: {e}");
+                false
+            }
+            Err(e) => {
+                tracing::warn!("supervised restart of {t}: cannot read the answer: {e}");
+                false
+            }
+        });
         while let Some((text, stream)) = server.accept() {
             match handle_ctl(&text, scenario, options, &mut swarm, &supervisor) {
                 CtlAction::Reply(reply) => crate::ctl::answer(stream, &reply),
@@ -506,6 +532,10 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         std::thread::sleep(Duration::from_millis(20));
     }
     drop(swarm);
+    // What only the running swarm needed.
+    let _ = std::fs::remove_dir_all(ctl.path());
+    let _ = std::fs::remove_file(&ready_marker);
+    let _ = std::fs::remove_file(options.out.join(LIVE_STATUS_FILE));
 
     let mut summary: Summary = summary::read_json(&world_summary)
         .with_context(|| format!("read the world's results {}", world_summary.display()))?;

@@ -214,7 +214,13 @@ fn the_report_is_written_and_regenerated_from_the_recording() {
         assert_png(&report.join(format!("{name}.png")));
         let svg = std::fs::read_to_string(report.join(format!("{name}.svg"))).unwrap();
         assert!(svg.trim_start().starts_with("<svg"), "{name}.svg");
-        assert!(svg.contains("<text") && svg.contains("time (s)") || name == "trajectories");
+        assert!(svg.contains("<text"), "{name}.svg has text");
+        let x_label = if name == "trajectories" {
+            "x (m)"
+        } else {
+            "time (s)"
+        };
+        assert!(svg.contains(x_label), "{name}.svg is labelled {x_label}");
         assert!(svg.trim_end().ends_with("</svg>"), "{name}.svg is complete");
     }
     std::fs::remove_dir_all(&report).unwrap();

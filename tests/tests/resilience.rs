@@ -338,6 +338,11 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
     assert!(text(&o.stderr).contains("robot 99"), "{}", text(&o.stderr));
     let o = l.ctl(&["dance"]);
     assert!(!o.status.success(), "a bad request fails");
+    assert!(
+        text(&o.stderr).contains("`dance`: expected kill|restart"),
+        "{}",
+        text(&o.stderr)
+    );
 
     // Modes: the agent's own report shows the change (live.json ~5 Hz).
     l.ctl_ok(&["misbehave", "2", "liar"]);
@@ -867,4 +872,79 @@ fn ctl_kill_world_ends_the_run_as_killed_on_request() {
         assert!(answer.contains("world killed"), "{answer}");
     });
     assert!(err.contains("the world was killed on request"), "{err}");
+}
+
+#[test]
+fn live_restarts_of_a_live_agent_never_stall_lockstep() {
+    // Regression: the replaced process's last `done` was taken for the new
+    // one's ready, and the world ticked before the new process listened.
+    let scratch = Scratch::new("rs-loop");
+    let run_id = unique_run_id("rsloop");
+    let mut l = Launcher::start(
+        &scratch,
+        &run_id,
+        &["--mode", "lockstep", "--agents", "3", "--duration", "36000"],
+    );
+    l.wait_ticking();
+    const RESTARTS: usize = 15;
+    for k in 0..RESTARTS {
+        let answer = l.ctl_ok(&["restart", "2"]);
+        assert!(
+            answer.contains("restart 2: done at tick"),
+            "restart {k}: {answer}"
+        );
+    }
+    let before = l.status()["tick"].as_u64().unwrap();
+    wait_for("lockstep to keep ticking", SHORT, || {
+        (l.status()["tick"].as_u64()? > before + 20).then_some(())
+    });
+    let summary = l.stop();
+    let restarts = summary["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["kind"] == "restart" && e["id"] == 2)
+        .count();
+    assert_eq!(restarts, RESTARTS);
+    assert_eq!(summary["agent_failures"], json!([]));
+    assert_nothing_left(&run_id);
+}
+
+#[test]
+fn a_run_id_that_is_already_running_is_refused_and_the_run_is_untouched() {
+    let scratch = Scratch::new("rs-dup");
+    let run_id = unique_run_id("rsdup");
+    let mut l = Launcher::start(
+        &scratch,
+        &run_id,
+        &["--mode", "realtime", "--agents", "3", "--duration", "60"],
+    );
+    l.wait_ticking();
+    let second = scratch.join("second");
+    let o = Command::new(binary("swarm"))
+        .args([
+            "run", "--quiet", "--agents", "3", "--run-id", &run_id, "--out",
+        ])
+        .arg(&second)
+        .env("SWARM_RUNS_DIR", &l.runs)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains(&format!("run id `{run_id}` is already running")),
+        "{}",
+        text(&o.stderr)
+    );
+    let status = l.status();
+    assert!(
+        status["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|a| a["alive"] == true),
+        "{status}"
+    );
+    let summary = l.stop();
+    assert_eq!(summary["events"], json!([]), "nothing was lost");
+    assert_nothing_left(&run_id);
 }

@@ -103,8 +103,11 @@ impl TickWaiter {
             let waited = if first {
                 self.listener.try_wait(on_event)
             } else {
-                let left = deadline.saturating_duration_since(Instant::now());
-                self.listener.timed_wait(on_event, left)
+                wait_at_most(
+                    &self.listener,
+                    on_event,
+                    deadline.saturating_duration_since(Instant::now()),
+                )
             };
             match waited {
                 Ok(_) => {}
@@ -149,5 +152,20 @@ impl TickWaiter {
                 return Ok(Wake::Timeout);
             }
         }
+    }
+}
+
+/// `timed_wait` for at most `left`, or a `try_wait` when almost nothing is
+/// left: iceoryx2 0.10's socket-based event waits with a receive timeout,
+/// and a timeout that rounds to zero means "block for ever" to the kernel.
+pub(crate) fn wait_at_most<F: FnMut(EventActivation)>(
+    listener: &Listener<Ipc>,
+    on_event: F,
+    left: Duration,
+) -> Result<u64, ListenerWaitError> {
+    if left < Duration::from_millis(1) {
+        listener.try_wait(on_event)
+    } else {
+        listener.timed_wait(on_event, left)
     }
 }

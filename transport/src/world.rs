@@ -253,7 +253,7 @@ impl WorldPorts {
         let mut ids = Vec::new();
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match self.done.timed_wait(|e| ids.push(e.id.as_value()), left) {
+            match crate::tick::wait_at_most(&self.done, |e| ids.push(e.id.as_value()), left) {
                 Ok(_) => {}
                 Err(ListenerWaitError::InterruptSignal) => break,
                 Err(e) => {

@@ -363,3 +363,22 @@ fn lockstep_over_threads() {
         assert_eq!(h.join().unwrap(), TICKS);
     }
 }
+
+#[test]
+fn waits_with_no_time_left_return_at_once() {
+    // Regression: a zero receive timeout meant "block for ever" to the
+    // socket under iceoryx2's event, so draining pending `done`s hung.
+    let t = TestRun::new("zero-wait");
+    let world = WorldPorts::create(&t.run, &IDS, W, H).unwrap();
+    let agent = AgentPorts::create(&t.run, 1, &IDS).unwrap();
+    let started = Instant::now();
+    assert!(world.wait_done(Duration::ZERO).unwrap().is_empty());
+    assert!(agent.wait_tick(Duration::ZERO).unwrap() == Wake::Timeout);
+    agent.notify_done().unwrap();
+    assert_eq!(world.wait_done(Duration::ZERO).unwrap(), vec![1]);
+    assert!(
+        world.wait_done(Duration::ZERO).unwrap().is_empty(),
+        "drained"
+    );
+    assert!(started.elapsed() < Duration::from_secs(2));
+}

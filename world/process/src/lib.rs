@@ -106,6 +106,10 @@ pub fn run(args: &Args) -> Result<()> {
         "swarm ready, ticking"
     );
     let hang_timeout = Duration::from_secs_f64(scenario.supervision.hang_timeout);
+    let timeouts = Timeouts {
+        hang: hang_timeout,
+        first_answer: hang_timeout.max(Duration::from_secs_f64(args.startup_timeout)),
+    };
     let info = RunInfo::new(run_id.as_str(), args.mode.name(), &scenario);
     let mut recorder = match args.record {
         true => Some(Recorder::create(
@@ -175,8 +179,17 @@ pub fn run(args: &Args) -> Result<()> {
                 EventKind::Kill => WorldCommand::Kill(e.id),
                 EventKind::Restart => WorldCommand::Restart(e.id),
             };
-            s.execute(&ports, what, tick)?;
-            tracing::info!(tick, "{what} (scheduled)");
+            match s.execute(&ports, what, tick) {
+                Ok(()) => tracing::info!(tick, "{what} (scheduled)"),
+                // The swarm goes on without it, as after any failure.
+                Err(err) => {
+                    tracing::error!(tick, "{what} (scheduled) failed: {err:#}");
+                    s.events.push(EventRecord {
+                        detail: Some(format!("{err:#}")),
+                        ..EventRecord::new(tick, "failed", e.id)
+                    });
+                }
+            }
         }
         for (seq, command) in s.ctl.take_commands().context("read control commands")? {
             let result = match command {
@@ -276,10 +289,16 @@ pub fn run(args: &Args) -> Result<()> {
                     Mode::Lockstep => tick_started.elapsed(),
                     Mode::Realtime => Duration::MAX, // silence since the last answer
                 };
-                s.check_liveness(tick, &answered, &last_answer, waited, hang_timeout)?;
+                let blocked = s.blocked;
+                s.check_liveness(tick, &answered, &last_answer, waited, timeouts)?;
+                if s.blocked > blocked {
+                    // Killing a hung process took time nobody could answer in.
+                    last_answer.iter_mut().for_each(|a| *a = Instant::now());
+                }
                 if !s.localizer_alive {
                     localizer_done = true;
-                } else if !localizer_done && args.mode == Mode::Lockstep && waited >= hang_timeout {
+                } else if !localizer_done && args.mode == Mode::Lockstep && waited >= timeouts.hang
+                {
                     s.hung(Target::Process(ProcessKind::Localizer), tick)?;
                     localizer_done = true;
                 }
@@ -297,7 +316,11 @@ pub fn run(args: &Args) -> Result<()> {
             // Realtime agents are judged by how long since their last
             // answer, across ticks.
             if last_check.elapsed() >= LIVENESS_CHECK {
-                s.check_liveness(tick, &answered, &last_answer, Duration::MAX, hang_timeout)?;
+                let blocked = s.blocked;
+                s.check_liveness(tick, &answered, &last_answer, Duration::MAX, timeouts)?;
+                if s.blocked > blocked {
+                    last_answer.iter_mut().for_each(|a| *a = Instant::now());
+                }
             }
         }
         world::apply_command_watchdog(tick, &last_command_tick, &mut commands);
@@ -396,6 +419,14 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 const LIVE_EVERY: Duration = Duration::from_millis(200);
+
+/// How long a live process may be silent before it counts as hung.
+#[derive(Clone, Copy, Debug)]
+struct Timeouts {
+    hang: Duration,
+    /// For an agent that has not answered since it (re)started.
+    first_answer: Duration,
+}
 
 /// What the world knows and does about the swarm's processes.
 struct Swarm<'a> {
@@ -507,9 +538,10 @@ impl Swarm<'_> {
         answered: &[bool],
         last_answer: &[Instant],
         waited: Duration,
-        hang_timeout: Duration,
+        timeouts: Timeouts,
     ) -> Result<()> {
         let live = live_nodes(&self.run)?;
+        let mut hung = Vec::new();
         for i in 0..self.ids.len() {
             let id = self.ids[i];
             if answered[i] || !self.alive[i] {
@@ -519,6 +551,13 @@ impl Swarm<'_> {
                 last_answer[i].elapsed()
             } else {
                 waited
+            };
+            // Before its first answer an agent may still be starting (its
+            // first tick connects it to its peers): it gets longer.
+            let limit = if self.answered_once[i] {
+                timeouts.hang
+            } else {
+                timeouts.first_answer
             };
             let node_alive = live
                 .iter()
@@ -532,11 +571,13 @@ impl Swarm<'_> {
                     tick,
                     "agent process is gone; its robot stops, the swarm goes on"
                 );
-            } else if silent >= hang_timeout && self.answered_once[i] {
-                // Before its first answer an agent is still starting (its
-                // first tick connects it to its peers), not hung.
-                self.hung(Target::Agent(id), tick)?;
+            } else if silent >= limit {
+                hung.push(id);
             }
+        }
+        // Judged before any kill: waiting for one must not make others look silent.
+        for id in hung {
+            self.hung(Target::Agent(id), tick)?;
         }
         if self.localizer_alive && !live.iter().any(|n| n == transport::names::LOCALIZER_NODE) {
             self.localizer_alive = false;
@@ -612,6 +653,10 @@ impl Swarm<'_> {
     /// Asks the launcher to start a process again and waits for its ready
     /// (`done` id `done_id`), so it joins exactly at `tick`.
     fn restart(&self, ports: &WorldPorts, t: Target, done_id: usize, tick: u64) -> Result<()> {
+        // A `done` the old process sent for the last tick may still be
+        // queued; taken for the new process's ready, it would let the world
+        // tick before the new process listens.
+        while !ports.wait_done(Duration::ZERO)?.is_empty() {}
         self.ctl
             .clear_gone(t)
             .context("clear the control directory")?;
