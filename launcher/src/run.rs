@@ -497,10 +497,15 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             }
         }
         if options.progress && options.mode == "lockstep" {
-            // A bar from the world's live status (refreshed 5 times a second).
-            if let Ok(live) = summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
-            {
-                progress.update(live.tick + 1, live.ticks, scenario.dt);
+            // A bar from the world's live status, read as often as the world
+            // writes it (5 times a second), not on every pass of this loop.
+            if last_status.elapsed() >= Duration::from_millis(200) {
+                last_status = Instant::now();
+                if let Ok(live) =
+                    summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
+                {
+                    progress.update(live.tick + 1, live.ticks, scenario.dt);
+                }
             }
         } else if options.progress && last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();

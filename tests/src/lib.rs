@@ -120,6 +120,20 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
         .collect()
 }
 
+/// Asserts that run `run_id` left no shared-memory files and no processes.
+pub fn assert_nothing_left(run_id: &str) {
+    let run = transport::RunId::new(run_id).unwrap();
+    assert_eq!(
+        transport::run_file_count(&run),
+        0,
+        "shared-memory files of {run_id} left behind"
+    );
+    assert!(
+        processes_mentioning(run_id).is_empty(),
+        "processes of {run_id} left behind"
+    );
+}
+
 /// Polls `probe` every 50 ms until it gives a value; panics naming `what`
 /// after `timeout`.
 pub fn wait_for<T>(

@@ -9,25 +9,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
 use swarm_tests::{
-    Scratch, binary, processes_mentioning, read_summary, swarm, unique_run_id, wait_for,
+    Scratch, assert_nothing_left, binary, read_summary, swarm, unique_run_id, wait_for,
 };
 
 /// Generous: the machine is shared and the binaries are debug builds.
 const STARTUP: Duration = Duration::from_secs(40);
 const SHORT: Duration = Duration::from_secs(15);
-
-fn assert_nothing_left(run_id: &str) {
-    let run = transport::RunId::new(run_id).unwrap();
-    assert_eq!(
-        transport::run_file_count(&run),
-        0,
-        "shared-memory files of {run_id} left behind"
-    );
-    assert!(
-        processes_mentioning(run_id).is_empty(),
-        "processes of {run_id} left behind"
-    );
-}
 
 fn pid_exists(pid: u64) -> bool {
     Path::new(&format!("/proc/{pid}")).exists()

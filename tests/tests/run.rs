@@ -4,40 +4,12 @@
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use swarm_tests::{Scratch, binary, read_summary, swarm, unique_run_id};
+use swarm_tests::{
+    Scratch, assert_nothing_left, binary, processes_mentioning, read_summary, swarm, unique_run_id,
+};
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Pids of live processes whose command line mentions `needle` (a run id).
-fn processes_mentioning(needle: &str) -> Vec<u32> {
-    let me = std::process::id();
-    std::fs::read_dir("/proc")
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
-        .filter(|&pid| pid != me)
-        .filter(|pid| {
-            std::fs::read(format!("/proc/{pid}/cmdline"))
-                .map(|c| String::from_utf8_lossy(&c).contains(needle))
-                .unwrap_or(false)
-        })
-        .collect()
-}
-
-fn assert_nothing_left(run_id: &str) {
-    let run = transport::RunId::new(run_id).unwrap();
-    assert_eq!(
-        transport::run_file_count(&run),
-        0,
-        "shared-memory files of {run_id} left behind"
-    );
-    assert!(
-        processes_mentioning(run_id).is_empty(),
-        "processes of {run_id} left behind"
-    );
 }
 
 fn sim_and_run(test: &str, extra: &[&str]) -> (serde_json::Value, serde_json::Value) {

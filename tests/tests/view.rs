@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use swarm_tests::{Scratch, binary, read_summary, swarm, unique_run_id};
+use swarm_tests::{Scratch, binary, read_summary, swarm, unique_run_id, wait_for};
 
 /// Ends the launcher by pid if the test fails before it exits.
 struct Launcher(std::process::Child);
@@ -17,17 +17,6 @@ impl Drop for Launcher {
             let _ = self.0.kill();
             let _ = self.0.wait();
         }
-    }
-}
-
-fn wait_for<T>(what: &str, timeout: Duration, mut f: impl FnMut() -> Option<T>) -> T {
-    let until = Instant::now() + timeout;
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        assert!(Instant::now() < until, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(50));
     }
 }
 

@@ -150,6 +150,7 @@ pub fn run(args: &Args) -> Result<()> {
     let started = Instant::now();
     let mut last_status = started;
     let mut last_live = started;
+    let mut last_inbox_read = started;
     let mut collector = Collector::new(&scenario);
     collector.record_truth(world.states());
     let honest = collector.honest().to_vec();
@@ -191,7 +192,16 @@ pub fn run(args: &Args) -> Result<()> {
                 }
             }
         }
-        for (seq, command) in s.ctl.take_commands().context("read control commands")? {
+        // Asked-for commands are not scheduled, so looking for them a
+        // hundred times a second is as good as every tick, and keeps a
+        // directory read off the lockstep hot path.
+        let asked = if last_inbox_read.elapsed() >= INBOX_EVERY {
+            last_inbox_read = Instant::now();
+            s.ctl.take_commands().context("read control commands")?
+        } else {
+            Vec::new()
+        };
+        for (seq, command) in asked {
             let result = match command {
                 Ok(WorldCommand::Stop) => {
                     s.ctl.reply(seq, &Ok(format!("stopping at tick {tick}")))?;
@@ -419,6 +429,8 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 const LIVE_EVERY: Duration = Duration::from_millis(200);
+/// How often the world looks for `swarm ctl` and supervisor commands.
+const INBOX_EVERY: Duration = Duration::from_millis(10);
 
 /// How long a live process may be silent before it counts as hung.
 #[derive(Clone, Copy, Debug)]
