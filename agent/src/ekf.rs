@@ -315,6 +315,27 @@ impl Ekf {
         Ok(FixOutcome::Fused { mahalanobis2 })
     }
 
+    /// Squared Mahalanobis distance `νᵀ S⁻¹ ν` a fix `(x, y)` taken `age`
+    /// seconds ago would have, without fusing it: what data association
+    /// compares candidates by.
+    pub fn fix_mahalanobis2(&self, x: f64, y: f64, age: f64) -> Result<f64, EkfError> {
+        const STAGE: EkfStage = EkfStage::FixUpdate;
+        check_finite(STAGE, "x", x)?;
+        check_finite(STAGE, "y", y)?;
+        check_finite(STAGE, "age", age)?;
+        let nu = Vector2::new(x, y) - fix_model(&self.x, age);
+        let h = fix_jacobian(&self.x, age);
+        let r = Matrix2::identity() * self.params.fix_sigma.powi(2);
+        Ok(Gain::new(STAGE, &self.p, &nu, &h, &r)?.mahalanobis2)
+    }
+
+    /// Where the filter puts the robot `age` seconds ago (the position a fix
+    /// of that time is compared with).
+    pub fn position_at_age(&self, age: f64) -> [f64; 2] {
+        let p = fix_model(&self.x, age);
+        [p[0], p[1]]
+    }
+
     /// The current estimate `x̂`.
     pub fn state(&self) -> RobotState {
         RobotState::from_vector(&self.x)

@@ -21,10 +21,25 @@ use crate::{field, hops, links, peers, predictability, trust};
 use swarm_common::robot_type::RobotTypeParams;
 use swarm_common::scenario::{EkfParams, MisbehaviourMode, Params, Scenario};
 use swarm_common::snapshot::AgentSnapshot;
-use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState, SensorPacket};
+use swarm_common::{
+    AgentId, Command, Fix, FixCandidate, PeerState, Request, RobotState, SensorPacket,
+};
 
-/// Consecutive rejected fixes after which the EKF re-anchors on the camera.
-const RELOCALIZE_AFTER: u32 = 3;
+/// Rejected frames that must agree before the EKF re-anchors on the camera.
+const REANCHOR_FRAMES: usize = 3;
+
+/// Allowance for odometry drift between the rejected frames of one
+/// re-anchoring (m), on top of the fixes' own noise.
+const REANCHOR_DRIFT: f64 = 0.01;
+
+/// A frame whose every candidate the gate rejected, kept to judge a
+/// re-anchoring: its candidates and where the filter put the robot at the
+/// frame's time.
+#[derive(Clone, Copy, Debug)]
+struct RejectedFrame {
+    fix: Fix,
+    predicted: [f64; 2],
+}
 
 /// Everything an agent knows before it starts: its id, the swarm's ids and
 /// robot types, the start poses (the thesis's known initial configuration),
@@ -136,8 +151,9 @@ pub struct Agent {
     /// Index of the waypoint the leader is heading for, as this agent tracks it.
     waypoint: usize,
     follower: Option<PathFollower>,
-    /// Consecutive fixes the EKF gate rejected.
-    rejected_in_a_row: u32,
+    /// The latest frames since the last fused fix whose every candidate the
+    /// gate rejected, oldest first (at most [`REANCHOR_FRAMES`]).
+    rejected: Vec<RejectedFrame>,
     /// The tick of the last step.
     last_tick: Option<u64>,
     /// A restarted agent holds still until its first fix re-anchors it.
@@ -182,7 +198,7 @@ impl Agent {
             sent_to: Vec::new(),
             waypoint: 0,
             follower,
-            rejected_in_a_row: 0,
+            rejected: Vec::with_capacity(REANCHOR_FRAMES),
             last_tick: None,
             waiting_for_fix: false,
             stats: AgentStats::default(),
@@ -488,35 +504,107 @@ impl Agent {
             .update_odometry(s.wheel_left, s.wheel_right, s.gyro)
             .is_ok();
         if let Some(fix) = input.fix.filter(|f| f.robot == self.config.id) {
-            let outcome = if std::mem::take(&mut self.waiting_for_fix) {
-                // A restarted agent's own estimate is stale: take the fix.
-                self.ekf.relocalize(fix.x, fix.y, self.config.dt);
-                Ok(FixOutcome::Fused { mahalanobis2: 0.0 })
-            } else {
-                self.ekf.update_fix(fix.x, fix.y, self.config.dt)
-            };
-            match outcome {
-                Ok(FixOutcome::Fused { .. }) => {
-                    self.stats.fixes_fused += 1;
-                    self.rejected_in_a_row = 0;
-                }
-                Ok(FixOutcome::Rejected { .. }) => {
-                    self.stats.fixes_rejected += 1;
-                    self.rejected_in_a_row += 1;
-                    // One rejected fix is a reflection; several in a row mean
-                    // the filter, not the camera, is wrong.
-                    if self.rejected_in_a_row >= RELOCALIZE_AFTER {
-                        self.ekf.relocalize(fix.x, fix.y, self.config.dt);
-                        self.stats.relocalizations += 1;
-                        self.rejected_in_a_row = 0;
-                    }
-                }
-                Err(_) => ok = false,
-            }
+            ok &= self.take_fix(&fix, input.tick);
         }
         if !ok {
             self.stats.ekf_errors += 1;
         }
+    }
+
+    /// Data association and re-anchoring for one frame's fix; false on a
+    /// filter error. The candidate with the smallest Mahalanobis distance
+    /// to the prediction is fused if it passes the gate. When none does, the
+    /// frame is kept: the filter re-anchors only when [`REANCHOR_FRAMES`]
+    /// such frames in a row hold a candidate each that agree with each other
+    /// once the odometry since is accounted for (the same offset from the
+    /// prediction), and only one such chain exists. A reflection that moves
+    /// independently of the robot, or a fixed one while the robot moves,
+    /// never forms a chain; the LED does whenever the filter, not the
+    /// camera, is wrong (e.g. after wheels slipped against a wall).
+    fn take_fix(&mut self, fix: &Fix, tick: u64) -> bool {
+        // The frame of tick t is delivered at t + 1 (later in a realtime run
+        // that fell behind): the fix shows the robot that long ago.
+        let age = tick.saturating_sub(fix.tick).max(1) as f64 * self.config.dt;
+        if self.waiting_for_fix && fix.candidates().len() == 1 {
+            // A restarted agent's own estimate is stale: take the only spot.
+            let c = fix.best();
+            self.ekf.relocalize(c.x, c.y, age);
+            self.waiting_for_fix = false;
+            self.rejected.clear();
+            self.stats.fixes_fused += 1;
+            return true;
+        }
+        let mut nearest: Option<(f64, FixCandidate)> = None;
+        for c in fix.candidates() {
+            match self.ekf.fix_mahalanobis2(c.x, c.y, age) {
+                Ok(d2) if nearest.is_none_or(|(best, _)| d2 < best) => nearest = Some((d2, *c)),
+                Ok(_) => {}
+                Err(_) => return false,
+            }
+        }
+        if !self.waiting_for_fix
+            && let Some((_, c)) = nearest
+        {
+            match self.ekf.update_fix(c.x, c.y, age) {
+                Ok(FixOutcome::Fused { .. }) => {
+                    self.stats.fixes_fused += 1;
+                    self.rejected.clear();
+                    return true;
+                }
+                Ok(FixOutcome::Rejected { .. }) => self.stats.fixes_rejected += 1,
+                Err(_) => return false,
+            }
+        }
+        if self.rejected.len() == REANCHOR_FRAMES {
+            self.rejected.remove(0);
+        }
+        self.rejected.push(RejectedFrame {
+            fix: *fix,
+            predicted: self.ekf.position_at_age(age),
+        });
+        if let Some(c) = self.reanchor_candidate() {
+            self.ekf.relocalize(c.x, c.y, age);
+            self.rejected.clear();
+            if std::mem::take(&mut self.waiting_for_fix) {
+                self.stats.fixes_fused += 1;
+            } else {
+                self.stats.relocalizations += 1;
+            }
+        }
+        true
+    }
+
+    /// The newest rejected frame's candidate that heads the one chain of
+    /// agreeing candidates over the kept frames, if there is exactly one
+    /// (see [`Self::take_fix`]).
+    fn reanchor_candidate(&self) -> Option<FixCandidate> {
+        if self.rejected.len() < REANCHOR_FRAMES {
+            return None;
+        }
+        // Two fixes of the same point differ by √2·σ_fix; allow 3 of those
+        // plus the odometry's drift over the frames.
+        let tolerance = 3.0 * std::f64::consts::SQRT_2 * self.config.ekf.fix_sigma + REANCHOR_DRIFT;
+        let offset =
+            |f: &RejectedFrame, c: &FixCandidate| [c.x - f.predicted[0], c.y - f.predicted[1]];
+        let close = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) <= tolerance;
+        let (newest, older) = self.rejected.split_last()?;
+        let mut chain: Option<(FixCandidate, [f64; 2])> = None;
+        for c in newest.fix.candidates() {
+            let o = offset(newest, c);
+            let agrees = older
+                .iter()
+                .all(|f| f.fix.candidates().iter().any(|d| close(offset(f, d), o)));
+            if !agrees {
+                continue;
+            }
+            match chain {
+                // Two different sources agree with the odometry: ambiguous.
+                Some((_, first)) if !close(first, o) => return None,
+                Some(_) => {}
+                None => chain = Some((*c, o)),
+            }
+        }
+        chain.map(|(c, _)| c)
     }
 
     /// Eq 183/184: every peer's estimate moves from k − 1 to k under the
@@ -789,13 +877,7 @@ mod tests {
         let out = step(&mut a, 30, &[], &[]);
         assert_eq!(out.command, Command::STOP, "no fix yet: it does not move");
         assert!(a.waiting_for_fix());
-        let fix = Fix {
-            tick: 30,
-            robot: 1,
-            x: 1.0,
-            y: 1.5,
-            quality: 200.0,
-        };
+        let fix = Fix::single(30, 1, 1.0, 1.5, 200.0);
         let sensors = SensorPacket {
             tick: 31,
             robot: 1,
@@ -813,6 +895,134 @@ mod tests {
         assert!(
             (e.x - 1.0).abs() < 1e-9 && (e.y - 1.5).abs() < 1e-9,
             "re-anchored on the fix: {e:?}"
+        );
+    }
+
+    /// Steps a lone robot `a` at `tick` with wheel speeds for `speed` m/s
+    /// straight ahead and the fix `candidates` of frame `tick − 1`.
+    fn step_with_fix(a: &mut Agent, tick: u64, speed: f64, candidates: &[FixCandidate]) {
+        let wheel = speed / a.config.robot.wheel_radius;
+        let sensors = SensorPacket {
+            tick,
+            robot: a.id(),
+            wheel_left: wheel,
+            wheel_right: wheel,
+            ..Default::default()
+        };
+        a.step(&AgentInput {
+            tick,
+            sensors,
+            fix: Fix::new(tick - 1, a.id(), candidates),
+            states: &[],
+            requests: &[],
+        });
+    }
+
+    fn at(x: f64, y: f64) -> FixCandidate {
+        FixCandidate {
+            x,
+            y,
+            quality: 150.0,
+        }
+    }
+
+    fn lone_robot() -> (Agent, [f64; 2]) {
+        let s = Scenario::grid(1, 1).unwrap();
+        let start = s.robots[0].start;
+        (agent(&s, 1), [start[0], start[1]])
+    }
+
+    #[test]
+    fn the_candidate_the_filter_predicts_is_fused_not_the_brighter_reflection() {
+        let (mut a, [x, y]) = lone_robot();
+        for tick in 1..40 {
+            // Brightest first: a reflection somewhere else, then the LED.
+            let reflection = at(2.0 - 0.01 * tick as f64, 1.5);
+            step_with_fix(&mut a, tick, 0.0, &[reflection, at(x + 0.001, y)]);
+        }
+        let e = a.estimate();
+        assert_eq!(a.stats().fixes_fused, 39);
+        assert_eq!(a.stats().fixes_rejected, 0);
+        assert_eq!(a.stats().relocalizations, 0);
+        assert!(
+            (e.x - x - 0.001).abs() < 5e-4 && (e.y - y).abs() < 5e-4,
+            "{e:?}"
+        );
+    }
+
+    #[test]
+    fn reflections_alone_never_re_anchor_the_filter() {
+        let (mut a, [x, y]) = lone_robot();
+        // The LED hidden: only reflections, scattered as the renderer's are.
+        for tick in 1..60u64 {
+            let r = (tick * 7919 % 101) as f64 / 101.0;
+            let q = (tick * 104_729 % 97) as f64 / 97.0;
+            step_with_fix(&mut a, tick, 0.0, &[at(3.0 * r, 2.2 * q)]);
+        }
+        // A fixed reflection while the robot drives: its offset from the
+        // prediction changes with the odometry. One frame every 5 ticks, as
+        // for each of 5 robots sharing the camera. (Not for ever: without a
+        // fix the filter's uncertainty grows until its gate takes the
+        // reflection as the robot, as any filter's would.)
+        for tick in (60..150u64).step_by(5) {
+            step_with_fix(&mut a, tick, 0.2, &[at(1.6, 1.2)]);
+        }
+        assert_eq!(a.stats().relocalizations, 0);
+        assert_eq!(a.stats().fixes_fused, 0);
+        let e = a.estimate();
+        assert!((e.x - x).hypot(e.y - y) > 0.4, "it drove on: {e:?}");
+    }
+
+    #[test]
+    fn fixes_that_agree_with_each_other_and_the_odometry_re_anchor_it() {
+        let (mut a, [x, y]) = lone_robot();
+        // The robot really is 0.3 m from where the filter starts (e.g. it
+        // slid), and the camera keeps saying so, next to a reflection.
+        let truth = [x + 0.3, y];
+        for (i, tick) in (5..=15u64).step_by(5).enumerate() {
+            let reflection = at(2.5 - 0.2 * i as f64, 0.3);
+            step_with_fix(&mut a, tick, 0.0, &[reflection, at(truth[0], truth[1])]);
+            let expected = u64::from(i == 2);
+            assert_eq!(a.stats().relocalizations, expected, "frame {i}");
+        }
+        let e = a.estimate();
+        assert!((e.x - truth[0]).hypot(e.y - truth[1]) < 1e-6, "{e:?}");
+        assert_eq!(a.stats().fixes_rejected, 3);
+        // From then on the LED passes the gate.
+        step_with_fix(&mut a, 20, 0.0, &[at(truth[0], truth[1])]);
+        assert_eq!(a.stats().fixes_fused, 1);
+    }
+
+    #[test]
+    fn two_sources_that_both_agree_leave_the_filter_alone() {
+        let (mut a, [x, y]) = lone_robot();
+        // Two fixed lights, both far from the prediction, the robot still:
+        // either could be the LED, so neither is taken.
+        for tick in (5..=30u64).step_by(5) {
+            step_with_fix(&mut a, tick, 0.0, &[at(x + 0.3, y), at(x, y + 0.4)]);
+        }
+        assert_eq!(a.stats().relocalizations, 0);
+        let e = a.estimate();
+        assert!((e.x - x).hypot(e.y - y) < 1e-3, "{e:?}");
+    }
+
+    #[test]
+    fn a_restarted_agent_with_several_candidates_waits_until_one_holds_still() {
+        let s = Scenario::grid(1, 1).unwrap();
+        let config = AgentConfig::from_scenario(&s, 1).unwrap();
+        let mut a = Agent::restarted(config, None, 10);
+        let led = at(1.0, 0.9);
+        for (i, tick) in (10..13u64).enumerate() {
+            let reflection = at(2.5 - 0.3 * i as f64, 1.8);
+            step_with_fix(&mut a, tick, 0.0, &[reflection, led]);
+            assert_eq!(a.waiting_for_fix(), i < 2, "frame {i}");
+        }
+        let e = a.estimate();
+        assert!((e.x - led.x).hypot(e.y - led.y) < 1e-6, "{e:?}");
+        assert_eq!(
+            a.stats().fixes_fused,
+            1,
+            "the re-anchoring counts as its first fix"
         );
     }
 

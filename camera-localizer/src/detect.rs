@@ -1,8 +1,8 @@
 //! Finding the lit LED in a frame, in pixel coordinates (no camera geometry).
 //!
-//! The frame is scanned once for its brightest pixel; everything after that
-//! touches only a small window around it, so the cost of a frame is the cost
-//! of that scan. The scan is written to be about as fast as reading the frame:
+//! The frame is scanned once for its brightest pixel (or, for several spots,
+//! for the brightest pixel of each chunk); everything after that touches only
+//! small windows, so the cost of a frame is the cost of that scan. The scan is written to be about as fast as reading the frame:
 //! it takes the maximum of fixed-size chunks (which the compiler turns into
 //! SIMD byte maxima with no bounds checks) and branches once per chunk, not
 //! per pixel.
@@ -17,7 +17,7 @@
 const CHUNK: usize = 256;
 
 /// A bright spot found in a frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Spot {
     /// Sub-pixel centroid in continuous image coordinates (pixel centres at
     /// `i + 0.5`).
@@ -81,8 +81,101 @@ pub fn brightest(pixels: &[u8]) -> Option<(usize, u8)> {
 pub fn find_spot(pixels: &[u8], width: usize, height: usize, window: usize) -> Option<Spot> {
     let pixels = pixels.get(..width.checked_mul(height)?)?;
     let (k, peak) = brightest(pixels)?;
-    let (pi, pj) = (k % width, k / width);
+    Some(spot_at(
+        pixels,
+        width,
+        height,
+        (k % width, k / width),
+        peak,
+        window,
+    ))
+}
 
+/// Finds up to `out.len()` separate spots whose peak is at least `min_peak`,
+/// brightest peak first, each measured as [`find_spot`] measures the
+/// brightest one; returns how many it wrote. Two maxima closer than
+/// `2·window + 1` pixels (Chebyshev) are one spot: the dimmer is that spot's
+/// flank, not another light.
+///
+/// The frame is read once, for the maximum of each chunk of [`CHUNK`]
+/// pixels; after that only the chunk holding the next maximum is searched
+/// again, so the cost stays that of one [`brightest`] scan. 0 for an empty
+/// frame or a `pixels` shorter than `width × height`.
+pub fn find_spots(
+    pixels: &[u8],
+    width: usize,
+    height: usize,
+    window: usize,
+    min_peak: u8,
+    out: &mut [Spot],
+) -> usize {
+    let Some(pixels) = width.checked_mul(height).and_then(|n| pixels.get(..n)) else {
+        return 0;
+    };
+    let mut maxima: Vec<u8> = pixels
+        .chunks(CHUNK)
+        .map(|c| c.iter().fold(0, |a: u8, &b| a.max(b)))
+        .collect();
+    let same_spot = 2 * window + 1;
+    let mut centres = [(0usize, 0usize); 8];
+    let capacity = out.len().min(centres.len());
+    let mut found = 0;
+    let suppressed = |centres: &[(usize, usize)], k: usize| {
+        let (i, j) = (k % width, k / width);
+        centres
+            .iter()
+            .any(|&(ci, cj)| i.abs_diff(ci) <= same_spot && j.abs_diff(cj) <= same_spot)
+    };
+    while found < capacity {
+        // The chunk with the highest remaining maximum (the first on ties).
+        let Some((c, peak)) =
+            maxima
+                .iter()
+                .copied()
+                .enumerate()
+                .fold(None, |best: Option<(usize, u8)>, (c, m)| match best {
+                    Some((_, b)) if b >= m => best,
+                    _ => Some((c, m)),
+                })
+        else {
+            break;
+        };
+        // A chunk left with nothing but found spots reads 0: done.
+        if peak < min_peak || (peak == 0 && found > 0) {
+            break;
+        }
+        let start = c * CHUNK;
+        let chunk = &pixels[start..(start + CHUNK).min(pixels.len())];
+        let hit = chunk
+            .iter()
+            .enumerate()
+            .find(|&(d, &p)| p == peak && !suppressed(&centres[..found], start + d));
+        if let Some((d, _)) = hit {
+            let k = start + d;
+            let (i, j) = (k % width, k / width);
+            out[found] = spot_at(pixels, width, height, (i, j), peak, window);
+            centres[found] = (i, j);
+            found += 1;
+        }
+        // This chunk's maximum over what is not yet part of a found spot.
+        maxima[c] = chunk
+            .iter()
+            .enumerate()
+            .filter(|&(d, _)| !suppressed(&centres[..found], start + d))
+            .fold(0, |a, (_, &p)| a.max(p));
+    }
+    found
+}
+
+/// The spot whose brightest pixel `peak` is at `(pi, pj)`, see [`find_spot`].
+fn spot_at(
+    pixels: &[u8],
+    width: usize,
+    height: usize,
+    (pi, pj): (usize, usize),
+    peak: u8,
+    window: usize,
+) -> Spot {
     let background = ring_median(pixels, width, height, (pi, pj), window + 1, window + 2);
 
     let (i0, i1) = (pi.saturating_sub(window), (pi + window + 1).min(width));
@@ -107,12 +200,12 @@ pub fn find_spot(pixels: &[u8], width: usize, height: usize, window: usize) -> O
     } else {
         (pi as f64 + 0.5, pj as f64 + 0.5)
     };
-    Some(Spot {
+    Spot {
         u,
         v,
         peak,
         background,
-    })
+    }
 }
 
 /// Median grey level of the pixels at Chebyshev distance `r0..=r1` from
@@ -220,6 +313,65 @@ mod tests {
         let s = find_spot(&frame, w, h, 3).unwrap();
         assert_eq!((s.u, s.v, s.peak, s.background), (12.5, 8.5, 200, 10.0));
         assert_eq!(s.contrast(), 190.0);
+    }
+
+    fn frame_with(w: usize, h: usize, peaks: &[(usize, usize, u8)]) -> Vec<u8> {
+        let mut frame = vec![10u8; w * h];
+        for &(i, j, p) in peaks {
+            frame[j * w + i] = p;
+            // A flank brighter than the background, as a real spot has.
+            frame[j * w + i + 1] = p / 2;
+        }
+        frame
+    }
+
+    #[test]
+    fn find_spots_reports_separate_spots_brightest_first() {
+        let (w, h) = (100, 80);
+        // Chunks are 256 px: the spots sit in different and in shared chunks.
+        let frame = frame_with(
+            w,
+            h,
+            &[(10, 5, 120), (60, 5, 250), (40, 70, 180), (20, 70, 90)],
+        );
+        let mut out = [Spot::default(); 4];
+        let n = find_spots(&frame, w, h, 3, 60, &mut out);
+        let peaks: Vec<(u8, usize, usize)> = out[..n]
+            .iter()
+            .map(|s| (s.peak, s.u as usize, s.v as usize))
+            .collect();
+        assert_eq!(
+            peaks,
+            [(250, 60, 5), (180, 40, 70), (120, 10, 5), (90, 20, 70)]
+        );
+        assert_eq!(
+            out[0],
+            find_spot(&frame, w, h, 3).unwrap(),
+            "the first is find_spot's"
+        );
+    }
+
+    #[test]
+    fn find_spots_takes_a_spots_flank_for_the_spot_and_stops_at_min_peak() {
+        let (w, h) = (100, 80);
+        let frame = frame_with(w, h, &[(50, 40, 200), (30, 10, 70), (80, 60, 50)]);
+        let mut out = [Spot::default(); 4];
+        // The 100-grey flank next to the 200 peak is not a second spot; the
+        // 50 one is below min_peak.
+        let n = find_spots(&frame, w, h, 3, 60, &mut out);
+        assert_eq!(n, 2);
+        assert_eq!((out[0].peak, out[1].peak), (200, 70));
+        // Room for one: the brightest.
+        let n = find_spots(&frame, w, h, 3, 60, &mut out[..1]);
+        assert_eq!((n, out[0].peak), (1, 200));
+        // Two peaks closer than 2·window + 1 are one spot.
+        let near = frame_with(w, h, &[(50, 40, 200), (55, 40, 150)]);
+        assert_eq!(find_spots(&near, w, h, 3, 60, &mut out), 1);
+        assert_eq!(
+            find_spots(&[0; 10], 4, 4, 2, 0, &mut out),
+            0,
+            "short buffer"
+        );
     }
 
     #[test]

@@ -3,20 +3,22 @@
 //! to that robot's position fix. Pure: no IPC, no clock; the process loop
 //! hands it each frame (a zero-copy loan) and publishes the result.
 //!
-//! [`detect`] finds the spot in pixel coordinates (brightest pixel, local
-//! background, sub-pixel centroid); [`Localizer::locate`] undistorts and
-//! back-projects it to the LED plane with the same pinhole model the renderer
-//! projects with ([`swarm_common::camera`]), so the two agree by construction.
+//! [`detect`] finds the spots in pixel coordinates (local maxima, local
+//! background, sub-pixel centroids); [`Localizer::locate`] undistorts and
+//! back-projects them to the LED plane with the same pinhole model the
+//! renderer projects with ([`swarm_common::camera`]), so the two agree by
+//! construction.
 //!
-//! The localizer trusts the brightest spot. A reflection brighter than the LED
-//! therefore gives a fix at the reflection, with a good quality: telling the
-//! two apart needs the robot's predicted position, which only its agent has,
-//! so the agent's EKF innovation gate is what rejects such fixes.
+//! The localizer does not pick the LED: a reflection can be brighter than
+//! it, and telling the two apart needs the robot's predicted position, which
+//! only its agent has. So it reports up to [`FIX_CANDIDATES`] spots, brightest
+//! first, and the agent fuses the one its EKF predicts (data association,
+//! `agent::node`).
 
 pub mod detect;
 
 use swarm_common::camera::Camera;
-use swarm_common::{Fix, FrameHeader};
+use swarm_common::{FIX_CANDIDATES, Fix, FixCandidate, FrameHeader};
 
 /// Turns frames into fixes for one camera.
 #[derive(Clone, Debug)]
@@ -37,37 +39,48 @@ impl Localizer {
         &self.camera
     }
 
-    /// The fix for the robot whose LED was lit in this frame: the brightest
-    /// spot's background-subtracted sub-pixel centroid, undistorted and
-    /// back-projected to the plane at `led_height`, with the spot's
-    /// background-subtracted peak as quality.
+    /// The fix for the robot whose LED was lit in this frame: every spot
+    /// whose background-subtracted peak (its quality) reaches
+    /// `quality_threshold`, up to [`FIX_CANDIDATES`] by falling quality, each
+    /// as its background-subtracted sub-pixel centroid undistorted and
+    /// back-projected to the plane at `led_height`.
     ///
-    /// `None` when the spot's quality is below `quality_threshold` (the LED is
-    /// out of view or hidden), or when the frame does not fit this camera (its
-    /// header's size differs from the camera's, or `pixels` is shorter than
-    /// the header says): such a frame cannot be back-projected.
+    /// `None` when no spot reaches the threshold (the LED is out of view or
+    /// hidden and nothing else is lit), or when the frame does not fit this
+    /// camera (its header's size differs from the camera's, or `pixels` is
+    /// shorter than the header says): such a frame cannot be back-projected.
     pub fn locate(&self, header: &FrameHeader, pixels: &[u8]) -> Option<Fix> {
         let c = &self.camera.config;
         if (header.width, header.height) != (c.width_px, c.height_px) {
             return None;
         }
-        let spot = detect::find_spot(
+        // The contrast is at most the peak (the background is ≥ 0), so dimmer
+        // peaks cannot pass the threshold.
+        let min_peak = c.quality_threshold.clamp(0.0, 255.0).ceil() as u8;
+        let mut spots = [detect::Spot::default(); FIX_CANDIDATES];
+        let n = detect::find_spots(
             pixels,
             header.width as usize,
             header.height as usize,
             self.window,
-        )?;
-        let quality = spot.contrast();
-        if quality < c.quality_threshold {
-            return None;
+            min_peak,
+            &mut spots,
+        );
+        let mut candidates = [FixCandidate::default(); FIX_CANDIDATES];
+        let mut len = 0;
+        for spot in spots[..n]
+            .iter()
+            .filter(|s| s.contrast() >= c.quality_threshold)
+        {
+            let (x, y) = self.camera.back_project(spot.u, spot.v, c.led_height);
+            candidates[len] = FixCandidate {
+                x,
+                y,
+                quality: spot.contrast(),
+            };
+            len += 1;
         }
-        let (x, y) = self.camera.back_project(spot.u, spot.v, c.led_height);
-        Some(Fix {
-            tick: header.tick,
-            robot: header.lit_robot,
-            x,
-            y,
-            quality,
-        })
+        candidates[..len].sort_by(|a, b| b.quality.total_cmp(&a.quality));
+        Fix::new(header.tick, header.lit_robot, &candidates[..len])
     }
 }

@@ -57,6 +57,8 @@ fn accurate_over_the_whole_arena_with_noise() {
             .fix(tick, Some((x, y)))
             .unwrap_or_else(|| panic!("no fix for LED at ({x}, {y})"));
         assert_eq!((fix.tick, fix.robot), (tick, 7));
+        assert_eq!(fix.candidates().len(), 1, "one LED, no reflection");
+        let fix = fix.best();
         errors.push((fix.x - x).hypot(fix.y - y));
         bias_x += fix.x - x;
         bias_y += fix.y - y;
@@ -139,11 +141,11 @@ fn a_frame_that_does_not_fit_the_camera_has_no_fix() {
     );
 }
 
-/// The localizer trusts the brightest spot: a reflection brighter than the LED
-/// gives a confident fix at the reflection, which the agent's EKF gate must
-/// reject (it is far from the robot's predicted position).
+/// A reflection brighter than the LED is reported first, with a good
+/// quality, and the LED second: choosing between them is the agent's data
+/// association (it knows where the robot should be).
 #[test]
-fn a_brighter_distractor_far_away_wins() {
+fn a_brighter_distractor_far_away_comes_first_and_the_led_second() {
     let mut rig = Rig::new(CameraConfig::default());
     let cam = rig.localizer.camera().clone();
     let (led, reflection) = ((0.6, 0.5), (2.4, 1.8));
@@ -159,24 +161,23 @@ fn a_brighter_distractor_far_away_wins() {
     );
 
     let fix = rig.localizer.locate(&header, &rig.frame).expect("a fix");
-    let off = (fix.x - reflection.0).hypot(fix.y - reflection.1);
-    assert!(
-        off < 0.005,
-        "fix ({}, {}) is {off} m from the reflection",
-        fix.x,
-        fix.y
-    );
-    assert!(
-        fix.quality > 200.0,
-        "and it looks good: quality {}",
-        fix.quality
-    );
     assert_eq!(fix.robot, 3, "attributed to the lit robot");
+    let c = fix.candidates();
+    assert_eq!(c.len(), 2, "{c:?}");
+    let off = |c: &swarm_common::FixCandidate, p: (f64, f64)| (c.x - p.0).hypot(c.y - p.1);
+    assert!(
+        off(&c[0], reflection) < 0.005,
+        "first at the reflection: {c:?}"
+    );
+    assert!(c[0].quality > 200.0, "and it looks good: {c:?}");
+    assert!(off(&c[1], led) < 0.005, "second at the LED: {c:?}");
+    assert!(c[1].quality < c[0].quality);
 }
 
-/// The same through the renderer's own random distractors.
+/// The same through the renderer's own random distractors: every frame has
+/// the distractor and the LED, each within 5 mm.
 #[test]
-fn a_rendered_brighter_distractor_wins() {
+fn a_rendered_brighter_distractor_and_the_led_are_both_reported() {
     let config = CameraConfig {
         distractors: 1,
         distractor_peak: 250.0,
@@ -197,9 +198,15 @@ fn a_rendered_brighter_distractor_wins() {
         }
         let fix = rig.localizer.locate(&header, &rig.frame).expect("a fix");
         let (dx, dy) = cam.back_project(du, dv, cam.config.led_height);
+        let c = fix.candidates();
+        assert_eq!(c.len(), 2, "tick {tick}: {c:?}");
         assert!(
-            (fix.x - dx).hypot(fix.y - dy) < 0.005,
-            "tick {tick}: fix at the distractor"
+            (c[0].x - dx).hypot(c[0].y - dy) < 0.005,
+            "tick {tick}: first at the distractor"
+        );
+        assert!(
+            (c[1].x - led.0).hypot(c[1].y - led.1) < 0.005,
+            "tick {tick}: second at the LED"
         );
         checked += 1;
     }
@@ -217,8 +224,8 @@ fn a_dimmer_led_gives_a_lower_quality() {
     for tick in 0..200 {
         let led = (rng.random_range(0.1..2.9), rng.random_range(0.1..2.15));
         // Same seed and tick: same background noise, only the LED differs.
-        let b = bright.fix(tick, Some(led)).expect("bright fix");
-        let d = dim.fix(tick, Some(led)).expect("dim fix");
+        let b = bright.fix(tick, Some(led)).expect("bright fix").best();
+        let d = dim.fix(tick, Some(led)).expect("dim fix").best();
         assert!(
             d.quality < b.quality,
             "tick {tick}: dim {} vs bright {}",

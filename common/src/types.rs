@@ -99,17 +99,72 @@ pub struct FrameHeader {
     pub height: u32,
 }
 
-/// An absolute position fix from the overhead camera.
+/// Most candidate spots a [`Fix`] carries.
+pub const FIX_CANDIDATES: usize = 4;
+
+/// One bright spot of a camera frame, back-projected to the LED plane.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FixCandidate {
+    pub x: f64,
+    pub y: f64,
+    /// Background-subtracted peak brightness of the spot (grey levels);
+    /// higher is better.
+    pub quality: f64,
+}
+
+/// An absolute position fix from the overhead camera: the bright spots of
+/// the frame in which `robot`'s LED was lit, brightest first. The camera
+/// cannot tell the LED from a reflection; the robot's agent, which has a
+/// prediction of where it is, picks the candidate (data association).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Fix {
     /// Tick of the frame the fix was computed from.
     pub tick: u64,
     pub robot: AgentId,
-    pub x: f64,
-    pub y: f64,
-    /// Background-subtracted peak brightness of the detected spot (grey
-    /// levels); higher is better.
-    pub quality: f64,
+    /// The first `len` entries are the candidates, by falling quality.
+    pub candidates: [FixCandidate; FIX_CANDIDATES],
+    pub len: u8,
+}
+
+impl Fix {
+    /// A fix with the first [`FIX_CANDIDATES`] of `candidates` (given
+    /// brightest first); `None` if there are none.
+    pub fn new(tick: u64, robot: AgentId, candidates: &[FixCandidate]) -> Option<Self> {
+        if candidates.is_empty() {
+            return None;
+        }
+        let len = candidates.len().min(FIX_CANDIDATES);
+        let mut fix = Self {
+            tick,
+            robot,
+            len: len as u8,
+            ..Self::default()
+        };
+        fix.candidates[..len].copy_from_slice(&candidates[..len]);
+        Some(fix)
+    }
+
+    /// A fix with one candidate.
+    pub fn single(tick: u64, robot: AgentId, x: f64, y: f64, quality: f64) -> Self {
+        let mut fix = Self {
+            tick,
+            robot,
+            len: 1,
+            ..Self::default()
+        };
+        fix.candidates[0] = FixCandidate { x, y, quality };
+        fix
+    }
+
+    /// The candidates, brightest first.
+    pub fn candidates(&self) -> &[FixCandidate] {
+        &self.candidates[..usize::from(self.len).min(FIX_CANDIDATES)]
+    }
+
+    /// The brightest candidate (what a brightest-spot localizer would report).
+    pub fn best(&self) -> FixCandidate {
+        self.candidates[0]
+    }
 }
 
 /// The data an agent sends on an out-link (6.3, "the variables that are

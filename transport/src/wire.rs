@@ -25,7 +25,8 @@
 
 use iceoryx2::prelude::*;
 use swarm_common::{
-    AgentId, Command, Fix, FrameHeader, PeerState, Request, RobotState, SensorPacket,
+    AgentId, Command, FIX_CANDIDATES, Fix, FixCandidate, FrameHeader, PeerState, Request,
+    RobotState, SensorPacket,
 };
 
 use crate::messages::{ModeControl, Telemetry, mode_index};
@@ -173,26 +174,35 @@ impl From<&FrameWireHeader> for FrameHeader {
     }
 }
 
-/// A `fix` sample: the localizer's answer for one frame. `valid = 0` means
-/// "no fix" (robot out of view, spot too dim); x, y and quality are then 0.
+/// One candidate spot of a [`WireFix`].
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v1.WireFix")]
+#[type_name("swarm.v2.WireFixCandidate")]
+pub struct WireFixCandidate {
+    pub x: f64,
+    pub y: f64,
+    pub quality: f64,
+}
+
+/// A `fix` sample: the localizer's answer for one frame, up to
+/// [`FIX_CANDIDATES`] spots brightest first. `count = 0` means "no fix"
+/// (robot out of view, every spot too dim); unused candidates are 0.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v2.WireFix")]
 pub struct WireFix {
     pub version: u32,
     pub robot: u32,
     /// Tick of the frame the fix was computed from.
     pub tick: u64,
-    pub valid: u32,
+    pub count: u32,
     pub reserved: u32,
-    pub x: f64,
-    pub y: f64,
-    pub quality: f64,
+    pub candidates: [WireFixCandidate; FIX_CANDIDATES],
 }
-const _: () = assert!(size_of::<WireFix>() == 48);
+const _: () = assert!(size_of::<WireFix>() == 24 + 24 * FIX_CANDIDATES);
 
 impl WireFix {
-    /// The answer for frame `tick` of `robot`: its position, or "no fix".
+    /// The answer for frame `tick` of `robot`: its candidates, or "no fix".
     /// `tick` and `robot` name the frame; `fix.tick` and `fix.robot` are not
     /// read.
     pub fn new(tick: u64, robot: AgentId, fix: Option<&Fix>) -> Self {
@@ -203,23 +213,32 @@ impl WireFix {
             ..Self::default()
         };
         if let Some(f) = fix {
-            w.valid = 1;
-            w.x = f.x;
-            w.y = f.y;
-            w.quality = f.quality;
+            let candidates = f.candidates();
+            w.count = candidates.len() as u32;
+            for (slot, c) in w.candidates.iter_mut().zip(candidates) {
+                *slot = WireFixCandidate {
+                    x: c.x,
+                    y: c.y,
+                    quality: c.quality,
+                };
+            }
         }
         w
     }
 
-    /// The fix, or `None` for "no fix".
+    /// The fix, `None` for "no fix"; a count beyond [`FIX_CANDIDATES`] is
+    /// read as [`FIX_CANDIDATES`].
     pub fn to_fix(&self) -> Option<Fix> {
-        (self.valid != 0).then_some(Fix {
-            tick: self.tick,
-            robot: self.robot,
-            x: self.x,
-            y: self.y,
-            quality: self.quality,
-        })
+        let n = (self.count as usize).min(FIX_CANDIDATES);
+        let mut candidates = [FixCandidate::default(); FIX_CANDIDATES];
+        for (slot, c) in candidates.iter_mut().zip(&self.candidates[..n]) {
+            *slot = FixCandidate {
+                x: c.x,
+                y: c.y,
+                quality: c.quality,
+            };
+        }
+        Fix::new(self.tick, self.robot, &candidates[..n])
     }
 }
 

@@ -144,13 +144,7 @@ fn every_service_delivers_to_the_right_receiver() {
     assert_eq!(loc.with_frame(|_, _| ()).unwrap(), None);
 
     // fix for B only; "no fix" for C is not reported
-    let fix = Fix {
-        tick: 1,
-        robot: 2,
-        x: 1.5,
-        y: -2.5,
-        quality: 200.0,
-    };
+    let fix = Fix::single(1, 2, 1.5, -2.5, 200.0);
     loc.publish_fix(1, 2, Some(fix)).unwrap();
     loc.publish_fix(1, 3, None).unwrap();
     assert_eq!(b.fixes().unwrap(), vec![fix]);

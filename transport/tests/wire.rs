@@ -10,7 +10,10 @@ use std::mem::size_of;
 use common::{DEADLINE, IDS, TestRun};
 use swarm_common::results::AgentCounters;
 use swarm_common::scenario::MisbehaviourMode;
-use swarm_common::{Command, Fix, FrameHeader, PeerState, Request, RobotState, SensorPacket};
+use swarm_common::{
+    Command, FIX_CANDIDATES, Fix, FixCandidate, FrameHeader, PeerState, Request, RobotState,
+    SensorPacket,
+};
 use transport::messages::Telemetry;
 use transport::wire::*;
 use transport::{AgentPorts, LocalizerPorts, ModeControl, Wake, WorldPorts};
@@ -51,7 +54,7 @@ fn sizes_match_the_compile_time_checks() {
     assert_eq!(size_of::<SensorsHeader>(), 16);
     assert_eq!(size_of::<WireSensor>(), 48);
     assert_eq!(size_of::<FrameWireHeader>(), 24);
-    assert_eq!(size_of::<WireFix>(), 48);
+    assert_eq!(size_of::<WireFix>(), 120);
     assert_eq!(size_of::<InboxHeader>(), 72);
     assert_eq!(size_of::<CommandHeader>(), 160);
     assert_eq!(size_of::<WireClock>(), 16);
@@ -86,20 +89,36 @@ fn conversions_are_bit_exact() {
         );
         assert_eq!((q.tick, q.robot), (p.tick, p.robot));
 
-        let fix = Fix {
-            tick: 3,
-            robot: 7,
-            x: w[0],
-            y: w[1],
-            quality: w[2],
-        };
+        let candidates = [
+            FixCandidate {
+                x: w[0],
+                y: w[1],
+                quality: w[2],
+            },
+            FixCandidate {
+                x: w[2],
+                y: w[0],
+                quality: w[1],
+            },
+        ];
+        let fix = Fix::new(3, 7, &candidates).unwrap();
         let f = WireFix::new(3, 7, Some(&fix)).to_fix().unwrap();
-        assert_eq!(
-            [f.x, f.y, f.quality].map(f64::to_bits),
-            [fix.x, fix.y, fix.quality].map(f64::to_bits)
-        );
+        assert_eq!(f.candidates().len(), 2);
+        for (got, sent) in f.candidates().iter().zip(&candidates) {
+            assert_eq!(
+                [got.x, got.y, got.quality].map(f64::to_bits),
+                [sent.x, sent.y, sent.quality].map(f64::to_bits)
+            );
+        }
     }
     assert_eq!(WireFix::new(3, 7, None).to_fix(), None);
+    // More candidates than fit are cut, not wrapped.
+    let many = [FixCandidate::default(); FIX_CANDIDATES + 2];
+    let fix = Fix::new(3, 7, &many).unwrap();
+    assert_eq!(fix.candidates().len(), FIX_CANDIDATES);
+    let mut wire = WireFix::new(3, 7, Some(&fix));
+    wire.count = 1000;
+    assert_eq!(wire.to_fix().unwrap().candidates().len(), FIX_CANDIDATES);
 
     let trust = specials();
     let msg = PeerState {
@@ -293,18 +312,17 @@ fn shared_memory_round_trip_is_bit_exact() {
     );
     assert_eq!(r.telemetry.mode.as_deref(), Some("trust-attack"));
 
-    let fix = Fix {
-        tick: 1,
-        robot: 1,
-        x: s[3],
-        y: s[6],
-        quality: s[5],
-    };
+    let fix = Fix::single(1, 1, s[3], s[6], s[5]);
     loc.publish_fix(1, 1, Some(fix)).unwrap();
     let fixes = a.fixes().unwrap();
     assert_eq!(fixes.len(), 1);
     assert_eq!(
-        [fixes[0].x, fixes[0].y, fixes[0].quality].map(f64::to_bits),
-        [fix.x, fix.y, fix.quality].map(f64::to_bits)
+        [
+            fixes[0].best().x,
+            fixes[0].best().y,
+            fixes[0].best().quality
+        ]
+        .map(f64::to_bits),
+        [fix.best().x, fix.best().y, fix.best().quality].map(f64::to_bits)
     );
 }
