@@ -32,6 +32,19 @@ const REANCHOR_FRAMES: usize = 3;
 /// re-anchoring (m), on top of the fixes' own noise.
 const REANCHOR_DRIFT: f64 = 0.01;
 
+/// Most ticks the peer estimates are propagated one by one in a step; a
+/// longer stall is covered by a longer first step.
+const MAX_PEER_STEPS: u64 = 40;
+
+/// Why a message's tick rules it out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Untimely {
+    /// Older than what the estimates already describe: dropped and counted.
+    Stale,
+    /// From a tick not reached yet: refused as invalid.
+    Future,
+}
+
 /// A frame whose every candidate the gate rejected, kept to judge a
 /// re-anchoring: its candidates and where the filter put the robot at the
 /// frame's time.
@@ -359,28 +372,42 @@ impl Agent {
         let me = self.config.index;
         let tick = input.tick;
         let mode = self.mode_at(tick);
+        // Ticks the estimates must cover: 1 in lockstep, more when a realtime
+        // agent fell behind. The estimates describe tick k − elapsed.
+        let elapsed = self.last_tick.map_or(1, |last| tick.saturating_sub(last));
+        let fresh_from = tick.saturating_sub(elapsed);
         self.update_own_estimate(input);
 
         // Requests received (sent at k − 1): the candidates R_i for the OUT choice.
         let mut askers: Vec<(usize, u32)> = Vec::with_capacity(input.requests.len());
         for r in input.requests {
-            match self.validator.check_request(r) {
-                Ok(j) => {
-                    self.stats.requests_received += 1;
-                    // E(d_j) of eq 196 is 0 at d_j = d_max, so an asker asking
-                    // d_max nodes would never be served: score it by its other
-                    // inputs, the in-degree it has besides this link.
-                    if !askers.iter().any(|(a, _)| *a == j) {
-                        askers.push((j, r.in_degree.saturating_sub(1)));
-                    }
+            let Ok(j) = self.validator.check_request(r) else {
+                self.stats.rejected_invalid += 1;
+                continue;
+            };
+            match judge_tick(r.tick, tick, fresh_from) {
+                Ok(()) => {}
+                Err(Untimely::Stale) => {
+                    self.stats.dropped_stale += 1;
+                    continue;
                 }
-                Err(_) => self.stats.rejected_invalid += 1,
+                Err(Untimely::Future) => {
+                    self.stats.rejected_invalid += 1;
+                    continue;
+                }
+            }
+            self.stats.requests_received += 1;
+            // E(d_j) of eq 196 is 0 at d_j = d_max, so an asker asking
+            // d_max nodes would never be served: score it by its other
+            // inputs, the in-degree it has besides this link.
+            if !askers.iter().any(|(a, _)| *a == j) {
+                askers.push((j, r.in_degree.saturating_sub(1)));
             }
         }
 
         // States received (sent at k − 1), accepted only from nodes asked at k − 2.
         let mut heard: Vec<usize> = Vec::with_capacity(input.states.len());
-        self.errors.iter_mut().for_each(|e| *e = None);
+        let mut accepted: Vec<&PeerState> = Vec::with_capacity(input.states.len());
         for msg in input.states {
             let p = match self.validator.check_state(msg) {
                 Ok(p) => p,
@@ -389,27 +416,41 @@ impl Agent {
                     continue;
                 }
             };
+            match judge_tick(msg.tick, tick, fresh_from) {
+                Ok(()) => {}
+                Err(Untimely::Stale) => {
+                    self.stats.dropped_stale += 1;
+                    continue;
+                }
+                Err(Untimely::Future) => {
+                    self.stats.rejected_invalid += 1;
+                    continue;
+                }
+            }
             if !self.asked[1].contains(&p) || heard.contains(&p) {
                 self.stats.dropped_unsolicited += 1;
                 continue;
             }
             self.stats.states_received += 1;
             heard.push(p);
-            let predicted = self.estimates[p];
-            self.errors[p] = Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
-            self.estimates[p] = msg.state;
-            self.reported_trust[p].copy_from_slice(&msg.trust);
-            self.hops[p] = msg.hops;
+            accepted.push(msg);
         }
 
-        self.propagate_peers();
+        self.errors.iter_mut().for_each(|e| *e = None);
+        self.propagate_peers(tick, elapsed, &heard, &accepted);
         self.estimates[me] = self.ekf.state();
         for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
             *slot = [s.x, s.y];
         }
 
         let p = &self.config.params;
-        predictability::update_predictability(p, me, &mut self.predictability, &self.errors);
+        predictability::update_predictability(
+            p,
+            me,
+            &mut self.predictability,
+            &self.errors,
+            elapsed,
+        );
         let distances: Vec<f64> = self
             .positions
             .iter()
@@ -435,6 +476,7 @@ impl Agent {
                 &heard_rows,
                 &distances,
                 &self.predictability,
+                elapsed,
             );
         }
         let heard_hops: Vec<u32> = heard.iter().map(|&j| self.hops[j]).collect();
@@ -607,35 +649,62 @@ impl Agent {
         chain.map(|(c, _)| c)
     }
 
-    /// Eq 183/184: every peer's estimate moves from k − 1 to k under the
-    /// control this agent predicts for it.
-    fn propagate_peers(&mut self) {
+    /// Eq 183/184: every peer's estimate moves from k − `elapsed` to k, one
+    /// tick at a time, under the control this agent predicts for it. A
+    /// received state (`heard[i]` sent `states[i]`) replaces its estimate at
+    /// the tick it carries (eq 184), after its prediction error for that
+    /// tick is noted, and moves on from there.
+    fn propagate_peers(&mut self, tick: u64, elapsed: u64, heard: &[usize], states: &[&PeerState]) {
         let me = self.config.index;
-        for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
-            *slot = [s.x, s.y];
-        }
-        let leader_goal = self.tracked_leader_goal();
-        let p = &self.config.params;
-        for q in 0..self.estimates.len() {
-            if q == me {
-                continue;
+        let dt = self.config.dt;
+        // A long stall is covered by one longer first step, so that a step's
+        // cost stays bounded.
+        let steps = elapsed.min(MAX_PEER_STEPS);
+        for remaining in (0..=steps).rev() {
+            // The estimates now describe tick k − remaining (or older, on the
+            // first step after a long stall).
+            for (&p, msg) in heard.iter().zip(states) {
+                let lag = tick - msg.tick;
+                if lag == remaining || (remaining == steps && lag > steps) {
+                    let predicted = self.estimates[p];
+                    self.errors[p] =
+                        Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
+                    self.estimates[p] = msg.state;
+                    self.reported_trust[p].copy_from_slice(&msg.trust);
+                    self.hops[p] = msg.hops;
+                }
             }
-            let goal = if q == self.config.leader {
-                leader_goal
+            if remaining == 0 {
+                break;
+            }
+            let span = if remaining == steps {
+                (elapsed - steps + 1) as f64 * dt
             } else {
-                None
+                dt
             };
-            let force = field::field_force(p, q, &self.positions, &self.reported_trust[q], goal);
-            self.controls[q] = field::control_from_force(p, force, self.estimates[q].theta);
-        }
-        for q in 0..self.estimates.len() {
-            if q != me {
-                self.estimates[q] = peers::propagate(
-                    &self.estimates[q],
-                    self.controls[q],
-                    p.peer_tau,
-                    self.config.dt,
-                );
+            for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
+                *slot = [s.x, s.y];
+            }
+            let leader_goal = self.tracked_leader_goal();
+            let p = &self.config.params;
+            for q in 0..self.estimates.len() {
+                if q == me {
+                    continue;
+                }
+                let goal = if q == self.config.leader {
+                    leader_goal
+                } else {
+                    None
+                };
+                let force =
+                    field::field_force(p, q, &self.positions, &self.reported_trust[q], goal);
+                self.controls[q] = field::control_from_force(p, force, self.estimates[q].theta);
+            }
+            for q in 0..self.estimates.len() {
+                if q != me {
+                    self.estimates[q] =
+                        peers::propagate(&self.estimates[q], self.controls[q], p.peer_tau, span);
+                }
             }
         }
     }
@@ -726,6 +795,20 @@ impl Agent {
             states,
             requests,
         }
+    }
+}
+
+/// Whether a message carrying `sent` may be read at `tick`: it must be
+/// from before `tick` (what is sent at k is read at k + 1; a later tick
+/// is refused) and no older than `fresh_from`, the tick the estimates
+/// already describe (older news is stale).
+fn judge_tick(sent: u64, tick: u64, fresh_from: u64) -> Result<(), Untimely> {
+    if sent >= tick {
+        Err(Untimely::Future)
+    } else if sent < fresh_from {
+        Err(Untimely::Stale)
+    } else {
+        Ok(())
     }
 }
 
@@ -857,6 +940,70 @@ mod tests {
         // unaccounted for would leave one about 1 cm behind.
         let gap = (every.estimate().x - skipping.estimate().x).abs();
         assert!(gap < 1e-3, "estimates {gap} m apart");
+    }
+
+    #[test]
+    fn states_are_judged_by_their_tick_stale_dropped_future_refused() {
+        let s = Scenario::grid(5, 1).unwrap();
+        let mut a = agent(&s, 1);
+        let out = step(&mut a, 0, &[], &[]);
+        let asked: Vec<AgentId> = out.requests.iter().map(|r| r.to).collect();
+        assert!(asked.len() >= 2, "robot 1 asks at least two peers");
+        step(&mut a, 1, &[], &[]);
+        // At tick 2 the estimates describe tick 1: a state from 0 is old
+        // news, one from 2 cannot have been sent yet, one from 1 is on time.
+        let inbox = [
+            state_from(&s, asked[0], 1, 0),
+            state_from(&s, asked[1], 1, 2),
+        ];
+        step(&mut a, 2, &inbox, &[]);
+        assert_eq!(a.stats().dropped_stale, 1);
+        assert_eq!(a.stats().rejected_invalid, 1);
+        assert_eq!(a.stats().states_received, 0);
+        let request = |tick| Request {
+            from: asked[0],
+            to: 1,
+            tick,
+            in_degree: 1,
+        };
+        step(&mut a, 3, &[], &[request(1), request(3), request(2)]);
+        assert_eq!(a.stats().dropped_stale, 2);
+        assert_eq!(a.stats().rejected_invalid, 2);
+        assert_eq!(a.stats().requests_received, 1);
+    }
+
+    #[test]
+    fn peers_trust_and_predictability_cover_skipped_ticks() {
+        // Regression: peers moved one dt per step and λ1/λ3 applied once per
+        // step, however many ticks the step covered.
+        let s = Scenario::grid(4, 1).unwrap();
+        let (mut every, mut skipping) = (agent(&s, 2), agent(&s, 2));
+        for tick in 0..=12 {
+            step(&mut every, tick, &[], &[]);
+            if tick <= 4 || tick == 12 {
+                step(&mut skipping, tick, &[], &[]);
+            }
+        }
+        let leader = s.index_of(1).unwrap();
+        let moved = {
+            let (a, b) = (every.peer_estimates()[leader], s.robots[leader].start);
+            (a.x - b[0]).hypot(a.y - b[1])
+        };
+        assert!(moved > 1e-3, "the leader heads for its goal: {moved} m");
+        for (e, k) in every.peer_estimates().iter().zip(skipping.peer_estimates()) {
+            let gap = (e.x - k.x).hypot(e.y - k.y);
+            assert!(gap < 1e-9, "peer estimates {gap} m apart");
+        }
+        for (e, k) in every.predictability().iter().zip(skipping.predictability()) {
+            assert!((e - k).abs() < 1e-12, "predictability {e} vs {k}");
+        }
+        assert!(
+            every.predictability()[leader] < -0.05,
+            "unheard peers decay"
+        );
+        for (e, k) in every.trust().iter().zip(skipping.trust()) {
+            assert!((e - k).abs() < 1e-12, "trust {e} vs {k}");
+        }
     }
 
     #[test]

@@ -47,6 +47,12 @@ fn sat(x: f64, old: f64) -> f64 {
 /// such messages before they get here). `distances[p]` is r_ip (i's
 /// estimate; `f64::INFINITY` for "far away"), `predictability[p]` is p_ip.
 /// `t_ii` stays 1. If `!params.trust_enabled` every entry is held at 1.
+///
+/// `ticks` is how many ticks the step covers (1 normally; more when a
+/// realtime agent fell behind). The λ1, λ2 and λ6 terms are per tick: the
+/// `ticks − 1` ticks without data each apply them (a vote over nobody is
+/// the old value), then the tick of the data applies the whole update.
+/// Distances and predictability are held at this step's values.
 pub fn update_trust(
     params: &Params,
     self_index: usize,
@@ -54,6 +60,7 @@ pub fn update_trust(
     heard: &[(usize, &[f64])],
     distances: &[f64],
     predictability: &[f64],
+    ticks: u64,
 ) {
     if !params.trust_enabled {
         trust.fill(1.0);
@@ -62,6 +69,24 @@ pub fn update_trust(
     let n = trust.len();
     debug_assert_eq!(distances.len(), n, "one distance per agent");
     debug_assert_eq!(predictability.len(), n, "one predictability per agent");
+    let two_r_min_sq = 2.0 * params.r_min * params.r_min;
+    // The proximity and unpredictability penalties of entry p.
+    let penalties = |p: usize| {
+        let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
+        let proximity = params.lambda2 * (-(r * r) / two_r_min_sq).exp();
+        let p_ip = predictability.get(p).copied().unwrap_or(0.0);
+        (proximity, params.lambda6 * (-p_ip).max(0.0))
+    };
+    let quiet = ticks.saturating_sub(1) as f64;
+    if quiet > 0.0 {
+        // The drift of one entry has one sign over these ticks: clamping
+        // once equals clamping every tick.
+        for p in (0..n).filter(|&p| p != self_index) {
+            let (proximity, unpredictable) = penalties(p);
+            let drift = params.lambda1 - proximity - unpredictable;
+            trust[p] = sat(trust[p] + quiet * drift, trust[p]);
+        }
+    }
 
     // Weights δ(t_ij)·t_ij from the OLD row, fixed before any entry changes.
     let mut inline = [0.0; INLINE_VOTERS];
@@ -81,7 +106,6 @@ pub fn update_trust(
         weight_sum += *w;
     }
     let norm = 1.0 / (1.0 + weight_sum);
-    let two_r_min_sq = 2.0 * params.r_min * params.r_min;
 
     for p in 0..n {
         if p == self_index {
@@ -95,10 +119,7 @@ pub fn update_trust(
                 vote += w * row[p];
             }
         }
-        let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
-        let proximity = params.lambda2 * (-(r * r) / two_r_min_sq).exp();
-        let p_ip = predictability.get(p).copied().unwrap_or(0.0);
-        let unpredictable = params.lambda6 * (-p_ip).max(0.0);
+        let (proximity, unpredictable) = penalties(p);
         trust[p] = sat(
             vote * norm + params.lambda1 - proximity - unpredictable,
             old,
@@ -150,6 +171,7 @@ mod tests {
             &heard,
             &[0.0, 0.1, 1.0],
             &[0.0, 0.3, 0.0],
+            1,
         );
         assert_eq!(trust[0], 1.0);
         let p1 = 0.96 / 1.7 + 0.01 - 0.2 * (-0.5f64).exp();
@@ -167,7 +189,7 @@ mod tests {
         let row = [1.0, 1.0, 1.0, -1.0];
         let heard: [(usize, &[f64]); 2] = [(1, &row), (2, &row)];
         let far = [f64::INFINITY; 4];
-        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 4]);
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 4], 1);
         assert!(close(trust[3], 0.21), "{}", trust[3]);
         // …nor does it vouch for itself: t_01 only grows by λ1.
         assert!(close(trust[1], -0.49), "{}", trust[1]);
@@ -175,7 +197,7 @@ mod tests {
         // (0.2 + 1·(−1)) / 2 + 0.01 = −0.39.
         let mut trust = [1.0, 1.0, 0.0, 0.2];
         let heard: [(usize, &[f64]); 1] = [(1, &row)];
-        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 4]);
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 4], 1);
         assert!(close(trust[3], -0.39), "{}", trust[3]);
     }
 
@@ -188,7 +210,7 @@ mod tests {
         let row2 = [1.0, -1.0, 1.0];
         let heard: [(usize, &[f64]); 2] = [(1, &row1), (2, &row2)];
         let far = [f64::INFINITY; 3];
-        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3]);
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3], 1);
         // p = 1: (0.8 + 0.8·1 + 0.6·(−1)) / 2.4 + 0.01
         // p = 2: (0.6 + 0.8·1 + 0.6·1) / 2.4 + 0.01
         assert!(close(trust[1], 1.0 / 2.4 + 0.01), "{}", trust[1]);
@@ -199,7 +221,7 @@ mod tests {
     fn closer_peers_lose_more_trust() {
         let at = |r: f64| {
             let mut trust = [1.0, 0.5];
-            update_trust(&params(), 0, &mut trust, &[], &[0.0, r], &[0.0, 0.0]);
+            update_trust(&params(), 0, &mut trust, &[], &[0.0, r], &[0.0, 0.0], 1);
             trust[1]
         };
         let (touching, near, far) = (at(0.0), at(0.1), at(1.0));
@@ -225,6 +247,7 @@ mod tests {
                 &[],
                 &[0.0, f64::INFINITY],
                 &[0.0, p_ip],
+                1,
             );
             trust[1]
         };
@@ -251,6 +274,7 @@ mod tests {
             &[],
             &[0.0, f64::INFINITY],
             &[0.0; 2],
+            1,
         );
         assert_eq!(trust[1], 1.0);
         let crash = Params {
@@ -258,7 +282,7 @@ mod tests {
             ..params()
         };
         let mut trust = [1.0, -0.9];
-        update_trust(&crash, 0, &mut trust, &[], &[0.0, 0.0], &[0.0; 2]);
+        update_trust(&crash, 0, &mut trust, &[], &[0.0, 0.0], &[0.0; 2], 1);
         assert_eq!(trust[1], -1.0);
     }
 
@@ -269,14 +293,14 @@ mod tests {
             lambda2: 5.0,
             ..params()
         };
-        update_trust(&crash, 1, &mut trust, &[], &[0.0; 3], &[-1.0; 3]);
+        update_trust(&crash, 1, &mut trust, &[], &[0.0; 3], &[-1.0; 3], 1);
         assert_eq!(trust[1], 1.0);
         assert_eq!(trust[0], -1.0);
         let off = Params {
             trust_enabled: false,
             ..crash
         };
-        update_trust(&off, 1, &mut trust, &[], &[0.0; 3], &[-1.0; 3]);
+        update_trust(&off, 1, &mut trust, &[], &[0.0; 3], &[-1.0; 3], 1);
         assert_eq!(trust, [1.0; 3]);
     }
 
@@ -288,13 +312,62 @@ mod tests {
         // A short row, a vote from self and an out-of-range index: no effect.
         let heard: [(usize, &[f64]); 3] = [(1, &short), (0, &row), (7, &row)];
         let far = [f64::INFINITY; 3];
-        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3]);
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3], 1);
         assert!(close(trust[2], 0.21), "{}", trust[2]);
         // More voters than fit inline (all duplicates of node 1, weight 1):
         // (0.2 − 40) / 41 + 0.01.
         let mut trust = [1.0, 1.0, 0.2];
         let heard: Vec<(usize, &[f64])> = (0..40).map(|_| (1, &row[..])).collect();
-        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3]);
+        update_trust(&params(), 0, &mut trust, &heard, &far, &[0.0; 3], 1);
         assert!(close(trust[2], (0.2 - 40.0) / 41.0 + 0.01), "{}", trust[2]);
+    }
+
+    #[test]
+    fn a_step_over_several_ticks_equals_the_quiet_ticks_then_the_vote() {
+        let heard_row = [0.2, 1.0, -0.4];
+        let heard = [(1, &heard_row[..])];
+        // Robot 2 close (proximity penalty), robot 1 far; 2 unpredictable.
+        let distances = [0.0, 5.0, 0.12];
+        let predictability = [0.0, 0.3, -0.5];
+        for start in [[1.0, 0.6, 0.1], [1.0, 0.995, -0.98]] {
+            let mut at_once = start;
+            update_trust(
+                &params(),
+                0,
+                &mut at_once,
+                &heard,
+                &distances,
+                &predictability,
+                3,
+            );
+            let mut by_tick = start;
+            for _ in 0..2 {
+                update_trust(
+                    &params(),
+                    0,
+                    &mut by_tick,
+                    &[],
+                    &distances,
+                    &predictability,
+                    1,
+                );
+            }
+            update_trust(
+                &params(),
+                0,
+                &mut by_tick,
+                &heard,
+                &distances,
+                &predictability,
+                1,
+            );
+            for (a, b) in at_once.iter().zip(&by_tick) {
+                assert!(close(*a, *b), "{at_once:?} vs {by_tick:?}");
+            }
+        }
+        // Three quiet ticks from 0.5 with nothing near: 0.5 + 3·λ1.
+        let mut trust = [1.0, 0.5];
+        update_trust(&params(), 0, &mut trust, &[], &[0.0, 5.0], &[0.0; 2], 3);
+        assert!(close(trust[1], 0.53), "{trust:?}");
     }
 }

@@ -160,7 +160,11 @@ pub struct Messages {
     pub peer_received: u64,
     /// States from nodes that were not asked.
     pub dropped_unsolicited: u64,
-    /// Messages that failed validation.
+    /// States older than the tick the receiver's estimates already describe
+    /// (late in a realtime run).
+    #[serde(default)]
+    pub dropped_stale: u64,
+    /// Messages that failed validation, or carried a tick not yet reached.
     pub rejected_invalid: u64,
     pub states_sent: u64,
     pub requests_sent: u64,
@@ -182,10 +186,12 @@ pub struct AgentCounters {
     pub fixes_rejected: u64,
     pub ekf_errors: u64,
     pub relocalizations: u64,
+    /// States older than the tick this agent's estimates already describe.
+    pub dropped_stale: u64,
 }
 
 impl AgentCounters {
-    pub fn to_array(self) -> [u64; 10] {
+    pub fn to_array(self) -> [u64; 11] {
         [
             self.states_sent,
             self.requests_sent,
@@ -197,10 +203,11 @@ impl AgentCounters {
             self.fixes_rejected,
             self.ekf_errors,
             self.relocalizations,
+            self.dropped_stale,
         ]
     }
 
-    pub fn from_array(a: [u64; 10]) -> Self {
+    pub fn from_array(a: [u64; 11]) -> Self {
         Self {
             states_sent: a[0],
             requests_sent: a[1],
@@ -212,13 +219,14 @@ impl AgentCounters {
             fixes_rejected: a[7],
             ekf_errors: a[8],
             relocalizations: a[9],
+            dropped_stale: a[10],
         }
     }
 }
 
 /// The counters of an agent's earlier incarnations (before restarts).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct RetiredCounters([u64; 10]);
+pub struct RetiredCounters([u64; 11]);
 
 impl RetiredCounters {
     pub fn add(&mut self, c: &AgentCounters) {
@@ -237,6 +245,7 @@ impl Messages {
         self.peer_sent += c.states_sent + c.requests_sent;
         self.peer_received += c.states_received + c.requests_received;
         self.dropped_unsolicited += c.dropped_unsolicited;
+        self.dropped_stale += c.dropped_stale;
         self.rejected_invalid += c.rejected_invalid;
         self.states_sent += c.states_sent;
         self.requests_sent += c.requests_sent;

@@ -489,9 +489,10 @@ fn print_summary(s: &Summary, path: &Path) {
         s.messages.fixes_rejected
     );
     println!(
-        "  peer messages {:.2} per agent per tick   dropped unsolicited {}  invalid {}   max in/out degree {}/{}",
+        "  peer messages {:.2} per agent per tick   dropped unsolicited {}  stale {}  invalid {}   max in/out degree {}/{}",
         per_agent_tick,
         s.messages.dropped_unsolicited,
+        s.messages.dropped_stale,
         s.messages.rejected_invalid,
         s.max_in_degree,
         s.max_out_degree

@@ -697,6 +697,7 @@ fn status_schema() -> serde_json::Value {
         "fixes_rejected",
         "ekf_errors",
         "relocalizations",
+        "dropped_stale",
     ]
     .into_iter()
     .map(|k| (k.to_string(), counter.clone()))

@@ -42,7 +42,7 @@ pub const KIND_STATE: u32 = 0;
 pub const KIND_REQUEST: u32 = 1;
 
 /// Number of telemetry counters in a command.
-pub const COUNTERS: usize = 10;
+pub const COUNTERS: usize = 11;
 
 /// `[x y θ V ω]` (eq 81) on the wire.
 #[repr(C)]
@@ -382,7 +382,7 @@ impl InboxMessage {
 /// which the world records with the run's statistics.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v2.CommandHeader")]
+#[type_name("swarm.v3.CommandHeader")]
 pub struct CommandHeader {
     pub version: u32,
     pub agent: u32,
@@ -395,7 +395,7 @@ pub struct CommandHeader {
     pub mode: u32,
     pub counters: [u64; COUNTERS],
 }
-const _: () = assert!(size_of::<CommandHeader>() == 160);
+const _: () = assert!(size_of::<CommandHeader>() == 168);
 
 /// [`WirePeerRow::links`] bit: the agent asked this peer for data this tick.
 pub const LINK_ASKED: u32 = 1;
