@@ -21,7 +21,8 @@ const H: u32 = 30;
 fn run_reader(mcap: &Path) -> Value {
     let python = std::env::var("SWARM_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mcap.py");
-    let install = "python3 -m pip install -r recording/tests/requirements.txt";
+    let install = "`cargo xtask test` runs the tests with a prepared environment; \
+                   or: python3 -m pip install -r recording/tests/requirements.txt";
     let out = Command::new(&python)
         .arg(&script)
         .arg(mcap)
@@ -34,7 +35,7 @@ fn run_reader(mcap: &Path) -> Value {
         Some(0) => {}
         Some(3) => panic!(
             "the independent MCAP reader needs Python packages that `{python}` lacks\n\
-             (install them with: {install}):\n{stderr}"
+             ({install}):\n{stderr}"
         ),
         _ => panic!("{} failed ({}):\n{stderr}", script.display(), out.status),
     }

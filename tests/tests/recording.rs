@@ -29,8 +29,8 @@ fn python_report(mcap: &Path) -> Value {
         .unwrap_or_else(|e| panic!("cannot run `{python}` (set SWARM_PYTHON): {e}"));
     assert!(
         out.status.success(),
-        "{} failed ({}); its packages install with \
-         `python3 -m pip install -r recording/tests/requirements.txt`:\n{}",
+        "{} failed ({}); `cargo xtask test` runs the tests with its packages \
+         installed (or: `python3 -m pip install -r recording/tests/requirements.txt`):\n{}",
         script.display(),
         out.status,
         String::from_utf8_lossy(&out.stderr)

@@ -39,7 +39,8 @@ impl Chromium {
         let binary = std::env::var("SWARM_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
         assert!(
             Path::new(&binary).exists(),
-            "chromium not found at {binary}: install it with `apt-get install -y chromium` \
+            "chromium not found at {binary}: `cargo xtask test` installs it, or \
+             `apt-get install -y chromium` \
              (or point SWARM_CHROMIUM at a chromium binary)"
         );
         let profile = std::env::temp_dir().join(format!(
