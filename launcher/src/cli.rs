@@ -33,6 +33,24 @@ pub enum Command {
     Ctl(CtlArgs),
     /// (Re)generate DIR/report/ (PNG and SVG plots) from DIR/recording.mcap.
     Report(ReportArgs),
+    /// Run a sweep file (a base scenario over axes of seeds, sizes, parameters, misbehaviours): one table of results.
+    Sweep(SweepArgs),
+}
+
+/// `swarm sweep`.
+#[derive(Debug, Args, Clone)]
+pub struct SweepArgs {
+    /// The sweep file (TOML; see scenarios/sweeps/).
+    pub file: PathBuf,
+    /// Directory for the points and results.csv (default: runs/sweep-NAME).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Points run at once (default: the machine's cores).
+    #[arg(long, short, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    pub jobs: Option<u16>,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 /// `swarm report`.
@@ -207,7 +225,57 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Ctl(args) => control(&args),
         Command::Report(args) => report(&args),
+        Command::Sweep(args) => sweep(&args),
     }
+}
+
+fn sweep(args: &SweepArgs) -> Result<()> {
+    let jobs = args.jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, usize::from),
+        usize::from,
+    );
+    let options = crate::sweep::SweepOptions {
+        file: args.file.clone(),
+        out: args.out.clone(),
+        jobs,
+        swarm: crate::sweep::this_binary()?,
+        progress: !args.quiet,
+    };
+    let interrupted = crate::sweep::interrupt_flag()?;
+    let result = crate::sweep::run(&options, &interrupted)?;
+    use crate::sweep::Outcome;
+    let failed = result.count(|o| matches!(o, Outcome::Failed(_)));
+    let not_run = result.count(|o| *o == Outcome::NotRun);
+    if !args.quiet {
+        println!(
+            "{} points: {} ran, {} reused, {} failed{}; results in {}",
+            result.names.len(),
+            result.count(|o| *o == Outcome::Ran),
+            result.count(|o| *o == Outcome::Reused),
+            failed,
+            if not_run > 0 {
+                format!(", {not_run} not run")
+            } else {
+                String::new()
+            },
+            result.out.join(crate::sweep::RESULTS_CSV).display()
+        );
+    }
+    if result.interrupted {
+        bail!("interrupted: run the same command again to resume");
+    }
+    if failed > 0 {
+        for (name, o) in result.names.iter().zip(&result.outcomes) {
+            if let Outcome::Failed(e) = o {
+                eprintln!("point {name}: {e}");
+            }
+        }
+        bail!(
+            "{failed} of {} points failed (each one's error is in results.csv)",
+            result.names.len()
+        );
+    }
+    Ok(())
 }
 
 fn report(args: &ReportArgs) -> Result<()> {

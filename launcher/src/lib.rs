@@ -8,4 +8,5 @@ pub mod registry;
 pub mod run;
 pub mod sim;
 pub mod supervise;
+pub mod sweep;
 pub use swarm_common::results as summary;

@@ -813,6 +813,97 @@ fn format_number(v: f64) -> String {
     text.replace('-', "−")
 }
 
+// ---------------------------------------------------------------- sweeps
+
+/// A sweep figure: each series' mean over the points at each x, with its
+/// min–max band.
+pub fn spread<DB: DrawingBackend>(
+    root: &Area<DB>,
+    plot: &crate::SpreadPlot,
+    options: &ReportOptions,
+) -> DrawResult<DB> {
+    let style = Style::new(options);
+    let (area, legend) = frame(root, &plot.title, &style)?;
+    let points = || plot.series.iter().flat_map(|s| &s.points);
+    let (x0, x1) = bounds_or(points().map(|p| p.x), 0.0, 1.0);
+    let (y0, y1) = bounds_or(points().flat_map(|p| [p.min, p.max]), 0.0, 1.0);
+    let pad_x = ((x1 - x0) * 0.05).max(0.5 * f64::from(u8::from(plot.x_labels.is_some())));
+    let pad_y = (y1 - y0) * 0.08;
+    let mut chart = ChartBuilder::on(&area)
+        .margin(style.margin)
+        .x_label_area_size(style.x_label_area)
+        .y_label_area_size(style.y_label_area)
+        .build_cartesian_2d((x0 - pad_x)..(x1 + pad_x), (y0 - pad_y)..(y1 + pad_y))?;
+    let labels = plot.x_labels.clone();
+    let x_format = move |v: &f64| match &labels {
+        Some(names) => {
+            let i = v.round();
+            let exact = (v - i).abs() < 1e-6 && i >= 0.0;
+            names
+                .get(i as usize)
+                .filter(|_| exact)
+                .cloned()
+                .unwrap_or_default()
+        }
+        None => format_number(*v),
+    };
+    let mut mesh = chart.configure_mesh();
+    mesh.x_desc(plot.x_label.as_str())
+        .y_desc(plot.y_label.as_str())
+        .light_line_style(TRANSPARENT)
+        .bold_line_style(GRID_BOLD)
+        .label_style(style.font(style.small))
+        .axis_desc_style(style.font(style.text))
+        .x_label_formatter(&x_format)
+        .y_label_formatter(&|v| format_number(*v));
+    if let Some(names) = &plot.x_labels {
+        mesh.x_labels(names.len() * 2 + 1);
+    }
+    mesh.draw()?;
+    let mut entries = vec![Entry::new(Swatch::Heading, "line: mean; band: min–max")];
+    for (k, series) in plot.series.iter().enumerate() {
+        let colour = HONEST_COLOURS[k % HONEST_COLOURS.len()];
+        let band: Vec<(f64, f64)> = series
+            .points
+            .iter()
+            .map(|p| (p.x, p.max))
+            .chain(series.points.iter().rev().map(|p| (p.x, p.min)))
+            .collect();
+        chart.draw_series(std::iter::once(Polygon::new(
+            band,
+            colour.mix(0.2).filled(),
+        )))?;
+        chart.draw_series(LineSeries::new(
+            series.points.iter().map(|p| (p.x, p.mean)),
+            colour.stroke_width(2 * style.line),
+        ))?;
+        chart.draw_series(
+            series
+                .points
+                .iter()
+                .map(|p| Circle::new((p.x, p.mean), 2 * style.line, colour.filled())),
+        )?;
+        entries.push(Entry::new(
+            Swatch::Line(colour, 2 * style.line),
+            series.label.clone(),
+        ));
+    }
+    draw_legend(&legend, &entries, &style)
+}
+
+fn bounds_or(values: impl Iterator<Item = f64>, low: f64, high: f64) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    match (lo.is_finite(), hi > lo) {
+        (true, true) => (lo, hi),
+        (true, false) => (lo - 0.5, lo + 0.5),
+        (false, _) => (low, high),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -115,10 +115,95 @@ pub fn write_report(
     let mut written = Vec::new();
     for figure in Figure::ALL {
         if figure.applies_to(&series) {
-            written.extend(render(dir, figure, &series, options)?);
+            let run_figure = RunFigure {
+                figure,
+                series: &series,
+                options,
+            };
+            written.extend(render(dir, figure.name(), &run_figure, options)?);
         }
     }
     Ok(written)
+}
+
+/// A figure of a sweep: one or more series of (x, mean, min, max) over the
+/// runs at each x.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpreadPlot {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    /// Names of the x positions 0, 1, … when the axis is not numeric.
+    pub x_labels: Option<Vec<String>>,
+    pub series: Vec<SpreadSeries>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpreadSeries {
+    pub label: String,
+    /// In increasing x.
+    pub points: Vec<SpreadPoint>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SpreadPoint {
+    pub x: f64,
+    pub mean: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// Writes `plot` as `dir/NAME.png` and `dir/NAME.svg` (the directory is
+/// created); returns the two paths.
+pub fn write_spread_plot(
+    dir: &Path,
+    name: &str,
+    plot: &SpreadPlot,
+    options: &ReportOptions,
+) -> Result<[PathBuf; 2], ReportError> {
+    register_font()?;
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::CreateDir {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    render(dir, name, &SweepFigure { plot, options }, options)
+}
+
+/// Something drawn the same way on the bitmap and the SVG backend.
+trait Draw {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>;
+}
+
+struct RunFigure<'a> {
+    figure: Figure,
+    series: &'a RunSeries,
+    options: &'a ReportOptions,
+}
+
+impl Draw for RunFigure<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        self.figure.draw(root, self.series, self.options)
+    }
+}
+
+struct SweepFigure<'a> {
+    plot: &'a SpreadPlot,
+    options: &'a ReportOptions,
+}
+
+impl Draw for SweepFigure<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        figures::spread(root, self.plot, self.options)
+    }
 }
 
 /// The font family name the figures ask for; the SVG files carry it too, so
@@ -136,13 +221,13 @@ fn register_font() -> Result<(), ReportError> {
 
 fn render(
     dir: &Path,
-    figure: Figure,
-    series: &RunSeries,
+    name: &str,
+    figure: &impl Draw,
     options: &ReportOptions,
 ) -> Result<[PathBuf; 2], ReportError> {
     let size = (options.width, options.height);
-    let png_path = dir.join(format!("{}.png", figure.name()));
-    let svg_path = dir.join(format!("{}.svg", figure.name()));
+    let png_path = dir.join(format!("{name}.png"));
+    let svg_path = dir.join(format!("{name}.svg"));
     let render_error = |path: &Path| {
         let path = path.to_path_buf();
         move |e: &dyn std::fmt::Display| ReportError::Render {
@@ -157,7 +242,7 @@ fn render(
     {
         let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
         figure
-            .draw(&root, series, options)
+            .draw(&root)
             .and_then(|()| root.present())
             .map_err(|e| render_error(&png_path)(&e))?;
     }
@@ -168,7 +253,7 @@ fn render(
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         figure
-            .draw(&root, series, options)
+            .draw(&root)
             .and_then(|()| root.present())
             .map_err(|e| render_error(&svg_path)(&e))?;
     }
