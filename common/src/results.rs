@@ -532,13 +532,24 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// Writes `value` as pretty JSON to `path` atomically (a temporary file in the
-/// same directory, then a rename), so a reader never sees half a file.
-pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
-    std::fs::write(&tmp, text + "\n")?;
+/// Writes `bytes` to `path` atomically: into a temporary file beside it,
+/// then a rename, so a reader (the launcher, a restarted agent) sees the old
+/// file or the new one, never half of one. Creates the directory if needed.
+pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    // Hidden, so whoever lists the directory does not take it for a file.
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes)?;
     std::fs::rename(&tmp, path)
+}
+
+/// Writes `value` as pretty JSON to `path` with [`write_atomically`].
+pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
+    write_atomically(path, (text + "\n").as_bytes())
 }
 
 /// Reads a JSON file written by [`write_json`].

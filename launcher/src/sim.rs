@@ -9,17 +9,17 @@
 //!    messages sent to it at k − 1 (sorted by sender id);
 //! 4. the world applies the commands over [k, k + 1).
 
-use crate::summary::{Collector, EventRecord, Messages, RetiredCounters, Summary};
-use agent::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
-use agent::node::{Agent, AgentConfig, AgentInput};
+use crate::summary::Summary;
+use agent::checkpoint::Checkpoint;
+use agent::node::{Agent, AgentConfig};
+use agent::runner::AgentRunner;
 use camera_localizer::Localizer;
-use std::collections::HashMap;
 use swarm_common::camera::Camera;
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, TickSnapshot};
-use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState};
+use swarm_common::{Fix, RobotState};
 use world::World;
-use world::render::FrameRenderer;
+use world::host::SwarmHost;
 
 /// Options of an in-process run.
 #[derive(Clone, Debug, Default)]
@@ -51,104 +51,61 @@ pub struct SimResult {
     pub trace: Option<Trace>,
 }
 
-/// A swarm in one process, advanced one tick at a time.
+/// A swarm in one process, advanced one tick at a time: the same
+/// [`SwarmHost`] and [`AgentRunner`]s as the processes of `swarm run`, with
+/// messages handed over in memory.
 pub struct Sim {
-    scenario: Scenario,
     options: SimOptions,
     started: std::time::Instant,
-    ids: Vec<AgentId>,
-    index_of: HashMap<AgentId, usize>,
-    world: World,
-    renderer: FrameRenderer,
+    host: SwarmHost,
     localizer: Localizer,
     frame: Vec<u8>,
-    agents: Vec<Agent>,
-    collector: Collector,
-    honest: Vec<bool>,
-    trace: Option<Trace>,
-    inbox_states: Vec<Vec<PeerState>>,
-    inbox_requests: Vec<Vec<Request>>,
-    next_states: Vec<Vec<PeerState>>,
-    next_requests: Vec<Vec<Request>>,
-    pending_fix: Option<Fix>,
-    commands: Vec<Command>,
-    last_command_tick: Vec<Option<u64>>,
-    alive: Vec<bool>,
-    events: Vec<EventRecord>,
-    /// Each agent's last checkpoint (taken every CHECKPOINT_EVERY ticks).
+    runners: Vec<AgentRunner>,
+    /// Each agent's last checkpoint (what its process would have written).
     checkpoints: Vec<Option<Checkpoint>>,
-    /// Counters of agents replaced by a restart.
-    retired: Vec<RetiredCounters>,
-    /// Restart tick of agents that have not rejoined yet.
-    rejoining: Vec<Option<u64>>,
-    rejoin_ticks: Vec<u64>,
+    trace: Option<Trace>,
     snapshot: Option<TickSnapshot>,
-    localizer_alive: bool,
-    tick: u64,
 }
 
 impl Sim {
     pub fn new(scenario: &Scenario, options: SimOptions) -> Self {
-        let ids = scenario.agent_ids();
-        let n = ids.len();
         let camera = Camera::new(scenario.camera.clone(), scenario.arena.center());
-        let world = World::new(scenario);
-        let mut collector = Collector::new(scenario);
-        collector.record_truth(world.states());
-        let honest = collector.honest().to_vec();
+        let host = SwarmHost::new(scenario);
+        let runners = host
+            .ids()
+            .iter()
+            .map(|&id| {
+                let config =
+                    AgentConfig::from_scenario(scenario, id).expect("id from the scenario");
+                AgentRunner::new(Agent::new(config), &options.run_id)
+            })
+            .collect();
         Self {
-            index_of: ids.iter().enumerate().map(|(i, &id)| (id, i)).collect(),
-            world,
-            renderer: FrameRenderer::new(camera.clone(), scenario.seed),
             localizer: Localizer::new(camera),
             frame: vec![
                 0u8;
                 scenario.camera.width_px as usize * scenario.camera.height_px as usize
             ],
-            agents: ids
-                .iter()
-                .map(|&id| {
-                    Agent::new(
-                        AgentConfig::from_scenario(scenario, id).expect("id from the scenario"),
-                    )
-                })
-                .collect(),
-            collector,
-            honest,
+            checkpoints: vec![None; host.ids().len()],
+            runners,
+            host,
             trace: options.trace.then(Trace::default),
-            inbox_states: vec![Vec::new(); n],
-            inbox_requests: vec![Vec::new(); n],
-            next_states: vec![Vec::new(); n],
-            next_requests: vec![Vec::new(); n],
-            pending_fix: None,
-            commands: vec![Command::STOP; n],
-            last_command_tick: vec![None; n],
-            alive: vec![true; n],
-            events: Vec::new(),
-            checkpoints: vec![None; n],
-            retired: vec![RetiredCounters::default(); n],
-            rejoining: vec![None; n],
-            rejoin_ticks: Vec::new(),
             snapshot: None,
-            localizer_alive: true,
-            tick: 0,
-            ids,
-            scenario: scenario.clone(),
             options,
             started: std::time::Instant::now(),
         }
     }
 
     pub fn tick(&self) -> u64 {
-        self.tick
+        self.host.tick()
     }
 
-    pub fn agents(&self) -> &[Agent] {
-        &self.agents
+    pub fn agents(&self) -> impl ExactSizeIterator<Item = &Agent> {
+        self.runners.iter().map(AgentRunner::agent)
     }
 
     pub fn world(&self) -> &World {
-        &self.world
+        self.host.world()
     }
 
     /// The last tick's snapshot (with `SimOptions::snapshots`).
@@ -158,198 +115,104 @@ impl Sim {
 
     /// The camera frame of the last tick.
     pub fn frame(&self) -> FrameView<'_> {
-        let tick = self.tick.saturating_sub(1);
+        let scenario = self.host.scenario();
+        let ids = self.host.ids();
+        let tick = self.tick().saturating_sub(1);
         FrameView {
             tick,
-            lit: self.ids[(tick % self.ids.len() as u64) as usize],
-            width: self.scenario.camera.width_px,
-            height: self.scenario.camera.height_px,
+            lit: ids[(tick % ids.len() as u64) as usize],
+            width: scenario.camera.width_px,
+            height: scenario.camera.height_px,
             pixels: &self.frame,
+        }
+    }
+
+    /// Carries out this tick's scheduled faults, as the processes' supervisor would.
+    fn faults(&mut self) {
+        let tick = self.tick();
+        for (kind, target) in self.host.scheduled() {
+            let done = match (kind, target) {
+                (EventKind::Kill, _) => self.host.kill(target),
+                (EventKind::Restart, Target::Process(ProcessKind::Localizer)) => {
+                    self.host.restart(target)
+                }
+                (EventKind::Restart, Target::Agent(id)) => {
+                    // A new process: it has missed what was sent to it while
+                    // it was dead, and the fix of the last frame.
+                    let i = self.host.index_of(id).expect("validated event");
+                    let config = AgentConfig::from_scenario(self.host.scenario(), id)
+                        .expect("validated event");
+                    let agent = Agent::restarted(config, self.checkpoints[i].as_ref(), tick);
+                    self.runners[i] = AgentRunner::new(agent, &self.options.run_id);
+                    self.host.restart(target)
+                }
+            };
+            done.expect("validated event");
         }
     }
 
     /// Advances the whole swarm by one tick.
     pub fn step(&mut self) {
-        let tick = self.tick;
-        let events_before = self.events.len();
-        let truth_before = self.options.snapshots.then(|| self.world.states().to_vec());
-        let sensors = self.world.sensors();
-        let lit = (tick % self.ids.len() as u64) as usize;
-        let led = self.world.states()[lit];
-        let header =
-            self.renderer
-                .render(tick, self.ids[lit], Some((led.x, led.y)), &mut self.frame);
-        for e in self
-            .scenario
-            .events
-            .iter()
-            .filter(|e| e.tick(self.scenario.dt) == tick)
-        {
-            match e.id {
-                Target::Process(ProcessKind::Localizer) => {
-                    // A restarted localizer sees this tick's frame; a killed
-                    // one has already published the last frame's fix.
-                    self.localizer_alive = e.kind == EventKind::Restart;
-                }
-                Target::Agent(id) => {
-                    let i = self.index_of[&id];
-                    match e.kind {
-                        EventKind::Kill => self.alive[i] = false,
-                        EventKind::Restart => {
-                            // As a new process would: it has missed what was
-                            // sent to it while it was dead, and the fix of
-                            // the last frame.
-                            let config = AgentConfig::from_scenario(&self.scenario, id)
-                                .expect("validated event");
-                            let old = std::mem::replace(
-                                &mut self.agents[i],
-                                Agent::restarted(config, self.checkpoints[i].as_ref(), tick),
-                            );
-                            self.retired[i].add(old.stats());
-                            self.inbox_states[i].clear();
-                            self.inbox_requests[i].clear();
-                            self.alive[i] = true;
-                            self.rejoining[i] = Some(tick);
-                        }
-                    }
-                }
-            }
-            self.events
-                .push(EventRecord::new(tick, e.kind.name(), e.id));
-        }
-        let fix_now = self
-            .localizer_alive
+        let tick = self.tick();
+        self.host.begin_tick();
+        self.faults();
+        let sensors = self.host.sensors();
+        let header = self.host.render_frame(&mut self.frame);
+        // A restarted localizer sees this tick's frame; a killed one has
+        // already published the last frame's fix.
+        let fix: Option<Fix> = self
+            .host
+            .localizer_alive()
             .then(|| self.localizer.locate(&header, &self.frame))
             .flatten();
-        let restarted_now: Vec<usize> = (0..self.ids.len())
-            .filter(|&i| self.rejoining[i] == Some(tick))
-            .collect();
-        for (i, agent) in self.agents.iter_mut().enumerate() {
-            if !self.alive[i] {
+        for (i, &packet) in sensors.iter().enumerate() {
+            if !self.host.is_alive(i) {
                 continue; // a killed agent neither reads nor sends
             }
-            // Arrival order in shared memory is not deterministic; sender-id order is.
-            self.inbox_states[i].sort_by_key(|m| m.from);
-            self.inbox_requests[i].sort_by_key(|m| m.from);
-            let input = AgentInput {
-                tick,
-                sensors: sensors[i],
-                fix: self
-                    .pending_fix
-                    .filter(|f| f.robot == self.ids[i] && !restarted_now.contains(&i)),
-                states: &self.inbox_states[i],
-                requests: &self.inbox_requests[i],
+            let Some(stepped) = self.runners[i].step(tick, packet) else {
+                continue;
             };
-            let out = agent.step(&input);
-            self.commands[i] = out.command;
-            if tick.is_multiple_of(CHECKPOINT_EVERY) {
-                self.checkpoints[i] = Some(agent.checkpoint(&self.options.run_id, tick));
+            if let Some(cp) = self.runners[i].due_checkpoint() {
+                self.checkpoints[i] = Some(cp);
             }
-            if let Some(since) = self.rejoining[i]
-                && agent.stats().fixes_fused > 0
-            {
-                self.rejoining[i] = None;
-                self.events
-                    .push(EventRecord::new(tick, "rejoin", Target::Agent(self.ids[i])));
-                self.rejoin_ticks.push(tick - since);
-            }
-            for m in out.states {
-                if let Some(&j) = self.index_of.get(&m.to) {
-                    self.next_states[j].push(m);
+            for m in stepped.output.states {
+                if let Ok(j) = self.host.index_of(m.to)
+                    && self.host.is_alive(j)
+                {
+                    self.runners[j].deliver_state(m);
                 }
             }
-            for r in out.requests {
-                if let Some(&j) = self.index_of.get(&r.to) {
-                    self.next_requests[j].push(r);
+            for r in stepped.output.requests {
+                if let Ok(j) = self.host.index_of(r.to)
+                    && self.host.is_alive(j)
+                {
+                    self.runners[j].deliver_request(r);
                 }
             }
+            self.host.answer(i, stepped.output.command, stepped.report);
         }
-        std::mem::swap(&mut self.inbox_states, &mut self.next_states);
-        std::mem::swap(&mut self.inbox_requests, &mut self.next_requests);
-        self.next_states.iter_mut().for_each(Vec::clear);
-        self.next_requests.iter_mut().for_each(Vec::clear);
-        self.pending_fix = fix_now;
-
-        let truth = self.world.states();
-        for (i, agent) in self
-            .agents
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| self.alive[*i])
+        if let Some(f) = fix
+            && let Ok(j) = self.host.index_of(f.robot)
+            && self.host.is_alive(j)
         {
-            self.collector.record_agent(
-                i,
-                agent.trust(),
-                &agent.estimate(),
-                &truth[i],
-                agent.asked().len(),
-                agent.sent_to().len(),
-            );
-            self.collector.record_traffic(
-                i,
-                agent.stats(),
-                agent.asked().len(),
-                agent.sent_to().len(),
-            );
+            self.runners[j].deliver_fix(f);
         }
-        for (last, alive) in self.last_command_tick.iter_mut().zip(&self.alive) {
-            if *alive {
-                *last = Some(tick);
-            }
-        }
-        world::apply_command_watchdog(tick, &self.last_command_tick, &mut self.commands);
-        let report = self.world.step(&self.commands);
-        self.collector.record_truth(self.world.states());
-        self.collector.record_step(
-            &report.new_contacts,
-            self.world.pair_distance_min(&self.honest),
-            self.world.states(),
-        );
-
-        if let Some(truth) = truth_before {
-            self.snapshot = Some(TickSnapshot {
-                tick,
-                time_s: tick as f64 * self.scenario.dt,
-                truth,
-                agents: self
-                    .agents
-                    .iter()
-                    .zip(&self.alive)
-                    .map(|(a, alive)| alive.then(|| a.snapshot(tick)))
-                    .collect(),
-                events: self.events[events_before..].to_vec(),
-                contacts: report.new_contacts.clone(),
-            });
-        }
+        self.snapshot = self.host.end_tick(self.options.snapshots);
         if let Some(t) = self.trace.as_mut() {
-            t.trust
-                .push(self.agents.iter().map(|a| a.trust().to_vec()).collect());
-            t.asked
-                .push(self.agents.iter().map(|a| a.asked().to_vec()).collect());
-            t.truth.push(self.world.states().to_vec());
-            t.estimates
-                .push(self.agents.iter().map(|a| a.estimate()).collect());
+            let agents = || self.runners.iter().map(AgentRunner::agent);
+            t.trust.push(agents().map(|a| a.trust().to_vec()).collect());
+            t.asked.push(agents().map(|a| a.asked().to_vec()).collect());
+            t.truth.push(self.host.world().states().to_vec());
+            t.estimates.push(agents().map(|a| a.estimate()).collect());
         }
-        self.tick += 1;
     }
 
     pub fn finish(self) -> SimResult {
-        let mut messages = Messages::default();
-        for (a, retired) in self.agents.iter().zip(&self.retired) {
-            messages.add(a.stats());
-            messages.add(&retired.counters());
-        }
-        let mut summary = self.collector.finish(
-            self.options.run_id.clone(),
-            "sim",
-            &self.scenario,
-            messages,
-            self.started.elapsed().as_secs_f64(),
-        );
-        summary.events = self.events;
-        summary.rejoin_ticks = self.rejoin_ticks;
+        let wall_time_s = self.started.elapsed().as_secs_f64();
         SimResult {
-            summary,
+            summary: self
+                .host
+                .finish(self.options.run_id.clone(), "sim", wall_time_s),
             trace: self.trace,
         }
     }

@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use swarm_common::AgentId;
+use swarm_common::results::write_atomically;
 use swarm_common::scenario::{MisbehaviourMode, ProcessKind, Target};
 
 /// What the world is asked to do before its next tick.
@@ -252,19 +253,6 @@ impl ControlDir {
         }
         Ok(out)
     }
-}
-
-fn write_atomically(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
 }
 
 #[cfg(test)]

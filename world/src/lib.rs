@@ -10,6 +10,7 @@
 //! on-board loops and the body dynamics (eq 81) run at `substeps` per tick,
 //! with walls and contacts resolved after every sub-step.
 
+pub mod host;
 pub mod physics;
 pub mod render;
 pub mod sensors;

@@ -9,14 +9,15 @@
 //! not arrived by then is late and dropped (counted by the world as a missed
 //! deadline of its sender).
 
-use agent::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
-use agent::node::{Agent, AgentConfig, AgentInput};
+use agent::checkpoint::Checkpoint;
+use agent::node::{Agent, AgentConfig};
+use agent::runner::AgentRunner;
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 use swarm_common::scenario::Scenario;
-use swarm_common::{AgentId, Fix, PeerState, Request};
+use swarm_common::{AgentId, PeerState, Request};
 use transport::{AgentPorts, ModeControl, RunId, Wake};
 
 #[derive(Debug, clap::Parser)]
@@ -70,7 +71,7 @@ pub fn run(args: &Args) -> Result<()> {
         .checkpoint_dir
         .as_ref()
         .map(|d| d.join(format!("agent-{}.bin", args.id)));
-    let mut agent = match args.restart_tick {
+    let agent = match args.restart_tick {
         None => Agent::new(config),
         Some(tick) => {
             let checkpoint = checkpoint_path.as_ref().and_then(|path| {
@@ -104,15 +105,9 @@ pub fn run(args: &Args) -> Result<()> {
     ports.notify_done()?;
     tracing::info!(agent = args.id, run = run_id.as_str(), "ready");
 
-    // Messages and fixes arrive while this agent is still on the tick before
-    // (faster peers, the localizer on the current frame): keep them until
-    // their tick comes.
-    let mut pending_states: Vec<PeerState> = Vec::new();
-    let mut pending_requests: Vec<Request> = Vec::new();
-    let mut pending_fixes: Vec<Fix> = Vec::new();
+    let mut runner = AgentRunner::new(agent, run_id.as_str());
     let mut states: Vec<PeerState> = Vec::new();
     let mut requests: Vec<Request> = Vec::new();
-    let mut last_tick = None;
     let mut control = ModeControl::Scenario;
     let mut world_watch = transport::PeerWatch::new(WORLD_SILENCE);
     while !stop.load(Ordering::Relaxed) {
@@ -123,7 +118,11 @@ pub fn run(args: &Args) -> Result<()> {
                 if world_watch.is_gone(&run_id, transport::names::WORLD_NODE)? {
                     // Its robot's body lives in the world: without it there
                     // is nothing to steer. Stop cleanly, as on the stop event.
-                    tracing::warn!(agent = args.id, last_tick, "the world is gone; stopping");
+                    tracing::warn!(
+                        agent = args.id,
+                        last_tick = runner.last_tick(),
+                        "the world is gone; stopping"
+                    );
                     break;
                 }
                 continue;
@@ -132,11 +131,7 @@ pub fn run(args: &Args) -> Result<()> {
         let Some((tick, sensors, new_control)) = ports.sensors()? else {
             continue;
         };
-        if last_tick.is_some_and(|t| tick <= t) {
-            continue; // already answered
-        }
-        last_tick = Some(tick);
-        if new_control != control {
+        if new_control != control && runner.last_tick().is_none_or(|t| tick > t) {
             control = new_control;
             let mode = match control {
                 ModeControl::Scenario => scenario.misbehaviour_of(args.id).map(|m| m.mode),
@@ -144,97 +139,32 @@ pub fn run(args: &Args) -> Result<()> {
                 ModeControl::Misbehave(m) => Some(m),
             };
             tracing::info!(agent = args.id, tick, ?mode, "mode changed by the world");
-            agent.set_mode(mode, tick);
+            runner.agent_mut().set_mode(mode, tick);
         }
-        pending_fixes.extend(ports.fixes()?);
-        ports.inbox(&mut pending_states, &mut pending_requests)?;
-        // What was sent at k − 1 is read at k; anything older is late.
-        let fix = pending_fixes
-            .iter()
-            .rev()
-            .find(|f| f.tick + 1 == tick)
-            .copied();
-        pending_fixes.retain(|f| f.tick >= tick);
-        take_for_tick(&mut pending_states, &mut states, tick, |m| m.tick);
-        take_for_tick(&mut pending_requests, &mut requests, tick, |r| r.tick);
-        states.sort_by_key(|m| m.from);
-        requests.sort_by_key(|r| r.from);
-        let input = AgentInput {
-            tick,
-            sensors,
-            fix,
-            states: &states,
-            requests: &requests,
+        for f in ports.fixes()? {
+            runner.deliver_fix(f);
+        }
+        ports.inbox(&mut states, &mut requests)?;
+        states.drain(..).for_each(|m| runner.deliver_state(m));
+        requests.drain(..).for_each(|r| runner.deliver_request(r));
+        let Some(stepped) = runner.step(tick, sensors) else {
+            continue; // already answered
         };
-        let out = agent.step(&input);
-        for m in &out.states {
+        for m in &stepped.output.states {
             ports.send_state(m)?;
         }
-        for r in &out.requests {
+        for r in &stepped.output.requests {
             ports.send_request(r)?;
         }
-        ports.send_command(tick, out.command, &agent.snapshot(tick))?;
-        if let Some(path) = checkpoint_path
-            .as_ref()
-            .filter(|_| tick.is_multiple_of(CHECKPOINT_EVERY))
+        ports.send_command(tick, stepped.output.command, &stepped.report)?;
+        if let Some(path) = checkpoint_path.as_ref()
+            && let Some(checkpoint) = runner.due_checkpoint()
         {
-            write_atomically(path, &agent.checkpoint(run_id.as_str(), tick).encode())
+            swarm_common::results::write_atomically(path, &checkpoint.encode())
                 .with_context(|| format!("write checkpoint {}", path.display()))?;
         }
         ports.notify_done()?;
     }
-    tracing::info!(agent = args.id, last_tick, "stopped");
+    tracing::info!(agent = args.id, last_tick = runner.last_tick(), "stopped");
     Ok(())
-}
-
-/// Writes `bytes` to a temporary file beside `path`, then renames it: a
-/// reader (a restarted agent) sees the old checkpoint or the new one, never
-/// half of one.
-fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let tmp = path.with_extension("bin.tmp");
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
-}
-
-/// Moves the messages sent at `tick − 1` from `pending` into `now` (cleared
-/// first), drops older ones and keeps newer ones pending.
-fn take_for_tick<T>(
-    pending: &mut Vec<T>,
-    now: &mut Vec<T>,
-    tick: u64,
-    sent_at: impl Fn(&T) -> u64,
-) {
-    now.clear();
-    let mut i = 0;
-    while i < pending.len() {
-        let t = sent_at(&pending[i]);
-        if t + 1 == tick {
-            now.push(pending.remove(i));
-        } else if t + 1 < tick {
-            pending.remove(i);
-        } else {
-            i += 1;
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn messages_wait_for_their_tick_and_late_ones_are_dropped() {
-        let mut pending = vec![(1u64, 'a'), (3, 'b'), (2, 'c'), (3, 'd'), (4, 'e')];
-        let mut now = Vec::new();
-        take_for_tick(&mut pending, &mut now, 4, |m| m.0);
-        assert_eq!(
-            now,
-            vec![(3, 'b'), (3, 'd')],
-            "sent at k − 1, in arrival order"
-        );
-        assert_eq!(pending, vec![(4, 'e')], "older dropped, newer kept");
-    }
 }

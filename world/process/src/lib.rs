@@ -18,16 +18,12 @@ use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use swarm_common::camera::Camera;
-use swarm_common::results::{AgentCounters, Collector, EventRecord, Messages, RetiredCounters};
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
-use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo, TickSnapshot};
-use swarm_common::{AgentId, Command, RobotState};
+use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo};
 use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
 use transport::control::{ControlDir, ProcessRequest, WorldCommand};
 use transport::{CommandReport, LOCALIZER_DONE, ModeControl, RunId, WorldPorts};
-use world::World;
-use world::render::FrameRenderer;
+use world::host::SwarmHost;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Mode {
@@ -82,11 +78,6 @@ pub fn run(args: &Args) -> Result<()> {
     let n = ids.len();
     let cam = &scenario.camera;
     let ports = WorldPorts::create(&run_id, &ids, cam.width_px, cam.height_px)?;
-    let mut world = World::new(&scenario);
-    let mut renderer = FrameRenderer::new(
-        Camera::new(scenario.camera.clone(), scenario.arena.center()),
-        scenario.seed,
-    );
     wait_until_ready(
         &ports,
         n,
@@ -106,12 +97,8 @@ pub fn run(args: &Args) -> Result<()> {
         "swarm ready, ticking"
     );
     let hang_timeout = Duration::from_secs_f64(scenario.supervision.hang_timeout);
-    let timeouts = Timeouts {
-        hang: hang_timeout,
-        first_answer: hang_timeout.max(Duration::from_secs_f64(args.startup_timeout)),
-    };
     let info = RunInfo::new(run_id.as_str(), args.mode.name(), &scenario);
-    let mut recorder = match args.record {
+    let recorder = match args.record {
         true => Some(Recorder::create(
             &args.out.join(RECORDING_FILE),
             &info,
@@ -132,296 +119,57 @@ pub fn run(args: &Args) -> Result<()> {
         None => None,
     };
     let shm_files_start = transport::run_file_count(&run_id);
-    let mut s = Swarm {
-        ctl: ControlDir::new(&args.out),
-        run: run_id.clone(),
-        stop: &stop,
-        ids: ids.clone(),
-        alive: vec![true; n],
-        localizer_alive: true,
-        controls: vec![ModeControl::Scenario; n],
-        events: Vec::new(),
-        counters: vec![AgentCounters::default(); n],
-        retired: vec![RetiredCounters::default(); n],
-        rejoining: vec![None; n],
-        answered_once: vec![false; n],
-        blocked: Duration::ZERO,
+    let now = Instant::now();
+    let mut d = Driver {
+        args,
+        ports,
+        host: SwarmHost::new(&scenario),
+        s: Swarm {
+            ctl: ControlDir::new(&args.out),
+            run: run_id.clone(),
+            stop: &stop,
+            controls: vec![ModeControl::Scenario; n],
+            answered_once: vec![false; n],
+            blocked: Duration::ZERO,
+        },
+        recorder,
+        view,
+        timeouts: Timeouts {
+            hang: hang_timeout,
+            first_answer: hang_timeout.max(Duration::from_secs_f64(args.startup_timeout)),
+        },
+        started: now,
+        last_status: now,
+        last_live: now,
+        last_inbox_read: now,
+        last_answer: vec![now; n],
+        last_check: now,
+        reports: Vec::new(),
+        forged: 0,
+        deadline_misses: 0,
     };
-    let started = Instant::now();
-    let mut last_status = started;
-    let mut last_live = started;
-    let mut last_inbox_read = started;
-    let mut collector = Collector::new(&scenario);
-    collector.record_truth(world.states());
-    let honest = collector.honest().to_vec();
-    let mut commands = vec![Command::STOP; n];
-    let mut last_command_tick: Vec<Option<u64>> = vec![None; n];
-    let mut last_answer = vec![Instant::now(); n];
-    // Across ticks: realtime judges silence over many short ticks.
-    let mut last_check = Instant::now();
-    let mut telemetry: Vec<Option<transport::Telemetry>> = vec![None; n];
-    let mut reports: Vec<CommandReport> = Vec::new();
-    let mut forged = 0u64;
-    let mut deadline_misses = 0u64;
-    let mut rejoin_ticks: Vec<u64> = Vec::new();
-
-    'ticks: for tick in 0..scenario.ticks() {
-        if stop.load(Ordering::Relaxed) {
+    for _ in 0..scenario.ticks() {
+        if stop.load(Ordering::Relaxed) || d.tick()? == Flow::Stop {
             break;
         }
-        let blocked_before = s.blocked;
-        let events_before = s.events.len();
-        for e in scenario
-            .events
-            .iter()
-            .filter(|e| e.tick(scenario.dt) == tick)
-        {
-            let what = match e.kind {
-                EventKind::Kill => WorldCommand::Kill(e.id),
-                EventKind::Restart => WorldCommand::Restart(e.id),
-            };
-            match s.execute(&ports, what, tick) {
-                Ok(()) => tracing::info!(tick, "{what} (scheduled)"),
-                // The swarm goes on without it, as after any failure.
-                Err(err) => {
-                    tracing::error!(tick, "{what} (scheduled) failed: {err:#}");
-                    s.events.push(EventRecord {
-                        detail: Some(format!("{err:#}")),
-                        ..EventRecord::new(tick, "failed", e.id)
-                    });
-                }
-            }
-        }
-        // Asked-for commands are not scheduled, so looking for them a
-        // hundred times a second is as good as every tick, and keeps a
-        // directory read off the lockstep hot path.
-        let asked = if last_inbox_read.elapsed() >= INBOX_EVERY {
-            last_inbox_read = Instant::now();
-            s.ctl.take_commands().context("read control commands")?
-        } else {
-            Vec::new()
-        };
-        for (seq, command) in asked {
-            let result = match command {
-                Ok(WorldCommand::Stop) => {
-                    s.ctl.reply(seq, &Ok(format!("stopping at tick {tick}")))?;
-                    tracing::info!(tick, "stop (asked)");
-                    break 'ticks;
-                }
-                Ok(c) => {
-                    tracing::info!(tick, "{c} (asked)");
-                    s.execute(&ports, c, tick)
-                        .map(|()| format!("{c}: done at tick {tick}"))
-                        .map_err(|e| format!("{e:#}"))
-                }
-                Err(e) => Err(e),
-            };
-            s.ctl.reply(seq, &result)?;
-        }
-        if s.blocked > blocked_before {
-            // Nobody could answer while the world itself was waiting.
-            last_answer.iter_mut().for_each(|a| *a = Instant::now());
-        }
-        // Realtime: time spent waiting for restarts is not the swarm's lateness.
-        let clock_start = started + s.blocked;
-        let deadline = clock_start + Duration::from_secs_f64((tick + 1) as f64 * scenario.dt);
-        let truth_now: Vec<RobotState> = world.states().to_vec();
-        let sensors = world.sensors();
-        ports.publish_sensors(tick, &sensors, &s.controls)?;
-        let lit = (tick % n as u64) as usize;
-        let led = world.states()[lit];
-        let mut frame_recorded = Ok(());
-        ports.publish_frame(tick, ids[lit], |pixels| {
-            renderer.render(tick, ids[lit], Some((led.x, led.y)), pixels);
-            if let Some(r) = recorder.as_mut().filter(|r| r.wants_frame(tick)) {
-                frame_recorded = r.record_frame(&FrameView {
-                    tick,
-                    lit: ids[lit],
-                    width: cam.width_px,
-                    height: cam.height_px,
-                    pixels,
-                });
-            }
-        })?;
-        frame_recorded?;
-        ports.notify_tick(tick)?;
-
-        let mut answered = vec![false; n];
-        let mut localizer_done = !s.localizer_alive;
-        let tick_started = Instant::now();
-        loop {
-            let remaining = match args.mode {
-                Mode::Lockstep => LIVENESS_CHECK,
-                Mode::Realtime => deadline.saturating_duration_since(Instant::now()),
-            };
-            let done = ports.wait_done(remaining.min(LIVENESS_CHECK))?;
-            localizer_done |= done.contains(&LOCALIZER_DONE);
-            reports.clear();
-            ports.receive_commands(&mut reports)?;
-            for r in reports.drain(..) {
-                let Some(i) = ids.iter().position(|&id| id == r.agent) else {
-                    continue;
-                };
-                if !r.authentic {
-                    forged += 1;
-                    continue;
-                }
-                if r.tick == tick {
-                    if let Some(since) = s.rejoining[i]
-                        && r.telemetry.counters.fixes_fused > 0
-                    {
-                        // Its first fix: it moves again.
-                        s.rejoining[i] = None;
-                        rejoin_ticks.push(tick - since);
-                        s.events
-                            .push(EventRecord::new(tick, "rejoin", Target::Agent(r.agent)));
-                    }
-                    answered[i] = true;
-                    s.answered_once[i] = true;
-                    last_answer[i] = Instant::now();
-                    commands[i] = r.command;
-                    last_command_tick[i] = Some(tick);
-                    s.counters[i] = r.telemetry.counters;
-                    telemetry[i] = Some(r.telemetry);
-                }
-            }
-            let everyone = (0..n).all(|i| answered[i] || !s.alive[i]);
-            if args.mode == Mode::Lockstep && everyone && localizer_done {
-                break;
-            }
-            if stop.load(Ordering::Relaxed) {
-                break;
-            }
-            if last_check.elapsed() >= LIVENESS_CHECK {
-                last_check = Instant::now();
-                // A process that is gone or hung must not stall the swarm.
-                let waited = match args.mode {
-                    Mode::Lockstep => tick_started.elapsed(),
-                    Mode::Realtime => Duration::MAX, // silence since the last answer
-                };
-                let blocked = s.blocked;
-                s.check_liveness(tick, &answered, &last_answer, waited, timeouts)?;
-                if s.blocked > blocked {
-                    // Killing a hung process took time nobody could answer in.
-                    last_answer.iter_mut().for_each(|a| *a = Instant::now());
-                }
-                if !s.localizer_alive {
-                    localizer_done = true;
-                } else if !localizer_done && args.mode == Mode::Lockstep && waited >= timeouts.hang
-                {
-                    s.hung(Target::Process(ProcessKind::Localizer), tick)?;
-                    localizer_done = true;
-                }
-            }
-            if args.mode == Mode::Realtime && Instant::now() >= deadline {
-                break;
-            }
-        }
-        if args.mode == Mode::Realtime {
-            deadline_misses += answered
-                .iter()
-                .zip(&s.alive)
-                .filter(|(a, l)| !**a && **l)
-                .count() as u64;
-            // Realtime agents are judged by how long since their last
-            // answer, across ticks.
-            if last_check.elapsed() >= LIVENESS_CHECK {
-                let blocked = s.blocked;
-                s.check_liveness(tick, &answered, &last_answer, Duration::MAX, timeouts)?;
-                if s.blocked > blocked {
-                    last_answer.iter_mut().for_each(|a| *a = Instant::now());
-                }
-            }
-        }
-        world::apply_command_watchdog(tick, &last_command_tick, &mut commands);
-
-        for (i, t) in telemetry.iter().enumerate() {
-            if let Some(t) = t.as_ref().filter(|_| answered[i]) {
-                let (d_in, d_out) = (t.asked.len(), t.sent_to.len());
-                collector.record_agent(i, &t.trust, &t.estimate, &truth_now[i], d_in, d_out);
-                collector.record_traffic(i, &s.counters[i], d_in, d_out);
-            }
-        }
-        if last_status.elapsed() >= Duration::from_secs(1) {
-            last_status = Instant::now();
-            let elapsed = started.elapsed().saturating_sub(s.blocked).as_secs_f64();
-            tracing::info!(
-                "tick {}/{} ({:.1}x real time), deadline misses {deadline_misses}",
-                tick + 1,
-                scenario.ticks(),
-                (tick + 1) as f64 * scenario.dt / elapsed.max(1e-9)
-            );
-        }
-        if last_live.elapsed() >= LIVE_EVERY {
-            last_live = Instant::now();
-            let live = LiveStatus {
-                tick,
-                ticks: scenario.ticks(),
-                localizer_alive: s.localizer_alive,
-                alive: s.alive.clone(),
-                agents: (0..n)
-                    .map(|i| telemetry[i].clone().filter(|_| s.alive[i]))
-                    .collect(),
-                events: s.events.clone(),
-            };
-            swarm_common::results::write_json(
-                &args.out.join(swarm_common::snapshot::LIVE_STATUS_FILE),
-                &live,
-            )?;
-        }
-        let report = world.step(&commands);
-        if recorder.is_some() || view.is_some() {
-            let snapshot = TickSnapshot {
-                tick,
-                time_s: tick as f64 * scenario.dt,
-                truth: truth_now,
-                agents: (0..n)
-                    .map(|i| telemetry[i].clone().filter(|_| answered[i] && s.alive[i]))
-                    .collect(),
-                events: s.events[events_before..].to_vec(),
-                contacts: report.new_contacts.clone(),
-            };
-            if let Some(r) = recorder.as_mut() {
-                r.record(&snapshot)?;
-            }
-            if let Some(v) = &view {
-                v.publish(&snapshot);
-            }
-        }
-        collector.record_truth(world.states());
-        collector.record_step(
-            &report.new_contacts,
-            world.pair_distance_min(&honest),
-            world.states(),
-        );
     }
     // Counted while every process is still up: what a long run accumulated.
     let shm_files_end = transport::run_file_count(&run_id);
-    ports.notify_stop()?;
-    tracing::info!(ticks = world.tick(), deadline_misses, forged, "done");
-
-    let mut messages = Messages::default();
-    for (c, r) in s.counters.iter().zip(&s.retired) {
-        messages.add(c);
-        messages.add(&r.counters());
-    }
-    let mut summary = collector.finish(
+    d.ports.notify_stop()?;
+    let (deadline_misses, forged) = (d.deadline_misses, d.forged);
+    tracing::info!(ticks = d.host.tick(), deadline_misses, forged, "done");
+    let mut summary = d.host.finish(
         run_id.as_str().to_string(),
         args.mode.name(),
-        &scenario,
-        messages,
-        started.elapsed().as_secs_f64(),
+        d.started.elapsed().as_secs_f64(),
     );
-    summary.ticks = world.tick();
     summary.deadline_misses = deadline_misses;
     summary.forged_commands = forged;
-    summary.events = s.events;
-    summary.rejoin_ticks = rejoin_ticks;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
-    if let Some(r) = recorder {
+    if let Some(r) = d.recorder {
         r.finish()?;
     }
-    if let Some(v) = view {
+    if let Some(v) = d.view {
         v.shutdown();
     }
     swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
@@ -432,6 +180,287 @@ const LIVE_EVERY: Duration = Duration::from_millis(200);
 /// How often the world looks for `swarm ctl` and supervisor commands.
 const INBOX_EVERY: Duration = Duration::from_millis(10);
 
+/// Whether the run goes on after a tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Flow {
+    Continue,
+    Stop,
+}
+
+/// The world process's loop: the [`SwarmHost`] driven by the ports and the
+/// wall clock.
+struct Driver<'a> {
+    args: &'a Args,
+    ports: WorldPorts,
+    host: SwarmHost,
+    s: Swarm<'a>,
+    recorder: Option<Recorder>,
+    view: Option<swarm_view::ViewServer>,
+    timeouts: Timeouts,
+    started: Instant,
+    last_status: Instant,
+    last_live: Instant,
+    last_inbox_read: Instant,
+    last_answer: Vec<Instant>,
+    /// Across ticks: realtime judges silence over many short ticks.
+    last_check: Instant,
+    reports: Vec<CommandReport>,
+    forged: u64,
+    deadline_misses: u64,
+}
+
+impl Driver<'_> {
+    fn tick(&mut self) -> Result<Flow> {
+        let tick = self.host.tick();
+        let blocked_before = self.s.blocked;
+        self.host.begin_tick();
+        self.scheduled_faults();
+        if self.asked_commands()? == Flow::Stop {
+            return Ok(Flow::Stop);
+        }
+        if self.s.blocked > blocked_before {
+            // Nobody could answer while the world itself was waiting.
+            self.last_answer
+                .iter_mut()
+                .for_each(|a| *a = Instant::now());
+        }
+        // Realtime: time spent waiting for restarts is not the swarm's lateness.
+        let dt = self.host.scenario().dt;
+        let deadline =
+            self.started + self.s.blocked + Duration::from_secs_f64((tick + 1) as f64 * dt);
+        self.publish()?;
+        self.collect_answers(deadline)?;
+        if self.args.mode == Mode::Realtime {
+            self.deadline_misses += self.host.unanswered() as u64;
+            // Realtime agents are judged by how long since their last
+            // answer, across ticks.
+            if self.last_check.elapsed() >= LIVENESS_CHECK {
+                self.check_liveness(Duration::MAX)?;
+            }
+        }
+        self.status(tick)?;
+        let snapshot = self
+            .host
+            .end_tick(self.recorder.is_some() || self.view.is_some());
+        if let Some(snapshot) = snapshot {
+            if let Some(r) = self.recorder.as_mut() {
+                r.record(&snapshot)?;
+            }
+            if let Some(v) = &self.view {
+                v.publish(&snapshot);
+            }
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn scheduled_faults(&mut self) {
+        let tick = self.host.tick();
+        for (kind, target) in self.host.scheduled() {
+            let what = match kind {
+                EventKind::Kill => WorldCommand::Kill(target),
+                EventKind::Restart => WorldCommand::Restart(target),
+            };
+            match self.s.execute(&mut self.host, &self.ports, what) {
+                Ok(()) => tracing::info!(tick, "{what} (scheduled)"),
+                // The swarm goes on without it, as after any failure.
+                Err(err) => {
+                    tracing::error!(tick, "{what} (scheduled) failed: {err:#}");
+                    self.host.record("failed", target, Some(format!("{err:#}")));
+                }
+            }
+        }
+    }
+
+    /// Carries out what `swarm ctl` and the supervisor asked for.
+    fn asked_commands(&mut self) -> Result<Flow> {
+        // Asked-for commands are not scheduled, so looking for them a
+        // hundred times a second is as good as every tick, and keeps a
+        // directory read off the lockstep hot path.
+        if self.last_inbox_read.elapsed() < INBOX_EVERY {
+            return Ok(Flow::Continue);
+        }
+        self.last_inbox_read = Instant::now();
+        let tick = self.host.tick();
+        let asked = self
+            .s
+            .ctl
+            .take_commands()
+            .context("read control commands")?;
+        for (seq, command) in asked {
+            let result = match command {
+                Ok(WorldCommand::Stop) => {
+                    self.s
+                        .ctl
+                        .reply(seq, &Ok(format!("stopping at tick {tick}")))?;
+                    tracing::info!(tick, "stop (asked)");
+                    return Ok(Flow::Stop);
+                }
+                Ok(c) => {
+                    tracing::info!(tick, "{c} (asked)");
+                    self.s
+                        .execute(&mut self.host, &self.ports, c)
+                        .map(|()| format!("{c}: done at tick {tick}"))
+                        .map_err(|e| format!("{e:#}"))
+                }
+                Err(e) => Err(e),
+            };
+            self.s.ctl.reply(seq, &result)?;
+        }
+        Ok(Flow::Continue)
+    }
+
+    /// Publishes this tick's sensors and frame, and announces the tick.
+    fn publish(&mut self) -> Result<()> {
+        let tick = self.host.tick();
+        let sensors = self.host.sensors();
+        self.ports
+            .publish_sensors(tick, &sensors, &self.s.controls)?;
+        let lit = self.host.lit();
+        let cam = &self.host.scenario().camera;
+        let (width, height) = (cam.width_px, cam.height_px);
+        let (host, recorder) = (&mut self.host, &mut self.recorder);
+        let mut frame_recorded = Ok(());
+        self.ports.publish_frame(tick, lit, |pixels| {
+            host.render_frame(pixels);
+            if let Some(r) = recorder.as_mut().filter(|r| r.wants_frame(tick)) {
+                frame_recorded = r.record_frame(&FrameView {
+                    tick,
+                    lit,
+                    width,
+                    height,
+                    pixels,
+                });
+            }
+        })?;
+        frame_recorded?;
+        self.ports.notify_tick(tick)?;
+        Ok(())
+    }
+
+    /// Takes the agents' answers until everyone alive has answered
+    /// (lockstep) or the tick's deadline passed (realtime).
+    fn collect_answers(&mut self, deadline: Instant) -> Result<()> {
+        let lockstep = self.args.mode == Mode::Lockstep;
+        let mut localizer_done = !self.host.localizer_alive();
+        let tick_started = Instant::now();
+        loop {
+            let remaining = match lockstep {
+                true => LIVENESS_CHECK,
+                false => deadline.saturating_duration_since(Instant::now()),
+            };
+            let done = self.ports.wait_done(remaining.min(LIVENESS_CHECK))?;
+            localizer_done |= done.contains(&LOCALIZER_DONE);
+            self.take_answers()?;
+            if lockstep && self.host.everyone_answered() && localizer_done {
+                break;
+            }
+            if self.s.stop.load(Ordering::Relaxed) {
+                break;
+            }
+            if self.last_check.elapsed() >= LIVENESS_CHECK {
+                // A process that is gone or hung must not stall the swarm.
+                let waited = match lockstep {
+                    true => tick_started.elapsed(),
+                    false => Duration::MAX, // silence since the last answer
+                };
+                self.check_liveness(waited)?;
+                if !self.host.localizer_alive() {
+                    localizer_done = true;
+                } else if !localizer_done && lockstep && waited >= self.timeouts.hang {
+                    self.s
+                        .hung(&mut self.host, Target::Process(ProcessKind::Localizer))?;
+                    localizer_done = true;
+                }
+            }
+            if !lockstep && Instant::now() >= deadline {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// Hands this tick's commands to the host; counts forged ones.
+    fn take_answers(&mut self) -> Result<()> {
+        let tick = self.host.tick();
+        self.reports.clear();
+        self.ports.receive_commands(&mut self.reports)?;
+        for r in self.reports.drain(..) {
+            let Ok(i) = self.host.index_of(r.agent) else {
+                continue;
+            };
+            if !r.authentic {
+                self.forged += 1;
+                continue;
+            }
+            if r.tick == tick {
+                self.s.answered_once[i] = true;
+                self.last_answer[i] = Instant::now();
+                self.host.answer(i, r.command, r.telemetry);
+            }
+        }
+        Ok(())
+    }
+
+    fn check_liveness(&mut self, waited: Duration) -> Result<()> {
+        self.last_check = Instant::now();
+        let blocked = self.s.blocked;
+        self.s
+            .check_liveness(&mut self.host, &self.last_answer, waited, self.timeouts)?;
+        if self.s.blocked > blocked {
+            // Killing a hung process took time nobody could answer in.
+            self.last_answer
+                .iter_mut()
+                .for_each(|a| *a = Instant::now());
+        }
+        Ok(())
+    }
+
+    /// The status line once a second and `live.json` for the launcher.
+    fn status(&mut self, tick: u64) -> Result<()> {
+        let ticks = self.host.scenario().ticks();
+        if self.last_status.elapsed() >= Duration::from_secs(1) {
+            self.last_status = Instant::now();
+            let elapsed = self
+                .started
+                .elapsed()
+                .saturating_sub(self.s.blocked)
+                .as_secs_f64();
+            tracing::info!(
+                "tick {}/{} ({:.1}x real time), deadline misses {}",
+                tick + 1,
+                ticks,
+                (tick + 1) as f64 * self.host.scenario().dt / elapsed.max(1e-9),
+                self.deadline_misses
+            );
+        }
+        if self.last_live.elapsed() >= LIVE_EVERY {
+            self.last_live = Instant::now();
+            let h = &self.host;
+            let live = LiveStatus {
+                tick,
+                ticks,
+                localizer_alive: h.localizer_alive(),
+                alive: h.alive().to_vec(),
+                agents: (0..h.ids().len())
+                    .map(|i| {
+                        h.answers()[i]
+                            .as_ref()
+                            .or(h.latest()[i].as_ref())
+                            .filter(|_| h.is_alive(i))
+                            .cloned()
+                    })
+                    .collect(),
+                events: h.events().to_vec(),
+            };
+            swarm_common::results::write_json(
+                &self.args.out.join(swarm_common::snapshot::LIVE_STATUS_FILE),
+                &live,
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// How long a live process may be silent before it counts as hung.
 #[derive(Clone, Copy, Debug)]
 struct Timeouts {
@@ -440,20 +469,13 @@ struct Timeouts {
     first_answer: Duration,
 }
 
-/// What the world knows and does about the swarm's processes.
+/// What the world does about the swarm's processes (through the launcher);
+/// what it believes about them is the host's.
 struct Swarm<'a> {
     ctl: ControlDir,
     run: RunId,
     stop: &'a AtomicBool,
-    ids: Vec<AgentId>,
-    alive: Vec<bool>,
-    localizer_alive: bool,
     controls: Vec<ModeControl>,
-    events: Vec<EventRecord>,
-    counters: Vec<AgentCounters>,
-    retired: Vec<RetiredCounters>,
-    /// Restart tick of agents that have not rejoined yet.
-    rejoining: Vec<Option<u64>>,
     /// Whether each agent's current process has sent a command yet.
     answered_once: Vec<bool>,
     /// Wall time spent waiting for the launcher to kill and restart.
@@ -461,79 +483,52 @@ struct Swarm<'a> {
 }
 
 impl Swarm<'_> {
-    fn index(&self, id: AgentId) -> Result<usize> {
-        self.ids
-            .iter()
-            .position(|&x| x == id)
-            .with_context(|| format!("robot {id} is not in this swarm (robots {:?})", self.ids))
-    }
-
-    /// Carries out `what` between ticks (before `tick`), as scheduled events
-    /// and `swarm ctl` ask.
-    fn execute(&mut self, ports: &WorldPorts, what: WorldCommand, tick: u64) -> Result<()> {
+    /// Carries out `what` between ticks (before the host's tick), as
+    /// scheduled events and `swarm ctl` ask.
+    fn execute(
+        &mut self,
+        host: &mut SwarmHost,
+        ports: &WorldPorts,
+        what: WorldCommand,
+    ) -> Result<()> {
         let blocked_from = Instant::now();
-        let record = |s: &mut Self, kind: &str, id: Target, detail: Option<String>| {
-            s.events.push(EventRecord {
-                detail,
-                ..EventRecord::new(tick, kind, id)
-            });
-        };
         match what {
             WorldCommand::Kill(t) => {
-                match t {
-                    Target::Agent(id) => {
-                        let i = self.index(id)?;
-                        self.kill(ProcessRequest::Kill(t), &transport::names::agent_node(id))?;
-                        self.alive[i] = false;
-                    }
-                    Target::Process(ProcessKind::Localizer) => {
-                        self.kill(ProcessRequest::Kill(t), transport::names::LOCALIZER_NODE)?;
-                        self.localizer_alive = false;
-                    }
-                }
-                record(self, "kill", t, None);
+                host.target_alive(t)?; // an id of this swarm
+                self.kill(ProcessRequest::Kill(t), &node_of(t))?;
+                host.kill(t)?;
             }
             WorldCommand::Restart(t) => {
-                let (node, done_id) = match t {
-                    Target::Agent(id) => (transport::names::agent_node(id), self.index(id)? + 1),
-                    Target::Process(ProcessKind::Localizer) => {
-                        (transport::names::LOCALIZER_NODE.to_string(), LOCALIZER_DONE)
-                    }
+                let done_id = match t {
+                    Target::Agent(id) => host.index_of(id)? + 1,
+                    Target::Process(ProcessKind::Localizer) => LOCALIZER_DONE,
                 };
-                let believed_alive = match t {
-                    Target::Agent(_) => self.alive[done_id - 1],
-                    Target::Process(_) => self.localizer_alive,
-                };
-                if believed_alive {
+                let node = node_of(t);
+                if host.target_alive(t)? {
                     if live_nodes(&self.run)?.contains(&node) {
                         // Restarting a live process means replacing it.
                         self.kill(ProcessRequest::Kill(t), &node)?;
+                        host.going_down(t)?;
                     } else {
                         // It died before the liveness check noticed.
-                        record(self, "lost", t, None);
+                        host.lost(t)?;
                     }
-                    self.set_alive(t, false);
                 }
-                self.restart(ports, t, done_id, tick)?;
+                self.restart(ports, t, done_id, host.tick())?;
                 if let Target::Agent(_) = t {
-                    let i = done_id - 1;
-                    self.answered_once[i] = false;
-                    self.retired[i].add(&self.counters[i]);
-                    self.counters[i] = AgentCounters::default();
-                    self.rejoining[i] = Some(tick);
+                    self.answered_once[done_id - 1] = false;
                 }
-                self.set_alive(t, true);
-                record(self, "restart", t, None);
+                host.restart(t)?;
             }
             WorldCommand::Misbehave(id, mode) => {
-                let i = self.index(id)?;
+                let i = host.index_of(id)?;
                 self.controls[i] = ModeControl::Misbehave(mode);
-                record(self, "misbehave", Target::Agent(id), Some(mode.to_string()));
+                host.record("misbehave", Target::Agent(id), Some(mode.to_string()));
             }
             WorldCommand::Honest(id) => {
-                let i = self.index(id)?;
+                let i = host.index_of(id)?;
                 self.controls[i] = ModeControl::Honest;
-                record(self, "honest", Target::Agent(id), None);
+                host.record("honest", Target::Agent(id), None);
             }
             WorldCommand::Stop => {}
         }
@@ -546,21 +541,21 @@ impl Swarm<'_> {
     /// answer when `waited` is `Duration::MAX`).
     fn check_liveness(
         &mut self,
-        tick: u64,
-        answered: &[bool],
+        host: &mut SwarmHost,
         last_answer: &[Instant],
         waited: Duration,
         timeouts: Timeouts,
     ) -> Result<()> {
+        let tick = host.tick();
         let live = live_nodes(&self.run)?;
         let mut hung = Vec::new();
-        for i in 0..self.ids.len() {
-            let id = self.ids[i];
-            if answered[i] || !self.alive[i] {
+        for (i, last_answer) in last_answer.iter().enumerate() {
+            let id = host.ids()[i];
+            if host.answered(i) || !host.is_alive(i) {
                 continue;
             }
             let silent = if waited == Duration::MAX {
-                last_answer[i].elapsed()
+                last_answer.elapsed()
             } else {
                 waited
             };
@@ -575,9 +570,7 @@ impl Swarm<'_> {
                 .iter()
                 .any(|n| transport::names::agent_of_node(n) == Some(id));
             if !node_alive {
-                self.alive[i] = false;
-                self.events
-                    .push(EventRecord::new(tick, "lost", Target::Agent(id)));
+                host.lost(Target::Agent(id))?;
                 tracing::warn!(
                     agent = id,
                     tick,
@@ -589,15 +582,10 @@ impl Swarm<'_> {
         }
         // Judged before any kill: waiting for one must not make others look silent.
         for id in hung {
-            self.hung(Target::Agent(id), tick)?;
+            self.hung(host, Target::Agent(id))?;
         }
-        if self.localizer_alive && !live.iter().any(|n| n == transport::names::LOCALIZER_NODE) {
-            self.localizer_alive = false;
-            self.events.push(EventRecord::new(
-                tick,
-                "lost",
-                Target::Process(ProcessKind::Localizer),
-            ));
+        if host.localizer_alive() && !live.iter().any(|n| n == transport::names::LOCALIZER_NODE) {
+            host.lost(Target::Process(ProcessKind::Localizer))?;
             tracing::warn!(
                 tick,
                 "the camera-localizer is gone; agents dead-reckon until it is back"
@@ -606,35 +594,13 @@ impl Swarm<'_> {
         Ok(())
     }
 
-    fn set_alive(&mut self, t: Target, alive: bool) {
-        match t {
-            Target::Agent(id) => {
-                if let Ok(i) = self.index(id) {
-                    self.alive[i] = alive;
-                }
-            }
-            Target::Process(ProcessKind::Localizer) => self.localizer_alive = alive,
-        }
-    }
-
     /// Has a hung process killed (the launcher counts it as failed).
-    fn hung(&mut self, t: Target, tick: u64) -> Result<()> {
-        tracing::warn!(tick, "{t} is alive but silent; killing it");
-        let node = match t {
-            Target::Agent(id) => transport::names::agent_node(id),
-            Target::Process(ProcessKind::Localizer) => transport::names::LOCALIZER_NODE.into(),
-        };
+    fn hung(&mut self, host: &mut SwarmHost, t: Target) -> Result<()> {
+        tracing::warn!(tick = host.tick(), "{t} is alive but silent; killing it");
         let started = Instant::now();
-        self.kill(ProcessRequest::Hung(t), &node)?;
+        self.kill(ProcessRequest::Hung(t), &node_of(t))?;
         self.blocked += started.elapsed();
-        match t {
-            Target::Agent(id) => {
-                let i = self.index(id)?;
-                self.alive[i] = false;
-            }
-            Target::Process(ProcessKind::Localizer) => self.localizer_alive = false,
-        }
-        self.events.push(EventRecord::new(tick, "hung", t));
+        host.hung(t)?;
         Ok(())
     }
 
@@ -696,6 +662,14 @@ impl Swarm<'_> {
                 return Ok(());
             }
         }
+    }
+}
+
+/// The transport node of `t`'s process.
+fn node_of(t: Target) -> String {
+    match t {
+        Target::Agent(id) => transport::names::agent_node(id),
+        Target::Process(ProcessKind::Localizer) => transport::names::LOCALIZER_NODE.into(),
     }
 }
 

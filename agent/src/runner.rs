@@ -1,0 +1,354 @@
+//! One agent between its transport and [`Agent::step`], written once for
+//! `swarm sim` and the agent process: what arrived is kept until its tick
+//! (DESIGN.md "Timing": at tick k the fix of frame k − 1 and the messages
+//! sent at k − 1 are read, in sender-id order), late ones are dropped, and
+//! the checkpoint falls due every [`CHECKPOINT_EVERY`] ticks.
+//!
+//! Pure: the driver delivers what it received and asks for a step.
+//! Whether a state was solicited is the agent's own business ([`Agent::step`]).
+
+use crate::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
+use crate::node::{Agent, AgentInput, AgentOutput};
+use swarm_common::snapshot::AgentSnapshot;
+use swarm_common::{AgentId, Fix, PeerState, Request, SensorPacket};
+
+/// Ticks ahead of the one being stepped that a message may claim and still
+/// be kept: a peer one tick ahead is normal (it has stepped k and this
+/// agent not yet), and in realtime a lagging agent may see a peer two ahead.
+const TICKS_AHEAD: u64 = 2;
+
+/// What one step produced.
+#[derive(Clone, Debug)]
+pub struct Stepped {
+    pub output: AgentOutput,
+    /// What the agent reports of itself after the step (telemetry).
+    pub report: AgentSnapshot,
+}
+
+/// An [`Agent`] with its pending messages.
+pub struct AgentRunner {
+    agent: Agent,
+    me: AgentId,
+    run_id: String,
+    /// Most messages of one kind kept pending: each peer sends at most one
+    /// of each kind per tick, for at most `TICKS_AHEAD + 1` ticks in flight.
+    max_pending: usize,
+    pending_states: Vec<PeerState>,
+    pending_requests: Vec<Request>,
+    pending_fixes: Vec<Fix>,
+    states: Vec<PeerState>,
+    requests: Vec<Request>,
+    last_tick: Option<u64>,
+    /// Messages refused: over the pending bound, or claiming a tick too far ahead.
+    refused: u64,
+}
+
+impl AgentRunner {
+    /// `run_id` goes into the checkpoints.
+    pub fn new(agent: Agent, run_id: &str) -> Self {
+        let config = agent.config();
+        let me = config.id;
+        let peers = config.agent_ids.len().saturating_sub(1).max(1);
+        Self {
+            agent,
+            me,
+            run_id: run_id.to_string(),
+            max_pending: peers * (TICKS_AHEAD as usize + 1),
+            pending_states: Vec::new(),
+            pending_requests: Vec::new(),
+            pending_fixes: Vec::new(),
+            states: Vec::new(),
+            requests: Vec::new(),
+            last_tick: None,
+            refused: 0,
+        }
+    }
+
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    pub fn agent_mut(&mut self) -> &mut Agent {
+        &mut self.agent
+    }
+
+    /// The last tick stepped.
+    pub fn last_tick(&self) -> Option<u64> {
+        self.last_tick
+    }
+
+    /// Messages refused so far (also counted as `rejected_invalid` in the report).
+    pub fn refused(&self) -> u64 {
+        self.refused
+    }
+
+    /// Messages waiting for their tick (states, requests, fixes).
+    pub fn pending(&self) -> (usize, usize, usize) {
+        (
+            self.pending_states.len(),
+            self.pending_requests.len(),
+            self.pending_fixes.len(),
+        )
+    }
+
+    /// A state that arrived for this agent.
+    pub fn deliver_state(&mut self, m: PeerState) {
+        if m.to == self.me && self.pending_states.len() < self.max_pending {
+            self.pending_states.push(m);
+        } else {
+            self.refused += 1;
+        }
+    }
+
+    /// A request that arrived for this agent.
+    pub fn deliver_request(&mut self, r: Request) {
+        if r.to == self.me && self.pending_requests.len() < self.max_pending {
+            self.pending_requests.push(r);
+        } else {
+            self.refused += 1;
+        }
+    }
+
+    /// A camera fix; fixes of other robots are ignored.
+    pub fn deliver_fix(&mut self, f: Fix) {
+        if f.robot != self.me {
+            return;
+        }
+        if self.pending_fixes.len() < TICKS_AHEAD as usize + 1 {
+            self.pending_fixes.push(f);
+        } else {
+            self.refused += 1;
+        }
+    }
+
+    /// Steps the agent at `tick` with what was sent at `tick − 1`; None if
+    /// `tick` is not newer than the last one stepped (already answered).
+    pub fn step(&mut self, tick: u64, sensors: SensorPacket) -> Option<Stepped> {
+        if self.last_tick.is_some_and(|t| tick <= t) {
+            return None;
+        }
+        self.last_tick = Some(tick);
+        // Several fixes of frame k − 1 (a restarted localizer): the newest.
+        let fix = self
+            .pending_fixes
+            .iter()
+            .rev()
+            .find(|f| Due::of(f.tick, tick) == Due::Now)
+            .copied();
+        self.pending_fixes
+            .retain(|f| matches!(Due::of(f.tick, tick), Due::Later));
+        self.refused += take_for_tick(&mut self.pending_states, &mut self.states, tick, |m| m.tick);
+        self.refused += take_for_tick(&mut self.pending_requests, &mut self.requests, tick, |r| {
+            r.tick
+        });
+        // Arrival order in shared memory is not deterministic; sender-id order is.
+        self.states.sort_by_key(|m| m.from);
+        self.requests.sort_by_key(|r| r.from);
+        let output = self.agent.step(&AgentInput {
+            tick,
+            sensors,
+            fix,
+            states: &self.states,
+            requests: &self.requests,
+        });
+        let mut report = self.agent.snapshot(tick);
+        report.counters.rejected_invalid += self.refused;
+        Some(Stepped { output, report })
+    }
+
+    /// The checkpoint due after the last step, if its tick is a checkpoint tick.
+    pub fn due_checkpoint(&self) -> Option<Checkpoint> {
+        self.last_tick
+            .filter(|t| t.is_multiple_of(CHECKPOINT_EVERY))
+            .map(|t| self.agent.checkpoint(&self.run_id, t))
+    }
+}
+
+/// When a message sent at some tick is read, seen from the tick stepped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Due {
+    /// Sent before k − 1: late.
+    Late,
+    /// Sent at k − 1.
+    Now,
+    /// Sent at k .. k + TICKS_AHEAD: kept for its tick.
+    Later,
+    /// Claims a tick no peer can have reached yet.
+    TooFarAhead,
+}
+
+impl Due {
+    /// Written without `sent + 1`, so no tick overflows.
+    fn of(sent: u64, tick: u64) -> Self {
+        if sent >= tick {
+            if sent - tick <= TICKS_AHEAD {
+                Due::Later
+            } else {
+                Due::TooFarAhead
+            }
+        } else if tick - sent == 1 {
+            Due::Now
+        } else {
+            Due::Late
+        }
+    }
+}
+
+/// Moves the messages sent at `tick − 1` from `pending` into `now` (cleared
+/// first, arrival order kept), drops older ones, keeps those of the next
+/// ticks pending and removes those claiming a tick too far ahead; returns
+/// how many were removed that way.
+fn take_for_tick<T>(
+    pending: &mut Vec<T>,
+    now: &mut Vec<T>,
+    tick: u64,
+    sent_at: impl Fn(&T) -> u64,
+) -> u64 {
+    now.clear();
+    let mut refused = 0;
+    let mut kept = Vec::with_capacity(pending.len());
+    for m in pending.drain(..) {
+        match Due::of(sent_at(&m), tick) {
+            Due::Now => now.push(m),
+            Due::Later => kept.push(m),
+            Due::Late => {}
+            Due::TooFarAhead => refused += 1,
+        }
+    }
+    *pending = kept;
+    refused
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::node::AgentConfig;
+    use swarm_common::scenario::Scenario;
+
+    fn runner(scenario: &Scenario, id: AgentId) -> AgentRunner {
+        let config = AgentConfig::from_scenario(scenario, id).unwrap();
+        AgentRunner::new(Agent::new(config), "test-run")
+    }
+
+    fn sensors(tick: u64, robot: AgentId) -> SensorPacket {
+        SensorPacket {
+            tick,
+            robot,
+            ..Default::default()
+        }
+    }
+
+    fn request(from: AgentId, to: AgentId, tick: u64) -> Request {
+        Request {
+            from,
+            to,
+            tick,
+            in_degree: 1,
+        }
+    }
+
+    #[test]
+    fn a_request_is_read_at_the_tick_after_it_was_sent() {
+        let s = Scenario::grid(4, 1).unwrap();
+        let mut r = runner(&s, 1);
+        // A faster peer's request of tick 0 arrives before this agent's step 0.
+        r.deliver_request(request(2, 1, 0));
+        let at0 = r.step(0, sensors(0, 1)).unwrap();
+        assert_eq!(at0.report.counters.requests_received, 0, "not read at 0");
+        assert_eq!(r.pending().1, 1, "kept for tick 1");
+        let at1 = r.step(1, sensors(1, 1)).unwrap();
+        assert_eq!(at1.report.counters.requests_received, 1, "read at 1");
+        assert_eq!(r.pending().1, 0);
+        assert!(
+            r.step(1, sensors(1, 1)).is_none(),
+            "a tick is answered once"
+        );
+    }
+
+    #[test]
+    fn far_future_and_excess_messages_are_refused_and_reported() {
+        let s = Scenario::grid(4, 1).unwrap();
+        let mut r = runner(&s, 1);
+        // Three peers, three ticks in flight: nine requests at most.
+        for _ in 0..9 {
+            r.deliver_request(request(2, 1, 1));
+        }
+        r.deliver_request(request(3, 1, 1));
+        assert_eq!(r.refused(), 1, "the tenth is over the bound");
+        r.deliver_request(request(2, 1, u64::MAX)); // also over the bound
+        assert_eq!(r.pending().1, 9);
+        let out = r.step(0, sensors(0, 1)).unwrap();
+        assert_eq!(r.refused(), 2);
+        assert_eq!(out.report.counters.rejected_invalid, 2);
+
+        let mut r = runner(&s, 1);
+        r.deliver_request(request(2, 1, 3)); // step 0 reads tick 0 + 2 ahead at most
+        r.deliver_request(request(2, 1, 2));
+        r.deliver_request(request(2, 7, 0)); // not addressed to it
+        let out = r.step(0, sensors(0, 1)).unwrap();
+        assert_eq!(out.report.counters.rejected_invalid, 2);
+        assert_eq!(r.pending().1, 1, "tick 2 is kept");
+    }
+
+    #[test]
+    fn fixes_of_other_robots_are_ignored_and_the_checkpoint_falls_due() {
+        let s = Scenario::grid(3, 1).unwrap();
+        let mut r = runner(&s, 1);
+        let fix = |robot, tick| Fix {
+            tick,
+            robot,
+            x: 0.0,
+            y: 0.0,
+            quality: 100.0,
+        };
+        r.deliver_fix(fix(2, 0));
+        assert_eq!(r.pending().2, 0);
+        r.deliver_fix(fix(1, 0));
+        assert_eq!(r.pending().2, 1);
+        r.step(0, sensors(0, 1)).unwrap();
+        assert_eq!(r.due_checkpoint().map(|c| c.tick), Some(0));
+        r.step(1, sensors(1, 1)).unwrap();
+        assert_eq!(r.pending().2, 0, "the fix of frame 0 was taken at tick 1");
+        assert!(r.due_checkpoint().is_none());
+        r.step(CHECKPOINT_EVERY, sensors(CHECKPOINT_EVERY, 1))
+            .unwrap();
+        let cp = r.due_checkpoint().unwrap();
+        assert_eq!(
+            (cp.tick, cp.run_id.as_str()),
+            (CHECKPOINT_EVERY, "test-run")
+        );
+    }
+
+    #[test]
+    fn messages_wait_for_their_tick_and_late_ones_are_dropped() {
+        let mut pending = vec![(1u64, 'a'), (3, 'b'), (2, 'c'), (3, 'd'), (4, 'e')];
+        let mut now = Vec::new();
+        let refused = take_for_tick(&mut pending, &mut now, 4, |m| m.0);
+        assert_eq!(
+            now,
+            vec![(3, 'b'), (3, 'd')],
+            "sent at k − 1, in arrival order"
+        );
+        assert_eq!(pending, vec![(4, 'e')], "older dropped, newer kept");
+        assert_eq!(refused, 0);
+    }
+
+    #[test]
+    fn messages_claiming_a_tick_too_far_ahead_are_refused() {
+        let mut pending = vec![(5u64, 'a'), (6, 'b'), (7, 'c'), (u64::MAX, 'd')];
+        let mut now = Vec::new();
+        let refused = take_for_tick(&mut pending, &mut now, 5, |m| m.0);
+        assert!(now.is_empty());
+        assert_eq!(pending, vec![(5, 'a'), (6, 'b'), (7, 'c')]);
+        assert_eq!(refused, 1, "u64::MAX is refused, and does not overflow");
+    }
+
+    #[test]
+    fn due_does_not_overflow_at_the_ends_of_the_tick_range() {
+        assert_eq!(Due::of(u64::MAX, u64::MAX), Due::Later);
+        assert_eq!(Due::of(u64::MAX - 1, u64::MAX), Due::Now);
+        assert_eq!(Due::of(0, u64::MAX), Due::Late);
+        assert_eq!(Due::of(u64::MAX, 0), Due::TooFarAhead);
+        assert_eq!(Due::of(0, 0), Due::Later);
+    }
+}

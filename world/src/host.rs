@@ -1,0 +1,367 @@
+//! The world's side of one tick, written once for `swarm sim` and the world
+//! process (DESIGN.md "Timing"): the scheduled faults, the LED round robin,
+//! the agents' answers (and from them rejoins), the command watchdog,
+//! [`World::step`], the tick snapshot and the run's statistics.
+//!
+//! Pure like the rest of this crate: no IPC and no clock. A driver moves
+//! the messages and decides *when* (at once in `swarm sim`; when the
+//! processes have answered, or a deadline passed, in `swarm run`) and calls
+//! the host in this order every tick:
+//!
+//! 1. [`SwarmHost::begin_tick`], then carry out [`SwarmHost::scheduled`]
+//!    faults and report them ([`SwarmHost::kill`], [`SwarmHost::restart`], ...);
+//! 2. [`SwarmHost::sensors`] and [`SwarmHost::render_frame`] go out;
+//! 3. every answer goes to [`SwarmHost::answer`];
+//! 4. [`SwarmHost::end_tick`] applies the commands.
+//!
+//! Because both drivers share this code, `swarm sim` equal to a lockstep
+//! `swarm run` bit for bit follows from the design rather than from two
+//! copies kept in step.
+
+use crate::World;
+use crate::render::FrameRenderer;
+use swarm_common::camera::Camera;
+use swarm_common::results::{
+    AgentCounters, Collector, EventRecord, Messages, RetiredCounters, Summary,
+};
+use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
+use swarm_common::snapshot::{AgentSnapshot, TickSnapshot};
+use swarm_common::{AgentId, Command, FrameHeader, RobotState, SensorPacket};
+
+/// An unknown robot id reached the host (a caller bug or a bad `swarm ctl` id).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("robot {0} is not in this swarm")]
+pub struct UnknownRobot(pub AgentId);
+
+/// The world side of a swarm, advanced one tick at a time by a driver.
+pub struct SwarmHost {
+    scenario: Scenario,
+    ids: Vec<AgentId>,
+    world: World,
+    renderer: FrameRenderer,
+    collector: Collector,
+    honest: Vec<bool>,
+    alive: Vec<bool>,
+    localizer_alive: bool,
+    /// The command each robot drives with (the last one that arrived).
+    commands: Vec<Command>,
+    last_command_tick: Vec<Option<u64>>,
+    /// This tick's answers (what each agent reported after its step).
+    answers: Vec<Option<AgentSnapshot>>,
+    /// Each agent's newest answer of any tick.
+    latest: Vec<Option<AgentSnapshot>>,
+    /// The last counters each agent's current process reported.
+    counters: Vec<AgentCounters>,
+    /// Counters of processes replaced by a restart.
+    retired: Vec<RetiredCounters>,
+    /// Restart tick of agents that have not rejoined yet.
+    rejoining: Vec<Option<u64>>,
+    rejoin_ticks: Vec<u64>,
+    events: Vec<EventRecord>,
+    /// Index into `events` of this tick's first event.
+    tick_events_from: usize,
+    /// True states at the start of the tick (what this tick's sensors saw).
+    truth_now: Vec<RobotState>,
+    tick: u64,
+}
+
+impl SwarmHost {
+    /// The swarm of `scenario` at tick 0, every process alive.
+    pub fn new(scenario: &Scenario) -> Self {
+        let ids = scenario.agent_ids();
+        let n = ids.len();
+        let world = World::new(scenario);
+        let mut collector = Collector::new(scenario);
+        collector.record_truth(world.states());
+        Self {
+            honest: collector.honest().to_vec(),
+            collector,
+            renderer: FrameRenderer::new(
+                Camera::new(scenario.camera.clone(), scenario.arena.center()),
+                scenario.seed,
+            ),
+            truth_now: world.states().to_vec(),
+            world,
+            alive: vec![true; n],
+            localizer_alive: true,
+            commands: vec![Command::STOP; n],
+            last_command_tick: vec![None; n],
+            answers: vec![None; n],
+            latest: vec![None; n],
+            counters: vec![AgentCounters::default(); n],
+            retired: vec![RetiredCounters::default(); n],
+            rejoining: vec![None; n],
+            rejoin_ticks: Vec::new(),
+            events: Vec::new(),
+            tick_events_from: 0,
+            tick: 0,
+            ids,
+            scenario: scenario.clone(),
+        }
+    }
+
+    /// The tick being run (or next to run, between `end_tick` and `begin_tick`).
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    pub fn ids(&self) -> &[AgentId] {
+        &self.ids
+    }
+
+    pub fn index_of(&self, id: AgentId) -> Result<usize, UnknownRobot> {
+        self.ids
+            .iter()
+            .position(|&x| x == id)
+            .ok_or(UnknownRobot(id))
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Whether agent `i`'s process is believed alive.
+    pub fn is_alive(&self, i: usize) -> bool {
+        self.alive[i]
+    }
+
+    pub fn alive(&self) -> &[bool] {
+        &self.alive
+    }
+
+    pub fn localizer_alive(&self) -> bool {
+        self.localizer_alive
+    }
+
+    /// Whether `t` is believed alive.
+    pub fn target_alive(&self, t: Target) -> Result<bool, UnknownRobot> {
+        Ok(match t {
+            Target::Agent(id) => self.alive[self.index_of(id)?],
+            Target::Process(ProcessKind::Localizer) => self.localizer_alive,
+        })
+    }
+
+    /// Every event so far.
+    pub fn events(&self) -> &[EventRecord] {
+        &self.events
+    }
+
+    /// Whether agent `i` has answered this tick.
+    pub fn answered(&self, i: usize) -> bool {
+        self.answers[i].is_some()
+    }
+
+    /// This tick's answers so far.
+    pub fn answers(&self) -> &[Option<AgentSnapshot>] {
+        &self.answers
+    }
+
+    /// Each agent's newest answer of an earlier tick (the live status).
+    pub fn latest(&self) -> &[Option<AgentSnapshot>] {
+        &self.latest
+    }
+
+    /// Whether every agent believed alive has answered this tick.
+    pub fn everyone_answered(&self) -> bool {
+        (0..self.ids.len()).all(|i| self.answers[i].is_some() || !self.alive[i])
+    }
+
+    /// Agents alive that have not answered this tick (in realtime, missed deadlines).
+    pub fn unanswered(&self) -> usize {
+        (0..self.ids.len())
+            .filter(|&i| self.answers[i].is_none() && self.alive[i])
+            .count()
+    }
+
+    /// Whether agent `i` restarted and has not fused a fix since.
+    pub fn is_rejoining(&self, i: usize) -> bool {
+        self.rejoining[i].is_some()
+    }
+
+    /// Starts the tick: what happens from here is this tick's.
+    pub fn begin_tick(&mut self) {
+        self.tick_events_from = self.events.len();
+        self.answers.iter_mut().for_each(|a| *a = None);
+    }
+
+    /// The faults the scenario schedules for this tick, in scenario order.
+    pub fn scheduled(&self) -> Vec<(EventKind, Target)> {
+        let dt = self.scenario.dt;
+        self.scenario
+            .events
+            .iter()
+            .filter(|e| e.tick(dt) == self.tick)
+            .map(|e| (e.kind, e.id))
+            .collect()
+    }
+
+    /// Records an event of this tick.
+    pub fn record(&mut self, kind: &str, target: Target, detail: Option<String>) {
+        self.events.push(EventRecord {
+            detail,
+            ..EventRecord::new(self.tick, kind, target)
+        });
+    }
+
+    fn set_alive(&mut self, t: Target, alive: bool) -> Result<(), UnknownRobot> {
+        match t {
+            Target::Agent(id) => {
+                let i = self.index_of(id)?;
+                self.alive[i] = alive;
+            }
+            Target::Process(ProcessKind::Localizer) => self.localizer_alive = alive,
+        }
+        Ok(())
+    }
+
+    /// `t` was killed as asked (a scheduled fault or `swarm ctl kill`).
+    pub fn kill(&mut self, t: Target) -> Result<(), UnknownRobot> {
+        self.set_alive(t, false)?;
+        self.record("kill", t, None);
+        Ok(())
+    }
+
+    /// `t`'s process was ended to be replaced (a restart of a live process):
+    /// down until [`Self::restart`], no event of its own.
+    pub fn going_down(&mut self, t: Target) -> Result<(), UnknownRobot> {
+        self.set_alive(t, false)
+    }
+
+    /// `t` died unasked (noticed by its driver).
+    pub fn lost(&mut self, t: Target) -> Result<(), UnknownRobot> {
+        self.set_alive(t, false)?;
+        self.record("lost", t, None);
+        Ok(())
+    }
+
+    /// `t` was alive but silent and has been killed.
+    pub fn hung(&mut self, t: Target) -> Result<(), UnknownRobot> {
+        self.set_alive(t, false)?;
+        self.record("hung", t, None);
+        Ok(())
+    }
+
+    /// `t` is up again from this tick, a new process: an agent starts its
+    /// counters afresh and rejoins at its first fused fix.
+    pub fn restart(&mut self, t: Target) -> Result<(), UnknownRobot> {
+        if let Target::Agent(id) = t {
+            let i = self.index_of(id)?;
+            let old = std::mem::take(&mut self.counters[i]);
+            self.retired[i].add(&old);
+            self.rejoining[i] = Some(self.tick);
+        }
+        self.set_alive(t, true)?;
+        self.record("restart", t, None);
+        Ok(())
+    }
+
+    /// Every robot's sensor packet for this tick (noise drawn once per
+    /// tick), and the truth they were taken from is kept for the statistics.
+    pub fn sensors(&mut self) -> Vec<SensorPacket> {
+        self.truth_now.clear();
+        self.truth_now.extend_from_slice(self.world.states());
+        self.world.sensors()
+    }
+
+    /// The robot whose LED is lit in this tick's frame (round robin).
+    pub fn lit(&self) -> AgentId {
+        self.ids[self.lit_index()]
+    }
+
+    fn lit_index(&self) -> usize {
+        (self.tick % self.ids.len() as u64) as usize
+    }
+
+    /// Renders this tick's camera frame into `pixels` (one frame long).
+    pub fn render_frame(&mut self, pixels: &mut [u8]) -> FrameHeader {
+        let lit = self.lit_index();
+        let led = self.world.states()[lit];
+        self.renderer
+            .render(self.tick, self.ids[lit], Some((led.x, led.y)), pixels)
+    }
+
+    /// Agent `i`'s answer for this tick: its command and what it reports of
+    /// itself after its step.
+    pub fn answer(&mut self, i: usize, command: Command, report: AgentSnapshot) {
+        if let Some(since) = self.rejoining[i]
+            && report.counters.fixes_fused > 0
+        {
+            // Its first fix: it moves again.
+            self.rejoining[i] = None;
+            self.rejoin_ticks.push(self.tick - since);
+            self.record("rejoin", Target::Agent(self.ids[i]), None);
+        }
+        self.commands[i] = command;
+        self.last_command_tick[i] = Some(self.tick);
+        self.counters[i] = report.counters;
+        self.answers[i] = Some(report);
+    }
+
+    /// Ends the tick: statistics from the answers, the watchdog, the world
+    /// step over [k, k + 1). With `snapshot`, returns the tick's snapshot.
+    pub fn end_tick(&mut self, snapshot: bool) -> Option<TickSnapshot> {
+        let tick = self.tick;
+        for (i, report) in self.answers.iter().enumerate() {
+            if let Some(r) = report.as_ref().filter(|_| self.alive[i]) {
+                let (d_in, d_out) = (r.asked.len(), r.sent_to.len());
+                self.collector.record_agent(
+                    i,
+                    &r.trust,
+                    &r.estimate,
+                    &self.truth_now[i],
+                    d_in,
+                    d_out,
+                );
+                self.collector.record_traffic(i, &r.counters, d_in, d_out);
+            }
+        }
+        crate::apply_command_watchdog(tick, &self.last_command_tick, &mut self.commands);
+        let report = self.world.step(&self.commands);
+        self.collector.record_truth(self.world.states());
+        self.collector.record_step(
+            &report.new_contacts,
+            self.world.pair_distance_min(&self.honest),
+            self.world.states(),
+        );
+        let snapshot = snapshot.then(|| TickSnapshot {
+            tick,
+            time_s: tick as f64 * self.scenario.dt,
+            truth: self.truth_now.clone(),
+            agents: self
+                .answers
+                .iter()
+                .zip(&self.alive)
+                .map(|(a, alive)| a.clone().filter(|_| *alive))
+                .collect(),
+            events: self.events[self.tick_events_from..].to_vec(),
+            contacts: report.new_contacts,
+        });
+        for (latest, answer) in self.latest.iter_mut().zip(&mut self.answers) {
+            if let Some(a) = answer.take() {
+                *latest = Some(a);
+            }
+        }
+        self.tick += 1;
+        snapshot
+    }
+
+    /// The run's summary (`mode` "sim", "lockstep" or "realtime").
+    pub fn finish(self, run_id: String, mode: &str, wall_time_s: f64) -> Summary {
+        let mut messages = Messages::default();
+        for (c, r) in self.counters.iter().zip(&self.retired) {
+            messages.add(c);
+            messages.add(&r.counters());
+        }
+        let mut summary =
+            self.collector
+                .finish(run_id, mode, &self.scenario, messages, wall_time_s);
+        summary.ticks = self.world.tick();
+        summary.events = self.events;
+        summary.rejoin_ticks = self.rejoin_ticks;
+        summary
+    }
+}
