@@ -168,57 +168,54 @@ pub struct Messages {
     pub fixes_rejected: u64,
 }
 
-/// An agent's traffic and filter counters, in the order the agent process
-/// reports them on the wire.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct AgentCounters {
-    pub states_sent: u64,
-    pub requests_sent: u64,
-    pub states_received: u64,
-    pub requests_received: u64,
-    pub dropped_unsolicited: u64,
-    pub rejected_invalid: u64,
-    pub fixes_fused: u64,
-    pub fixes_rejected: u64,
-    pub ekf_errors: u64,
-    pub relocalizations: u64,
+/// Defines [`AgentCounters`] once: the struct, its field names (the
+/// recording's schema) and its array form (the wire) all follow from one list.
+macro_rules! agent_counters {
+    ($($(#[doc = $doc:literal])* $field:ident),+ $(,)?) => {
+        /// An agent's traffic and filter counters, in the order the agent
+        /// process reports them on the wire.
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+        pub struct AgentCounters {
+            $($(#[doc = $doc])* pub $field: u64,)+
+        }
+
+        impl AgentCounters {
+            /// The field names, in wire order.
+            pub const NAMES: &[&str] = &[$(stringify!($field)),+];
+            /// How many counters there are (the wire's array length).
+            pub const COUNT: usize = Self::NAMES.len();
+
+            pub fn to_array(self) -> [u64; Self::COUNT] {
+                [$(self.$field),+]
+            }
+
+            pub fn from_array(a: [u64; Self::COUNT]) -> Self {
+                let [$($field),+] = a;
+                Self { $($field),+ }
+            }
+        }
+    };
 }
 
-impl AgentCounters {
-    pub fn to_array(self) -> [u64; 10] {
-        [
-            self.states_sent,
-            self.requests_sent,
-            self.states_received,
-            self.requests_received,
-            self.dropped_unsolicited,
-            self.rejected_invalid,
-            self.fixes_fused,
-            self.fixes_rejected,
-            self.ekf_errors,
-            self.relocalizations,
-        ]
-    }
-
-    pub fn from_array(a: [u64; 10]) -> Self {
-        Self {
-            states_sent: a[0],
-            requests_sent: a[1],
-            states_received: a[2],
-            requests_received: a[3],
-            dropped_unsolicited: a[4],
-            rejected_invalid: a[5],
-            fixes_fused: a[6],
-            fixes_rejected: a[7],
-            ekf_errors: a[8],
-            relocalizations: a[9],
-        }
-    }
+agent_counters! {
+    states_sent,
+    requests_sent,
+    /// Valid states from peers it had asked.
+    states_received,
+    requests_received,
+    dropped_unsolicited,
+    /// Messages that failed validation, or that the agent's runner refused
+    /// (claiming a tick too far ahead, or past the pending bound).
+    rejected_invalid,
+    fixes_fused,
+    fixes_rejected,
+    ekf_errors,
+    relocalizations,
 }
 
 /// The counters of an agent's earlier incarnations (before restarts).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct RetiredCounters([u64; 10]);
+pub struct RetiredCounters([u64; AgentCounters::COUNT]);
 
 impl RetiredCounters {
     pub fn add(&mut self, c: &AgentCounters) {

@@ -686,21 +686,10 @@ fn status_schema() -> serde_json::Value {
     let numbers = json!({"type": "array", "items": {"type": "number"}});
     let ids = json!({"type": "array", "items": {"type": "integer"}});
     let counter = json!({"type": "integer"});
-    let counters: serde_json::Map<String, serde_json::Value> = [
-        "states_sent",
-        "requests_sent",
-        "states_received",
-        "requests_received",
-        "dropped_unsolicited",
-        "rejected_invalid",
-        "fixes_fused",
-        "fixes_rejected",
-        "ekf_errors",
-        "relocalizations",
-    ]
-    .into_iter()
-    .map(|k| (k.to_string(), counter.clone()))
-    .collect();
+    let counters: serde_json::Map<String, serde_json::Value> = AgentCounters::NAMES
+        .iter()
+        .map(|k| (k.to_string(), counter.clone()))
+        .collect();
     json!({
         "title": "swarm.AgentStatus",
         "description": "One agent's state after its step; arrays indexed in agent_ids order (metadata \"swarm\")",

@@ -41,7 +41,7 @@ pub const KIND_STATE: u32 = 0;
 pub const KIND_REQUEST: u32 = 1;
 
 /// Number of telemetry counters in a command.
-pub const COUNTERS: usize = 10;
+pub const COUNTERS: usize = AgentCounters::COUNT;
 
 /// `[x y θ V ω]` (eq 81) on the wire.
 #[repr(C)]

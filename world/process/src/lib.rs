@@ -10,9 +10,10 @@
 //!   arrived by the next tick is a missed deadline and the last one holds,
 //!   until the watchdog stops the robot.
 //!
-//! The world also keeps the run's statistics (the same [`Collector`] as
-//! `swarm sim`) from the telemetry the agents send with their commands, and
-//! writes them to `DIR/world-summary.json` for the launcher.
+//! What a tick means is the [`SwarmHost`]'s, the same as in `swarm sim`;
+//! this loop only feeds it from the ports and the wall clock (its statistics
+//! come from the telemetry the agents send with their commands) and writes
+//! the summary to `DIR/world-summary.json` for the launcher.
 
 use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
