@@ -168,57 +168,54 @@ pub struct Messages {
     pub fixes_rejected: u64,
 }
 
-/// An agent's traffic and filter counters, in the order the agent process
-/// reports them on the wire.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct AgentCounters {
-    pub states_sent: u64,
-    pub requests_sent: u64,
-    pub states_received: u64,
-    pub requests_received: u64,
-    pub dropped_unsolicited: u64,
-    pub rejected_invalid: u64,
-    pub fixes_fused: u64,
-    pub fixes_rejected: u64,
-    pub ekf_errors: u64,
-    pub relocalizations: u64,
+/// Defines [`AgentCounters`] once: the struct, its field names (the
+/// recording's schema) and its array form (the wire) all follow from one list.
+macro_rules! agent_counters {
+    ($($(#[doc = $doc:literal])* $field:ident),+ $(,)?) => {
+        /// An agent's traffic and filter counters, in the order the agent
+        /// process reports them on the wire.
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+        pub struct AgentCounters {
+            $($(#[doc = $doc])* pub $field: u64,)+
+        }
+
+        impl AgentCounters {
+            /// The field names, in wire order.
+            pub const NAMES: &[&str] = &[$(stringify!($field)),+];
+            /// How many counters there are (the wire's array length).
+            pub const COUNT: usize = Self::NAMES.len();
+
+            pub fn to_array(self) -> [u64; Self::COUNT] {
+                [$(self.$field),+]
+            }
+
+            pub fn from_array(a: [u64; Self::COUNT]) -> Self {
+                let [$($field),+] = a;
+                Self { $($field),+ }
+            }
+        }
+    };
 }
 
-impl AgentCounters {
-    pub fn to_array(self) -> [u64; 10] {
-        [
-            self.states_sent,
-            self.requests_sent,
-            self.states_received,
-            self.requests_received,
-            self.dropped_unsolicited,
-            self.rejected_invalid,
-            self.fixes_fused,
-            self.fixes_rejected,
-            self.ekf_errors,
-            self.relocalizations,
-        ]
-    }
-
-    pub fn from_array(a: [u64; 10]) -> Self {
-        Self {
-            states_sent: a[0],
-            requests_sent: a[1],
-            states_received: a[2],
-            requests_received: a[3],
-            dropped_unsolicited: a[4],
-            rejected_invalid: a[5],
-            fixes_fused: a[6],
-            fixes_rejected: a[7],
-            ekf_errors: a[8],
-            relocalizations: a[9],
-        }
-    }
+agent_counters! {
+    states_sent,
+    requests_sent,
+    /// Valid states from peers it had asked.
+    states_received,
+    requests_received,
+    dropped_unsolicited,
+    /// Messages that failed validation, or that the agent's runner refused
+    /// (claiming a tick too far ahead, or past the pending bound).
+    rejected_invalid,
+    fixes_fused,
+    fixes_rejected,
+    ekf_errors,
+    relocalizations,
 }
 
 /// The counters of an agent's earlier incarnations (before restarts).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct RetiredCounters([u64; 10]);
+pub struct RetiredCounters([u64; AgentCounters::COUNT]);
 
 impl RetiredCounters {
     pub fn add(&mut self, c: &AgentCounters) {
@@ -532,13 +529,24 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// Writes `value` as pretty JSON to `path` atomically (a temporary file in the
-/// same directory, then a rename), so a reader never sees half a file.
-pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
-    std::fs::write(&tmp, text + "\n")?;
+/// Writes `bytes` to `path` atomically: into a temporary file beside it,
+/// then a rename, so a reader (the launcher, a restarted agent) sees the old
+/// file or the new one, never half of one. Creates the directory if needed.
+pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    // Hidden, so whoever lists the directory does not take it for a file.
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes)?;
     std::fs::rename(&tmp, path)
+}
+
+/// Writes `value` as pretty JSON to `path` with [`write_atomically`].
+pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
+    write_atomically(path, (text + "\n").as_bytes())
 }
 
 /// Reads a JSON file written by [`write_json`].
