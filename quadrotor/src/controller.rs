@@ -1,1 +1,261 @@
-//! todo
+//! The structured flight controller of ch. 4 (Figure 32), closed through
+//! the three inversion steps of ch. 3.3, one loop per subsystem of Figure
+//! 20:
+//!
+//! 1. translation: a PD (plus altitude integral, ch. 4.6) on the NED
+//!    position gives the acceleration to fly; inversion step 1 turns it and
+//!    the yaw reference into the desired attitude q_d and F_z, with F_z
+//!    divided by K_tilt of the *measured* attitude (eq 138) so that the
+//!    vertical force is right while the attitude still converges;
+//! 2. attitude: the body-frame tilt and yaw errors (eq 135–137), tilt and
+//!    yaw closed independently, give the body angular accelerations;
+//!    inversion step 2 turns them and V̇_z into rotor speeds;
+//! 3. motors: a proportional loop on the measured rotor speeds gives rotor
+//!    accelerations; inversion step 3 turns them into motor voltages.
+//!
+//! The motor loop treats the yaw pattern of the rotor speeds (1 and 3
+//! against 2 and 4) apart. Accelerating the rotors in that pattern reacts
+//! on the frame: per rad/s² of rotor acceleration it yaws the frame by
+//! I_r/I_zz, per rad/s of steady speed difference only by (∂τ_rot/∂Ω)/I_zz,
+//! so a fast rotor loop would turn every yaw correction into a kick many
+//! times larger than asked for. With the loop gain of that pattern at
+//! (∂τ_rot/∂Ω)/I_r the reaction's zero cancels the loop's pole and the
+//! frame's yaw acceleration follows the attitude loop's demand at once.
+//!
+//! The controller owns a nominal model for the inversions: it does not know
+//! the wind or any imbalance.
+
+use crate::attitude::{TiltYawError, body_error};
+use crate::estimator::AttitudeEstimator;
+use crate::inversion::{
+    NewtonOptions, RotorSpeedTarget, motor_voltages, rotor_speeds, thrust_and_attitude,
+};
+use crate::model::{Environment, Quadrotor, State};
+use crate::params::SPIN;
+use crate::sensors::Readings;
+use nalgebra::{UnitQuaternion, Vector3, Vector4};
+
+/// Loop gains, as accelerations per unit error so that they do not depend
+/// on mass or inertia.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    /// Horizontal position P (1/s²) and D (1/s).
+    pub horizontal_p: f64,
+    pub horizontal_d: f64,
+    /// Vertical position P, I (1/s³) and D.
+    pub vertical_p: f64,
+    pub vertical_i: f64,
+    pub vertical_d: f64,
+    /// K_PH, K_DH of eqs (136–137) over the inertia (1/s², 1/s).
+    pub tilt_p: f64,
+    pub tilt_d: f64,
+    /// K_Pz, K_Dz over the inertia.
+    pub yaw_p: f64,
+    pub yaw_d: f64,
+    /// Rotor speed loop (1/s).
+    pub rotor_p: f64,
+    /// Largest tilt the translation loop may ask for (rad).
+    pub max_tilt: f64,
+    /// K_e of the attitude estimator (1/s).
+    pub estimator: f64,
+}
+
+impl Default for Gains {
+    fn default() -> Self {
+        // Attitude: ω_n = 8 rad/s, ζ = 0.8, well inside the rotor loop's
+        // 25 rad/s and the 50 Hz sampling. Translation: ω_n ≈ 1.2 rad/s,
+        // ζ ≈ 0.9, a decade slower than attitude.
+        Self {
+            horizontal_p: 1.44,
+            horizontal_d: 2.2,
+            vertical_p: 2.25,
+            vertical_i: 0.5,
+            vertical_d: 3.0,
+            tilt_p: 64.0,
+            tilt_d: 12.8,
+            yaw_p: 16.0,
+            yaw_d: 8.0,
+            rotor_p: 25.0,
+            max_tilt: 30_f64.to_radians(),
+            estimator: 0.5,
+        }
+    }
+}
+
+/// Where the vehicle should be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reference {
+    pub position: Vector3<f64>,
+    pub velocity: Vector3<f64>,
+    pub acceleration: Vector3<f64>,
+    pub yaw: f64,
+}
+
+impl Reference {
+    pub fn hold(position: Vector3<f64>, yaw: f64) -> Self {
+        Self {
+            position,
+            velocity: Vector3::zeros(),
+            acceleration: Vector3::zeros(),
+            yaw,
+        }
+    }
+}
+
+/// What one control step decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Motor voltages, within the battery range.
+    pub voltages: Vector4<f64>,
+    pub desired_attitude: UnitQuaternion<f64>,
+    pub attitude_error: TiltYawError,
+    pub rotor_speed_target: Vector4<f64>,
+    /// The estimator's attitude the step used.
+    pub estimated_attitude: UnitQuaternion<f64>,
+}
+
+/// Figure 32's controller.
+pub struct FlightController {
+    model: Quadrotor,
+    gains: Gains,
+    estimator: AttitudeEstimator,
+    altitude_integral: f64,
+    rotor_speed_target: Vector4<f64>,
+    newton: NewtonOptions,
+    /// Gain of the yaw pattern in the motor loop (1/s), see the module doc.
+    yaw_pattern_gain: f64,
+}
+
+impl FlightController {
+    /// `model` is the controller's nominal model; `initial_attitude` and
+    /// `rotor_speed` seed the estimator and the Newton iteration.
+    pub fn new(
+        model: Quadrotor,
+        gains: Gains,
+        initial_attitude: UnitQuaternion<f64>,
+        rotor_speed: Vector4<f64>,
+    ) -> Self {
+        // ∂τ_rot/∂Ω at the hover speed: τ_rot grows as Ω².
+        let hover = State {
+            rotor_speed,
+            ..State::at_rest(Vector3::zeros())
+        };
+        let drag = model
+            .rigid_body_accelerations(&hover, &rotor_speed, None, &Environment::default())
+            .rotor_torque;
+        let yaw_pattern_gain =
+            2.0 * drag.mean() / rotor_speed.mean().max(1.0) / model.params.rotor.inertia;
+        Self {
+            yaw_pattern_gain,
+            model,
+            estimator: AttitudeEstimator::new(initial_attitude, gains.estimator),
+            gains,
+            altitude_integral: 0.0,
+            rotor_speed_target: rotor_speed,
+            newton: NewtonOptions {
+                max_iterations: 4,
+                tolerance: 1e-6,
+                ..NewtonOptions::default()
+            },
+        }
+    }
+
+    pub fn attitude_estimate(&self) -> UnitQuaternion<f64> {
+        self.estimator.estimate()
+    }
+
+    /// One sample period: sensors in, voltages out.
+    pub fn step(&mut self, readings: &Readings, reference: &Reference, dt: f64) -> Command {
+        let g = &self.gains;
+        let p = &self.model.params;
+        let attitude = self.estimator.update(
+            &readings.gyro,
+            &readings.accelerometer,
+            &readings.magnetometer,
+            dt,
+        );
+
+        // Translation loop.
+        let position_error = reference.position - readings.position;
+        let velocity_error = reference.velocity - readings.velocity_ned;
+        self.altitude_integral = (self.altitude_integral + position_error.z * dt).clamp(-8.0, 8.0);
+        let mut accel = reference.acceleration
+            + Vector3::new(
+                g.horizontal_p * position_error.x + g.horizontal_d * velocity_error.x,
+                g.horizontal_p * position_error.y + g.horizontal_d * velocity_error.y,
+                g.vertical_p * position_error.z
+                    + g.vertical_i * self.altitude_integral
+                    + g.vertical_d * velocity_error.z,
+            );
+        // Never ask to fall faster than 0.5 g, and lean at most max_tilt.
+        accel.z = accel.z.min(0.5 * p.gravity);
+        let horizontal_limit = (p.gravity - accel.z) * g.max_tilt.tan();
+        let horizontal = accel.xy().norm();
+        if horizontal > horizontal_limit {
+            let scale = horizontal_limit / horizontal;
+            accel.x *= scale;
+            accel.y *= scale;
+        }
+        let step1 = thrust_and_attitude(&accel, reference.yaw, p.mass, p.gravity);
+
+        // Attitude loop: tilt and yaw closed independently (eq 135).
+        let error = body_error(&step1.attitude, &attitude);
+        let tilt = error.tilt_vector();
+        let rate = readings.gyro;
+        let body_rate_derivative = Vector3::new(
+            g.tilt_p * tilt.x - g.tilt_d * rate.x,
+            g.tilt_p * tilt.y - g.tilt_d * rate.y,
+            g.yaw_p * error.yaw - g.yaw_d * rate.z,
+        );
+        // Eq (138): the vertical part of F_z along the measured body z.
+        let k_tilt = attitude.transform_vector(&Vector3::z()).z.max(0.5);
+        let force_z = p.mass * (accel.z - p.gravity) / k_tilt;
+        let gravity_z = attitude
+            .inverse_transform_vector(&Vector3::new(0.0, 0.0, p.gravity))
+            .z;
+
+        let estimated = State {
+            body_rate: rate,
+            attitude,
+            velocity_body: attitude.inverse_transform_vector(&readings.velocity_ned),
+            position: readings.position,
+            rotor_speed: readings.rotor_speed.map(|w| w.max(0.0)),
+        };
+        let env = Environment::default();
+        let target = RotorSpeedTarget {
+            body_rate_derivative,
+            velocity_z_derivative: force_z / p.mass + gravity_z,
+        };
+        // On a singular Jacobian keep the previous rotor speeds.
+        if let Ok(solution) = rotor_speeds(
+            &self.model,
+            &estimated,
+            &target,
+            &env,
+            &self.rotor_speed_target,
+            &self.newton,
+        ) {
+            self.rotor_speed_target = solution.rotor_speed;
+        }
+
+        // Motor loop.
+        let speed_error = self.rotor_speed_target - estimated.rotor_speed;
+        let pattern = Vector4::from(SPIN);
+        let yaw_part = pattern * (pattern.dot(&speed_error) / 4.0);
+        let rotor_acceleration =
+            (speed_error - yaw_part) * g.rotor_p + yaw_part * self.yaw_pattern_gain;
+        let voltages = self.model.saturate(&motor_voltages(
+            &self.model,
+            &estimated,
+            &rotor_acceleration,
+            &env,
+        ));
+        Command {
+            voltages,
+            desired_attitude: step1.attitude,
+            attitude_error: error,
+            rotor_speed_target: self.rotor_speed_target,
+            estimated_attitude: attitude,
+        }
+    }
+}

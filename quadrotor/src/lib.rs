@@ -13,12 +13,12 @@
 //! - [`flight`]: closed-loop flights (hover, the 10 m square) and their
 //!   tracking figures.
 
-// pub mod attitude;
-// pub mod controller;
-// pub mod estimator;
-// pub mod flight;
+pub mod attitude;
+pub mod controller;
+pub mod estimator;
+pub mod flight;
 pub mod inversion;
 pub mod model;
 pub mod params;
 pub mod rotor;
-// pub mod sensors;
+pub mod sensors;

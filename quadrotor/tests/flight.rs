@@ -1,0 +1,119 @@
+//! The structured flight controller (ch. 4, Figure 32) flying the model
+//! with simulated sensors: hover and the thesis's 10 m square, calm and in
+//! the 5 m/s north + 5 m/s east wind of ch. 5.9.
+//!
+//! The bounds are the figures measured when this was written (README,
+//! "Structured controller") with about a factor two of margin.
+
+use nalgebra::Vector3;
+use quadrotor::flight::{FlightConfig, Trajectory, fly};
+
+fn hover() -> Trajectory {
+    Trajectory::Hover {
+        position: Vector3::new(0.0, 0.0, -5.0),
+    }
+}
+
+const WIND: Vector3<f64> = Vector3::new(5.0, 5.0, 0.0);
+
+#[test]
+fn hovers_within_centimetres_on_noisy_sensors() {
+    // Measured: RMS 0.072 m, max 0.114 m, estimation RMS 0.70°.
+    let s = fly(&FlightConfig::new(hover(), 60.0)).unwrap();
+    assert!(s.stable);
+    assert!(s.rms_error < 0.15, "{}", s.rms_error);
+    assert!(s.max_error < 0.25, "{}", s.max_error);
+    assert!(
+        s.rms_estimation_error < 1.5_f64.to_radians(),
+        "{}",
+        s.rms_estimation_error
+    );
+    // It is hovering, not resting: level within a degree or two.
+    assert!(s.max_tilt < 2_f64.to_radians(), "{}", s.max_tilt);
+}
+
+#[test]
+fn flies_the_thesis_square() {
+    // Measured: RMS 0.095 m, max 0.34 m (at the corners), tilt 9.3°.
+    let s = fly(&FlightConfig::new(Trajectory::thesis_square(), 160.0)).unwrap();
+    assert!(s.stable);
+    assert!(s.rms_error < 0.2, "{}", s.rms_error);
+    assert!(s.max_error < 0.6, "{}", s.max_error);
+    assert!(
+        s.rms_estimation_error < 2.5_f64.to_radians(),
+        "{}",
+        s.rms_estimation_error
+    );
+    // It did go round: the reference visited all four corners.
+    let far = s
+        .samples
+        .iter()
+        .map(|x| (x.state.position.xy() - nalgebra::Vector2::new(10.0, 10.0)).norm())
+        .fold(f64::INFINITY, f64::min);
+    assert!(far < 0.5, "closest to (10, 10): {far}");
+}
+
+#[test]
+fn flies_the_square_in_wind_with_a_steady_offset() {
+    // Measured: RMS 0.303 m, max 0.696 m (the wind's onset at t = 0), mean
+    // offset 0.20 m N and 0.19 m E, tilt 13.8°: the PD translation loop (no
+    // horizontal integral, as in ch. 4) leaves the wind's drag as a steady
+    // offset downwind.
+    let mut config = FlightConfig::new(Trajectory::thesis_square(), 160.0);
+    config.wind_ned = WIND;
+    let s = fly(&config).unwrap();
+    assert!(s.stable);
+    assert!(s.rms_error < 0.6, "{}", s.rms_error);
+    assert!(s.max_error < 1.3, "{}", s.max_error);
+    let offsets: Vec<_> = s
+        .samples
+        .iter()
+        .map(|x| x.state.position - x.reference.position)
+        .collect();
+    let mean = offsets.iter().sum::<Vector3<f64>>() / offsets.len() as f64;
+    assert!(mean.x > 0.1 && mean.y > 0.1, "blown north-east: {mean:?}");
+    // The altitude integral (ch. 4.6) takes out the extra lift of the
+    // rotors in edgewise flow, which the nominal model does not expect.
+    assert!(mean.z.abs() < 0.1, "{mean:?}");
+    // Leaning into the wind.
+    assert!(s.max_tilt > 5_f64.to_radians());
+}
+
+#[test]
+fn without_the_absolute_correction_the_gyro_bias_drifts_the_attitude() {
+    // K_e = 0 is gyro integration alone (Figure 26 without QUEST).
+    let corrected = fly(&FlightConfig::new(hover(), 30.0)).unwrap();
+    let mut config = FlightConfig::new(hover(), 30.0);
+    config.gains.estimator = 0.0;
+    let drifting = fly(&config).unwrap();
+    assert!(
+        drifting.max_estimation_error > 5.0 * corrected.max_estimation_error,
+        "{} vs {}",
+        drifting.max_estimation_error,
+        corrected.max_estimation_error
+    );
+    assert!(drifting.max_error > corrected.max_error);
+}
+
+#[test]
+fn a_flight_is_deterministic_per_seed() {
+    let config = FlightConfig::new(hover(), 5.0);
+    let a = fly(&config).unwrap();
+    let b = fly(&config).unwrap();
+    let bits = |s: &quadrotor::flight::FlightSummary| {
+        s.samples
+            .iter()
+            .flat_map(|x| {
+                x.state
+                    .to_vector()
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>()
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&a), bits(&b));
+    let mut other = config.clone();
+    other.seed = 2;
+    assert_ne!(bits(&a), bits(&fly(&other).unwrap()));
+}
