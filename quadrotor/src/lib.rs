@@ -20,5 +20,6 @@ pub mod flight;
 pub mod inversion;
 pub mod model;
 pub mod params;
+pub mod rbf;
 pub mod rotor;
 pub mod sensors;
