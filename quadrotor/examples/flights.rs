@@ -6,6 +6,9 @@
 use nalgebra::Vector3;
 use quadrotor::flight::{FlightConfig, FlightSummary, Trajectory, fly};
 
+/// The weight imbalance of the ch. 5.9 runs: kg at (x, y) m in body axes.
+const IMBALANCE: (f64, f64, f64) = (0.1, 0.1, 0.1);
+
 fn row(name: &str, s: &FlightSummary) {
     println!(
         "{name:<34} {:>8.3} {:>8.3} {:>9.2} {:>9.2} {:>8.1} {:>7} {:>6.1}",
@@ -39,5 +42,15 @@ fn main() -> anyhow::Result<()> {
     let mut windy = FlightConfig::new(square, 160.0);
     windy.wind_ned = Vector3::new(5.0, 5.0, 0.0);
     row("square, wind 5 N 5 E m/s", &fly(&windy)?);
+    let imbalance = |config: &mut FlightConfig| {
+        config.plant = config
+            .plant
+            .with_imbalance(IMBALANCE.0, IMBALANCE.1, IMBALANCE.2);
+    };
+    let mut heavy = FlightConfig::new(square, 160.0);
+    imbalance(&mut heavy);
+    row("square, imbalance", &fly(&heavy)?);
+    imbalance(&mut windy);
+    row("square, wind and imbalance", &fly(&windy)?);
     Ok(())
 }

@@ -133,10 +133,59 @@ impl Params {
         }
     }
 
+    /// The same vehicle carrying an extra point mass `mass` (kg) at body
+    /// (`x`, `y`, 0) m from the original centre of mass: the weight
+    /// imbalance of ch. 5.9. Mass, inertia and the rotor positions relative
+    /// to the new centre of mass change; the controller is not told.
+    pub fn with_imbalance(&self, mass: f64, x: f64, y: f64) -> Self {
+        let point = Vector3::new(x, y, 0.0);
+        let total = self.mass + mass;
+        let shift = point * (mass / total);
+        let about = |m: f64, r: &Vector3<f64>| {
+            (Matrix3::identity() * r.norm_squared() - r * r.transpose()) * m
+        };
+        // Parallel axis theorem: add the point about the old centre, then
+        // move the whole to the new one.
+        let inertia = self.inertia + about(mass, &point) - about(total, &shift);
+        let mut params = self.clone();
+        params.mass = total;
+        params.inertia = inertia;
+        for r in &mut params.rotor_positions {
+            *r -= shift;
+        }
+        params
+    }
+
     /// Inverse of the body inertia tensor.
     pub fn inertia_inverse(&self) -> Matrix3<f64> {
         self.inertia
             .try_inverse()
             .expect("inertia tensor is positive definite")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_imbalance_moves_the_centre_of_mass_towards_it() {
+        let base = Params::f450_class();
+        let heavy = base.with_imbalance(0.2, 0.1, -0.05);
+        assert!((heavy.mass - 1.2).abs() < 1e-12);
+        // Rotors now sit further from the loaded side's opposite.
+        let shift = Vector3::new(0.1, -0.05, 0.0) * (0.2 / 1.2);
+        assert!((heavy.rotor_positions[0] - (base.rotor_positions[0] - shift)).norm() < 1e-12);
+        // Mass-weighted rotor positions: the rotors' centre is now off the
+        // centre of mass by −shift.
+        let centre: Vector3<f64> = heavy.rotor_positions.iter().sum::<Vector3<f64>>() / 4.0;
+        assert!((centre + shift).norm() < 1e-12);
+        // Inertia grows about z by m·r² relative to the new centre, plus
+        // the old body's shift.
+        let r = Vector3::new(0.1, -0.05, 0.0) - shift;
+        let expected_zz =
+            base.inertia[(2, 2)] + 0.2 * r.norm_squared() + base.mass * shift.norm_squared();
+        assert!((heavy.inertia[(2, 2)] - expected_zz).abs() < 1e-12);
+        assert!(heavy.inertia[(0, 1)] != 0.0, "products of inertia appear");
     }
 }

@@ -117,3 +117,38 @@ fn a_flight_is_deterministic_per_seed() {
     other.seed = 2;
     assert_ne!(bits(&a), bits(&fly(&other).unwrap()));
 }
+
+/// The ch. 5.9 weight imbalance used here: 0.1 kg at (0.1, 0.1) m.
+fn imbalanced(mut config: FlightConfig) -> FlightConfig {
+    config.plant = config.plant.with_imbalance(0.1, 0.1, 0.1);
+    config
+}
+
+#[test]
+fn an_unmodelled_imbalance_costs_metres_but_stays_stable() {
+    // Measured: RMS 1.945 m, max 2.287 m, tilt 18.7°. The PD attitude loop
+    // holds a steady tilt error against the imbalance's moment, which the
+    // PD translation loop can only answer with a position error. (The
+    // thesis's PD-initialised actors did the same, Figure 44 left.)
+    let s = fly(&imbalanced(FlightConfig::new(
+        Trajectory::thesis_square(),
+        160.0,
+    )))
+    .unwrap();
+    assert!(s.stable);
+    assert!(s.rms_error > 1.0 && s.rms_error < 3.5, "{}", s.rms_error);
+    assert!(s.max_error < 4.0, "{}", s.max_error);
+}
+
+#[test]
+fn wind_and_imbalance_together_stay_stable_here() {
+    // Measured: RMS 1.780 m, max 2.142 m. The thesis found its vehicle
+    // unstable in this case without adaptation (ch. 5.9); this one, with
+    // these gains and this imbalance, is not. Recorded as a difference, not
+    // tuned away.
+    let mut config = imbalanced(FlightConfig::new(Trajectory::thesis_square(), 160.0));
+    config.wind_ned = WIND;
+    let s = fly(&config).unwrap();
+    assert!(s.stable);
+    assert!(s.rms_error < 3.5, "{}", s.rms_error);
+}
