@@ -4,6 +4,7 @@
 //! `cargo run -p quadrotor --example flights`
 
 use nalgebra::Vector3;
+use quadrotor::controller::Adaptation;
 use quadrotor::flight::{FlightConfig, FlightSummary, Trajectory, fly};
 
 /// The weight imbalance of the ch. 5.9 runs: kg at (x, y) m in body axes.
@@ -52,5 +53,27 @@ fn main() -> anyhow::Result<()> {
     row("square, imbalance", &fly(&heavy)?);
     imbalance(&mut windy);
     row("square, wind and imbalance", &fly(&windy)?);
+    println!("with the attitude actor adapting:");
+    for (name, wind, heavy) in [
+        ("square", false, false),
+        ("square, wind", true, false),
+        ("square, imbalance", false, true),
+        ("square, wind and imbalance", true, true),
+    ] {
+        let mut config = FlightConfig::new(square, 160.0);
+        config.adaptation = Some(Adaptation::default());
+        if wind {
+            config.wind_ned = Vector3::new(5.0, 5.0, 0.0);
+        }
+        if heavy {
+            imbalance(&mut config);
+        }
+        let s = fly(&config)?;
+        row(name, &s);
+        println!(
+            "{:<34} neurons +{} -{}",
+            "", s.neurons_added, s.neurons_removed
+        );
+    }
     Ok(())
 }

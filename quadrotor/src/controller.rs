@@ -32,8 +32,9 @@ use crate::inversion::{
 };
 use crate::model::{Environment, Quadrotor, State};
 use crate::params::SPIN;
+use crate::rbf::{RbfConfig, RbfNetwork};
 use crate::sensors::Readings;
-use nalgebra::{UnitQuaternion, Vector3, Vector4};
+use nalgebra::{SMatrix, UnitQuaternion, Vector2, Vector3, Vector4};
 
 /// Loop gains, as accelerations per unit error so that they do not depend
 /// on mass or inertia.
@@ -124,6 +125,48 @@ pub struct FlightController {
     newton: NewtonOptions,
     /// Gain of the yaw pattern in the motor loop (1/s), see the module doc.
     yaw_pattern_gain: f64,
+    attitude_actor: Option<AttitudeActor>,
+    /// Sum of the sample periods seen: the actor's clock.
+    elapsed: f64,
+}
+
+/// The attitude subsystem's adaptive actor (ch. 5.3, 5.7): the PD of eq
+/// (135) plus an RBF augmentation over the body-frame tilt error (the
+/// parameterization of Figure 40), zero at the start, so the actor starts
+/// as the PD. After each period the body angular acceleration the PD asked
+/// for is compared with the one the gyros saw, and the augmentation at the
+/// previous operating point is moved by the miss: it learns what the
+/// nominal inversion gets wrong, e.g. an unmodelled imbalance's moment.
+///
+/// This is the reference-model half of the thesis's ADP only: there is no
+/// critic and no utility-driven policy update here.
+#[derive(Debug, Clone)]
+struct AttitudeActor {
+    network: RbfNetwork<2, 3>,
+    rate: f64,
+    last: Option<(Vector2<f64>, Vector3<f64>, Vector3<f64>)>,
+}
+
+/// Settings of the attitude actor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Adaptation {
+    /// β of eq (173).
+    pub rate: f64,
+    /// Width of added neurons on the tilt error (rad); infinite on nothing
+    /// else because the actor sees only the tilt error.
+    pub width: f64,
+    /// Tilt error range the actor covers (rad).
+    pub range: f64,
+}
+
+impl Default for Adaptation {
+    fn default() -> Self {
+        Self {
+            rate: 0.02,
+            width: 0.1,
+            range: 0.5,
+        }
+    }
 }
 
 impl FlightController {
@@ -147,6 +190,8 @@ impl FlightController {
             2.0 * drag.mean() / rotor_speed.mean().max(1.0) / model.params.rotor.inertia;
         Self {
             yaw_pattern_gain,
+            attitude_actor: None,
+            elapsed: 0.0,
             model,
             estimator: AttitudeEstimator::new(initial_attitude, gains.estimator),
             gains,
@@ -158,6 +203,33 @@ impl FlightController {
                 ..NewtonOptions::default()
             },
         }
+    }
+
+    /// Adapt the attitude actor as configured.
+    pub fn with_adaptation(mut self, adaptation: Adaptation) -> Self {
+        let config = RbfConfig {
+            input_min: Vector2::repeat(-adaptation.range),
+            input_max: Vector2::repeat(adaptation.range),
+            new_width: Vector2::repeat(adaptation.width),
+            // Below the gyro-difference noise at 50 Hz (≈ 0.7 rad/s²).
+            tolerance: 0.5,
+            coverage: 0.6,
+            capacity: 64,
+            max_age: 60.0,
+        };
+        self.attitude_actor = Some(AttitudeActor {
+            network: RbfNetwork::linear(config, Vector3::zeros(), SMatrix::zeros()),
+            rate: adaptation.rate,
+            last: None,
+        });
+        self
+    }
+
+    /// Neurons added to and removed from the actors so far.
+    pub fn neurons_added_removed(&self) -> (usize, usize) {
+        self.attitude_actor
+            .as_ref()
+            .map_or((0, 0), |a| (a.network.added(), a.network.removed()))
     }
 
     pub fn attitude_estimate(&self) -> UnitQuaternion<f64> {
@@ -202,11 +274,26 @@ impl FlightController {
         let error = body_error(&step1.attitude, &attitude);
         let tilt = error.tilt_vector();
         let rate = readings.gyro;
-        let body_rate_derivative = Vector3::new(
+        let mut body_rate_derivative = Vector3::new(
             g.tilt_p * tilt.x - g.tilt_d * rate.x,
             g.tilt_p * tilt.y - g.tilt_d * rate.y,
             g.yaw_p * error.yaw - g.yaw_d * rate.z,
         );
+        self.elapsed += dt;
+        if let Some(actor) = &mut self.attitude_actor {
+            if let Some((input, commanded, gyro)) = actor.last {
+                let achieved = (rate - gyro) / dt;
+                let target = actor.network.evaluate(&input) + (commanded - achieved);
+                actor
+                    .network
+                    .store(&input, &target, actor.rate, self.elapsed);
+                actor.network.prune(self.elapsed);
+            }
+            // What the PD asked for is what the frame should do; the
+            // augmentation is the means, not part of the demand.
+            actor.last = Some((tilt, body_rate_derivative, rate));
+            body_rate_derivative += actor.network.evaluate(&tilt);
+        }
         // Eq (138): the vertical part of F_z along the measured body z.
         let k_tilt = attitude.transform_vector(&Vector3::z()).z.max(0.5);
         let force_z = p.mass * (accel.z - p.gravity) / k_tilt;

@@ -2,7 +2,7 @@
 //! Figure 32, with the controller sampled at 50 Hz as on the thesis's
 //! testbed (ch. 3.1) and the model integrated with RK4 in between.
 
-use crate::controller::{FlightController, Gains, Reference};
+use crate::controller::{Adaptation, FlightController, Gains, Reference};
 use crate::inversion::{InversionError, hover_trim};
 use crate::model::{Environment, Quadrotor, State};
 use crate::params::Params;
@@ -90,6 +90,8 @@ pub struct FlightConfig {
     pub plant: Params,
     /// Tracking error (m) beyond which the flight counts as lost.
     pub divergence: f64,
+    /// Adapt the attitude actor; `None` flies the plain PD.
+    pub adaptation: Option<Adaptation>,
 }
 
 impl FlightConfig {
@@ -105,6 +107,7 @@ impl FlightConfig {
             gains: Gains::default(),
             plant: Params::f450_class(),
             divergence: 20.0,
+            adaptation: None,
         }
     }
 }
@@ -135,6 +138,9 @@ pub struct FlightSummary {
     /// stopped being finite; the flight then ends there.
     pub stable: bool,
     pub flown: f64,
+    /// Neurons the actors added and removed.
+    pub neurons_added: usize,
+    pub neurons_removed: usize,
     pub samples: Vec<Sample>,
 }
 
@@ -149,6 +155,9 @@ pub fn fly(config: &FlightConfig) -> Result<FlightSummary, InversionError> {
     let (speeds, mut voltages) = hover_trim(&nominal, &state, &Environment::default())?;
     state.rotor_speed = speeds;
     let mut controller = FlightController::new(nominal, config.gains, state.attitude, speeds);
+    if let Some(adaptation) = config.adaptation {
+        controller = controller.with_adaptation(adaptation);
+    }
     let mut sensors = Sensors::new(config.noise, config.seed);
     let dt = config.control_dt / config.substeps as f64;
     let periods = (config.duration / config.control_dt).round() as usize;
@@ -196,6 +205,7 @@ pub fn fly(config: &FlightConfig) -> Result<FlightSummary, InversionError> {
         }
     }
     let n = samples.len().max(1) as f64;
+    let (neurons_added, neurons_removed) = controller.neurons_added_removed();
     Ok(FlightSummary {
         rms_error: (sum_sq / n).sqrt(),
         max_error,
@@ -204,6 +214,8 @@ pub fn fly(config: &FlightConfig) -> Result<FlightSummary, InversionError> {
         max_tilt,
         stable,
         flown: samples.len() as f64 * config.control_dt,
+        neurons_added,
+        neurons_removed,
         samples,
     })
 }

@@ -1,10 +1,11 @@
-//! The model step and the controller step allocate nothing in steady
+//! The model step and the controller step (with its adapting actor)
+//! allocate nothing in steady
 //! state. A binary of its own because it installs a counting global
 //! allocator; counts are per thread so the test harness's own threads do
 //! not interfere.
 
 use nalgebra::Vector3;
-use quadrotor::controller::{FlightController, Gains, Reference};
+use quadrotor::controller::{Adaptation, FlightController, Gains, Reference};
 use quadrotor::inversion::hover_trim;
 use quadrotor::model::{Environment, Quadrotor, State};
 use quadrotor::params::Params;
@@ -51,7 +52,8 @@ fn model_and_controller_steps_do_not_allocate() {
     let (speeds, mut voltages) = hover_trim(&model, &state, &Environment::default()).unwrap();
     state.rotor_speed = speeds;
     let mut controller =
-        FlightController::new(model.clone(), Gains::default(), state.attitude, speeds);
+        FlightController::new(model.clone(), Gains::default(), state.attitude, speeds)
+            .with_adaptation(Adaptation::default());
     let mut sensors = Sensors::new(SensorNoise::typical(), 7);
     let reference = Reference::hold(Vector3::new(1.0, -1.0, -6.0), 0.3);
     let mut run = |periods: usize| {
@@ -74,6 +76,10 @@ fn model_and_controller_steps_do_not_allocate() {
     assert_eq!(allocations() - before, 0);
     // And it was flying towards the reference, not stuck.
     assert!((state.position - Vector3::new(0.0, 0.0, -5.0)).norm() > 0.5);
+    assert!(
+        controller.neurons_added_removed().0 > 0,
+        "the actor learned"
+    );
 }
 
 #[test]

@@ -152,3 +152,56 @@ fn wind_and_imbalance_together_stay_stable_here() {
     assert!(s.stable);
     assert!(s.rms_error < 3.5, "{}", s.rms_error);
 }
+
+fn adapting(mut config: FlightConfig) -> FlightConfig {
+    config.adaptation = Some(quadrotor::controller::Adaptation::default());
+    config
+}
+
+#[test]
+fn the_adapting_attitude_actor_learns_the_imbalance_away() {
+    // Measured: RMS 1.945 m without adaptation, 0.156 m with (max 1.025 m,
+    // early, while it learns), 8 neurons added.
+    let square = || FlightConfig::new(Trajectory::thesis_square(), 160.0);
+    let plain = fly(&imbalanced(square())).unwrap();
+    let adapted = fly(&adapting(imbalanced(square()))).unwrap();
+    assert!(adapted.stable);
+    assert!(adapted.rms_error < 0.3, "{}", adapted.rms_error);
+    assert!(adapted.rms_error < 0.25 * plain.rms_error);
+    assert!(adapted.neurons_added > 0);
+    assert_eq!(plain.neurons_added, 0);
+    // Learned, not just damped: the last lap is tighter than the first.
+    let lap = |from: f64, to: f64| {
+        adapted
+            .samples
+            .iter()
+            .filter(|x| x.time >= from && x.time < to)
+            .map(|x| (x.state.position - x.reference.position).norm())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        lap(80.0, 160.0) < 0.5 * lap(0.0, 80.0),
+        "{} vs {}",
+        lap(80.0, 160.0),
+        lap(0.0, 80.0)
+    );
+}
+
+#[test]
+fn adapting_costs_nothing_without_disturbance_and_helps_with_both() {
+    // Measured: calm RMS 0.095 m (as the PD), wind + imbalance 0.324 m
+    // (1.780 m without adaptation).
+    let calm = fly(&adapting(FlightConfig::new(
+        Trajectory::thesis_square(),
+        160.0,
+    )))
+    .unwrap();
+    assert!(calm.stable && calm.rms_error < 0.2, "{}", calm.rms_error);
+    let mut both = adapting(imbalanced(FlightConfig::new(
+        Trajectory::thesis_square(),
+        160.0,
+    )));
+    both.wind_ned = WIND;
+    let both = fly(&both).unwrap();
+    assert!(both.stable && both.rms_error < 0.6, "{}", both.rms_error);
+}
