@@ -126,6 +126,7 @@ pub struct FlightController {
     /// Gain of the yaw pattern in the motor loop (1/s), see the module doc.
     yaw_pattern_gain: f64,
     attitude_actor: Option<AttitudeActor>,
+    translation_actor: Option<TranslationActor>,
     /// Sum of the sample periods seen: the actor's clock.
     elapsed: f64,
 }
@@ -147,7 +148,20 @@ struct AttitudeActor {
     last: Option<(Vector2<f64>, Vector3<f64>, Vector3<f64>)>,
 }
 
-/// Settings of the attitude actor.
+/// The translation subsystem's adaptive actor, the same scheme one level
+/// up: the PD's NED acceleration plus an RBF augmentation over the
+/// horizontal velocity (the wind's drag depends on it), learning the miss
+/// between the acceleration the PD asked for and the one the GPS velocity
+/// shows. Its input range is the thesis's "interval allowed for the
+/// translation velocities" (ch. 5.10).
+#[derive(Debug, Clone)]
+struct TranslationActor {
+    network: RbfNetwork<2, 3>,
+    rate: f64,
+    last: Option<(Vector2<f64>, Vector3<f64>, Vector3<f64>)>,
+}
+
+/// Settings of the actors.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Adaptation {
     /// β of eq (173).
@@ -157,6 +171,11 @@ pub struct Adaptation {
     pub width: f64,
     /// Tilt error range the actor covers (rad).
     pub range: f64,
+    /// β of the translation actor; 0 leaves translation to the PD.
+    pub translation_rate: f64,
+    /// Width of its added neurons (m/s) and its velocity range (m/s).
+    pub translation_width: f64,
+    pub translation_range: f64,
 }
 
 impl Default for Adaptation {
@@ -165,6 +184,9 @@ impl Default for Adaptation {
             rate: 0.02,
             width: 0.1,
             range: 0.5,
+            translation_rate: 0.01,
+            translation_width: 0.5,
+            translation_range: 1.0,
         }
     }
 }
@@ -191,6 +213,7 @@ impl FlightController {
         Self {
             yaw_pattern_gain,
             attitude_actor: None,
+            translation_actor: None,
             elapsed: 0.0,
             model,
             estimator: AttitudeEstimator::new(initial_attitude, gains.estimator),
@@ -222,14 +245,38 @@ impl FlightController {
             rate: adaptation.rate,
             last: None,
         });
+        if adaptation.translation_rate > 0.0 {
+            let range = adaptation.translation_range;
+            let config = RbfConfig {
+                input_min: Vector2::repeat(-range),
+                input_max: Vector2::repeat(range),
+                new_width: Vector2::repeat(adaptation.translation_width),
+                // Below the GPS-velocity-difference noise at 50 Hz.
+                tolerance: 0.5,
+                coverage: 0.6,
+                capacity: 64,
+                max_age: 60.0,
+            };
+            self.translation_actor = Some(TranslationActor {
+                network: RbfNetwork::linear(config, Vector3::zeros(), SMatrix::zeros()),
+                rate: adaptation.translation_rate,
+                last: None,
+            });
+        }
         self
     }
 
     /// Neurons added to and removed from the actors so far.
     pub fn neurons_added_removed(&self) -> (usize, usize) {
-        self.attitude_actor
+        let attitude = self
+            .attitude_actor
             .as_ref()
-            .map_or((0, 0), |a| (a.network.added(), a.network.removed()))
+            .map_or((0, 0), |a| (a.network.added(), a.network.removed()));
+        let translation = self
+            .translation_actor
+            .as_ref()
+            .map_or((0, 0), |a| (a.network.added(), a.network.removed()));
+        (attitude.0 + translation.0, attitude.1 + translation.1)
     }
 
     pub fn attitude_estimate(&self) -> UnitQuaternion<f64> {
@@ -259,6 +306,19 @@ impl FlightController {
                     + g.vertical_i * self.altitude_integral
                     + g.vertical_d * velocity_error.z,
             );
+        if let Some(actor) = &mut self.translation_actor {
+            if let Some((input, demanded, velocity)) = actor.last {
+                let achieved = (readings.velocity_ned - velocity) / dt;
+                let target = actor.network.evaluate(&input) + (demanded - achieved);
+                actor
+                    .network
+                    .store(&input, &target, actor.rate, self.elapsed + dt);
+                actor.network.prune(self.elapsed + dt);
+            }
+            let input = readings.velocity_ned.xy();
+            actor.last = Some((input, accel, readings.velocity_ned));
+            accel += actor.network.evaluate(&input);
+        }
         // Never ask to fall faster than 0.5 g, and lean at most max_tilt.
         accel.z = accel.z.min(0.5 * p.gravity);
         let horizontal_limit = (p.gravity - accel.z) * g.max_tilt.tan();

@@ -160,8 +160,8 @@ fn adapting(mut config: FlightConfig) -> FlightConfig {
 
 #[test]
 fn the_adapting_attitude_actor_learns_the_imbalance_away() {
-    // Measured: RMS 1.945 m without adaptation, 0.156 m with (max 1.025 m,
-    // early, while it learns), 8 neurons added.
+    // Measured: RMS 1.945 m without adaptation, 0.104 m with (max 0.771 m,
+    // early, while it learns), 16 neurons added.
     let square = || FlightConfig::new(Trajectory::thesis_square(), 160.0);
     let plain = fly(&imbalanced(square())).unwrap();
     let adapted = fly(&adapting(imbalanced(square()))).unwrap();
@@ -188,9 +188,10 @@ fn the_adapting_attitude_actor_learns_the_imbalance_away() {
 }
 
 #[test]
-fn adapting_costs_nothing_without_disturbance_and_helps_with_both() {
-    // Measured: calm RMS 0.095 m (as the PD), wind + imbalance 0.324 m
-    // (1.780 m without adaptation).
+fn adapting_actors_take_out_wind_and_imbalance() {
+    // Measured: calm RMS 0.058 m (0.095 m with the PD: the translation
+    // actor also learns the inner loops' lag), wind 0.084 m (0.303 m),
+    // wind + imbalance 0.103 m (1.780 m).
     let calm = fly(&adapting(FlightConfig::new(
         Trajectory::thesis_square(),
         160.0,
