@@ -97,7 +97,9 @@ fn without_the_absolute_correction_the_gyro_bias_drifts_the_attitude() {
 
 #[test]
 fn a_flight_is_deterministic_per_seed() {
-    let config = FlightConfig::new(hover(), 5.0);
+    // With the actors learning, which is the more fragile case.
+    let mut config = FlightConfig::new(hover(), 5.0);
+    config.adaptation = Some(quadrotor::controller::Adaptation::default());
     let a = fly(&config).unwrap();
     let b = fly(&config).unwrap();
     let bits = |s: &quadrotor::flight::FlightSummary| {
