@@ -97,7 +97,7 @@ impl Table {
             text.push_str(&row.iter().map(Cell::csv).collect::<Vec<_>>().join(","));
             text.push('\n');
         }
-        std::fs::write(path, text)
+        swarm_common::results::write_atomically(path, text.as_bytes())
     }
 
     /// Writes the table as one Parquet row group: a column of integers is
@@ -133,10 +133,8 @@ impl Table {
         let schema = Type::group_type_builder("results")
             .with_fields(fields)
             .build()?;
-        let tmp = path.with_extension("parquet.tmp");
-        let file = std::fs::File::create(&tmp)?;
         let props = Arc::new(WriterProperties::builder().build());
-        let mut writer = SerializedFileWriter::new(file, Arc::new(schema), props)?;
+        let mut writer = SerializedFileWriter::new(Vec::new(), Arc::new(schema), props)?;
         let mut group = writer.next_row_group()?;
         let mut column = 0;
         while let Some(mut col) = group.next_column()? {
@@ -178,8 +176,8 @@ impl Table {
             column += 1;
         }
         group.close()?;
-        writer.close()?;
-        std::fs::rename(&tmp, path)?;
+        let bytes = writer.into_inner()?;
+        swarm_common::results::write_atomically(path, &bytes)?;
         Ok(())
     }
 
