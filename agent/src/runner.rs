@@ -223,6 +223,7 @@ fn take_for_tick<T>(
 mod tests {
     use super::*;
     use crate::node::AgentConfig;
+    use swarm_common::FixCandidate;
     use swarm_common::scenario::Scenario;
 
     fn runner(scenario: &Scenario, id: AgentId) -> AgentRunner {
@@ -294,13 +295,12 @@ mod tests {
     fn fixes_of_other_robots_are_ignored_and_the_checkpoint_falls_due() {
         let s = Scenario::grid(3, 1).unwrap();
         let mut r = runner(&s, 1);
-        let fix = |robot, tick| Fix {
-            tick,
-            robot,
+        let spot = FixCandidate {
             x: 0.0,
             y: 0.0,
             quality: 100.0,
         };
+        let fix = |robot, tick| Fix::new(tick, robot, &[spot]).unwrap();
         r.deliver_fix(fix(2, 0));
         assert_eq!(r.pending().2, 0);
         r.deliver_fix(fix(1, 0));
