@@ -11,6 +11,7 @@
 //! with walls and contacts resolved after every sub-step.
 
 pub mod physics;
+pub mod proximity;
 pub mod render;
 pub mod sensors;
 
