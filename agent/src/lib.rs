@@ -15,5 +15,6 @@ pub mod links;
 pub mod node;
 pub mod peers;
 pub mod predictability;
+pub mod safety;
 pub mod trust;
 pub mod validate;

@@ -138,7 +138,8 @@ impl ProximityScan {
         self.detections.resize(n * config.max_detections, slot);
         self.counts.clear();
         self.counts.resize(n, 0);
-        if n == 0 || config.max_detections == 0 || !(config.r_sense > 0.0) {
+        if n == 0 || config.max_detections == 0 || config.r_sense.is_nan() || config.r_sense <= 0.0
+        {
             return;
         }
         let grid = self.fill_grid(states, config.r_sense);
@@ -332,7 +333,10 @@ mod tests {
         assert_eq!(d3[0].id, 1);
         assert!(d3[0].bearing.abs() < 1e-12 && (d3[0].range - 0.4).abs() < 1e-12);
         // Robot 4 is 0.3 m from robot 2 only (0.6 from robot 1: beyond reach).
-        assert_eq!(scan.detections(3).iter().map(|d| d.id).collect::<Vec<_>>(), [2]);
+        assert_eq!(
+            scan.detections(3).iter().map(|d| d.id).collect::<Vec<_>>(),
+            [2]
+        );
         assert!(scan.detections(9).is_empty());
     }
 
@@ -363,7 +367,10 @@ mod tests {
         let states = [at(0.5, 0.5, 0.0), at(0.7, 0.5, 0.0), at(f64::NAN, 0.5, 0.0)];
         let mut scan = ProximityScan::new();
         scan.sense(&[1, 2, 3], &states, &exact(0.5, 8), &mut rngs(3));
-        assert_eq!(scan.detections(0).iter().map(|d| d.id).collect::<Vec<_>>(), [2]);
+        assert_eq!(
+            scan.detections(0).iter().map(|d| d.id).collect::<Vec<_>>(),
+            [2]
+        );
         assert!(scan.detections(2).is_empty());
     }
 
@@ -400,7 +407,10 @@ mod tests {
                 let want = brute_force(&states, &config, i);
                 assert_eq!(got.len(), want.len(), "case {case} robot {i}");
                 for (g, w) in got.iter().zip(&want) {
-                    assert!(g.0 == w.0 && (g.1 - w.1).abs() < 1e-12, "case {case} robot {i}");
+                    assert!(
+                        g.0 == w.0 && (g.1 - w.1).abs() < 1e-12,
+                        "case {case} robot {i}"
+                    );
                 }
             }
         }
