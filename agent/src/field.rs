@@ -89,6 +89,309 @@ pub fn field_force(
     [fx, fy]
 }
 
+/// Which form of eq 185 a node uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum FieldVariant {
+    /// As in the thesis ([`field_force`]): a sum over every node, the goal
+    /// for the leader only.
+    #[default]
+    Thesis,
+    /// Over the neighbourhood only, with the attraction normalised and a
+    /// migration term for everyone ([`local_field_force`]).
+    Local(LocalField),
+}
+
+/// The field that does not grow with N (issue 10; docs/model.md, "Beyond
+/// the thesis"). Not wired into the tick yet.
+///
+/// * **Attraction normalised with the neighbourhood.** Eq 185 sums the
+///   spring over all M nodes, so the pull on a node grows with M and packs a
+///   large crowd. Here it sums over the peers within `attraction_radius`
+///   (a radio's reach) and is scaled by `reference_peers / count`: a node
+///   with four neighbours feels what a node of the thesis's five-robot
+///   formation feels, and a node with forty feels no more.
+/// * **Repulsion cut off where it falls below resolution.** The Gaussian
+///   bump is below `resolution` beyond
+///   `r_cut = w_max·√(2 ln(K3/resolution))`, w_max = r_robot + 2·K4 (the
+///   widest, complete distrust): summing beyond it changes nothing a
+///   command can show.
+/// * **Migration.** Every node, not only the leader, is drawn to the
+///   leader's current waypoint (as the hop messages would carry it) with
+///   the leader's saturating law at gain `k_migrate`, so one leader does not
+///   have to drag a crowd of hundreds through the springs.
+///
+/// Both sums together need only the peers within [`LocalField::reach`]:
+/// with a [`PeerGrid`] the cost per call is O(neighbours), not O(N).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LocalField {
+    /// Peers within this distance attract (m).
+    pub attraction_radius: f64,
+    /// The attraction is scaled to what this many peers would give.
+    pub reference_peers: f64,
+    /// Repulsion below this (field units) is dropped.
+    pub resolution: f64,
+    /// Gain of the migration term towards the leader's waypoint.
+    pub k_migrate: f64,
+}
+
+impl Default for LocalField {
+    /// The radio's reach (r_vis = 1.2 m), the thesis's 4 peers, 10⁻⁶, and
+    /// half the leader's goal gain.
+    fn default() -> Self {
+        Self {
+            attraction_radius: 1.2,
+            reference_peers: 4.0,
+            resolution: 1e-6,
+            k_migrate: 0.3,
+        }
+    }
+}
+
+impl LocalField {
+    /// Beyond this distance the repulsion is below `resolution` whatever
+    /// the trust (m); 0 when there is no repulsion to speak of.
+    pub fn repulsion_cutoff(&self, params: &Params) -> f64 {
+        let widest = params.r_robot + 2.0 * params.k4;
+        let ratio = params.k3 / self.resolution;
+        if ratio > 1.0 {
+            widest * (2.0 * ratio.ln()).sqrt()
+        } else {
+            0.0
+        }
+    }
+
+    /// The distance beyond which a peer contributes nothing (m).
+    pub fn reach(&self, params: &Params) -> f64 {
+        self.attraction_radius.max(self.repulsion_cutoff(params))
+    }
+}
+
+/// The saturating pull towards `target`: `k·(g − x)/max(1, ‖g − x‖)`.
+fn pull(k: f64, from: [f64; 2], target: [f64; 2]) -> [f64; 2] {
+    let (dx, dy) = (target[0] - from[0], target[1] - from[1]);
+    let scale = k / dx.hypot(dy).max(1.0);
+    [scale * dx, scale * dy]
+}
+
+/// The [`LocalField`] force on a node at `own` from `peers` (position,
+/// trust t_p·), which may include nodes beyond reach (they are skipped);
+/// `goal` is the leader's own waypoint (leader only, gain k_goal),
+/// `migration` the leader's waypoint as heard (everyone, gain k_migrate).
+/// Coincident or non-finite peers are skipped as in [`field_force`].
+pub fn local_field_force(
+    params: &Params,
+    local: &LocalField,
+    own: [f64; 2],
+    peers: impl IntoIterator<Item = ([f64; 2], f64)>,
+    goal: Option<[f64; 2]>,
+    migration: Option<[f64; 2]>,
+) -> [f64; 2] {
+    let mut sums = LocalSums::new(params, local, own);
+    for (position, trust) in peers {
+        sums.add(params, position, trust);
+    }
+    sums.force(params, local, goal, migration)
+}
+
+/// The running sums of [`local_field_force`].
+struct LocalSums {
+    own: [f64; 2],
+    attraction_sq: f64,
+    cutoff_sq: f64,
+    attraction: [f64; 2],
+    count: u32,
+    repulsion: [f64; 2],
+}
+
+impl LocalSums {
+    fn new(params: &Params, local: &LocalField, own: [f64; 2]) -> Self {
+        let cutoff = local.repulsion_cutoff(params);
+        Self {
+            own,
+            attraction_sq: local.attraction_radius * local.attraction_radius,
+            cutoff_sq: cutoff * cutoff,
+            attraction: [0.0; 2],
+            count: 0,
+            repulsion: [0.0; 2],
+        }
+    }
+
+    fn add(&mut self, params: &Params, [xj, yj]: [f64; 2], t: f64) {
+        let (dx, dy) = (xj - self.own[0], yj - self.own[1]);
+        let r_sq = dx * dx + dy * dy;
+        let r = r_sq.sqrt();
+        if !(r >= COINCIDENT && r.is_finite()) {
+            return;
+        }
+        if r_sq < self.attraction_sq {
+            let k = 0.5 * params.k2 * (t + 1.0);
+            self.attraction[0] += k * dx;
+            self.attraction[1] += k * dy;
+            self.count += 1;
+        }
+        if r_sq < self.cutoff_sq {
+            let width = params.r_robot + params.k4 * (1.0 - t);
+            let k = params.k3 * (-r_sq / (2.0 * width * width)).exp() / r;
+            self.repulsion[0] -= k * dx;
+            self.repulsion[1] -= k * dy;
+        }
+    }
+
+    fn force(
+        &self,
+        params: &Params,
+        local: &LocalField,
+        goal: Option<[f64; 2]>,
+        migration: Option<[f64; 2]>,
+    ) -> [f64; 2] {
+        let norm = if self.count > 0 {
+            local.reference_peers / f64::from(self.count)
+        } else {
+            0.0
+        };
+        let mut f = [
+            norm * self.attraction[0] + self.repulsion[0],
+            norm * self.attraction[1] + self.repulsion[1],
+        ];
+        for (k, target) in [(params.k_goal, goal), (local.k_migrate, migration)] {
+            if let Some(target) = target {
+                let [gx, gy] = pull(k, self.own, target);
+                f[0] += gx;
+                f[1] += gy;
+            }
+        }
+        f
+    }
+}
+
+/// A uniform grid over nodes' (estimated) positions, so that the peers
+/// within reach of a point are found in O(neighbours). Rebuilt once per tick
+/// (O(N), a counting sort); no allocation once sized.
+#[derive(Clone, Debug, Default)]
+pub struct PeerGrid {
+    cell: f64,
+    origin: [f64; 2],
+    columns: usize,
+    rows: usize,
+    /// `cell_start[c]..cell_start[c + 1]` indexes `items` for cell c.
+    cell_start: Vec<u32>,
+    items: Vec<u32>,
+    cell_of: Vec<u32>,
+}
+
+/// At most this many cells per node (bounds memory for far-flung nodes).
+const CELLS_PER_NODE: usize = 4;
+
+impl PeerGrid {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Files every finite position into cells at least `cell` wide.
+    pub fn rebuild(&mut self, positions: &[[f64; 2]], cell: f64) {
+        let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for p in positions.iter().filter(|p| finite(p)) {
+            (x0, y0, x1, y1) = (x0.min(p[0]), y0.min(p[1]), x1.max(p[0]), y1.max(p[1]));
+        }
+        if x0 > x1 {
+            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
+        }
+        let along = |extent: f64, cell: f64| (extent / cell).floor() + 1.0;
+        let max_cells = (CELLS_PER_NODE * positions.len()).max(1) as f64;
+        let mut size = if cell > 0.0 { cell } else { 1.0 };
+        while along(x1 - x0, size) * along(y1 - y0, size) > max_cells {
+            size *= 2.0;
+        }
+        self.cell = size;
+        self.origin = [x0, y0];
+        self.columns = along(x1 - x0, size) as usize;
+        self.rows = along(y1 - y0, size) as usize;
+        let cells = self.columns * self.rows;
+        self.cell_start.clear();
+        self.cell_start.resize(cells + 1, 0);
+        self.cell_of.clear();
+        for p in positions {
+            let c = if finite(p) {
+                let (cx, cy) = self.coordinates(*p);
+                let c = cy * self.columns + cx;
+                self.cell_start[c + 1] += 1;
+                c as u32
+            } else {
+                u32::MAX
+            };
+            self.cell_of.push(c);
+        }
+        for c in 0..cells {
+            self.cell_start[c + 1] += self.cell_start[c];
+        }
+        self.items.clear();
+        self.items.resize(self.cell_start[cells] as usize, 0);
+        // Backwards from each cell's end: ascending indices within a cell.
+        for (i, &c) in self.cell_of.iter().enumerate().rev() {
+            if c != u32::MAX {
+                let end = &mut self.cell_start[c as usize + 1];
+                *end -= 1;
+                self.items[*end as usize] = i as u32;
+            }
+        }
+        self.cell_start.rotate_left(1);
+        self.cell_start[cells] = self.items.len() as u32;
+    }
+
+    fn coordinates(&self, p: [f64; 2]) -> (usize, usize) {
+        let cx = ((p[0] - self.origin[0]) / self.cell).max(0.0) as usize;
+        let cy = ((p[1] - self.origin[1]) / self.cell).max(0.0) as usize;
+        (cx.min(self.columns - 1), cy.min(self.rows - 1))
+    }
+
+    /// Calls `f(j)` for every node j whose cell is within `radius` of
+    /// `point`'s cell: a superset of the nodes within `radius` (callers
+    /// filter by distance), each once.
+    pub fn for_each_near(&self, point: [f64; 2], radius: f64, mut f: impl FnMut(usize)) {
+        if self.columns == 0 || !(point[0].is_finite() && point[1].is_finite()) {
+            return;
+        }
+        let span = (radius / self.cell).ceil().max(0.0) as usize;
+        let (cx, cy) = self.coordinates(point);
+        for y in cy.saturating_sub(span)..=(cy + span).min(self.rows - 1) {
+            for x in cx.saturating_sub(span)..=(cx + span).min(self.columns - 1) {
+                let c = y * self.columns + x;
+                for &j in &self.items[self.cell_start[c] as usize..self.cell_start[c + 1] as usize]
+                {
+                    f(j as usize);
+                }
+            }
+        }
+    }
+}
+
+/// [`local_field_force`] on node `p` of `positions` (trust row as in
+/// [`field_force`]), visiting only the peers `grid` (built over
+/// `positions`) finds near reach: O(neighbours).
+#[allow(clippy::too_many_arguments)] // the thesis field's inputs plus the grid
+pub fn local_field_force_near(
+    params: &Params,
+    local: &LocalField,
+    grid: &PeerGrid,
+    p: usize,
+    positions: &[[f64; 2]],
+    trust_row: &[f64],
+    goal: Option<[f64; 2]>,
+    migration: Option<[f64; 2]>,
+) -> [f64; 2] {
+    let Some(&own) = positions.get(p) else {
+        return [0.0, 0.0];
+    };
+    let mut sums = LocalSums::new(params, local, own);
+    grid.for_each_near(own, local.reach(params), |j| {
+        if j != p {
+            sums.add(params, positions[j], trust_row[j]);
+        }
+    });
+    sums.force(params, local, goal, migration)
+}
+
 /// eqs 188–189: α = atan2(F_y, F_x), V = min(K_V·‖F‖, v_max),
 /// ω = clamp(K_ω·wrap(α − θ), ±omega_max).
 ///
@@ -239,6 +542,175 @@ mod tests {
             field_force(&params(), 7, &positions, &[1.0; 4], None),
             [0.0, 0.0]
         );
+    }
+
+    /// `n` peers 0.5 m to the right of a node at the origin, spread over
+    /// ±0.2 m vertically, all fully trusted; the node is index 0.
+    fn cluster(n: usize) -> Vec<[f64; 2]> {
+        let mut positions = vec![[0.0, 0.0]];
+        for k in 0..n {
+            let y = if n > 1 {
+                -0.2 + 0.4 * k as f64 / (n - 1) as f64
+            } else {
+                0.0
+            };
+            positions.push([0.9, y]);
+        }
+        positions
+    }
+
+    fn defaults() -> (Params, LocalField) {
+        (Params::default(), LocalField::default())
+    }
+
+    #[test]
+    fn the_thesis_field_stays_the_default() {
+        assert_eq!(FieldVariant::default(), FieldVariant::Thesis);
+    }
+
+    #[test]
+    fn the_local_field_is_the_thesis_field_for_the_thesis_formation() {
+        // Five robots within reach of each other: four peers, normalised by
+        // 4/4, the same force as eq 185 (up to summation order).
+        let (params, local) = defaults();
+        let positions = [[1.0, 1.0], [1.3, 1.1], [0.8, 1.4], [1.2, 0.6], [0.7, 0.9]];
+        let trust = [1.0, 0.8, -0.3, 0.5, 1.0];
+        for p in 0..5 {
+            let thesis = field_force(&params, p, &positions, &trust, Some([2.0, 2.0]));
+            let peers = (0..5).filter(|&j| j != p).map(|j| (positions[j], trust[j]));
+            let local =
+                local_field_force(&params, &local, positions[p], peers, Some([2.0, 2.0]), None);
+            assert!(
+                (thesis[0] - local[0]).abs() < 1e-12 && (thesis[1] - local[1]).abs() < 1e-12,
+                "{p}: {thesis:?} vs {local:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_attraction_does_not_grow_with_the_number_of_peers() {
+        let (params, local) = defaults();
+        let force = |n: usize| {
+            let positions = cluster(n);
+            let trust = vec![1.0; n + 1];
+            let thesis = field_force(&params, 0, &positions, &trust, None)[0];
+            let peers = positions[1..].iter().map(|&q| (q, 1.0));
+            let local = local_field_force(&params, &local, [0.0, 0.0], peers, None, None)[0];
+            (thesis, local)
+        };
+        let (thesis_4, local_4) = force(4);
+        let (thesis_40, local_40) = force(40);
+        // Eq 185 pulls ten times as hard with ten times the peers…
+        assert!(
+            (thesis_40 / thesis_4 - 10.0).abs() < 0.05,
+            "{thesis_4} {thesis_40}"
+        );
+        // …the normalised field as hard as four peers at the same place:
+        // 4·K2·0.9 = 0.09.
+        assert!((local_4 - 0.09).abs() < 1e-9 && (local_40 - 0.09).abs() < 1e-9);
+        assert!((thesis_4 - local_4).abs() < 1e-9);
+    }
+
+    #[test]
+    fn peers_beyond_reach_contribute_nothing_and_the_cut_off_is_below_resolution() {
+        let (params, local) = defaults();
+        let reach = local.reach(&params);
+        assert!((local.attraction_radius - 1.2).abs() < 1e-15 && reach >= 1.2);
+        let cutoff = local.repulsion_cutoff(&params);
+        // (0.08 + 0.04)·√(2 ln(145·10⁶)) = 0.7357 m.
+        assert!((cutoff - 0.12 * (2.0 * (145e6f64).ln()).sqrt()).abs() < 1e-12);
+        assert!((cutoff - 0.7357).abs() < 1e-4, "{cutoff}");
+        // A distrusted peer just beyond the cut-off: eq 185's bump there is
+        // below the resolution, and the local field leaves it out.
+        let repulsion_only = Params {
+            k2: 0.0,
+            ..params.clone()
+        };
+        let at = [[0.0, 0.0], [cutoff + 1e-3, 0.0]];
+        let full = field_force(&repulsion_only, 0, &at, &[1.0, -1.0], None);
+        assert!(
+            full[0] < 0.0 && full[0].abs() < local.resolution,
+            "{full:?}"
+        );
+        let cut = local_field_force(&repulsion_only, &local, at[0], [(at[1], -1.0)], None, None);
+        assert_eq!(cut, [0.0, 0.0]);
+        // Beyond both radii nothing at all, while eq 185 still attracts.
+        let far = [(([reach + 0.5, 0.0]), 1.0)];
+        assert_eq!(
+            local_field_force(&params, &local, [0.0, 0.0], far, None, None),
+            [0.0, 0.0]
+        );
+        let thesis = field_force(
+            &params,
+            0,
+            &[[0.0, 0.0], [reach + 0.5, 0.0]],
+            &[1.0; 2],
+            None,
+        );
+        assert!(thesis[0] > 0.0);
+    }
+
+    #[test]
+    fn every_node_migrates_towards_the_leaders_waypoint() {
+        let (params, local) = defaults();
+        let alone = std::iter::empty();
+        // 0.5 m from the waypoint: k_migrate·0.5; 5 m: saturated at k_migrate.
+        let near = local_field_force(&params, &local, [1.0, 1.0], alone, None, Some([1.5, 1.0]));
+        assert!((near[0] - 0.5 * local.k_migrate).abs() < 1e-12 && near[1] == 0.0);
+        let far = local_field_force(&params, &local, [0.0, 0.0], [], None, Some([3.0, 4.0]));
+        assert!((far[0].hypot(far[1]) - local.k_migrate).abs() < 1e-12);
+        // The leader adds its own goal term on top.
+        let leader = local_field_force(
+            &params,
+            &local,
+            [0.0, 0.0],
+            [],
+            Some([3.0, 4.0]),
+            Some([3.0, 4.0]),
+        );
+        assert!((leader[0].hypot(leader[1]) - local.k_migrate - params.k_goal).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_grid_finds_exactly_what_the_full_sum_finds() {
+        use rand::{Rng, SeedableRng};
+        let (params, local) = defaults();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xF1E1D);
+        let mut grid = PeerGrid::new();
+        for case in 0..100 {
+            let n = rng.random_range(1..200);
+            let extent = [1.0, 5.0, 40.0][case % 3];
+            let mut positions: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
+                .collect();
+            if case % 5 == 0 {
+                positions[0] = [f64::NAN, 1.0];
+            }
+            let trust: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..=1.0)).collect();
+            grid.rebuild(&positions, local.reach(&params));
+            for p in 0..n {
+                let all = (0..n).filter(|&j| j != p).map(|j| (positions[j], trust[j]));
+                let want =
+                    local_field_force(&params, &local, positions[p], all, None, Some([2.0, 2.0]));
+                let got = local_field_force_near(
+                    &params,
+                    &local,
+                    &grid,
+                    p,
+                    &positions,
+                    &trust,
+                    None,
+                    Some([2.0, 2.0]),
+                );
+                let ok = |a: f64, b: f64| {
+                    (a - b).abs() <= 1e-12 * (1.0 + a.abs()) || (a.is_nan() && b.is_nan())
+                };
+                assert!(
+                    ok(want[0], got[0]) && ok(want[1], got[1]),
+                    "case {case}, node {p}: {want:?} vs {got:?}"
+                );
+            }
+        }
     }
 
     fn control_params() -> Params {
