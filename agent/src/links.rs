@@ -55,6 +55,95 @@ pub fn in_score(params: &Params, trust: f64, predictability: f64, hops: u32) -> 
     params.alpha * trust.abs() - params.gamma * trusted - params.rho * f64::from(hops)
 }
 
+/// Which IN utility (eq 193) a node uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum LinkUtility {
+    /// Eq 193 as in the thesis ([`in_score`]): distance plays no part.
+    #[default]
+    Thesis,
+    /// Eq 193 plus a term for nearness and approach ([`neighbour_term`]).
+    Neighbours(NeighbourLinks),
+}
+
+/// The neighbour term added to eq 193 (issue 10; docs/model.md, "Beyond the
+/// thesis"; not wired into the tick yet). With d_max links a tick and a
+/// utility that ignores distance, a near neighbour in a crowd of 50 is heard
+/// about every 1.3 s, so its estimate drifts by about the whole clearance;
+/// this term asks first the peers that are near now, or soon will be:
+///
+/// `κ·exp(−d_τ/d₀)`, d_τ = max(0, d − τ·max(0, closing speed)),
+///
+/// the distance the peer would be at after τ seconds at its current closing
+/// speed. Nearer and faster-approaching peers score higher; a receding peer
+/// scores as if it stood still (it is still near); far peers fall to 0 and
+/// the thesis's terms rank them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NeighbourLinks {
+    /// κ: the term's weight at distance 0 (comparable with α = 1.1).
+    pub weight: f64,
+    /// d₀: the length over which it falls by e (m).
+    pub length: f64,
+    /// τ: how far ahead an approach is projected (s).
+    pub horizon: f64,
+}
+
+impl Default for NeighbourLinks {
+    /// κ = 1, d₀ = 0.3 m (about twice the contact distance), τ = 1 s.
+    fn default() -> Self {
+        Self {
+            weight: 1.0,
+            length: 0.3,
+            horizon: 1.0,
+        }
+    }
+}
+
+/// The neighbour term for a peer at `distance` (m) closing at
+/// `closing_speed` (m/s, positive when approaching). A non-finite distance
+/// (a peer never heard of) scores 0.
+pub fn neighbour_term(links: &NeighbourLinks, distance: f64, closing_speed: f64) -> f64 {
+    if !distance.is_finite() {
+        return 0.0;
+    }
+    let approach = if closing_speed > 0.0 {
+        closing_speed
+    } else {
+        0.0
+    };
+    let projected = (distance - links.horizon * approach).max(0.0);
+    links.weight * (-projected / links.length).exp()
+}
+
+/// How fast two nodes close in on each other (m/s, positive when
+/// approaching), from the relative position `offset` (peer minus self) and
+/// relative velocity `relative_velocity` (peer minus self); 0 for
+/// coincident nodes.
+pub fn closing_speed(offset: [f64; 2], relative_velocity: [f64; 2]) -> f64 {
+    let distance = offset[0].hypot(offset[1]);
+    if distance < 1e-9 || !distance.is_finite() {
+        return 0.0;
+    }
+    -(offset[0] * relative_velocity[0] + offset[1] * relative_velocity[1]) / distance
+}
+
+/// A candidate's IN score under `utility`: [`in_score`] for the thesis,
+/// plus [`neighbour_term`] for [`LinkUtility::Neighbours`].
+pub fn in_score_with(
+    params: &Params,
+    utility: &LinkUtility,
+    trust: f64,
+    predictability: f64,
+    hops: u32,
+    distance: f64,
+    closing: f64,
+) -> f64 {
+    let thesis = in_score(params, trust, predictability, hops);
+    match utility {
+        LinkUtility::Thesis => thesis,
+        LinkUtility::Neighbours(links) => thesis + neighbour_term(links, distance, closing),
+    }
+}
+
 /// One asker's term in eq 192: `β·E(d_j)` with eq 196
 /// `E(d_j) = −c_e·ln(1 − ((d_max_in − d_j)/(d_max_in + 1))²)`, d_j (the
 /// asker's in-degree, sent with its request) clamped to [0, d_max_in].
@@ -341,6 +430,86 @@ mod tests {
         assert_eq!(choose_out(&p, &[(0, 3), (1, 1), (2, 2), (3, 1)]), [1, 3]);
         assert!(choose_out(&p, &[(0, 3)]).is_empty());
         assert!(choose_out(&p, &[]).is_empty());
+    }
+
+    #[test]
+    fn the_thesis_utility_stays_the_default_and_ignores_distance() {
+        assert_eq!(LinkUtility::default(), LinkUtility::Thesis);
+        let p = Params::default();
+        for (t, pr, h, d, c) in [(0.9, 0.5, 3, 0.1, 0.3), (-0.6, -1.0, 1, 5.0, -0.2)] {
+            let with = in_score_with(&p, &LinkUtility::Thesis, t, pr, h, d, c);
+            assert_eq!(with, in_score(&p, t, pr, h));
+        }
+    }
+
+    #[test]
+    fn neighbour_term_by_hand() {
+        let links = NeighbourLinks::default();
+        // At 0.3 m, standing: e⁻¹. Closing at 0.1 m/s: as if at 0.2 m.
+        assert!(close(neighbour_term(&links, 0.3, 0.0), (-1.0f64).exp()));
+        assert!(close(
+            neighbour_term(&links, 0.3, 0.1),
+            (-2.0f64 / 3.0).exp()
+        ));
+        // Receding counts as standing; arriving within τ counts as touching.
+        assert_eq!(
+            neighbour_term(&links, 0.3, -0.2),
+            neighbour_term(&links, 0.3, 0.0)
+        );
+        assert!(close(neighbour_term(&links, 0.3, 0.5), 1.0));
+        assert_eq!(neighbour_term(&links, f64::INFINITY, 0.0), 0.0);
+        assert_eq!(neighbour_term(&links, f64::NAN, 0.0), 0.0);
+        // Closing speed: a peer 1 m ahead coming back at 0.2 m/s closes at
+        // 0.2; one moving sideways does not close.
+        assert!(close(closing_speed([1.0, 0.0], [-0.2, 0.0]), 0.2));
+        assert!(close(closing_speed([0.0, 2.0], [0.3, 0.0]), 0.0));
+        assert!(close(closing_speed([0.6, 0.8], [0.6, 0.8]), -1.0));
+        assert_eq!(closing_speed([0.0, 0.0], [1.0, 0.0]), 0.0);
+    }
+
+    #[test]
+    fn nearer_and_faster_approaching_peers_are_asked_first() {
+        let p = Params::default();
+        let utility = LinkUtility::Neighbours(NeighbourLinks::default());
+        // 30 equally trusted, equally predictable peers at one hop (thesis
+        // score 0.55 − 0.16 − 0.04 = 0.35), at 0.2 m, 0.3 m, …: with
+        // d_max = 3 the three nearest are asked.
+        let candidates: Vec<(usize, f64)> = (0..30)
+            .map(|j| {
+                let distance = 3.1 - 0.1 * j as f64;
+                (j, in_score_with(&p, &utility, 0.5, 0.2, 1, distance, 0.0))
+            })
+            .collect();
+        assert_eq!(choose_in(&p, &candidates), [27, 28, 29]);
+        // The thesis asks by index among equals: distance is invisible to it.
+        let thesis: Vec<(usize, f64)> = (0..30)
+            .map(|j| {
+                (
+                    j,
+                    in_score_with(
+                        &p,
+                        &LinkUtility::Thesis,
+                        0.5,
+                        0.2,
+                        1,
+                        3.1 - 0.1 * j as f64,
+                        0.0,
+                    ),
+                )
+            })
+            .collect();
+        assert_eq!(choose_in(&p, &thesis), [0, 1, 2]);
+        // At equal distance, the peer approaching faster comes first.
+        let at_half_metre = |closing| in_score_with(&p, &utility, 0.5, 0.2, 1, 0.5, closing);
+        let one = Params {
+            d_max_in: 1,
+            ..p.clone()
+        };
+        let pair = [(4, at_half_metre(0.05)), (7, at_half_metre(0.25))];
+        assert_eq!(choose_in(&one, &pair), [7]);
+        assert!(
+            at_half_metre(0.25) > at_half_metre(0.05) && at_half_metre(0.05) > at_half_metre(0.0)
+        );
     }
 
     #[test]
