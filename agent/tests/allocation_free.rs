@@ -141,7 +141,7 @@ fn the_safety_filter_allocates_nothing_once_sized() {
         y_max: 2.17,
     });
     let mut filter = SafetyFilter::new();
-    let mut run = |filter: &mut SafetyFilter| {
+    let run = |filter: &mut SafetyFilter| {
         let mut interventions = 0;
         for k in 0..100u32 {
             let nominal = Command {
