@@ -8,17 +8,17 @@
 use agent::field::{LocalField, PeerGrid, field_force, local_field_force_near};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
-use swarm_common::scenario::{Params, Scenario};
+use swarm_common::scenario::Params;
 
+/// `n` nodes 0.45 m apart on a square grid (the `--agents N` layout, which
+/// stops at 512 robots), jiggled so that distances are not all equal.
 fn positions(n: usize) -> Vec<[f64; 2]> {
-    let scenario = Scenario::grid(n, 1).expect("grid scenario");
-    scenario
-        .robots
-        .iter()
-        .enumerate()
-        .map(|(i, r)| {
+    let columns = (n as f64).sqrt().ceil() as usize;
+    (0..n)
+        .map(|i| {
             let w = 0.1 * (i as f64 * 1.7).sin();
-            [r.start[0] + w, r.start[1] - w]
+            let (x, y) = ((i % columns) as f64 * 0.45, (i / columns) as f64 * 0.45);
+            [0.4 + x + w, 0.4 + y - w]
         })
         .collect()
 }

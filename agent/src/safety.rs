@@ -28,12 +28,13 @@
 //!
 //! The objective, ‖z − z_nom‖² = (V − V_nom)² + l²·(ω − ω_nom)², is the
 //! Robotarium's (the distance between the single-integrator velocities of
-//! q), so the problem is a 2-variable QP over a polygon. It is solved
-//! exactly: the optimum is the nominal point, its projection onto one
-//! constraint line, or the meeting point of two, so [`SafetyFilter`] checks
-//! those candidates (O(m³) for m constraints, m ≤ about 20 with constraints
-//! that cannot bind within the limits dropped first). docs/model.md gives
-//! the measurement against a general QP crate and why this was kept.
+//! q), so the problem is a 2-variable QP over a convex polygon, solved
+//! exactly: the speed box is clipped by every other half-plane in turn
+//! (O(m·vertices) for m constraints, m ≤ about 20, with barriers that cannot
+//! bind within the limits dropped first), and the answer is the nominal
+//! point if it is inside, else the nearest point of the polygon's boundary.
+//! docs/model.md gives the measurement against a general QP crate and why
+//! this was kept.
 //!
 //! When the barriers cannot all be met within the limits (a neighbour faster
 //! than the robot can get away from, or a crowd on every side), the barrier
@@ -159,9 +160,9 @@ impl HalfPlane {
 /// Rounding allowance on a constraint (m/s).
 const TOLERANCE: f64 = 1e-10;
 
-/// Bisection steps when the barriers must be relaxed (margin resolved to
-/// about 2⁻⁴⁰ of its bound).
-const RELAX_STEPS: usize = 40;
+/// Bisection steps when the barriers must be relaxed (the margin resolved to
+/// 2⁻³⁰ of its bound, below a micrometre per second).
+const RELAX_STEPS: usize = 30;
 
 /// The filter's scratch space: nothing allocates once it has seen the
 /// largest neighbourhood.
@@ -172,6 +173,9 @@ pub struct SafetyFilter {
     omega_window: (f64, f64),
     hard: Vec<HalfPlane>,
     barriers: Vec<HalfPlane>,
+    /// Scratch: the feasible polygon, and the next clip of it.
+    polygon: Vec<[f64; 2]>,
+    clipped: Vec<[f64; 2]>,
 }
 
 impl SafetyFilter {
@@ -261,6 +265,13 @@ impl SafetyFilter {
             intervened: true,
             feasible: false,
         }
+    }
+
+    /// The last call's constraints, `(n, b)` meaning n·z ≥ b with
+    /// z = (V, l·ω) and ‖n‖ = 1: the limits first, then the barriers that can
+    /// bind (for inspection, and for checking against a general QP solver).
+    pub fn constraints(&self) -> impl Iterator<Item = ([f64; 2], f64)> + '_ {
+        self.hard.iter().chain(&self.barriers).map(|h| (h.n, h.b))
     }
 
     /// Speed, rate, acceleration and wheel limits as half-planes in z.
@@ -381,57 +392,98 @@ impl SafetyFilter {
 
     /// argmin ‖z − target‖² over the limits (and the barriers, relaxed by
     /// `relax`, if `with_barriers`); `None` if that set is empty.
-    fn solve(&self, target: [f64; 2], with_barriers: bool, relax: f64) -> Option<[f64; 2]> {
-        let barriers: &[HalfPlane] = if with_barriers { &self.barriers } else { &[] };
-        let plane = |k: usize| -> HalfPlane {
-            if k < self.hard.len() {
-                self.hard[k]
+    ///
+    /// The feasible set is a convex polygon: the speed box clipped by every
+    /// other half-plane in turn (O(m·vertices)). The target if it is inside,
+    /// else the nearest point of the polygon's boundary.
+    fn solve(&mut self, target: [f64; 2], with_barriers: bool, relax: f64) -> Option<[f64; 2]> {
+        let barriers = if with_barriers {
+            self.barriers.len()
+        } else {
+            0
+        };
+        let plane = |filter: &Self, k: usize| -> HalfPlane {
+            if k < filter.hard.len() {
+                filter.hard[k]
             } else {
-                let h = barriers[k - self.hard.len()];
+                let h = filter.barriers[k - filter.hard.len()];
                 HalfPlane {
                     n: h.n,
                     b: h.b - relax,
                 }
             }
         };
-        let m = self.hard.len() + barriers.len();
-        let feasible = |z: [f64; 2]| (0..m).all(|k| plane(k).slack(z) >= -TOLERANCE);
-        if feasible(target) {
+        let m = self.hard.len() + barriers;
+        if (0..m).all(|k| plane(self, k).slack(target) >= -TOLERANCE) {
             return Some(target);
         }
-        let mut best: Option<([f64; 2], f64)> = None;
-        let mut consider = |z: [f64; 2]| {
-            let cost = (z[0] - target[0]).powi(2) + (z[1] - target[1]).powi(2);
-            if best.is_none_or(|(_, c)| cost < c) && feasible(z) {
-                best = Some((z, cost));
-            }
-        };
-        for k in 0..m {
-            let a = plane(k);
-            let violation = a.slack(target);
-            if violation < 0.0 {
-                consider([
-                    target[0] - violation * a.n[0],
-                    target[1] - violation * a.n[1],
-                ]);
+        let (v_lo, v_hi) = (self.hard[0].b, -self.hard[1].b);
+        let (w_lo, w_hi) = (self.hard[2].b, -self.hard[3].b);
+        let mut polygon = std::mem::take(&mut self.polygon);
+        let mut clipped = std::mem::take(&mut self.clipped);
+        polygon.clear();
+        polygon.extend([[v_lo, w_lo], [v_hi, w_lo], [v_hi, w_hi], [v_lo, w_hi]]);
+        for k in 4..m {
+            clip(&polygon, plane(self, k), &mut clipped);
+            std::mem::swap(&mut polygon, &mut clipped);
+            if polygon.is_empty() {
+                break;
             }
         }
-        for k in 0..m {
-            let a = plane(k);
-            for j in k + 1..m {
-                let c = plane(j);
-                let det = a.n[0] * c.n[1] - a.n[1] * c.n[0];
-                if det.abs() < 1e-12 {
-                    continue;
-                }
-                consider([
-                    (a.b * c.n[1] - a.n[1] * c.b) / det,
-                    (a.n[0] * c.b - a.b * c.n[0]) / det,
-                ]);
-            }
-        }
-        best.map(|(z, _)| z)
+        let nearest = nearest_on_boundary(&polygon, target);
+        self.polygon = polygon;
+        self.clipped = clipped;
+        nearest
     }
+}
+
+/// The convex polygon `polygon` (vertices in order) cut by `h` into `out`;
+/// vertices within [`TOLERANCE`] of the line are kept.
+fn clip(polygon: &[[f64; 2]], h: HalfPlane, out: &mut Vec<[f64; 2]>) {
+    out.clear();
+    let count = polygon.len();
+    for i in 0..count {
+        let (a, b) = (polygon[i], polygon[(i + 1) % count]);
+        let (sa, sb) = (h.slack(a), h.slack(b));
+        let (a_in, b_in) = (sa >= -TOLERANCE, sb >= -TOLERANCE);
+        if a_in {
+            out.push(a);
+        }
+        if a_in != b_in {
+            // The crossing of the exact line (the tolerance only decides
+            // which vertices are kept).
+            let t = if sa != sb {
+                (sa / (sa - sb)).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+        }
+    }
+}
+
+/// The point of the polygon's boundary nearest to `target`; `None` for an
+/// empty polygon.
+fn nearest_on_boundary(polygon: &[[f64; 2]], target: [f64; 2]) -> Option<[f64; 2]> {
+    let count = polygon.len();
+    let mut best: Option<([f64; 2], f64)> = None;
+    for i in 0..count {
+        let (a, b) = (polygon[i], polygon[(i + 1) % count]);
+        let edge = [b[0] - a[0], b[1] - a[1]];
+        let length_sq = edge[0] * edge[0] + edge[1] * edge[1];
+        let t = if length_sq > 0.0 {
+            (((target[0] - a[0]) * edge[0] + (target[1] - a[1]) * edge[1]) / length_sq)
+                .clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let z = [a[0] + t * edge[0], a[1] + t * edge[1]];
+        let cost = (z[0] - target[0]).powi(2) + (z[1] - target[1]).powi(2);
+        if best.is_none_or(|(_, c)| cost < c) {
+            best = Some((z, cost));
+        }
+    }
+    best.map(|(z, _)| z)
 }
 
 #[cfg(test)]

@@ -8,25 +8,27 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use swarm_common::RobotState;
-use swarm_common::scenario::Scenario;
 use world::proximity::{ProximityConfig, ProximityScan};
+
+/// `n` robots 0.45 m apart on a square grid (the `--agents N` layout, which
+/// stops at 512 robots), jiggled so that distances are not all equal.
+fn layout(n: usize) -> Vec<RobotState> {
+    let columns = (n as f64).sqrt().ceil() as usize;
+    (0..n)
+        .map(|i| {
+            let w = 0.1 * (i as f64 * 1.7).sin();
+            let (x, y) = ((i % columns) as f64 * 0.45, (i / columns) as f64 * 0.45);
+            RobotState::at_rest(0.4 + x + w, 0.4 + y - w, i as f64)
+        })
+        .collect()
+}
 
 fn proximity(c: &mut Criterion) {
     let mut group = c.benchmark_group("proximity_sense");
     group.sample_size(30);
     for n in [50usize, 100, 200, 500, 1000] {
-        let scenario = Scenario::grid(n, 1).expect("grid scenario");
-        // Jiggled off the grid so that distances are not all equal.
-        let states: Vec<RobotState> = scenario
-            .robots
-            .iter()
-            .enumerate()
-            .map(|(i, r)| {
-                let w = 0.1 * (i as f64 * 1.7).sin();
-                RobotState::at_rest(r.start[0] + w, r.start[1] - w, r.start[2])
-            })
-            .collect();
-        let ids = scenario.agent_ids();
+        let states = layout(n);
+        let ids: Vec<u32> = (1..=n as u32).collect();
         let mut rngs: Vec<ChaCha8Rng> = (0..n as u64).map(ChaCha8Rng::seed_from_u64).collect();
         let config = ProximityConfig::default();
         let mut scan = ProximityScan::new();
