@@ -1,5 +1,8 @@
-//! One robot's safety filter per tick with 0 … 8 sensed neighbours inside
-//! reach of their barriers, and the arena walls: the exact 2-variable QP.
+//! One robot's safety filter per tick with 0 … 8 sensed neighbours within
+//! reach of their barriers, near a wall: `clear/k`, neighbours 0.30–0.36 m
+//! away (the barriers bind, the QP is feasible), and `squeezed/k`,
+//! 0.24–0.30 m (inside the safe distance of the point ahead: the barriers
+//! must be relaxed, the worst case).
 //!
 //! `cargo bench -p agent --bench safety`
 
@@ -8,11 +11,12 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use swarm_common::Command;
 
-fn crowd(k: usize) -> Vec<Neighbour> {
+/// `k` neighbours around the robot, `base` … `base` + 6 cm away.
+fn crowd(k: usize, base: f64) -> Vec<Neighbour> {
     (0..k)
         .map(|j| {
             let a = j as f64 * std::f64::consts::TAU / k as f64 + 0.3;
-            let r = 0.24 + 0.03 * (j % 3) as f64;
+            let r = base + 0.03 * (j % 3) as f64;
             Neighbour {
                 offset: [r * a.cos(), r * a.sin()],
                 velocity: [0.0, 0.0],
@@ -34,8 +38,15 @@ fn safety(c: &mut Criterion) {
         y_max: 2.17,
     });
     let mut group = c.benchmark_group("safety_filter");
-    for k in [0usize, 2, 4, 8] {
-        let neighbours = crowd(k);
+    for (name, base, k) in [
+        ("clear", 0.3, 0usize),
+        ("clear", 0.3, 2),
+        ("clear", 0.3, 4),
+        ("clear", 0.3, 8),
+        ("squeezed", 0.24, 2),
+        ("squeezed", 0.24, 8),
+    ] {
+        let neighbours = crowd(k, base);
         let mut filter = SafetyFilter::new();
         // Cycles through headings and nominal commands, near a wall.
         let inputs: Vec<SafetyInput<'_>> = (0..64)
@@ -58,7 +69,12 @@ fn safety(c: &mut Criterion) {
             })
             .collect();
         let mut next = 0;
-        group.bench_with_input(BenchmarkId::from_parameter(k), &k, |b, _| {
+        let relaxed = inputs
+            .iter()
+            .filter(|i| !filter.filter(&params, i).feasible)
+            .count();
+        eprintln!("{name}/{k}: {relaxed} of {} relaxed", inputs.len());
+        group.bench_with_input(BenchmarkId::new(name, k), &k, |b, _| {
             b.iter(|| {
                 next = (next + 1) % inputs.len();
                 filter.filter(&params, black_box(&inputs[next]))

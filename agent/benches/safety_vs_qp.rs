@@ -12,11 +12,12 @@ use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use swarm_common::Command;
 
-fn crowd(k: usize) -> Vec<Neighbour> {
+/// `k` neighbours around the robot, `base` … `base` + 6 cm away.
+fn crowd(k: usize, base: f64) -> Vec<Neighbour> {
     (0..k)
         .map(|j| {
             let a = j as f64 * std::f64::consts::TAU / k as f64 + 0.3;
-            let r = 0.24 + 0.03 * (j % 3) as f64;
+            let r = base + 0.03 * (j % 3) as f64;
             Neighbour {
                 offset: [r * a.cos(), r * a.sin()],
                 velocity: [0.0, 0.0],
@@ -65,7 +66,7 @@ fn safety_vs_qp(c: &mut Criterion) {
     let l = params.lookahead;
     let mut group = c.benchmark_group("safety_qp");
     for k in [2usize, 8] {
-        let neighbours = crowd(k);
+        let neighbours = crowd(k, 0.3);
         let mut filter = SafetyFilter::new();
         let mut problems = Vec::new();
         for i in 0..64 {
