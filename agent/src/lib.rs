@@ -16,5 +16,6 @@ pub mod node;
 pub mod peers;
 pub mod predictability;
 pub mod runner;
+pub mod safety;
 pub mod trust;
 pub mod validate;

@@ -12,6 +12,7 @@
 
 pub mod host;
 pub mod physics;
+pub mod proximity;
 pub mod render;
 pub mod sensors;
 
