@@ -41,6 +41,8 @@ pub enum CheckpointError {
     Version { found: u32 },
     #[error("checkpoint belongs to run `{found}` / agent {agent}, not to this one")]
     Foreign { found: String, agent: AgentId },
+    #[error("checkpoint does not fit this swarm: {0}")]
+    Invalid(String),
 }
 
 impl Checkpoint {
@@ -65,6 +67,88 @@ impl Checkpoint {
         }
         Ok(cp)
     }
+
+    /// Checks that the checkpoint describes a swarm of `n_agents` following
+    /// a leader with `n_waypoints` waypoints: every table has one entry per
+    /// agent, every number is finite, trust lies in [-1, 1] and
+    /// predictability in [0, 1], and every link names an agent. A checkpoint
+    /// that decodes but fails this would crash the agent or poison the
+    /// world's results, so it means a cold start.
+    pub fn validate(&self, n_agents: usize, n_waypoints: usize) -> Result<(), CheckpointError> {
+        let bad = |what: String| Err(CheckpointError::Invalid(what));
+        let lengths = [
+            ("estimates", self.estimates.len()),
+            ("reported_trust", self.reported_trust.len()),
+            ("trust", self.trust.len()),
+            ("predictability", self.predictability.len()),
+            ("hops", self.hops.len()),
+        ];
+        for (name, len) in lengths {
+            if len != n_agents {
+                return bad(format!(
+                    "{name} has {len} entries, the swarm {n_agents} agents"
+                ));
+            }
+        }
+        if let Some((i, row)) = self
+            .reported_trust
+            .iter()
+            .enumerate()
+            .find(|(_, r)| r.len() != n_agents)
+        {
+            return bad(format!(
+                "reported_trust row {i} has {} entries, the swarm {n_agents} agents",
+                row.len()
+            ));
+        }
+        let finite = |s: &RobotState| {
+            [s.x, s.y, s.theta, s.v, s.omega]
+                .iter()
+                .all(|v| v.is_finite())
+        };
+        if !finite(&self.own) {
+            return bad("its own estimate is not finite".into());
+        }
+        if let Some(i) = self.estimates.iter().position(|s| !finite(s)) {
+            return bad(format!("estimate {i} is not finite"));
+        }
+        let in_range = |v: f64, lo: f64, hi: f64| v.is_finite() && (lo..=hi).contains(&v);
+        if let Some(i) = self.trust.iter().position(|&t| !in_range(t, -1.0, 1.0)) {
+            return bad(format!("trust {i} is {}, not in [-1, 1]", self.trust[i]));
+        }
+        for (i, row) in self.reported_trust.iter().enumerate() {
+            if let Some(j) = row.iter().position(|&t| !in_range(t, -1.0, 1.0)) {
+                return bad(format!(
+                    "reported_trust[{i}][{j}] is {}, not in [-1, 1]",
+                    row[j]
+                ));
+            }
+        }
+        if let Some(i) = self
+            .predictability
+            .iter()
+            .position(|&p| !in_range(p, 0.0, 1.0))
+        {
+            return bad(format!(
+                "predictability {i} is {}, not in [0, 1]",
+                self.predictability[i]
+            ));
+        }
+        let links = self.asked[0]
+            .iter()
+            .chain(&self.asked[1])
+            .chain(&self.sent_to);
+        if let Some(j) = links.copied().find(|&j| j >= n_agents) {
+            return bad(format!("a link names agent index {j} of {n_agents}"));
+        }
+        if self.waypoint > n_waypoints {
+            return bad(format!(
+                "waypoint {} of a path of {n_waypoints}",
+                self.waypoint
+            ));
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -82,6 +166,87 @@ mod tests {
     fn a_checkpoint_round_trips() {
         let cp = checkpoint();
         assert_eq!(Checkpoint::decode(&cp.encode(), "run-a", 2), Ok(cp));
+    }
+
+    #[test]
+    fn a_fitting_checkpoint_is_valid() {
+        assert_eq!(checkpoint().validate(3, 1), Ok(()));
+    }
+
+    #[test]
+    fn checkpoints_that_decode_but_do_not_fit_are_invalid() {
+        let cp = checkpoint();
+        let broken: Vec<(&str, Checkpoint)> = vec![
+            ("short trust row", {
+                let mut c = cp.clone();
+                c.trust.pop();
+                c
+            }),
+            ("short reported row", {
+                let mut c = cp.clone();
+                c.reported_trust[1].pop();
+                c
+            }),
+            ("NaN trust", {
+                let mut c = cp.clone();
+                c.trust[0] = f64::NAN;
+                c
+            }),
+            ("trust above 1", {
+                let mut c = cp.clone();
+                c.reported_trust[2][0] = 1.5;
+                c
+            }),
+            ("infinite estimate", {
+                let mut c = cp.clone();
+                c.estimates[1].x = f64::INFINITY;
+                c
+            }),
+            ("NaN own estimate", {
+                let mut c = cp.clone();
+                c.own.theta = f64::NAN;
+                c
+            }),
+            ("negative predictability", {
+                let mut c = cp.clone();
+                c.predictability[2] = -0.1;
+                c
+            }),
+            ("link past the swarm", {
+                let mut c = cp.clone();
+                c.sent_to.push(3);
+                c
+            }),
+            ("waypoint past the path", {
+                let mut c = cp.clone();
+                c.waypoint = 2;
+                c
+            }),
+            ("wrong number of hops", {
+                let mut c = cp.clone();
+                c.hops.push(1);
+                c
+            }),
+        ];
+        for (what, c) in broken {
+            let back = Checkpoint::decode(&c.encode(), "run-a", 2).unwrap();
+            assert!(
+                matches!(back.validate(3, 1), Err(CheckpointError::Invalid(_))),
+                "{what}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_that_does_not_fit_means_a_cold_start() {
+        let s = Scenario::grid(3, 1).unwrap();
+        let config = AgentConfig::from_scenario(&s, 2).unwrap();
+        let mut bad = checkpoint();
+        bad.reported_trust[0].truncate(1);
+        bad.trust[1] = f64::NAN;
+        let cold = Agent::restarted(config.clone(), None, 40).checkpoint("run-a", 40);
+        let restored = Agent::restarted(config, Some(&bad), 40).checkpoint("run-a", 40);
+        assert_eq!(restored, cold);
     }
 
     #[test]

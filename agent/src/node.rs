@@ -276,7 +276,10 @@ impl Agent {
     /// does not move until a fix re-anchors its own estimate.
     pub fn restarted(config: AgentConfig, checkpoint: Option<&Checkpoint>, tick: u64) -> Self {
         let mut agent = Agent::new(config);
-        if let Some(cp) = checkpoint.filter(|cp| cp.estimates.len() == agent.estimates.len()) {
+        let n_waypoints = agent.config.waypoints.len();
+        if let Some(cp) =
+            checkpoint.filter(|cp| cp.validate(agent.estimates.len(), n_waypoints).is_ok())
+        {
             // At rest: the world's watchdog stopped the robot while it was dead.
             agent.ekf.reset(RobotState {
                 v: 0.0,

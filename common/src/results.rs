@@ -64,6 +64,10 @@ pub struct Summary {
     pub deadline_misses: u64,
     /// Commands that did not come from their agent's own publisher (dropped).
     pub forged_commands: u64,
+    /// Agent reports the world dropped because their telemetry failed
+    /// [`crate::snapshot::AgentSnapshot::validate`].
+    #[serde(default)]
+    pub invalid_telemetry: u64,
     /// Scheduled faults (and rejoins) as they happened.
     #[serde(default)]
     pub events: Vec<EventRecord>,
@@ -513,6 +517,7 @@ impl Collector {
             ground_truth_sha256: hex(&self.hasher.finalize()),
             deadline_misses: 0,
             forged_commands: 0,
+            invalid_telemetry: 0,
             events: Vec::new(),
             rejoin_ticks: Vec::new(),
             shm_files: [None, None],

@@ -73,6 +73,54 @@ pub struct AgentSnapshot {
     pub counters: AgentCounters,
 }
 
+/// Why the world drops an agent's report.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("invalid telemetry: {0}")]
+pub struct InvalidTelemetry(pub String);
+
+impl AgentSnapshot {
+    /// Checks what an agent reports for a swarm of `n_agents`: one entry per
+    /// agent in every table, finite estimates, trust in [-1, 1] and
+    /// predictability in [0, 1]. The world drops (and counts) a report that
+    /// fails, so one agent's NaN cannot turn the run's results into `null`s.
+    pub fn validate(&self, n_agents: usize) -> Result<(), InvalidTelemetry> {
+        let bad = |what: String| Err(InvalidTelemetry(what));
+        for (name, len) in [
+            ("trust", self.trust.len()),
+            ("predictability", self.predictability.len()),
+            ("peer_estimates", self.peer_estimates.len()),
+        ] {
+            if len != n_agents {
+                return bad(format!(
+                    "{name} has {len} entries, the swarm {n_agents} agents"
+                ));
+            }
+        }
+        let finite = |s: &RobotState| {
+            [s.x, s.y, s.theta, s.v, s.omega]
+                .iter()
+                .all(|v| v.is_finite())
+        };
+        if !finite(&self.estimate) {
+            return bad("its estimate is not finite".into());
+        }
+        if let Some(i) = self.peer_estimates.iter().position(|s| !finite(s)) {
+            return bad(format!("peer estimate {i} is not finite"));
+        }
+        if let Some(&t) = self.trust.iter().find(|t| !(-1.0..=1.0).contains(*t)) {
+            return bad(format!("trust {t} is not in [-1, 1]"));
+        }
+        if let Some(&p) = self
+            .predictability
+            .iter()
+            .find(|p| !(0.0..=1.0).contains(*p))
+        {
+            return bad(format!("predictability {p} is not in [0, 1]"));
+        }
+        Ok(())
+    }
+}
+
 /// A camera frame as rendered (mono8, row-major).
 #[derive(Clone, Copy, Debug)]
 pub struct FrameView<'a> {
@@ -98,4 +146,72 @@ pub struct LiveStatus {
     /// What each live agent last reported.
     pub agents: Vec<Option<AgentSnapshot>>,
     pub events: Vec<EventRecord>,
+}
+
+#[cfg(test)]
+mod telemetry_tests {
+    use super::*;
+
+    fn report(n: usize) -> AgentSnapshot {
+        AgentSnapshot {
+            trust: vec![1.0; n],
+            predictability: vec![0.5; n],
+            peer_estimates: vec![RobotState::at_rest(1.0, 1.0, 0.0); n],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_sound_report_is_valid() {
+        assert_eq!(report(3).validate(3), Ok(()));
+    }
+
+    #[test]
+    fn wrong_lengths_non_finite_and_out_of_range_reports_are_invalid() {
+        let cases: Vec<(&str, AgentSnapshot)> = vec![
+            (
+                "short trust",
+                AgentSnapshot {
+                    trust: vec![1.0; 2],
+                    ..report(3)
+                },
+            ),
+            (
+                "NaN trust",
+                AgentSnapshot {
+                    trust: vec![1.0, f64::NAN, 1.0],
+                    ..report(3)
+                },
+            ),
+            (
+                "trust -2",
+                AgentSnapshot {
+                    trust: vec![1.0, -2.0, 1.0],
+                    ..report(3)
+                },
+            ),
+            (
+                "predictability 1.5",
+                AgentSnapshot {
+                    predictability: vec![0.0, 1.5, 0.0],
+                    ..report(3)
+                },
+            ),
+            (
+                "infinite estimate",
+                AgentSnapshot {
+                    estimate: RobotState::at_rest(f64::INFINITY, 0.0, 0.0),
+                    ..report(3)
+                },
+            ),
+            ("NaN peer", {
+                let mut r = report(3);
+                r.peer_estimates[2].v = f64::NAN;
+                r
+            }),
+        ];
+        for (what, r) in cases {
+            assert!(r.validate(3).is_err(), "{what}");
+        }
+    }
 }

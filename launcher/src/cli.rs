@@ -109,6 +109,9 @@ pub struct RunArgs {
     /// Directory for summary.json (default: runs/RUN_ID).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Replace the outputs of an earlier run in --out DIR (refused otherwise).
+    #[arg(long)]
+    pub force: bool,
     /// Hold every trust value at 1 (the no-trust baseline).
     #[arg(long)]
     pub no_trust: bool,
@@ -201,10 +204,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
         Command::Run(args) => run_processes(&args),
-        Command::Ps(args) => {
-            list_runs(&args);
-            Ok(())
-        }
+        Command::Ps(args) => list_runs(&args),
         Command::Ctl(args) => control(&args),
         Command::Report(args) => report(&args),
     }
@@ -294,9 +294,8 @@ fn run_sim(args: &RunArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| Path::new("runs").join(&run_id));
     // Fail before the run, not after it, if results cannot be written.
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create output directory {}", out.display()))?;
-    write_scenario(&out, &scenario)?;
+    let text = toml::to_string(&scenario).context("serialise the scenario")?;
+    crate::out::prepare(&out, args.force, &text)?;
     let info = RunInfo::new(&run_id, "sim", &scenario);
     let recording = out.join(swarm_recording::RECORDING_FILE);
     let mut recorder = match args.no_record {
@@ -361,21 +360,15 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// Writes the resolved scenario beside the results, so the run can be
-/// repeated with `--scenario DIR/scenario.toml`.
-fn write_scenario(out: &Path, scenario: &Scenario) -> Result<()> {
-    let path = out.join("scenario.toml");
-    let text = toml::to_string(scenario).context("serialise the scenario")?;
-    std::fs::write(&path, text).with_context(|| format!("write {}", path.display()))
-}
-
-fn list_runs(args: &PsArgs) {
-    let runs = crate::registry::running();
+fn list_runs(args: &PsArgs) -> Result<()> {
+    let runs = crate::registry::Registry::open_existing()?
+        .map(|r| r.running())
+        .unwrap_or_default();
     if args.quiet {
         for r in &runs {
             println!("{}", r.run_id);
         }
-        return;
+        return Ok(());
     }
     println!(
         "{:<40} {:>8} {:<9} {:>6}  OUT",
@@ -391,6 +384,7 @@ fn list_runs(args: &PsArgs) {
             r.out.display()
         );
     }
+    Ok(())
 }
 
 fn run_processes(args: &MultiProcessArgs) -> Result<()> {
@@ -399,33 +393,33 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         Some(id) => transport::RunId::new(id)?,
         None => transport::RunId::new(new_run_id("run"))?,
     };
-    if let Some(other) = crate::registry::running()
-        .into_iter()
-        .find(|e| e.run_id == run_id.as_str())
-    {
-        bail!(
-            "run id `{}` is already running (launcher pid {}, output {}): choose another --run-id",
-            other.run_id,
-            other.pid,
-            other.out.display()
-        );
-    }
     let binaries = crate::run::Binaries::find(args.bin_dir.as_deref())?;
     let out = args
         .run
         .out
         .clone()
         .unwrap_or_else(|| Path::new("runs").join(run_id.as_str()));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create output directory {}", out.display()))?;
-    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, std::sync::Arc::clone(&interrupted))?;
-    }
     let mode = match args.mode {
         Mode::Lockstep => "lockstep",
         Mode::Realtime => "realtime",
     };
+    // Claimed before anything is written, so a run id in use is refused
+    // without touching that run's files.
+    let registry = crate::registry::Registry::open_default()?;
+    let _registration = registry.register(&crate::registry::entry_for_this_process(
+        run_id.as_str(),
+        mode,
+        scenario.robots.len(),
+        &out,
+    ))?;
+    // The resolved scenario goes beside the results, so the run can be
+    // repeated with `--scenario DIR/scenario.toml`.
+    let text = toml::to_string(&scenario).context("serialise the scenario")?;
+    crate::out::prepare(&out, args.run.force, &text)?;
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&interrupted))?;
+    }
     if !args.run.quiet {
         eprintln!(
             "run {} ({mode}): {} agents, logs in {}",
@@ -434,14 +428,16 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
             out.join("logs").display()
         );
     }
+    let run_id_text = &run_id.as_str().to_string();
     let options = crate::run::RunOptions {
-        run_id,
+        run_id: run_id.clone(),
         mode,
         out: out.clone(),
         binaries,
         progress: !args.run.quiet && std::io::stderr().is_terminal(),
         record: !args.run.no_record,
         view: args.run.view.then_some(args.run.view_addr),
+        ctl_socket: registry.socket_path(run_id_text),
     };
     let summary = crate::run::run(&scenario, &options, &interrupted)?;
     let path = write_summary(&out, &summary)?;

@@ -1,6 +1,6 @@
 //! `swarm ctl RUN_ID ...`: live control of a running swarm. The launcher
 //! listens on a Unix socket beside its registry entry
-//! (`/tmp/swarm-runs/RUN_ID.sock`); a request is one line of text
+//! (`RUN_ID.sock`, see [`crate::registry`]); a request is one line of text
 //! (`status`, `kill ID|localizer|world`, `restart ID|localizer`,
 //! `misbehave ID MODE`, `honest ID`, `stop`), the answer one line of JSON
 //! ([`Reply`]). Faults go through the world, which carries them out between
@@ -8,11 +8,14 @@
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 use swarm_common::AgentId;
+use transport::control::WorldCommand;
 
 /// The answer to one request.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -80,60 +83,215 @@ pub struct AgentStatus {
     pub trust: Vec<f64>,
 }
 
-/// The socket of run `run_id`.
-pub fn socket_path(run_id: &str) -> PathBuf {
-    crate::registry::dir().join(format!("{run_id}.sock"))
+/// A `swarm ctl` request, parsed from its line of text.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CtlRequest {
+    /// The swarm as the launcher and the world see it.
+    Status,
+    /// SIGKILL the world (the launcher does it; the world cannot).
+    KillWorld,
+    /// Work the world carries out between two ticks.
+    World(WorldCommand),
 }
 
-/// The launcher's end: accepts requests without blocking its loop.
+impl std::str::FromStr for CtlRequest {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, String> {
+        let words: Vec<&str> = text.split_whitespace().collect();
+        match words.as_slice() {
+            ["status"] => Ok(CtlRequest::Status),
+            ["kill", "world"] => Ok(CtlRequest::KillWorld),
+            _ => text
+                .parse()
+                .map(CtlRequest::World)
+                .map_err(|e| format!("{e} (or status, kill world)")),
+        }
+    }
+}
+
+/// Longest request line accepted (the longest real one is ~40 bytes).
+pub const MAX_REQUEST_BYTES: usize = 1024;
+
+/// How long a client may take to send its request line.
+pub const REQUEST_DEADLINE: Duration = Duration::from_secs(2);
+
+/// How long a client may take to read its answer.
+const ANSWER_DEADLINE: Duration = Duration::from_secs(5);
+
+/// Connections served at once; more are answered "busy" and closed.
+pub const MAX_CONNECTIONS: usize = 16;
+
+/// Where the answer to one request goes: the connection's own thread,
+/// which writes it with a deadline. Dropping it unanswered closes the
+/// connection.
+pub struct Responder(mpsc::Sender<Reply>);
+
+/// The launcher's end. Each connection is read and answered by a thread of
+/// its own, under [`REQUEST_DEADLINE`], [`MAX_REQUEST_BYTES`] and
+/// [`ANSWER_DEADLINE`]; the launcher's loop only ever takes complete,
+/// parsed requests from a channel, so no client can stall it, the accept
+/// loop or shutdown.
 pub struct Server {
-    listener: UnixListener,
+    requests: mpsc::Receiver<(CtlRequest, Responder)>,
+    stop: Arc<AtomicBool>,
+    acceptor: Option<std::thread::JoinHandle<()>>,
     path: PathBuf,
 }
 
 impl Server {
-    pub fn bind(run_id: &str) -> Result<Self> {
-        let path = socket_path(run_id);
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
-        }
-        // A socket file left by a SIGKILLed launcher of the same run id.
-        let _ = std::fs::remove_file(&path);
+    /// Listens on `path` (in a registry directory the caller has checked).
+    pub fn bind(path: &Path) -> Result<Self> {
+        // A socket file left by a SIGKILLed launcher of the same run id: the
+        // run id is registered to this launcher now.
+        let _ = std::fs::remove_file(path);
         let listener =
-            UnixListener::bind(&path).with_context(|| format!("listen on {}", path.display()))?;
+            UnixListener::bind(path).with_context(|| format!("listen on {}", path.display()))?;
         listener.set_nonblocking(true)?;
-        Ok(Self { listener, path })
+        let (tx, requests) = mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let acceptor = {
+            let stop = Arc::clone(&stop);
+            std::thread::Builder::new()
+                .name("ctl-accept".into())
+                .spawn(move || accept_loop(&listener, &tx, &stop))?
+        };
+        Ok(Self {
+            requests,
+            stop,
+            acceptor: Some(acceptor),
+            path: path.to_path_buf(),
+        })
     }
 
-    /// The next waiting request, if any: its text and the connection to
-    /// answer on.
-    pub fn accept(&self) -> Option<(String, UnixStream)> {
-        let (stream, _) = self.listener.accept().ok()?;
-        stream.set_nonblocking(false).ok()?;
-        // Clients write their line at once; a slow one must not hold up
-        // the launcher's loop (and the world waiting on it) for long.
+    /// The next complete request, if any (never blocks).
+    pub fn accept(&self) -> Option<(CtlRequest, Responder)> {
+        self.requests.try_recv().ok()
+    }
+}
+
+fn accept_loop(
+    listener: &UnixListener,
+    tx: &mpsc::Sender<(CtlRequest, Responder)>,
+    stop: &AtomicBool,
+) {
+    let open = Arc::new(AtomicUsize::new(0));
+    while !stop.load(Ordering::Relaxed) {
+        let Ok((stream, _)) = listener.accept() else {
+            std::thread::sleep(Duration::from_millis(10));
+            continue;
+        };
+        if open.fetch_add(1, Ordering::SeqCst) >= MAX_CONNECTIONS {
+            open.fetch_sub(1, Ordering::SeqCst);
+            // Best effort, without waiting: the socket buffer takes it.
+            let _ = stream.set_nonblocking(true);
+            send_reply(&stream, &Reply::error("busy: too many ctl connections"));
+            continue;
+        }
+        let (tx, conn_open) = (tx.clone(), Arc::clone(&open));
+        let spawned = std::thread::Builder::new()
+            .name("ctl-conn".into())
+            .spawn(move || {
+                serve(stream, &tx);
+                conn_open.fetch_sub(1, Ordering::SeqCst);
+            });
+        if spawned.is_err() {
+            open.fetch_sub(1, Ordering::SeqCst);
+        }
+    }
+}
+
+/// One connection: read its line, hand it over, write the answer.
+fn serve(stream: UnixStream, tx: &mpsc::Sender<(CtlRequest, Responder)>) {
+    if stream.set_nonblocking(false).is_err() {
+        return;
+    }
+    let line = match read_request(&stream, Instant::now() + REQUEST_DEADLINE) {
+        Ok(line) => line,
+        Err(why) => return send_reply(&stream, &Reply::error(why)),
+    };
+    let request = match line.parse::<CtlRequest>() {
+        Ok(r) => r,
+        Err(e) => return send_reply(&stream, &Reply::error(e)),
+    };
+    let (reply_tx, reply_rx) = mpsc::channel();
+    if tx.send((request, Responder(reply_tx))).is_err() {
+        return send_reply(&stream, &Reply::error("the run ended"));
+    }
+    // The launcher answers within its own deadline (see run.rs), or drops
+    // the responder when the run ends.
+    if let Ok(reply) = reply_rx.recv() {
+        send_reply(&stream, &reply);
+    }
+}
+
+/// Reads one request line of at most [`MAX_REQUEST_BYTES`] before `deadline`.
+pub fn read_request(mut stream: &UnixStream, deadline: Instant) -> Result<String, String> {
+    let mut buf = Vec::new();
+    let mut chunk = [0u8; 256];
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(format!(
+                "no complete request line within {:.0} s",
+                REQUEST_DEADLINE.as_secs_f64()
+            ));
+        }
         stream
-            .set_read_timeout(Some(Duration::from_millis(200)))
-            .ok()?;
-        let mut line = String::new();
-        BufReader::new(&stream).read_line(&mut line).ok()?;
-        Some((line.trim().to_string(), stream))
+            .set_read_timeout(Some(left))
+            .map_err(|e| e.to_string())?;
+        match stream.read(&mut chunk) {
+            Ok(0) => break,
+            Ok(k) => buf.extend_from_slice(&chunk[..k]),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                continue;
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+        if let Some(end) = buf.iter().position(|&b| b == b'\n') {
+            buf.truncate(end);
+            break;
+        }
+        if buf.len() > MAX_REQUEST_BYTES {
+            return Err(format!("request longer than {MAX_REQUEST_BYTES} bytes"));
+        }
     }
+    if buf.len() > MAX_REQUEST_BYTES {
+        return Err(format!("request longer than {MAX_REQUEST_BYTES} bytes"));
+    }
+    String::from_utf8(buf)
+        .map(|s| s.trim().to_string())
+        .map_err(|_| "request is not UTF-8 text".to_string())
 }
 
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
-    }
-}
-
-/// Sends `reply` on `stream` (a client that went away is not an error).
-pub fn answer(mut stream: UnixStream, reply: &Reply) {
+fn send_reply(mut stream: &UnixStream, reply: &Reply) {
     let Ok(mut text) = serde_json::to_string(reply) else {
         return;
     };
     text.push('\n');
+    let _ = stream.set_write_timeout(Some(ANSWER_DEADLINE));
     let _ = stream.write_all(text.as_bytes());
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(a) = self.acceptor.take() {
+            let _ = a.join();
+        }
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Sends `reply` to the client (a client that went away is not an error).
+pub fn answer(responder: Responder, reply: &Reply) {
+    let _ = responder.0.send(reply.clone());
 }
 
 /// How long the client waits for an answer: a restart may wait for a
@@ -142,8 +300,10 @@ const CLIENT_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// The client: sends `request` to run `run_id` and returns the answer.
 pub fn request(run_id: &str, request: &str) -> Result<Reply> {
-    let path = socket_path(run_id);
-    let known = crate::registry::running();
+    // Only a private registry is trusted: a socket in anyone else's
+    // directory could answer for a run that is not there.
+    let registry = crate::registry::Registry::open_existing()?;
+    let known = registry.as_ref().map(|r| r.running()).unwrap_or_default();
     if !known.iter().any(|e| e.run_id == run_id) {
         let ids: Vec<&str> = known.iter().map(|e| e.run_id.as_str()).collect();
         if ids.is_empty() {
@@ -154,6 +314,9 @@ pub fn request(run_id: &str, request: &str) -> Result<Reply> {
             ids.join(", ")
         );
     }
+    let path = registry
+        .expect("a run was listed, so the registry exists")
+        .socket_path(run_id);
     let mut stream = UnixStream::connect(&path).with_context(|| {
         format!(
             "swarm `{run_id}` does not answer on {} (it may be ending)",
@@ -164,7 +327,9 @@ pub fn request(run_id: &str, request: &str) -> Result<Reply> {
     stream.write_all(format!("{request}\n").as_bytes())?;
     let started = Instant::now();
     let mut line = String::new();
+    // An answer is bounded too: a status of 512 agents is a few MB.
     BufReader::new(&stream)
+        .take(64 << 20)
         .read_line(&mut line)
         .with_context(|| format!("read the answer of swarm `{run_id}`"))?;
     if line.is_empty() {
@@ -173,7 +338,7 @@ pub fn request(run_id: &str, request: &str) -> Result<Reply> {
             started.elapsed().as_secs_f64()
         );
     }
-    serde_json::from_str(&line).with_context(|| format!("bad answer from swarm `{run_id}`: {line}"))
+    serde_json::from_str(&line).with_context(|| format!("bad answer from swarm `{run_id}`"))
 }
 
 /// `status` as a table for people.
@@ -227,4 +392,154 @@ pub fn format_status(s: &Status) -> String {
 
 fn yes_no(b: bool) -> &'static str {
     if b { "yes" } else { "no" }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Scratch(PathBuf);
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+    fn server(name: &str) -> (Scratch, Server) {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let d =
+            std::env::temp_dir().join(format!("swarm-ctl-{name}-{}-{nanos}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let server = Server::bind(&d.join("r.sock")).unwrap();
+        (Scratch(d), server)
+    }
+
+    /// The launcher loop's view: the next request within `within`.
+    fn next(server: &Server, within: Duration) -> Option<(CtlRequest, Responder)> {
+        let until = Instant::now() + within;
+        while Instant::now() < until {
+            if let Some(r) = server.accept() {
+                return Some(r);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    }
+
+    fn reply_of(stream: &UnixStream) -> Reply {
+        let mut line = String::new();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        BufReader::new(stream).read_line(&mut line).unwrap();
+        serde_json::from_str(&line).unwrap()
+    }
+
+    #[test]
+    fn requests_parse_into_their_kinds() {
+        assert_eq!("status".parse(), Ok(CtlRequest::Status));
+        assert_eq!(" kill  world ".parse(), Ok(CtlRequest::KillWorld));
+        assert_eq!("stop".parse(), Ok(CtlRequest::World(WorldCommand::Stop)));
+        assert!("kill".parse::<CtlRequest>().is_err());
+        assert!("status now".parse::<CtlRequest>().is_err());
+    }
+
+    #[test]
+    fn a_trickling_client_never_holds_up_the_others() {
+        let (_s, server) = server("trickle");
+        let path = server.path.clone();
+        let trickler = std::thread::spawn(move || {
+            let mut s = UnixStream::connect(&path).unwrap();
+            // A byte every 100 ms, no newline, for longer than the deadline.
+            for _ in 0..30 {
+                if s.write_all(b"s").is_err() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            s
+        });
+        std::thread::sleep(Duration::from_millis(150));
+        let t0 = Instant::now();
+        let mut honest = UnixStream::connect(&server.path).unwrap();
+        honest.write_all(b"status\n").unwrap();
+        let (req, responder) = next(&server, Duration::from_secs(1)).expect("honest request");
+        assert!(
+            t0.elapsed() < Duration::from_millis(500),
+            "{:?}",
+            t0.elapsed()
+        );
+        assert_eq!(req, CtlRequest::Status);
+        answer(responder, &Reply::ok("fine"));
+        assert_eq!(reply_of(&honest).message, "fine");
+        let trickler = trickler.join().unwrap();
+        let reply = reply_of(&trickler);
+        assert!(
+            !reply.ok && reply.message.contains("no complete request"),
+            "{reply:?}"
+        );
+        assert!(
+            server.accept().is_none(),
+            "the trickle never became a request"
+        );
+    }
+
+    #[test]
+    fn an_endless_line_is_cut_off_at_the_size_limit() {
+        let (_s, server) = server("endless");
+        let mut s = UnixStream::connect(&server.path).unwrap();
+        s.set_write_timeout(Some(Duration::from_secs(5))).unwrap();
+        let chunk = vec![b'x'; 4096];
+        let mut sent = 0usize;
+        while sent < 1 << 20 {
+            match s.write(&chunk) {
+                Ok(k) => sent += k,
+                Err(_) => break, // the server stopped reading and closed
+            }
+        }
+        let reply = reply_of(&s);
+        assert!(
+            !reply.ok && reply.message.contains("longer than"),
+            "{reply:?}"
+        );
+        assert!(server.accept().is_none());
+    }
+
+    #[test]
+    fn too_many_connections_are_turned_away_not_queued() {
+        let (_s, server) = server("many");
+        let idle: Vec<UnixStream> = (0..MAX_CONNECTIONS)
+            .map(|_| UnixStream::connect(&server.path).unwrap())
+            .collect();
+        std::thread::sleep(Duration::from_millis(200));
+        let extra = UnixStream::connect(&server.path).unwrap();
+        let reply = reply_of(&extra);
+        assert!(reply.message.contains("busy"), "{reply:?}");
+        drop(idle);
+    }
+
+    #[test]
+    fn dropping_the_server_ends_at_once_with_clients_pending() {
+        let (_s, server) = server("drop");
+        let _idle = UnixStream::connect(&server.path).unwrap();
+        let mut asked = UnixStream::connect(&server.path).unwrap();
+        asked.write_all(b"stop\n").unwrap();
+        let pending = next(&server, Duration::from_secs(1)).expect("request");
+        let t0 = Instant::now();
+        drop(server);
+        drop(pending);
+        assert!(
+            t0.elapsed() < Duration::from_millis(500),
+            "{:?}",
+            t0.elapsed()
+        );
+        // The unanswered client sees the connection close.
+        let mut line = String::new();
+        asked
+            .set_read_timeout(Some(Duration::from_secs(5)))
+            .unwrap();
+        let n = BufReader::new(&asked).read_line(&mut line).unwrap();
+        assert_eq!(n, 0);
+    }
 }

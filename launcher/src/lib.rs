@@ -3,6 +3,7 @@
 
 pub mod cli;
 pub mod ctl;
+pub mod out;
 pub mod progress;
 pub mod registry;
 pub mod run;

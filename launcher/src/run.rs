@@ -4,7 +4,7 @@
 //! failure), ends every child it started, by pid, and removes the run's
 //! shared-memory files.
 
-use crate::ctl::{AgentStatus, ProcessStatus, Reply, Status};
+use crate::ctl::{AgentStatus, CtlRequest, ProcessStatus, Reply, Status};
 use crate::summary::{self, Summary};
 use crate::supervise::{Decision, Supervisor};
 use anyhow::{Context, Result, bail};
@@ -68,6 +68,9 @@ pub struct RunOptions {
     pub record: bool,
     /// Have the world serve the live view on this address.
     pub view: Option<std::net::SocketAddr>,
+    /// Where to listen for `swarm ctl` (in the checked registry directory;
+    /// the caller has registered the run).
+    pub ctl_socket: PathBuf,
 }
 
 /// A child process of this run, with the name errors use for it.
@@ -261,7 +264,7 @@ fn tail(path: &Path, lines: usize) -> String {
 
 /// A `swarm ctl` request waiting for the world's answer.
 struct PendingCtl {
-    stream: std::os::unix::net::UnixStream,
+    stream: crate::ctl::Responder,
     seq: u64,
     deadline: Instant,
 }
@@ -298,18 +301,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         "--scenario".to_string(),
         scenario_arg,
     ];
-    let _registration = crate::registry::register(&crate::registry::Entry {
-        run_id: options.run_id.as_str().to_string(),
-        pid: std::process::id(),
-        mode: options.mode.to_string(),
-        agents: scenario.robots.len(),
-        out: options.out.clone(),
-        started: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs()),
-    })
-    .with_context(|| format!("register the run in {}", crate::registry::dir().display()))?;
-    let server = crate::ctl::Server::bind(&run_id)?;
+    let server = crate::ctl::Server::bind(&options.ctl_socket)?;
+    // `crate::out::prepare` has made sure it holds only what a run writes.
     let checkpoints = options.out.join("checkpoints");
     let _ = std::fs::remove_dir_all(&checkpoints);
     let mut agent_args = common.to_vec();
@@ -464,8 +457,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
                 false
             }
         });
-        while let Some((text, stream)) = server.accept() {
-            match handle_ctl(&text, scenario, options, &mut swarm, &supervisor) {
+        while let Some((request, stream)) = server.accept() {
+            match handle_ctl(&request, scenario, options, &mut swarm, &supervisor) {
                 CtlAction::Reply(reply) => crate::ctl::answer(stream, &reply),
                 CtlAction::Forward(command) => {
                     ctl.send_command(next_seq, command)?;
@@ -560,31 +553,28 @@ enum CtlAction {
 }
 
 fn handle_ctl(
-    text: &str,
+    request: &CtlRequest,
     scenario: &Scenario,
     options: &RunOptions,
     swarm: &mut Swarm,
     supervisor: &Supervisor,
 ) -> CtlAction {
-    if text == "status" {
-        let mut reply = Reply::ok("status");
-        reply.status = Some(status(scenario, options, swarm, supervisor));
-        return CtlAction::Reply(reply);
-    }
-    if text == "kill world" {
-        let world = &mut swarm.procs[0];
-        if world.status.is_some() {
-            return CtlAction::Reply(Reply::error("the world is not running"));
+    let command = match request {
+        CtlRequest::Status => {
+            let mut reply = Reply::ok("status");
+            reply.status = Some(status(scenario, options, swarm, supervisor));
+            return CtlAction::Reply(reply);
         }
-        world.killed_on_request = true;
-        Swarm::kill(world);
-        return CtlAction::Reply(Reply::ok("world killed; the agents stop on their own"));
-    }
-    let command: WorldCommand = match text.parse() {
-        Ok(c) => c,
-        Err(e) => {
-            return CtlAction::Reply(Reply::error(format!("{e} (or status, kill world)")));
+        CtlRequest::KillWorld => {
+            let world = &mut swarm.procs[0];
+            if world.status.is_some() {
+                return CtlAction::Reply(Reply::error("the world is not running"));
+            }
+            world.killed_on_request = true;
+            Swarm::kill(world);
+            return CtlAction::Reply(Reply::ok("world killed; the agents stop on their own"));
         }
+        CtlRequest::World(c) => *c,
     };
     let agent = match command {
         WorldCommand::Kill(t) | WorldCommand::Restart(t) => t.agent(),

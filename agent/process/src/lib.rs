@@ -78,6 +78,9 @@ pub fn run(args: &Args) -> Result<()> {
                     .map_err(|e| e.to_string())
                     .and_then(|bytes| {
                         Checkpoint::decode(&bytes, run_id.as_str(), args.id)
+                            .and_then(|cp| {
+                                cp.validate(ids.len(), config.waypoints.len()).map(|()| cp)
+                            })
                             .map_err(|e| e.to_string())
                     }) {
                     Ok(cp) => {

@@ -162,6 +162,7 @@ pub fn run(args: &Args) -> Result<()> {
     let mut telemetry: Vec<Option<transport::Telemetry>> = vec![None; n];
     let mut reports: Vec<CommandReport> = Vec::new();
     let mut forged = 0u64;
+    let mut invalid_telemetry = 0u64;
     let mut deadline_misses = 0u64;
     let mut rejoin_ticks: Vec<u64> = Vec::new();
 
@@ -264,6 +265,10 @@ pub fn run(args: &Args) -> Result<()> {
                 };
                 if !r.authentic {
                     forged += 1;
+                    continue;
+                }
+                if r.telemetry.validate(n).is_err() {
+                    invalid_telemetry += 1;
                     continue;
                 }
                 if r.tick == tick {
@@ -415,6 +420,7 @@ pub fn run(args: &Args) -> Result<()> {
     summary.ticks = world.tick();
     summary.deadline_misses = deadline_misses;
     summary.forged_commands = forged;
+    summary.invalid_telemetry = invalid_telemetry;
     summary.events = s.events;
     summary.rejoin_ticks = rejoin_ticks;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
