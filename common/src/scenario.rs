@@ -18,6 +18,22 @@ use std::path::{Path, PathBuf};
 /// one trust value per agent.
 pub const MAX_AGENTS: usize = 512;
 
+/// Longest run accepted, in ticks (a day of simulated time at the thesis's
+/// 20 Hz): a run, its recording and its report stay finite.
+pub const MAX_TICKS: u64 = 24 * 3600 * 20;
+
+/// Largest scenario file read (real ones are a few kB).
+pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
+
+/// Longest scenario name, in characters.
+pub const MAX_NAME_CHARS: usize = 128;
+
+/// Most waypoints in a leader's or a forced path.
+pub const MAX_PATH_POINTS: usize = 10_000;
+
+/// Longest supervision time (window, hang timeout, back-off), in seconds.
+pub const MAX_SUPERVISION_S: f64 = 3600.0;
+
 /// The built-in default scenario: the thesis's Figures 56–59 experiment.
 pub const THESIS_FIG56_TOML: &str = include_str!("../../scenarios/thesis-fig56.toml");
 pub const THESIS_FIG56_NAME: &str = "scenarios/thesis-fig56.toml (built in)";
@@ -663,14 +679,17 @@ impl Scenario {
         Ok(scenario)
     }
 
-    /// Reads and validates a scenario file.
+    /// Reads and validates a scenario file: a regular file (a FIFO or a
+    /// device could never end) of at most [`MAX_SCENARIO_BYTES`].
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        let error = |message: String| ScenarioError {
             file: path.to_path_buf(),
             line: None,
             key: None,
-            message: format!("cannot read scenario file: {e}"),
-        })?;
+            message,
+        };
+        let text = read_limited(path, MAX_SCENARIO_BYTES)
+            .map_err(|e| error(format!("cannot read scenario file: {e}")))?;
         Scenario::from_toml_str(&text, path)
     }
 
@@ -706,6 +725,43 @@ impl Scenario {
         let mut v = Checker { out };
         v.positive(&["dt"], self.dt);
         v.positive(&["duration"], self.duration);
+        let ticks = self.ticks();
+        if self.dt > 0.0 && self.duration > 0.0 {
+            v.check(
+                &["duration"],
+                ticks >= 1,
+                format!(
+                    "gives a run of 0 ticks (duration {} s / dt {} s rounds to 0)",
+                    self.duration, self.dt
+                ),
+            );
+            v.check(
+                &["duration"],
+                ticks <= MAX_TICKS,
+                format!(
+                    "gives {} ticks, at most {MAX_TICKS} are allowed",
+                    (self.duration / self.dt).round()
+                ),
+            );
+        }
+        v.check(
+            &["name"],
+            self.name.chars().count() <= MAX_NAME_CHARS,
+            format!(
+                "is {} characters long, at most {MAX_NAME_CHARS} are allowed",
+                self.name.chars().count()
+            ),
+        );
+        v.check(
+            &["name"],
+            !self.name.chars().any(char::is_control),
+            "must not hold control characters (they would reach terminals and logs raw)".into(),
+        );
+        v.check(
+            &["leader", "waypoints"],
+            self.leader.waypoints.len() <= MAX_PATH_POINTS,
+            format!("at most {MAX_PATH_POINTS} waypoints are allowed"),
+        );
         v.check(
             &["substeps"],
             self.substeps >= 1,
@@ -714,6 +770,17 @@ impl Scenario {
         let sv = &self.supervision;
         v.positive(&["supervision", "window"], sv.window);
         v.positive(&["supervision", "hang_timeout"], sv.hang_timeout);
+        for (key, value) in [
+            ("window", sv.window),
+            ("hang_timeout", sv.hang_timeout),
+            ("backoff_max", sv.backoff_max),
+        ] {
+            v.check(
+                &["supervision", key],
+                value.is_nan() || value <= MAX_SUPERVISION_S,
+                format!("must be at most {MAX_SUPERVISION_S} s (got {value})"),
+            );
+        }
         v.check(
             &["supervision", "backoff"],
             sv.backoff.is_finite() && sv.backoff >= 0.0 && sv.backoff <= sv.backoff_max,
@@ -815,14 +882,37 @@ impl Scenario {
                     e.id.agent().unwrap_or_default()
                 ),
             );
+            let within = e.at.is_finite() && e.at >= 0.0 && e.at < self.duration;
             v.check_at(
                 at("at"),
-                e.at.is_finite() && e.at >= 0.0 && e.at < self.duration,
+                within,
                 format!(
                     "must be within the run, 0 ≤ at < duration = {} s (got {})",
                     self.duration, e.at
                 ),
             );
+            if within && self.dt > 0.0 {
+                v.check_at(
+                    at("at"),
+                    e.tick(self.dt) < ticks,
+                    format!(
+                        "{} s falls on tick {}, past the run's last tick {}: it would never happen",
+                        e.at,
+                        e.tick(self.dt),
+                        ticks.saturating_sub(1)
+                    ),
+                );
+                if e.kind == EventKind::Restart && !self.down_before(e.id, e.tick(self.dt), i) {
+                    v.check_at(
+                        at("kind"),
+                        false,
+                        format!(
+                            "restart of {} at {} s, but no kill brings it down before then",
+                            e.id, e.at
+                        ),
+                    );
+                }
+            }
         }
         for (i, m) in self.misbehaving.iter().enumerate() {
             let at = |k: &str| {
@@ -858,6 +948,11 @@ impl Scenario {
                 at("path"),
                 m.path.iter().all(|w| self.inside_arena(*w)),
                 "every path point must be inside the arena".into(),
+            );
+            v.check_at(
+                at("path"),
+                m.path.len() <= MAX_PATH_POINTS,
+                format!("at most {MAX_PATH_POINTS} path points are allowed"),
             );
             v.check_at(
                 at("lie_offset"),
@@ -974,12 +1069,50 @@ impl Scenario {
         v.positive(&["camera", "led_sigma_px"], c.led_sigma_px);
     }
 
+    /// Whether the scheduled events bring `target` down before `tick` and
+    /// leave it down (a kill not yet followed by a restart), not counting
+    /// event `skip` itself. Same-tick kills count as before.
+    fn down_before(&self, target: Target, tick: u64, skip: usize) -> bool {
+        let mut events: Vec<(u64, bool)> = self
+            .events
+            .iter()
+            .enumerate()
+            .filter(|&(j, e)| j != skip && e.id == target && e.at.is_finite() && e.at >= 0.0)
+            .map(|(_, e)| (e.tick(self.dt), e.kind == EventKind::Restart))
+            .filter(|&(t, restart)| t < tick || (t == tick && !restart))
+            .collect();
+        // Kills sort before restarts within a tick.
+        events.sort();
+        events.last().is_some_and(|&(_, restart)| !restart)
+    }
+
     fn inside_arena(&self, w: [f64; 2]) -> bool {
         w[0].is_finite()
             && w[1].is_finite()
             && (0.0..=self.arena.width).contains(&w[0])
             && (0.0..=self.arena.height).contains(&w[1])
     }
+}
+
+/// The text of the regular file at `path`, if it has at most `limit` bytes.
+/// Opened without blocking (a FIFO would wait for a writer) and checked on
+/// the open file, so it cannot be swapped between check and read.
+pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<String> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)?;
+    if !file.metadata()?.is_file() {
+        return Err(std::io::Error::other("not a regular file"));
+    }
+    let mut bytes = Vec::new();
+    file.take(limit + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(std::io::Error::other(format!("larger than {limit} bytes")));
+    }
+    String::from_utf8(bytes).map_err(|_| std::io::Error::other("not UTF-8 text"))
 }
 
 /// The camera height at which the whole arena is in view with a 5 % margin.
@@ -1217,14 +1350,77 @@ mod tests {
     }
 
     #[test]
+    fn nonsense_runs_are_refused_with_the_reason() {
+        let problem = |extra: &str| {
+            parse(&format!("{extra}{MINIMAL}"))
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        };
+        assert!(
+            problem("duration = 0.02\n")
+                .unwrap_err()
+                .contains("0 ticks")
+        );
+        assert!(problem("duration = 1e9\n").unwrap_err().contains("at most"));
+        // 29.99 s rounds to tick 600 of a 600-tick run: it would never happen.
+        let late = "duration = 30.0\n[[events]]\nkind = \"kill\"\nid = 1\nat = 29.99\n";
+        assert!(problem(late).unwrap_err().contains("never happen"));
+        let lonely = "[[events]]\nkind = \"restart\"\nid = 1\nat = 2.0\n";
+        assert!(problem(lonely).unwrap_err().contains("no kill"));
+        let twice = "[[events]]\nkind = \"kill\"\nid = 1\nat = 1.0\n[[events]]\nkind = \"restart\"\nid = 1\nat = 2.0\n[[events]]\nkind = \"restart\"\nid = 1\nat = 3.0\n";
+        assert!(problem(twice).unwrap_err().contains("no kill"));
+        let ok = "[[events]]\nkind = \"restart\"\nid = 1\nat = 2.0\n[[events]]\nkind = \"kill\"\nid = 1\nat = 1.0\n";
+        assert_eq!(problem(ok), Ok(()));
+        let long = format!("name = \"{}\"\n", "n".repeat(MAX_NAME_CHARS + 1));
+        assert!(problem(&long).unwrap_err().contains("characters long"));
+        assert!(
+            problem("name = \"a\\u001b[2Jb\"\n")
+                .unwrap_err()
+                .contains("control")
+        );
+        assert!(
+            problem("[supervision]\nhang_timeout = 1e12\n")
+                .unwrap_err()
+                .contains("at most")
+        );
+    }
+
+    #[test]
+    fn scenario_files_must_be_small_regular_files() {
+        let dir = std::env::temp_dir().join(format!("swarm-scn-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("big.toml");
+        let mut text = MINIMAL.to_string();
+        text.push_str(&"# padding\n".repeat(MAX_SCENARIO_BYTES as usize / 10 + 1));
+        std::fs::write(&big, text).unwrap();
+        assert!(
+            Scenario::load(&big)
+                .unwrap_err()
+                .to_string()
+                .contains("larger than")
+        );
+        let fifo = dir.join("fifo.toml");
+        let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: mkfifo on a path in our own scratch directory.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        // A FIFO nobody writes to would block a plain read for ever.
+        let e = Scenario::load(&fifo).unwrap_err();
+        assert!(e.to_string().contains("not a regular file"), "{e}");
+        let e = Scenario::load(Path::new("/dev/zero")).unwrap_err();
+        assert!(e.to_string().contains("not a regular file"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn events_name_agents_or_the_localizer() {
         let e = Event::parse_flag(EventKind::Kill, "localizer@2.5").unwrap();
         assert_eq!(e.id, Target::Process(ProcessKind::Localizer));
         assert_eq!(e.tick(0.05), 50);
-        let text =
-            format!("{MINIMAL}\n[[events]]\nkind = \"restart\"\nid = \"localizer\"\nat = 1.0\n");
+        let text = format!(
+            "{MINIMAL}\n[[events]]\nkind = \"kill\"\nid = \"localizer\"\nat = 0.5\n[[events]]\nkind = \"restart\"\nid = \"localizer\"\nat = 1.0\n"
+        );
         assert_eq!(
-            parse(&text).unwrap().events[0].id,
+            parse(&text).unwrap().events[1].id,
             Target::Process(ProcessKind::Localizer)
         );
         assert!(

@@ -4,6 +4,7 @@
 
 use std::io::{self, Read, Write};
 use std::net::TcpStream;
+use std::time::Instant;
 
 /// Requests are a line and a few headers; anything longer is not a browser.
 const MAX_REQUEST_BYTES: usize = 16 * 1024;
@@ -26,9 +27,11 @@ impl Request {
     }
 }
 
-/// Reads up to the blank line that ends the headers. A malformed request is
-/// an `InvalidData` error.
-pub fn read_request(stream: &mut TcpStream) -> io::Result<Request> {
+/// Reads up to the blank line that ends the headers, all of it before
+/// `deadline`: a per-read timeout alone would let a client that trickles a
+/// byte at a time hold the connection for as long as it likes. A malformed
+/// request is an `InvalidData` error, a late one `TimedOut`.
+pub fn read_request(stream: &mut TcpStream, deadline: Instant) -> io::Result<Request> {
     let mut buffer = Vec::with_capacity(1024);
     let mut chunk = [0u8; 1024];
     while !buffer.windows(4).any(|w| w == b"\r\n\r\n") {
@@ -38,6 +41,14 @@ pub fn read_request(stream: &mut TcpStream) -> io::Result<Request> {
                 "request too long",
             ));
         }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                "request not complete in time",
+            ));
+        }
+        stream.set_read_timeout(Some(left))?;
         let n = stream.read(&mut chunk)?;
         if n == 0 {
             return Err(io::Error::new(

@@ -48,11 +48,16 @@ const LOG_REPLAY: usize = 64;
 /// went away.
 const KEEPALIVE_INTERVAL: Duration = Duration::from_secs(2);
 
-/// How long a connection may stall a read or a write before it is dropped.
+/// How long a connection may stall a write, or take to send its whole
+/// request, before it is dropped.
 const IO_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// How long a connection refused for overload may take to send its request.
 const OVERLOAD_READ_TIMEOUT: Duration = Duration::from_millis(100);
+
+/// Refused connections waiting for their 503; beyond this they are closed
+/// at once.
+const OVERLOAD_QUEUE: usize = 64;
 
 /// How often the accept loop looks at the stop flag.
 const ACCEPT_POLL: Duration = Duration::from_millis(20);
@@ -255,10 +260,27 @@ impl Latest {
 }
 
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
+    // Refusals are answered off the accept thread, so a client trickling
+    // its request into the overload path cannot hold up accepting (or
+    // shutdown) for more than one poll.
+    let (refuse, refused) = std::sync::mpsc::sync_channel::<TcpStream>(OVERLOAD_QUEUE);
+    let rejecter = {
+        let shared = Arc::clone(&shared);
+        thread::Builder::new()
+            .name("view-refuse".into())
+            .spawn(move || {
+                for mut stream in refused {
+                    if shared.stopping() {
+                        continue;
+                    }
+                    let _ = refuse_overloaded(&mut stream);
+                }
+            })
+    };
     while !shared.stopping() {
         match listener.accept() {
             Ok((stream, _)) => {
-                if let Err(e) = spawn_connection(stream, &shared) {
+                if let Err(e) = spawn_connection(stream, &shared, &refuse) {
                     eprintln!("swarm-view: cannot serve a connection: {e}");
                 }
             }
@@ -271,9 +293,26 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
             }
         }
     }
+    drop(refuse);
+    if let Ok(rejecter) = rejecter {
+        let _ = rejecter.join();
+    }
 }
 
-fn spawn_connection(stream: TcpStream, shared: &Arc<Shared>) -> io::Result<()> {
+/// Answers 503 to a connection beyond [`MAX_CONNECTIONS`].
+fn refuse_overloaded(stream: &mut TcpStream) -> io::Result<()> {
+    // Read the request first: closing a socket with unread input resets it,
+    // and the client would see the reset instead of the 503.
+    let _ = http::read_request(stream, Instant::now() + OVERLOAD_READ_TIMEOUT);
+    stream.set_write_timeout(Some(OVERLOAD_READ_TIMEOUT))?;
+    http::respond(stream, 503, "text/plain", b"too many connections\n")
+}
+
+fn spawn_connection(
+    stream: TcpStream,
+    shared: &Arc<Shared>,
+    refuse: &std::sync::mpsc::SyncSender<TcpStream>,
+) -> io::Result<()> {
     // Accepted sockets inherit non-blocking mode on some platforms.
     stream.set_nonblocking(false)?;
     stream.set_read_timeout(Some(IO_TIMEOUT))?;
@@ -283,13 +322,9 @@ fn spawn_connection(stream: TcpStream, shared: &Arc<Shared>) -> io::Result<()> {
     connections.threads.retain(|t| !t.is_finished());
     if connections.open.len() >= MAX_CONNECTIONS {
         drop(connections);
-        let mut stream = stream;
-        // Read the request first: closing a socket with unread input resets
-        // it, and the client would see the reset instead of the 503. The
-        // short timeout bounds how long a silent client holds the acceptor.
-        stream.set_read_timeout(Some(OVERLOAD_READ_TIMEOUT))?;
-        let _ = http::read_request(&mut stream);
-        return http::respond(&mut stream, 503, "text/plain", b"too many connections\n");
+        // A full queue: closed unanswered rather than waited for.
+        let _ = refuse.try_send(stream);
+        return Ok(());
     }
     let id = connections.next_id;
     connections.next_id += 1;
@@ -318,7 +353,7 @@ fn spawn_connection(stream: TcpStream, shared: &Arc<Shared>) -> io::Result<()> {
 }
 
 fn serve(stream: &mut TcpStream, shared: &Shared) -> io::Result<()> {
-    let request = match http::read_request(stream) {
+    let request = match http::read_request(stream, Instant::now() + IO_TIMEOUT) {
         Ok(request) => request,
         Err(e) if e.kind() == io::ErrorKind::InvalidData => {
             return http::respond(stream, 400, "text/plain", b"bad request\n");

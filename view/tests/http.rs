@@ -281,3 +281,62 @@ fn shutdown_closes_streams_and_frees_the_port() {
     }
     TcpListener::bind(addr).expect("the port is free again");
 }
+
+/// Sends `GET / HTTP/1.1\r\n` one byte every 90 ms (never the blank line)
+/// until the server closes the connection or `for_at_most` passes; returns
+/// how long the server put up with it.
+fn trickle(addr: SocketAddr, for_at_most: Duration) -> Duration {
+    let mut stream = TcpStream::connect(addr).unwrap();
+    let started = Instant::now();
+    let bytes = b"GET / HTTP/1.1\r\nX-Slow: "
+        .iter()
+        .chain(std::iter::repeat(&b'a'));
+    for &b in bytes {
+        if started.elapsed() > for_at_most || stream.write_all(&[b]).is_err() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(90));
+    }
+    started.elapsed()
+}
+
+#[test]
+fn a_client_trickling_its_request_is_dropped_at_the_request_deadline() {
+    let server = start();
+    let addr = server.local_addr();
+    let held = trickle(addr, Duration::from_secs(20));
+    assert!(held < Duration::from_secs(9), "held for {held:?}");
+    server.shutdown();
+}
+
+#[test]
+fn slow_clients_and_a_trickle_into_the_overload_path_block_neither_accept_nor_shutdown() {
+    let server = start();
+    let addr = server.local_addr();
+    let idle: Vec<TcpStream> = (0..MAX_CONNECTIONS)
+        .map(|_| TcpStream::connect(addr).unwrap())
+        .collect();
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while server.open_connections() < MAX_CONNECTIONS {
+        assert!(Instant::now() < deadline, "idle connections not accepted");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let trickler = std::thread::spawn(move || trickle(addr, Duration::from_secs(10)));
+    std::thread::sleep(Duration::from_millis(300));
+    // While the trickler is in the overload path, others still get their
+    // 503 at once.
+    let t0 = Instant::now();
+    let (head, _) = get(addr, "/");
+    assert!(head.starts_with("HTTP/1.1 503 "), "{head}");
+    assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
+    let t0 = Instant::now();
+    server.shutdown();
+    assert!(
+        t0.elapsed() < Duration::from_secs(1),
+        "shutdown took {:?}",
+        t0.elapsed()
+    );
+    let held = trickler.join().unwrap();
+    assert!(held < Duration::from_secs(5), "trickler held for {held:?}");
+    drop(idle);
+}
