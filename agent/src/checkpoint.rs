@@ -11,6 +11,9 @@ use swarm_common::{AgentId, RobotState};
 /// Bumped whenever the layout changes.
 pub const CHECKPOINT_VERSION: u32 = 1;
 
+/// Largest checkpoint decoded: 512 agents' trust tables are ~2 MB.
+pub const MAX_CHECKPOINT_BYTES: usize = 16 << 20;
+
 /// Ticks between checkpoints (deterministic ticks: k % EVERY == 0).
 pub const CHECKPOINT_EVERY: u64 = 20;
 
@@ -53,9 +56,14 @@ impl Checkpoint {
 
     /// Decodes and checks that the checkpoint is this run's and this agent's.
     pub fn decode(bytes: &[u8], run_id: &str, agent: AgentId) -> Result<Self, CheckpointError> {
-        let (cp, _): (Checkpoint, usize) =
-            bincode::serde::decode_from_slice(bytes, bincode::config::standard())
-                .map_err(|e| CheckpointError::Corrupt(e.to_string()))?;
+        // A damaged length prefix must be an error, not an allocation of
+        // exabytes that aborts the agent: no checkpoint is larger than its
+        // file, and bincode then refuses lengths past the limit.
+        let (cp, _): (Checkpoint, usize) = bincode::serde::decode_from_slice(
+            bytes,
+            bincode::config::standard().with_limit::<MAX_CHECKPOINT_BYTES>(),
+        )
+        .map_err(|e| CheckpointError::Corrupt(e.to_string()))?;
         if cp.version != CHECKPOINT_VERSION {
             return Err(CheckpointError::Version { found: cp.version });
         }
@@ -275,5 +283,56 @@ mod tests {
                 found: CHECKPOINT_VERSION + 1
             })
         );
+    }
+}
+
+/// Property tests: whatever the bytes, decoding and validating a checkpoint
+/// returns a usable checkpoint or an error, and an agent restarted from
+/// whatever passed never panics.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use crate::node::{Agent, AgentConfig};
+    use proptest::prelude::*;
+    use swarm_common::scenario::Scenario;
+
+    fn valid() -> (AgentConfig, Vec<u8>) {
+        let s = Scenario::grid(3, 1).unwrap();
+        let config = AgentConfig::from_scenario(&s, 2).unwrap();
+        let bytes = Agent::new(config.clone()).checkpoint("run-a", 40).encode();
+        (config, bytes)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn damaged_checkpoints_are_refused_or_restore_safely(
+            flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..6),
+            cut in any::<prop::sample::Index>(),
+            truncate in any::<bool>(),
+        ) {
+            let (config, mut bytes) = valid();
+            for (at, value) in flips {
+                let i = at.index(bytes.len());
+                bytes[i] = value;
+            }
+            if truncate {
+                bytes.truncate(cut.index(bytes.len()));
+            }
+            if let Ok(cp) = Checkpoint::decode(&bytes, "run-a", 2) {
+                let n_waypoints = config.waypoints.len();
+                if cp.validate(3, n_waypoints).is_ok() {
+                    prop_assert!(cp.trust.iter().all(|t| t.is_finite()));
+                    let agent = Agent::restarted(config, Some(&cp), 41);
+                    prop_assert_eq!(agent.checkpoint("run-a", 41).trust, cp.trust);
+                } else {
+                    // Refused: a cold start, exactly as without a checkpoint.
+                    let cold = Agent::restarted(config.clone(), None, 41).checkpoint("run-a", 41);
+                    let restored = Agent::restarted(config, Some(&cp), 41).checkpoint("run-a", 41);
+                    prop_assert_eq!(restored, cold);
+                }
+            }
+        }
     }
 }

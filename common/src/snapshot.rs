@@ -215,3 +215,57 @@ mod telemetry_tests {
         }
     }
 }
+
+/// Property tests of the telemetry check: it never panics, and whatever it
+/// accepts is safe to write into results (finite, in range, right length).
+#[cfg(test)]
+mod telemetry_properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -2.0..2.0f64,
+            any::<f64>(),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(1.0),
+            Just(-1.0),
+            Just(0.0)
+        ]
+    }
+
+    fn state() -> impl Strategy<Value = RobotState> {
+        (number(), number(), number(), number(), number()).prop_map(|(x, y, theta, v, omega)| {
+            RobotState {
+                x,
+                y,
+                theta,
+                v,
+                omega,
+            }
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn accepted_telemetry_is_finite_in_range_and_fits(
+            n in 1usize..6,
+            trust in prop::collection::vec(number(), 0..7),
+            predictability in prop::collection::vec(number(), 0..7),
+            peers in prop::collection::vec(state(), 0..7),
+            estimate in state(),
+        ) {
+            let report = AgentSnapshot { trust, predictability, peer_estimates: peers, estimate, ..Default::default() };
+            if report.validate(n).is_ok() {
+                prop_assert_eq!(report.trust.len(), n);
+                prop_assert!(report.trust.iter().all(|t| (-1.0..=1.0).contains(t)));
+                prop_assert!(report.predictability.iter().all(|p| (0.0..=1.0).contains(p)));
+                let json = serde_json::to_string(&report).unwrap();
+                prop_assert!(!json.contains("null"), "{}", json);
+            }
+        }
+    }
+}

@@ -194,9 +194,40 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", printable(&format!("{e:#}")));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `text` safe to print on a terminal: control characters (escape
+/// sequences, carriage returns, bells) from scenario names, paths, ctl
+/// replies or error messages are shown escaped, not sent raw. Newlines and
+/// tabs stay.
+pub fn printable(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() && c != '\n' && c != '\t' {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// What to print for a live view served at `addr` whose local URL is `url`:
+/// an unspecified address serves every interface, which the user should
+/// know, not only the loopback URL.
+pub fn view_announcement(url: &str, addr: std::net::SocketAddr) -> String {
+    if addr.ip().is_unspecified() {
+        let port = url.trim_end_matches('/').rsplit(':').next().unwrap_or("?");
+        format!(
+            "{url} (listening on every interface, {}: reachable from other machines at this host's address, port {port})",
+            addr.ip()
+        )
+    } else {
+        url.to_string()
     }
 }
 
@@ -269,9 +300,9 @@ fn control(args: &CtlArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&reply)?);
     } else if let Some(status) = &reply.status {
-        print!("{}", crate::ctl::format_status(status));
+        print!("{}", printable(&crate::ctl::format_status(status)));
     } else if reply.ok {
-        println!("{}", reply.message);
+        println!("{}", printable(&reply.message));
     }
     if !reply.ok {
         bail!("{}: {}", args.run_id, reply.message);
@@ -310,7 +341,14 @@ fn run_sim(args: &RunArgs) -> Result<()> {
         true => {
             let view = swarm_view::ViewServer::start(args.view_addr, &info)
                 .with_context(|| format!("serve the live view on {}", args.view_addr))?;
-            eprintln!("live view: {} (the run goes at real time)", view.url());
+            // As `swarm run`'s world does: scripts find the page here.
+            let url_file = out.join("view-url");
+            std::fs::write(&url_file, view.url())
+                .with_context(|| format!("write {}", url_file.display()))?;
+            eprintln!(
+                "live view: {} (the run goes at real time)",
+                view_announcement(&view.url(), view.local_addr())
+            );
             Some(view)
         }
         false => None,
@@ -379,9 +417,9 @@ fn list_runs(args: &PsArgs) -> Result<()> {
             "{:<40} {:>8} {:<9} {:>6}  {}",
             r.run_id,
             r.pid,
-            r.mode,
+            printable(&r.mode),
             r.agents,
-            r.out.display()
+            printable(&r.out.display().to_string())
         );
     }
     Ok(())
@@ -463,7 +501,7 @@ fn print_summary(s: &Summary, path: &Path) {
     let per_agent_tick = s.messages.peer_sent as f64 / (n.max(1) as f64 * s.ticks.max(1) as f64);
     println!(
         "{} ({}): {} agents, {} ticks ({:.1} s simulated) in {:.2} s ({:.0}× real time)",
-        s.scenario,
+        printable(&s.scenario),
         s.mode,
         n,
         s.ticks,
@@ -556,5 +594,35 @@ fn print_summary(s: &Summary, path: &Path) {
         );
     }
     println!("  ground truth sha256 {}", s.ground_truth_sha256);
-    println!("  summary: {}", path.display());
+    println!("  summary: {}", printable(&path.display().to_string()));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn escape_sequences_are_shown_not_sent() {
+        assert_eq!(printable("a\u{1b}[2Jb\rc\u{7}"), "a\\u{1b}[2Jb\\rc\\u{7}");
+        assert_eq!(
+            printable("line one\n\tline two ü"),
+            "line one\n\tline two ü"
+        );
+    }
+
+    #[test]
+    fn an_unspecified_view_address_is_announced_as_every_interface() {
+        let any: std::net::SocketAddr = "0.0.0.0:0".parse().unwrap();
+        let text = view_announcement("http://127.0.0.1:8123/", any);
+        assert!(
+            text.starts_with("http://127.0.0.1:8123/ (listening on every interface"),
+            "{text}"
+        );
+        assert!(text.contains("port 8123"), "{text}");
+        let local: std::net::SocketAddr = "127.0.0.1:0".parse().unwrap();
+        assert_eq!(
+            view_announcement("http://127.0.0.1:8123/", local),
+            "http://127.0.0.1:8123/"
+        );
+    }
 }

@@ -543,3 +543,56 @@ mod tests {
         assert_eq!(n, 0);
     }
 }
+
+/// Property tests of the ctl protocol's parser: any line is a request or a
+/// clear error, never a panic, and every request's own spelling parses back
+/// to it.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn word() -> impl Strategy<Value = String> {
+        prop_oneof![
+            prop::sample::select(vec![
+                "status",
+                "kill",
+                "restart",
+                "misbehave",
+                "honest",
+                "stop",
+                "world",
+                "localizer",
+                "liar",
+                "flood",
+                "silent",
+                "forced-path",
+                "trust-attack",
+                "0",
+                "1",
+                "3",
+                "18446744073709551616",
+                "-1",
+            ])
+            .prop_map(String::from),
+            "\\PC{0,6}",
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn any_line_parses_or_is_refused_and_requests_round_trip(words in prop::collection::vec(word(), 0..5)) {
+            let line = words.join(" ");
+            if let Ok(request) = line.parse::<CtlRequest>() {
+                let spelt = match &request {
+                    CtlRequest::Status => "status".to_string(),
+                    CtlRequest::KillWorld => "kill world".to_string(),
+                    CtlRequest::World(c) => c.to_string(),
+                };
+                prop_assert_eq!(spelt.parse::<CtlRequest>(), Ok(request));
+            }
+        }
+    }
+}

@@ -485,8 +485,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         pending_ctl = still_pending;
         if view_url.is_none() && options.view.is_some() {
             view_url = std::fs::read_to_string(options.out.join("view-url")).ok();
-            if let Some(url) = &view_url {
-                eprintln!("live view: {url}");
+            if let (Some(url), Some(addr)) = (&view_url, options.view) {
+                eprintln!("live view: {}", crate::cli::view_announcement(url, addr));
             }
         }
         if options.progress && options.mode == "lockstep" {

@@ -61,6 +61,11 @@ pub enum RunIdError {
          (use only A-Z a-z 0-9 - _)"
     )]
     InvalidChar { id: String, ch: char, index: usize },
+    #[error(
+        "invalid run id {id:?}: it starts with `-`, so the processes it is passed to \
+         would read it as a flag (start it with a letter, digit or `_`)"
+    )]
+    LeadingDash { id: String },
 }
 
 impl RunId {
@@ -75,6 +80,9 @@ impl RunId {
             .find(|&(_, c)| !(c.is_ascii_alphanumeric() || c == '-' || c == '_'))
         {
             return Err(RunIdError::InvalidChar { id, ch, index });
+        }
+        if id.starts_with('-') {
+            return Err(RunIdError::LeadingDash { id });
         }
         if id.len() > RUN_ID_MAX_LEN {
             let len = id.len();
@@ -100,8 +108,8 @@ impl RunId {
                 }
             })
             .collect();
-        let label = if label.is_empty() {
-            "run".to_string()
+        let label = if label.is_empty() || label.starts_with('-') {
+            format!("run{label}")
         } else {
             label
         };
@@ -221,6 +229,11 @@ mod tests {
         assert!(e.to_string().contains("'/'"), "{e}");
         assert!(RunId::new("é").is_err());
         assert!(RunId::new("a b").is_err());
+        // The children take `--run-id ID`: `--help` would be read as a flag.
+        let e = RunId::new("--help").unwrap_err();
+        assert!(matches!(e, RunIdError::LeadingDash { .. }), "{e}");
+        assert!(RunId::new("-x").is_err());
+        assert!(RunId::unique("-label").as_str().starts_with("run-label"));
     }
 
     #[test]

@@ -148,3 +148,39 @@ mod tests {
         }
     }
 }
+
+/// Property tests of the request parser: any bytes are a request or
+/// `InvalidData`, never a panic; what parses has a path that starts at `/`.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn head() -> impl Strategy<Value = Vec<u8>> {
+        let piece = prop_oneof![
+            prop::sample::select(vec![
+                "GET", "POST", " ", "/", "/events", "?focus=", "&", "=", "HTTP/1.1", "HTTP/2",
+                "\r\n", "\r\n\r\n", "Host: x", "\u{0}", "é",
+            ])
+            .prop_map(|s| s.as_bytes().to_vec()),
+            prop::collection::vec(any::<u8>(), 0..8),
+        ];
+        prop::collection::vec(piece, 0..10).prop_map(|p| p.concat())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn request_lines_parse_or_are_invalid_data(bytes in head()) {
+            match parse_request_line(&bytes) {
+                Ok(r) => {
+                    prop_assert!(r.path.starts_with('/'));
+                    prop_assert!(!r.method.contains(' ') && !r.path.contains('?'));
+                    let _ = r.query("focus");
+                }
+                Err(e) => prop_assert_eq!(e.kind(), io::ErrorKind::InvalidData),
+            }
+        }
+    }
+}
