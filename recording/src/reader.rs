@@ -31,8 +31,8 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     let mut format_1 = false;
     let mut snapshot_channel = None;
     let mut ticks = Vec::new();
-    let mut complete = false;
-    scan(path, |record| {
+    let mut footer = false;
+    let cut_off = scan(path, |record| {
         match record {
             Record::Metadata(m) if m.name == METADATA_NAME => {
                 info = Some(parse_metadata(path, &m)?);
@@ -65,7 +65,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
                 .map_err(bad)?;
                 ticks.push(snap);
             }
-            Record::Footer(_) => complete = true,
+            Record::Footer(_) => footer = true,
             _ => {}
         }
         Ok(Flow::Continue)
@@ -74,7 +74,9 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     Ok(Recording {
         info,
         ticks,
-        complete,
+        // A footer without the closing magic after it is a file cut short by
+        // a byte or a few: not complete.
+        complete: footer && !cut_off,
     })
 }
 
@@ -101,11 +103,11 @@ enum Flow {
 /// chunk's CRC checked before any of its records is visited) until `visit`
 /// says stop or the data ends. A file without the closing magic bytes was cut
 /// off by a crash: its first unreadable record ends the scan quietly, since
-/// everything before it is intact.
+/// everything before it is intact. Returns whether the file was cut off.
 fn scan(
     path: &Path,
     mut visit: impl FnMut(Record<'_>) -> Result<Flow, RecordingError>,
-) -> Result<(), RecordingError> {
+) -> Result<bool, RecordingError> {
     let io = |source| RecordingError::Io {
         path: path.into(),
         action: "read",
@@ -144,14 +146,14 @@ fn scan(
                 reader.notify_read(n);
                 continue;
             }
-            Err(_) if cut_off => return Ok(()),
+            Err(_) if cut_off => return Ok(true),
             Err(source) => return Err(corrupt(path, source)),
         };
         if let Flow::Stop = visit(record)? {
             break;
         }
     }
-    Ok(())
+    Ok(cut_off)
 }
 
 fn corrupt(path: &Path, source: mcap::McapError) -> RecordingError {

@@ -264,3 +264,64 @@ impl<'de> Deserialize<'de> for ByteBuf {
         deserializer.deserialize_byte_buf(V)
     }
 }
+
+/// Property tests of the snapshot decoder: any bytes (here: a real
+/// snapshot's encoding with bytes changed, cut or appended) decode to a
+/// snapshot or an error, never a panic or an abort.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+    use swarm_common::RobotState;
+    use swarm_common::snapshot::AgentSnapshot;
+
+    fn encoded() -> Vec<u8> {
+        let snap = TickSnapshot {
+            tick: 7,
+            time_s: 0.35,
+            truth: vec![RobotState::at_rest(1.0, 2.0, 0.5); 3],
+            agents: vec![
+                Some(AgentSnapshot {
+                    trust: vec![1.0, 0.5, -0.25],
+                    predictability: vec![0.0, 0.5, 1.0],
+                    peer_estimates: vec![RobotState::at_rest(1.0, 2.0, 0.5); 3],
+                    asked: vec![2],
+                    sent_to: vec![3],
+                    mode: Some("liar".into()),
+                    ..Default::default()
+                }),
+                None,
+                None,
+            ],
+            events: Vec::new(),
+            contacts: vec![(1, 2)],
+        };
+        let mut out = Vec::new();
+        encode(&snap, &mut out).unwrap();
+        assert_eq!(decode(&out).unwrap(), snap);
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn damaged_snapshots_decode_or_fail(
+            flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..6),
+            cut in any::<prop::sample::Index>(),
+            truncate in any::<bool>(),
+            extra in prop::collection::vec(any::<u8>(), 0..4),
+        ) {
+            let mut bytes = encoded();
+            for (at, value) in flips {
+                let i = at.index(bytes.len());
+                bytes[i] = value;
+            }
+            if truncate {
+                bytes.truncate(cut.index(bytes.len()));
+            }
+            bytes.extend(extra);
+            let _ = decode(&bytes);
+        }
+    }
+}

@@ -305,6 +305,14 @@ fn a_file_cut_anywhere_reads_as_a_prefix_or_fails_clearly() {
             Err(e) => panic!("cut at {len}: {e}"),
         }
     }
+    // The last bytes matter too: a file a byte or a few short (its footer
+    // there, the closing magic not) is not complete.
+    for short in 1..=16 {
+        std::fs::write(&cut_path, &whole[..whole.len() - short]).unwrap();
+        let back = read(&cut_path).unwrap();
+        assert!(!back.complete, "{short} bytes short");
+        assert_eq!(back.ticks, snaps, "{short} bytes short");
+    }
     // Cuts land in many places: the prefix grows with the cut.
     assert!(prefixes_seen.len() > 5, "{prefixes_seen:?}");
     assert!(prefixes_seen.contains(&snaps.len()));
