@@ -79,7 +79,7 @@ impl Checkpoint {
     /// Checks that the checkpoint describes a swarm of `n_agents` following
     /// a leader with `n_waypoints` waypoints: every table has one entry per
     /// agent, every number is finite, trust lies in [-1, 1] and
-    /// predictability in [0, 1], and every link names an agent. A checkpoint
+    /// predictability in [-1, 1], and every link names an agent. A checkpoint
     /// that decodes but fails this would crash the agent or poison the
     /// world's results, so it means a cold start.
     pub fn validate(&self, n_agents: usize, n_waypoints: usize) -> Result<(), CheckpointError> {
@@ -135,10 +135,10 @@ impl Checkpoint {
         if let Some(i) = self
             .predictability
             .iter()
-            .position(|&p| !in_range(p, 0.0, 1.0))
+            .position(|&p| !in_range(p, -1.0, 1.0))
         {
             return bad(format!(
-                "predictability {i} is {}, not in [0, 1]",
+                "predictability {i} is {}, not in [-1, 1]",
                 self.predictability[i]
             ));
         }
@@ -215,9 +215,9 @@ mod tests {
                 c.own.theta = f64::NAN;
                 c
             }),
-            ("negative predictability", {
+            ("predictability below -1", {
                 let mut c = cp.clone();
-                c.predictability[2] = -0.1;
+                c.predictability[2] = -1.1;
                 c
             }),
             ("link past the swarm", {

@@ -61,7 +61,7 @@ pub struct AgentSnapshot {
     pub hops: u32,
     /// Its trust in every agent, in [-1, 1] (its own entry is 1).
     pub trust: Vec<f64>,
-    /// Its predictability of every agent, in [0, 1].
+    /// Its predictability of every agent, in [-1, 1].
     pub predictability: Vec<f64>,
     /// Its estimate of every robot's pose (its own entry is its EKF estimate).
     pub peer_estimates: Vec<RobotState>,
@@ -81,7 +81,7 @@ pub struct InvalidTelemetry(pub String);
 impl AgentSnapshot {
     /// Checks what an agent reports for a swarm of `n_agents`: one entry per
     /// agent in every table, finite estimates, trust in [-1, 1] and
-    /// predictability in [0, 1]. The world drops (and counts) a report that
+    /// predictability in [-1, 1]. The world drops (and counts) a report that
     /// fails, so one agent's NaN cannot turn the run's results into `null`s.
     pub fn validate(&self, n_agents: usize) -> Result<(), InvalidTelemetry> {
         let bad = |what: String| Err(InvalidTelemetry(what));
@@ -113,9 +113,9 @@ impl AgentSnapshot {
         if let Some(&p) = self
             .predictability
             .iter()
-            .find(|p| !(0.0..=1.0).contains(*p))
+            .find(|p| !(-1.0..=1.0).contains(*p))
         {
-            return bad(format!("predictability {p} is not in [0, 1]"));
+            return bad(format!("predictability {p} is not in [-1, 1]"));
         }
         Ok(())
     }
@@ -262,7 +262,7 @@ mod telemetry_properties {
             if report.validate(n).is_ok() {
                 prop_assert_eq!(report.trust.len(), n);
                 prop_assert!(report.trust.iter().all(|t| (-1.0..=1.0).contains(t)));
-                prop_assert!(report.predictability.iter().all(|p| (0.0..=1.0).contains(p)));
+                prop_assert!(report.predictability.iter().all(|p| (-1.0..=1.0).contains(p)));
                 let json = serde_json::to_string(&report).unwrap();
                 prop_assert!(!json.contains("null"), "{}", json);
             }
