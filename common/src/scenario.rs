@@ -902,16 +902,6 @@ impl Scenario {
                         ticks.saturating_sub(1)
                     ),
                 );
-                if e.kind == EventKind::Restart && !self.down_before(e.id, e.tick(self.dt), i) {
-                    v.check_at(
-                        at("kind"),
-                        false,
-                        format!(
-                            "restart of {} at {} s, but no kill brings it down before then",
-                            e.id, e.at
-                        ),
-                    );
-                }
             }
         }
         for (i, m) in self.misbehaving.iter().enumerate() {
@@ -1067,23 +1057,6 @@ impl Scenario {
         }
         v.positive(&["camera", "led_peak"], c.led_peak);
         v.positive(&["camera", "led_sigma_px"], c.led_sigma_px);
-    }
-
-    /// Whether the scheduled events bring `target` down before `tick` and
-    /// leave it down (a kill not yet followed by a restart), not counting
-    /// event `skip` itself. Same-tick kills count as before.
-    fn down_before(&self, target: Target, tick: u64, skip: usize) -> bool {
-        let mut events: Vec<(u64, bool)> = self
-            .events
-            .iter()
-            .enumerate()
-            .filter(|&(j, e)| j != skip && e.id == target && e.at.is_finite() && e.at >= 0.0)
-            .map(|(_, e)| (e.tick(self.dt), e.kind == EventKind::Restart))
-            .filter(|&(t, restart)| t < tick || (t == tick && !restart))
-            .collect();
-        // Kills sort before restarts within a tick.
-        events.sort();
-        events.last().is_some_and(|&(_, restart)| !restart)
     }
 
     fn inside_arena(&self, w: [f64; 2]) -> bool {
@@ -1365,12 +1338,6 @@ mod tests {
         // 29.99 s rounds to tick 600 of a 600-tick run: it would never happen.
         let late = "duration = 30.0\n[[events]]\nkind = \"kill\"\nid = 1\nat = 29.99\n";
         assert!(problem(late).unwrap_err().contains("never happen"));
-        let lonely = "[[events]]\nkind = \"restart\"\nid = 1\nat = 2.0\n";
-        assert!(problem(lonely).unwrap_err().contains("no kill"));
-        let twice = "[[events]]\nkind = \"kill\"\nid = 1\nat = 1.0\n[[events]]\nkind = \"restart\"\nid = 1\nat = 2.0\n[[events]]\nkind = \"restart\"\nid = 1\nat = 3.0\n";
-        assert!(problem(twice).unwrap_err().contains("no kill"));
-        let ok = "[[events]]\nkind = \"restart\"\nid = 1\nat = 2.0\n[[events]]\nkind = \"kill\"\nid = 1\nat = 1.0\n";
-        assert_eq!(problem(ok), Ok(()));
         let long = format!("name = \"{}\"\n", "n".repeat(MAX_NAME_CHARS + 1));
         assert!(problem(&long).unwrap_err().contains("characters long"));
         assert!(

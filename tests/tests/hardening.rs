@@ -111,14 +111,13 @@ fn an_out_directory_holding_another_runs_results_is_refused_and_kept() {
 fn nonsense_flags_are_refused_with_the_reason() {
     let scratch = Scratch::new("hd-flags");
     let runs = scratch.join("runs");
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 4] = [
         (&["sim", "--duration", "0.01"], "0 ticks"),
         (&["sim", "--duration", "1e9"], "at most"),
         (
             &["sim", "--duration", "2", "--kill", "1@1.99"],
             "never happen",
         ),
-        (&["sim", "--duration", "2", "--restart", "1@1"], "no kill"),
         (
             &["run", "--run-id=-x", "--duration", "1"],
             "read it as a flag",
