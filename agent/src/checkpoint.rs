@@ -11,6 +11,9 @@ use swarm_common::{AgentId, RobotState};
 /// Bumped whenever the layout changes.
 pub const CHECKPOINT_VERSION: u32 = 1;
 
+/// Largest checkpoint decoded: 512 agents' trust tables are ~2 MB.
+pub const MAX_CHECKPOINT_BYTES: usize = 16 << 20;
+
 /// Ticks between checkpoints (deterministic ticks: k % EVERY == 0).
 pub const CHECKPOINT_EVERY: u64 = 20;
 
@@ -41,6 +44,8 @@ pub enum CheckpointError {
     Version { found: u32 },
     #[error("checkpoint belongs to run `{found}` / agent {agent}, not to this one")]
     Foreign { found: String, agent: AgentId },
+    #[error("checkpoint does not fit this swarm: {0}")]
+    Invalid(String),
 }
 
 impl Checkpoint {
@@ -51,9 +56,14 @@ impl Checkpoint {
 
     /// Decodes and checks that the checkpoint is this run's and this agent's.
     pub fn decode(bytes: &[u8], run_id: &str, agent: AgentId) -> Result<Self, CheckpointError> {
-        let (cp, _): (Checkpoint, usize) =
-            bincode::serde::decode_from_slice(bytes, bincode::config::standard())
-                .map_err(|e| CheckpointError::Corrupt(e.to_string()))?;
+        // A damaged length prefix must be an error, not an allocation of
+        // exabytes that aborts the agent: no checkpoint is larger than its
+        // file, and bincode then refuses lengths past the limit.
+        let (cp, _): (Checkpoint, usize) = bincode::serde::decode_from_slice(
+            bytes,
+            bincode::config::standard().with_limit::<MAX_CHECKPOINT_BYTES>(),
+        )
+        .map_err(|e| CheckpointError::Corrupt(e.to_string()))?;
         if cp.version != CHECKPOINT_VERSION {
             return Err(CheckpointError::Version { found: cp.version });
         }
@@ -64,6 +74,88 @@ impl Checkpoint {
             });
         }
         Ok(cp)
+    }
+
+    /// Checks that the checkpoint describes a swarm of `n_agents` following
+    /// a leader with `n_waypoints` waypoints: every table has one entry per
+    /// agent, every number is finite, trust lies in [-1, 1] and
+    /// predictability in [-1, 1], and every link names an agent. A checkpoint
+    /// that decodes but fails this would crash the agent or poison the
+    /// world's results, so it means a cold start.
+    pub fn validate(&self, n_agents: usize, n_waypoints: usize) -> Result<(), CheckpointError> {
+        let bad = |what: String| Err(CheckpointError::Invalid(what));
+        let lengths = [
+            ("estimates", self.estimates.len()),
+            ("reported_trust", self.reported_trust.len()),
+            ("trust", self.trust.len()),
+            ("predictability", self.predictability.len()),
+            ("hops", self.hops.len()),
+        ];
+        for (name, len) in lengths {
+            if len != n_agents {
+                return bad(format!(
+                    "{name} has {len} entries, the swarm {n_agents} agents"
+                ));
+            }
+        }
+        if let Some((i, row)) = self
+            .reported_trust
+            .iter()
+            .enumerate()
+            .find(|(_, r)| r.len() != n_agents)
+        {
+            return bad(format!(
+                "reported_trust row {i} has {} entries, the swarm {n_agents} agents",
+                row.len()
+            ));
+        }
+        let finite = |s: &RobotState| {
+            [s.x, s.y, s.theta, s.v, s.omega]
+                .iter()
+                .all(|v| v.is_finite())
+        };
+        if !finite(&self.own) {
+            return bad("its own estimate is not finite".into());
+        }
+        if let Some(i) = self.estimates.iter().position(|s| !finite(s)) {
+            return bad(format!("estimate {i} is not finite"));
+        }
+        let in_range = |v: f64, lo: f64, hi: f64| v.is_finite() && (lo..=hi).contains(&v);
+        if let Some(i) = self.trust.iter().position(|&t| !in_range(t, -1.0, 1.0)) {
+            return bad(format!("trust {i} is {}, not in [-1, 1]", self.trust[i]));
+        }
+        for (i, row) in self.reported_trust.iter().enumerate() {
+            if let Some(j) = row.iter().position(|&t| !in_range(t, -1.0, 1.0)) {
+                return bad(format!(
+                    "reported_trust[{i}][{j}] is {}, not in [-1, 1]",
+                    row[j]
+                ));
+            }
+        }
+        if let Some(i) = self
+            .predictability
+            .iter()
+            .position(|&p| !in_range(p, -1.0, 1.0))
+        {
+            return bad(format!(
+                "predictability {i} is {}, not in [-1, 1]",
+                self.predictability[i]
+            ));
+        }
+        let links = self.asked[0]
+            .iter()
+            .chain(&self.asked[1])
+            .chain(&self.sent_to);
+        if let Some(j) = links.copied().find(|&j| j >= n_agents) {
+            return bad(format!("a link names agent index {j} of {n_agents}"));
+        }
+        if self.waypoint > n_waypoints {
+            return bad(format!(
+                "waypoint {} of a path of {n_waypoints}",
+                self.waypoint
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -82,6 +174,87 @@ mod tests {
     fn a_checkpoint_round_trips() {
         let cp = checkpoint();
         assert_eq!(Checkpoint::decode(&cp.encode(), "run-a", 2), Ok(cp));
+    }
+
+    #[test]
+    fn a_fitting_checkpoint_is_valid() {
+        assert_eq!(checkpoint().validate(3, 1), Ok(()));
+    }
+
+    #[test]
+    fn checkpoints_that_decode_but_do_not_fit_are_invalid() {
+        let cp = checkpoint();
+        let broken: Vec<(&str, Checkpoint)> = vec![
+            ("short trust row", {
+                let mut c = cp.clone();
+                c.trust.pop();
+                c
+            }),
+            ("short reported row", {
+                let mut c = cp.clone();
+                c.reported_trust[1].pop();
+                c
+            }),
+            ("NaN trust", {
+                let mut c = cp.clone();
+                c.trust[0] = f64::NAN;
+                c
+            }),
+            ("trust above 1", {
+                let mut c = cp.clone();
+                c.reported_trust[2][0] = 1.5;
+                c
+            }),
+            ("infinite estimate", {
+                let mut c = cp.clone();
+                c.estimates[1].x = f64::INFINITY;
+                c
+            }),
+            ("NaN own estimate", {
+                let mut c = cp.clone();
+                c.own.theta = f64::NAN;
+                c
+            }),
+            ("predictability below -1", {
+                let mut c = cp.clone();
+                c.predictability[2] = -1.1;
+                c
+            }),
+            ("link past the swarm", {
+                let mut c = cp.clone();
+                c.sent_to.push(3);
+                c
+            }),
+            ("waypoint past the path", {
+                let mut c = cp.clone();
+                c.waypoint = 2;
+                c
+            }),
+            ("wrong number of hops", {
+                let mut c = cp.clone();
+                c.hops.push(1);
+                c
+            }),
+        ];
+        for (what, c) in broken {
+            let back = Checkpoint::decode(&c.encode(), "run-a", 2).unwrap();
+            assert!(
+                matches!(back.validate(3, 1), Err(CheckpointError::Invalid(_))),
+                "{what}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_that_does_not_fit_means_a_cold_start() {
+        let s = Scenario::grid(3, 1).unwrap();
+        let config = AgentConfig::from_scenario(&s, 2).unwrap();
+        let mut bad = checkpoint();
+        bad.reported_trust[0].truncate(1);
+        bad.trust[1] = f64::NAN;
+        let cold = Agent::restarted(config.clone(), None, 40).checkpoint("run-a", 40);
+        let restored = Agent::restarted(config, Some(&bad), 40).checkpoint("run-a", 40);
+        assert_eq!(restored, cold);
     }
 
     #[test]
@@ -110,5 +283,56 @@ mod tests {
                 found: CHECKPOINT_VERSION + 1
             })
         );
+    }
+}
+
+/// Property tests: whatever the bytes, decoding and validating a checkpoint
+/// returns a usable checkpoint or an error, and an agent restarted from
+/// whatever passed never panics.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use crate::node::{Agent, AgentConfig};
+    use proptest::prelude::*;
+    use swarm_common::scenario::Scenario;
+
+    fn valid() -> (AgentConfig, Vec<u8>) {
+        let s = Scenario::grid(3, 1).unwrap();
+        let config = AgentConfig::from_scenario(&s, 2).unwrap();
+        let bytes = Agent::new(config.clone()).checkpoint("run-a", 40).encode();
+        (config, bytes)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn damaged_checkpoints_are_refused_or_restore_safely(
+            flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..6),
+            cut in any::<prop::sample::Index>(),
+            truncate in any::<bool>(),
+        ) {
+            let (config, mut bytes) = valid();
+            for (at, value) in flips {
+                let i = at.index(bytes.len());
+                bytes[i] = value;
+            }
+            if truncate {
+                bytes.truncate(cut.index(bytes.len()));
+            }
+            if let Ok(cp) = Checkpoint::decode(&bytes, "run-a", 2) {
+                let n_waypoints = config.waypoints.len();
+                if cp.validate(3, n_waypoints).is_ok() {
+                    prop_assert!(cp.trust.iter().all(|t| t.is_finite()));
+                    let agent = Agent::restarted(config, Some(&cp), 41);
+                    prop_assert_eq!(agent.checkpoint("run-a", 41).trust, cp.trust);
+                } else {
+                    // Refused: a cold start, exactly as without a checkpoint.
+                    let cold = Agent::restarted(config.clone(), None, 41).checkpoint("run-a", 41);
+                    let restored = Agent::restarted(config, Some(&cp), 41).checkpoint("run-a", 41);
+                    prop_assert_eq!(restored, cold);
+                }
+            }
+        }
     }
 }

@@ -61,7 +61,7 @@ pub struct AgentSnapshot {
     pub hops: u32,
     /// Its trust in every agent, in [-1, 1] (its own entry is 1).
     pub trust: Vec<f64>,
-    /// Its predictability of every agent, in [0, 1].
+    /// Its predictability of every agent, in [-1, 1].
     pub predictability: Vec<f64>,
     /// Its estimate of every robot's pose (its own entry is its EKF estimate).
     pub peer_estimates: Vec<RobotState>,
@@ -71,6 +71,54 @@ pub struct AgentSnapshot {
     pub sent_to: Vec<AgentId>,
     /// Cumulative counters of this process (reset by a restart).
     pub counters: AgentCounters,
+}
+
+/// Why the world drops an agent's report.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("invalid telemetry: {0}")]
+pub struct InvalidTelemetry(pub String);
+
+impl AgentSnapshot {
+    /// Checks what an agent reports for a swarm of `n_agents`: one entry per
+    /// agent in every table, finite estimates, trust in [-1, 1] and
+    /// predictability in [-1, 1]. The world drops (and counts) a report that
+    /// fails, so one agent's NaN cannot turn the run's results into `null`s.
+    pub fn validate(&self, n_agents: usize) -> Result<(), InvalidTelemetry> {
+        let bad = |what: String| Err(InvalidTelemetry(what));
+        for (name, len) in [
+            ("trust", self.trust.len()),
+            ("predictability", self.predictability.len()),
+            ("peer_estimates", self.peer_estimates.len()),
+        ] {
+            if len != n_agents {
+                return bad(format!(
+                    "{name} has {len} entries, the swarm {n_agents} agents"
+                ));
+            }
+        }
+        let finite = |s: &RobotState| {
+            [s.x, s.y, s.theta, s.v, s.omega]
+                .iter()
+                .all(|v| v.is_finite())
+        };
+        if !finite(&self.estimate) {
+            return bad("its estimate is not finite".into());
+        }
+        if let Some(i) = self.peer_estimates.iter().position(|s| !finite(s)) {
+            return bad(format!("peer estimate {i} is not finite"));
+        }
+        if let Some(&t) = self.trust.iter().find(|t| !(-1.0..=1.0).contains(*t)) {
+            return bad(format!("trust {t} is not in [-1, 1]"));
+        }
+        if let Some(&p) = self
+            .predictability
+            .iter()
+            .find(|p| !(-1.0..=1.0).contains(*p))
+        {
+            return bad(format!("predictability {p} is not in [-1, 1]"));
+        }
+        Ok(())
+    }
 }
 
 /// A camera frame as rendered (mono8, row-major).
@@ -98,4 +146,126 @@ pub struct LiveStatus {
     /// What each live agent last reported.
     pub agents: Vec<Option<AgentSnapshot>>,
     pub events: Vec<EventRecord>,
+}
+
+#[cfg(test)]
+mod telemetry_tests {
+    use super::*;
+
+    fn report(n: usize) -> AgentSnapshot {
+        AgentSnapshot {
+            trust: vec![1.0; n],
+            predictability: vec![0.5; n],
+            peer_estimates: vec![RobotState::at_rest(1.0, 1.0, 0.0); n],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_sound_report_is_valid() {
+        assert_eq!(report(3).validate(3), Ok(()));
+    }
+
+    #[test]
+    fn wrong_lengths_non_finite_and_out_of_range_reports_are_invalid() {
+        let cases: Vec<(&str, AgentSnapshot)> = vec![
+            (
+                "short trust",
+                AgentSnapshot {
+                    trust: vec![1.0; 2],
+                    ..report(3)
+                },
+            ),
+            (
+                "NaN trust",
+                AgentSnapshot {
+                    trust: vec![1.0, f64::NAN, 1.0],
+                    ..report(3)
+                },
+            ),
+            (
+                "trust -2",
+                AgentSnapshot {
+                    trust: vec![1.0, -2.0, 1.0],
+                    ..report(3)
+                },
+            ),
+            (
+                "predictability 1.5",
+                AgentSnapshot {
+                    predictability: vec![0.0, 1.5, 0.0],
+                    ..report(3)
+                },
+            ),
+            (
+                "infinite estimate",
+                AgentSnapshot {
+                    estimate: RobotState::at_rest(f64::INFINITY, 0.0, 0.0),
+                    ..report(3)
+                },
+            ),
+            ("NaN peer", {
+                let mut r = report(3);
+                r.peer_estimates[2].v = f64::NAN;
+                r
+            }),
+        ];
+        for (what, r) in cases {
+            assert!(r.validate(3).is_err(), "{what}");
+        }
+    }
+}
+
+/// Property tests of the telemetry check: it never panics, and whatever it
+/// accepts is safe to write into results (finite, in range, right length).
+#[cfg(test)]
+mod telemetry_properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -2.0..2.0f64,
+            any::<f64>(),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(1.0),
+            Just(-1.0),
+            Just(0.0)
+        ]
+    }
+
+    fn state() -> impl Strategy<Value = RobotState> {
+        (number(), number(), number(), number(), number()).prop_map(|(x, y, theta, v, omega)| {
+            RobotState {
+                x,
+                y,
+                theta,
+                v,
+                omega,
+            }
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn accepted_telemetry_is_finite_in_range_and_fits(
+            n in 1usize..6,
+            trust in prop::collection::vec(number(), 0..7),
+            predictability in prop::collection::vec(number(), 0..7),
+            peers in prop::collection::vec(state(), 0..7),
+            estimate in state(),
+        ) {
+            let report = AgentSnapshot { trust, predictability, peer_estimates: peers, estimate, ..Default::default() };
+            if report.validate(n).is_ok() {
+                prop_assert_eq!(report.trust.len(), n);
+                prop_assert!(report.trust.iter().all(|t| (-1.0..=1.0).contains(t)));
+                prop_assert!(report.predictability.iter().all(|p| (-1.0..=1.0).contains(p)));
+                let json = serde_json::to_string(&report).unwrap();
+                prop_assert!(!json.contains("null"), "{}", json);
+            }
+        }
+    }
 }

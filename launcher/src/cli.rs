@@ -127,6 +127,9 @@ pub struct RunArgs {
     /// Directory for summary.json (default: runs/RUN_ID).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Replace the outputs of an earlier run in --out DIR (refused otherwise).
+    #[arg(long)]
+    pub force: bool,
     /// Hold every trust value at 1 (the no-trust baseline).
     #[arg(long)]
     pub no_trust: bool,
@@ -209,9 +212,40 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", printable(&format!("{e:#}")));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `text` safe to print on a terminal: control characters (escape
+/// sequences, carriage returns, bells) from scenario names, paths, ctl
+/// replies or error messages are shown escaped, not sent raw. Newlines and
+/// tabs stay.
+pub fn printable(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() && c != '\n' && c != '\t' {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// What to print for a live view served at `addr` whose local URL is `url`:
+/// an unspecified address serves every interface, which the user should
+/// know, not only the loopback URL.
+pub fn view_announcement(url: &str, addr: std::net::SocketAddr) -> String {
+    if addr.ip().is_unspecified() {
+        let port = url.trim_end_matches('/').rsplit(':').next().unwrap_or("?");
+        format!(
+            "{url} (listening on every interface, {}: reachable from other machines at this host's address, port {port})",
+            addr.ip()
+        )
+    } else {
+        url.to_string()
     }
 }
 
@@ -219,10 +253,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
         Command::Run(args) => run_processes(&args),
-        Command::Ps(args) => {
-            list_runs(&args);
-            Ok(())
-        }
+        Command::Ps(args) => list_runs(&args),
         Command::Ctl(args) => control(&args),
         Command::Report(args) => report(&args),
         Command::Sweep(args) => sweep(&args),
@@ -337,9 +368,9 @@ fn control(args: &CtlArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&reply)?);
     } else if let Some(status) = &reply.status {
-        print!("{}", crate::ctl::format_status(status));
+        print!("{}", printable(&crate::ctl::format_status(status)));
     } else if reply.ok {
-        println!("{}", reply.message);
+        println!("{}", printable(&reply.message));
     }
     if !reply.ok {
         bail!("{}: {}", args.run_id, reply.message);
@@ -362,9 +393,8 @@ fn run_sim(args: &RunArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| Path::new("runs").join(&run_id));
     // Fail before the run, not after it, if results cannot be written.
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create output directory {}", out.display()))?;
-    write_scenario(&out, &scenario)?;
+    let text = toml::to_string(&scenario).context("serialise the scenario")?;
+    crate::out::prepare(&out, args.force, &text)?;
     let info = RunInfo::new(&run_id, "sim", &scenario);
     let recording = out.join(swarm_recording::RECORDING_FILE);
     let mut recorder = match args.no_record {
@@ -379,7 +409,14 @@ fn run_sim(args: &RunArgs) -> Result<()> {
         true => {
             let view = swarm_view::ViewServer::start(args.view_addr, &info)
                 .with_context(|| format!("serve the live view on {}", args.view_addr))?;
-            eprintln!("live view: {} (the run goes at real time)", view.url());
+            // As `swarm run`'s world does: scripts find the page here.
+            let url_file = out.join("view-url");
+            std::fs::write(&url_file, view.url())
+                .with_context(|| format!("write {}", url_file.display()))?;
+            eprintln!(
+                "live view: {} (the run goes at real time)",
+                view_announcement(&view.url(), view.local_addr())
+            );
             Some(view)
         }
         false => None,
@@ -429,21 +466,15 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// Writes the resolved scenario beside the results, so the run can be
-/// repeated with `--scenario DIR/scenario.toml`.
-fn write_scenario(out: &Path, scenario: &Scenario) -> Result<()> {
-    let path = out.join("scenario.toml");
-    let text = toml::to_string(scenario).context("serialise the scenario")?;
-    std::fs::write(&path, text).with_context(|| format!("write {}", path.display()))
-}
-
-fn list_runs(args: &PsArgs) {
-    let runs = crate::registry::running();
+fn list_runs(args: &PsArgs) -> Result<()> {
+    let runs = crate::registry::Registry::open_existing()?
+        .map(|r| r.running())
+        .unwrap_or_default();
     if args.quiet {
         for r in &runs {
             println!("{}", r.run_id);
         }
-        return;
+        return Ok(());
     }
     println!(
         "{:<40} {:>8} {:<9} {:>6}  OUT",
@@ -454,11 +485,12 @@ fn list_runs(args: &PsArgs) {
             "{:<40} {:>8} {:<9} {:>6}  {}",
             r.run_id,
             r.pid,
-            r.mode,
+            printable(&r.mode),
             r.agents,
-            r.out.display()
+            printable(&r.out.display().to_string())
         );
     }
+    Ok(())
 }
 
 fn run_processes(args: &MultiProcessArgs) -> Result<()> {
@@ -467,33 +499,33 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         Some(id) => transport::RunId::new(id)?,
         None => transport::RunId::new(new_run_id("run"))?,
     };
-    if let Some(other) = crate::registry::running()
-        .into_iter()
-        .find(|e| e.run_id == run_id.as_str())
-    {
-        bail!(
-            "run id `{}` is already running (launcher pid {}, output {}): choose another --run-id",
-            other.run_id,
-            other.pid,
-            other.out.display()
-        );
-    }
     let binaries = crate::run::Binaries::find(args.bin_dir.as_deref())?;
     let out = args
         .run
         .out
         .clone()
         .unwrap_or_else(|| Path::new("runs").join(run_id.as_str()));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create output directory {}", out.display()))?;
-    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, std::sync::Arc::clone(&interrupted))?;
-    }
     let mode = match args.mode {
         Mode::Lockstep => "lockstep",
         Mode::Realtime => "realtime",
     };
+    // Claimed before anything is written, so a run id in use is refused
+    // without touching that run's files.
+    let registry = crate::registry::Registry::open_default()?;
+    let _registration = registry.register(&crate::registry::entry_for_this_process(
+        run_id.as_str(),
+        mode,
+        scenario.robots.len(),
+        &out,
+    ))?;
+    // The resolved scenario goes beside the results, so the run can be
+    // repeated with `--scenario DIR/scenario.toml`.
+    let text = toml::to_string(&scenario).context("serialise the scenario")?;
+    crate::out::prepare(&out, args.run.force, &text)?;
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&interrupted))?;
+    }
     if !args.run.quiet {
         eprintln!(
             "run {} ({mode}): {} agents, logs in {}",
@@ -502,14 +534,16 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
             out.join("logs").display()
         );
     }
+    let run_id_text = &run_id.as_str().to_string();
     let options = crate::run::RunOptions {
-        run_id,
+        run_id: run_id.clone(),
         mode,
         out: out.clone(),
         binaries,
         progress: !args.run.quiet && std::io::stderr().is_terminal(),
         record: !args.run.no_record,
         view: args.run.view.then_some(args.run.view_addr),
+        ctl_socket: registry.socket_path(run_id_text),
     };
     let summary = crate::run::run(&scenario, &options, &interrupted)?;
     let path = write_summary(&out, &summary)?;
@@ -535,7 +569,7 @@ fn print_summary(s: &Summary, path: &Path) {
     let per_agent_tick = s.messages.peer_sent as f64 / (n.max(1) as f64 * s.ticks.max(1) as f64);
     println!(
         "{} ({}): {} agents, {} ticks ({:.1} s simulated) in {:.2} s ({:.0}× real time)",
-        s.scenario,
+        printable(&s.scenario),
         s.mode,
         n,
         s.ticks,
@@ -629,5 +663,35 @@ fn print_summary(s: &Summary, path: &Path) {
         );
     }
     println!("  ground truth sha256 {}", s.ground_truth_sha256);
-    println!("  summary: {}", path.display());
+    println!("  summary: {}", printable(&path.display().to_string()));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn escape_sequences_are_shown_not_sent() {
+        assert_eq!(printable("a\u{1b}[2Jb\rc\u{7}"), "a\\u{1b}[2Jb\\rc\\u{7}");
+        assert_eq!(
+            printable("line one\n\tline two ü"),
+            "line one\n\tline two ü"
+        );
+    }
+
+    #[test]
+    fn an_unspecified_view_address_is_announced_as_every_interface() {
+        let any: std::net::SocketAddr = "0.0.0.0:0".parse().unwrap();
+        let text = view_announcement("http://127.0.0.1:8123/", any);
+        assert!(
+            text.starts_with("http://127.0.0.1:8123/ (listening on every interface"),
+            "{text}"
+        );
+        assert!(text.contains("port 8123"), "{text}");
+        let local: std::net::SocketAddr = "127.0.0.1:0".parse().unwrap();
+        assert_eq!(
+            view_announcement("http://127.0.0.1:8123/", local),
+            "http://127.0.0.1:8123/"
+        );
+    }
 }

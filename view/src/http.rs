@@ -4,6 +4,7 @@
 
 use std::io::{self, Read, Write};
 use std::net::TcpStream;
+use std::time::Instant;
 
 /// Requests are a line and a few headers; anything longer is not a browser.
 const MAX_REQUEST_BYTES: usize = 16 * 1024;
@@ -26,9 +27,11 @@ impl Request {
     }
 }
 
-/// Reads up to the blank line that ends the headers. A malformed request is
-/// an `InvalidData` error.
-pub fn read_request(stream: &mut TcpStream) -> io::Result<Request> {
+/// Reads up to the blank line that ends the headers, all of it before
+/// `deadline`: a per-read timeout alone would let a client that trickles a
+/// byte at a time hold the connection for as long as it likes. A malformed
+/// request is an `InvalidData` error, a late one `TimedOut`.
+pub fn read_request(stream: &mut TcpStream, deadline: Instant) -> io::Result<Request> {
     let mut buffer = Vec::with_capacity(1024);
     let mut chunk = [0u8; 1024];
     while !buffer.windows(4).any(|w| w == b"\r\n\r\n") {
@@ -38,6 +41,14 @@ pub fn read_request(stream: &mut TcpStream) -> io::Result<Request> {
                 "request too long",
             ));
         }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                "request not complete in time",
+            ));
+        }
+        stream.set_read_timeout(Some(left))?;
         let n = stream.read(&mut chunk)?;
         if n == 0 {
             return Err(io::Error::new(
@@ -134,6 +145,42 @@ mod tests {
         ] {
             let e = parse_request_line(bad).err().expect("should be rejected");
             assert_eq!(e.kind(), io::ErrorKind::InvalidData);
+        }
+    }
+}
+
+/// Property tests of the request parser: any bytes are a request or
+/// `InvalidData`, never a panic; what parses has a path that starts at `/`.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn head() -> impl Strategy<Value = Vec<u8>> {
+        let piece = prop_oneof![
+            prop::sample::select(vec![
+                "GET", "POST", " ", "/", "/events", "?focus=", "&", "=", "HTTP/1.1", "HTTP/2",
+                "\r\n", "\r\n\r\n", "Host: x", "\u{0}", "é",
+            ])
+            .prop_map(|s| s.as_bytes().to_vec()),
+            prop::collection::vec(any::<u8>(), 0..8),
+        ];
+        prop::collection::vec(piece, 0..10).prop_map(|p| p.concat())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 10_000, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn request_lines_parse_or_are_invalid_data(bytes in head()) {
+            match parse_request_line(&bytes) {
+                Ok(r) => {
+                    prop_assert!(r.path.starts_with('/'));
+                    prop_assert!(!r.method.contains(' ') && !r.path.contains('?'));
+                    let _ = r.query("focus");
+                }
+                Err(e) => prop_assert_eq!(e.kind(), io::ErrorKind::InvalidData),
+            }
         }
     }
 }

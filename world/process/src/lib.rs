@@ -147,6 +147,7 @@ pub fn run(args: &Args) -> Result<()> {
         last_check: now,
         reports: Vec::new(),
         forged: 0,
+        invalid_telemetry: 0,
         deadline_misses: 0,
     };
     for _ in 0..scenario.ticks() {
@@ -166,6 +167,7 @@ pub fn run(args: &Args) -> Result<()> {
     );
     summary.deadline_misses = deadline_misses;
     summary.forged_commands = forged;
+    summary.invalid_telemetry = d.invalid_telemetry;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
     if let Some(r) = d.recorder {
         r.finish()?;
@@ -207,6 +209,8 @@ struct Driver<'a> {
     last_check: Instant,
     reports: Vec<CommandReport>,
     forged: u64,
+    /// Answers whose telemetry failed validation (dropped, like forged ones).
+    invalid_telemetry: u64,
     deadline_misses: u64,
 }
 
@@ -380,7 +384,8 @@ impl Driver<'_> {
         Ok(())
     }
 
-    /// Hands this tick's commands to the host; counts forged ones.
+    /// Hands this tick's commands to the host; counts forged ones and those
+    /// whose telemetry is invalid.
     fn take_answers(&mut self) -> Result<()> {
         let tick = self.host.tick();
         self.reports.clear();
@@ -391,6 +396,10 @@ impl Driver<'_> {
             };
             if !r.authentic {
                 self.forged += 1;
+                continue;
+            }
+            if r.telemetry.validate(self.last_answer.len()).is_err() {
+                self.invalid_telemetry += 1;
                 continue;
             }
             if r.tick == tick {
