@@ -70,7 +70,11 @@ proptest! {
             if telemetry.validate(n).is_ok() {
                 prop_assert!(telemetry.trust.iter().all(|t| (-1.0..=1.0).contains(t)));
                 prop_assert!(telemetry.peer_estimates.iter().all(|s| s.x.is_finite() && s.v.is_finite()));
-                prop_assert!(!serde_json::to_string(&telemetry).unwrap().contains("null"));
+                // A non-finite number would be written as null; `mode` is
+                // null for an honest agent, which is not a number.
+                let mut json = serde_json::to_value(&telemetry).unwrap();
+                json["mode"] = serde_json::Value::Bool(false);
+                prop_assert!(!json.to_string().contains("null"), "{}", json);
             }
         }
     }

@@ -200,6 +200,9 @@ fn run_point(
         .arg(&input)
         .arg("--out")
         .arg(dir)
+        // The point's directory is the sweep's own: its scenario.toml was
+        // just written, and an earlier result of another scenario goes.
+        .arg("--force")
         .arg("--quiet")
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
