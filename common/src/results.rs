@@ -75,6 +75,10 @@ pub struct Summary {
     /// (equal unless something leaks, e.g. over many restarts).
     #[serde(default)]
     pub shm_files: [Option<usize>; 2],
+    /// `swarm run`: how many times the world was woken by answers (one per
+    /// tick in lockstep when all goes well).
+    #[serde(default)]
+    pub world_wakeups: Option<u64>,
     /// Agent processes that died during the run (`swarm run`), with how.
     #[serde(default)]
     pub agent_failures: Vec<String>,
@@ -513,6 +517,7 @@ impl Collector {
             events: Vec::new(),
             rejoin_ticks: Vec::new(),
             shm_files: [None, None],
+            world_wakeups: None,
             agent_failures: Vec::new(),
             supervision: Vec::new(),
             wall_time_s,

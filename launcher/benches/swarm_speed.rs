@@ -1,6 +1,7 @@
 //! Multi-process speed, measured side by side in one run:
 //! - lockstep ticks per second (as a multiple of real time) for N = 5, 20,
-//!   100 agents vs `swarm sim` on the same scenario;
+//!   100 agents vs `swarm sim` on the same scenario, the lockstep tick's
+//!   cost as a multiple of sim's, and how often the world was woken per tick;
 //! - realtime mode at 20 Hz: deadline misses for growing N.
 //!
 //! `cargo bench -p launcher --bench swarm_speed` (builds the process
@@ -47,8 +48,8 @@ fn main() {
     let scratch = std::env::temp_dir().join(format!("swarm-bench-{}", std::process::id()));
     println!("lockstep vs sim (grid scenario, speed as a multiple of real time)");
     println!(
-        "{:>5} {:>10} {:>16} {:>18} {:>12}",
-        "N", "sim", "lockstep ticks", "lockstep w/ start", "same bits"
+        "{:>5} {:>10} {:>16} {:>18} {:>10} {:>14} {:>12}",
+        "N", "sim", "lockstep ticks", "lockstep w/ start", "cost/sim", "wake-ups/tick", "same bits"
     );
     for (n, duration) in [(5usize, 30.0), (20, 30.0), (100, 5.0)] {
         let mut scenario = Scenario::grid(n, 1).expect("grid");
@@ -62,10 +63,14 @@ fn main() {
             "lockstep",
             &scratch.join(format!("lockstep-{n}")),
         );
+        let wakeups = world.world_wakeups.map_or("-".to_string(), |w| {
+            format!("{:.2}", w as f64 / world.ticks.max(1) as f64)
+        });
         println!(
-            "{n:>5} {sim_speed:>9.0}x {:>15.0}x {:>17.0}x {:>12}",
+            "{n:>5} {sim_speed:>9.0}x {:>15.0}x {:>17.0}x {:>9.2}x {wakeups:>14} {:>12}",
             world.speed_x_realtime,
             total.speed_x_realtime,
+            sim_speed / world.speed_x_realtime,
             total.ground_truth_sha256 == reference.ground_truth_sha256
         );
     }

@@ -18,6 +18,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, SensorPacket};
 
+use crate::answers::Answerer;
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
@@ -61,7 +62,7 @@ impl AgentPorts {
         let index = ctx
             .index_of(me)
             .ok_or_else(|| ctx.invalid(format!("agent {me} is not in the agent list {ids:?}")))?;
-        let tick = TickWaiter::new(&ctx, index + 1)?;
+        let tick = TickWaiter::new(&ctx, index + 1, Answerer::Agent)?;
         let sensors = ctx
             .sensors()?
             .subscriber_builder()

@@ -68,6 +68,9 @@ pub enum CreateErrorKind {
     /// The world could not send its start-up hello.
     #[error("cannot send the start-up hello: {0}")]
     Hello(NotifierNotifyError),
+    /// The shared word that counts a tick's answers (see `answers.rs`).
+    #[error("cannot create the answer count: {0}")]
+    AnswerCount(String),
     /// The arguments make no sense (empty or duplicate agent ids, an agent
     /// that is not in the list, a zero-sized frame, ...).
     #[error("{0}")]

@@ -19,12 +19,15 @@
 //!
 //! # Protocol of a tick
 //!
-//! 1. world: `publish_sensors`, `publish_frame`, then `notify_tick(k)`;
+//! 1. world: `publish_sensors`, `publish_frame`, then
+//!    `notify_tick_awaiting(k, localizer, agents)` (or `notify_tick(k)`);
 //! 2. agents and localizer: `wait_tick` wakes them (one wake per tick), they
 //!    read with `sensors`, `fixes`, `inbox` or `with_frame`, send with
 //!    `send_state`, `send_request`, `send_command` or `publish_fix`, then
-//!    `notify_done`;
-//! 3. world: `wait_done` until everyone alive answered, `receive_commands`.
+//!    `notify_done`, which is counted in one shared word: only the answer
+//!    that completes the tick notifies (with `notify_tick`, every one does);
+//! 3. world: `wait_done` (woken once per tick), `receive_commands`, until
+//!    everyone alive answered.
 //!
 //! Pub/sub wakes nobody; only the two events (`tick`, `done`) do. Everything
 //! a process reads in step 2 was published before the notification that woke
@@ -54,6 +57,7 @@
 //! agent's sends, which may create and cache a publisher.
 
 pub mod agent;
+mod answers;
 pub mod control;
 pub mod error;
 pub mod health;

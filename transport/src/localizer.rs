@@ -9,6 +9,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use swarm_common::{AgentId, Fix, FrameHeader};
 
+use crate::answers::Answerer;
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
@@ -45,7 +46,7 @@ impl LocalizerPorts {
                 "frame size {frame_width}x{frame_height} has no pixels"
             )));
         }
-        let tick = TickWaiter::new(&ctx, LOCALIZER_DONE)?;
+        let tick = TickWaiter::new(&ctx, LOCALIZER_DONE, Answerer::Localizer)?;
         let frame = ctx
             .frame()?
             .subscriber_builder()

@@ -16,7 +16,12 @@
 //! again. Either the waiter's listener existed when the world said hello (it
 //! answers), or it was created later, and then its own first `done` comes
 //! after the world's listener was created (it arrives).
+//!
+//! After a tick, `done` is an answer: it is counted in the run's
+//! [`AnswerCount`], and only the answer that completes the tick notifies,
+//! so the world is woken once per tick (see `answers.rs`).
 
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
@@ -25,19 +30,31 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
+use crate::answers::{AnswerCount, Answerer, Counted};
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
 use crate::messages::{HELLO_EVENT, STOP_EVENT, Wake};
 use crate::names;
+use crate::run::RunId;
 use crate::services::{Ctx, Ipc};
 use crate::wire::{WIRE_VERSION, WireClock};
+
+/// [`TickWaiter::unanswered`] when there is nothing to answer.
+const NO_TICK: u64 = u64::MAX;
 
 pub(crate) struct TickWaiter {
     listener: Listener<Ipc>,
     clock: Subscriber<Ipc, WireClock, ()>,
     done: Notifier<Ipc>,
     done_id: usize,
+    answerer: Answerer,
+    run: RunId,
+    /// Opened on the first answer: the world creates it, and processes
+    /// start in any order.
+    answers: OnceLock<AnswerCount>,
+    /// The tick the last wait returned and nobody answered yet, or [`NO_TICK`].
+    unanswered: AtomicU64,
     node_name: String,
     tick_name: String,
     clock_name: String,
@@ -47,7 +64,7 @@ pub(crate) struct TickWaiter {
 impl TickWaiter {
     /// Creates the tick listener *before* the done notifier, which the
     /// hello handshake above relies on.
-    pub fn new(ctx: &Ctx, done_id: usize) -> Result<Self, CreateError> {
+    pub fn new(ctx: &Ctx, done_id: usize, answerer: Answerer) -> Result<Self, CreateError> {
         let tick_name = names::tick(&ctx.run);
         let clock_name = names::clock(&ctx.run);
         let done_name = names::done(&ctx.run);
@@ -63,6 +80,10 @@ impl TickWaiter {
             clock,
             done,
             done_id,
+            answerer,
+            run: ctx.run.clone(),
+            answers: OnceLock::new(),
+            unanswered: AtomicU64::new(NO_TICK),
             node_name: ctx.node_name.clone(),
             tick_name,
             clock_name,
@@ -70,7 +91,29 @@ impl TickWaiter {
         })
     }
 
+    /// "Ready" before the first tick; after a tick, the answer to it, which
+    /// notifies only if it completes the tick. Without the answer count (not
+    /// created yet, or unusable) every answer notifies, as a plain `done`.
     pub fn notify_done(&self) -> Result<(), SendError> {
+        let tick = self.unanswered.swap(NO_TICK, Ordering::Relaxed);
+        if tick != NO_TICK
+            && let Some(answers) = self.answer_count()
+            && answers.answer(tick, self.answerer) != Counted::Last
+        {
+            return Ok(());
+        }
+        self.notify_ready()
+    }
+
+    fn answer_count(&self) -> Option<&AnswerCount> {
+        if let Some(a) = self.answers.get() {
+            return Some(a);
+        }
+        let opened = AnswerCount::open(&self.run)?;
+        Some(self.answers.get_or_init(|| opened))
+    }
+
+    fn notify_ready(&self) -> Result<(), SendError> {
         self.done
             .notify_with_custom_event_id(EventId::new(self.done_id))
             .map_err(|e| SendError {
@@ -120,7 +163,7 @@ impl TickWaiter {
             if hello {
                 // Best effort: a failed re-announcement shows up as the
                 // world's start-up timeout, which names the missing process.
-                let _ = self.notify_done();
+                let _ = self.notify_ready();
             }
 
             let mut newest = None;
@@ -146,6 +189,7 @@ impl TickWaiter {
                 return Ok(Wake::Stop);
             }
             if let Some(t) = newest {
+                self.unanswered.store(t, Ordering::Relaxed);
                 return Ok(Wake::Tick(t));
             }
             if Instant::now() >= deadline {

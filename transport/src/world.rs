@@ -12,6 +12,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use swarm_common::{AgentId, SensorPacket};
 
+use crate::answers::AnswerCount;
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
@@ -41,9 +42,11 @@ pub struct WorldPorts {
     clock: Publisher<Ipc, WireClock, ()>,
     tick: Notifier<Ipc>,
     done: Listener<Ipc>,
+    answers: AnswerCount,
     commands: Vec<CommandPort>,
     last_tick: AtomicU64,
     dropped: AtomicU64,
+    wakeups: AtomicU64,
 }
 
 impl WorldPorts {
@@ -72,6 +75,12 @@ impl WorldPorts {
         let clock = ctx.plain_publisher(&ctx.clock()?, &names::clock(run))?;
         let tick = ctx.notifier(&ctx.tick()?, &names::tick(run))?;
         let done = ctx.listener(&ctx.done()?, &names::done(run))?;
+        // Before the hello: whoever answers a tick finds the count.
+        let answers = AnswerCount::create(run).map_err(|m| CreateError {
+            node: ctx.node_name.clone(),
+            service: None,
+            kind: CreateErrorKind::AnswerCount(m),
+        })?;
         // Processes that announced "ready" before this listener existed
         // announce it again when they see the hello (see `tick.rs`).
         tick.notify_with_custom_event_id(EventId::new(HELLO_EVENT))
@@ -105,9 +114,11 @@ impl WorldPorts {
             clock,
             tick,
             done,
+            answers,
             commands,
             last_tick: AtomicU64::new(0),
             dropped: AtomicU64::new(0),
+            wakeups: AtomicU64::new(0),
         })
     }
 
@@ -221,8 +232,24 @@ impl WorldPorts {
     }
 
     /// Announces `tick`: publishes it on `clock`, then wakes every agent and
-    /// the localizer.
+    /// the localizer. Every answer to it notifies `done`; see
+    /// [`Self::notify_tick_awaiting`] for one wake-up per tick.
     pub fn notify_tick(&self, tick: u64) -> Result<(), SendError> {
+        self.notify_tick_awaiting(tick, false, 0)
+    }
+
+    /// Announces `tick` as [`Self::notify_tick`] does, expecting answers
+    /// from the localizer (if `localizer`) and `agents` agents: only the
+    /// answer that completes the tick notifies `done` (answers beyond those
+    /// expected notify too). Which agents answered is still the command
+    /// samples' to say; whether the localizer did, [`Self::localizer_answered`].
+    pub fn notify_tick_awaiting(
+        &self,
+        tick: u64,
+        localizer: bool,
+        agents: usize,
+    ) -> Result<(), SendError> {
+        self.answers.expect(tick, localizer, agents);
         self.publish_clock(WireClock {
             version: WIRE_VERSION,
             stop: 0,
@@ -230,6 +257,17 @@ impl WorldPorts {
         })?;
         self.last_tick.store(tick, Ordering::Relaxed);
         self.notify(TICK_EVENT)
+    }
+
+    /// Whether the localizer has answered `tick` announced with
+    /// [`Self::notify_tick_awaiting`] (true if it was not expected).
+    pub fn localizer_answered(&self, tick: u64) -> bool {
+        self.answers.localizer_answered(tick)
+    }
+
+    /// How many times a `wait_done` was woken by notifications.
+    pub fn wakeups(&self) -> u64 {
+        self.wakeups.load(Ordering::Relaxed)
     }
 
     /// Tells everyone the run is over (their `wait_tick` returns
@@ -254,6 +292,9 @@ impl WorldPorts {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match crate::tick::wait_at_most(&self.done, |e| ids.push(e.id.as_value()), left) {
+                Ok(_) if !ids.is_empty() => {
+                    self.wakeups.fetch_add(1, Ordering::Relaxed);
+                }
                 Ok(_) => {}
                 Err(ListenerWaitError::InterruptSignal) => break,
                 Err(e) => {

@@ -167,6 +167,7 @@ pub fn run(args: &Args) -> Result<()> {
     summary.deadline_misses = deadline_misses;
     summary.forged_commands = forged;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
+    summary.world_wakeups = Some(d.ports.wakeups());
     if let Some(r) = d.recorder {
         r.finish()?;
     }
@@ -334,7 +335,12 @@ impl Driver<'_> {
             }
         })?;
         frame_recorded?;
-        self.ports.notify_tick(tick)?;
+        // Only the answer that completes the tick wakes the world.
+        let agents = (0..self.host.ids().len())
+            .filter(|&i| self.host.is_alive(i))
+            .count();
+        self.ports
+            .notify_tick_awaiting(tick, self.host.localizer_alive(), agents)?;
         Ok(())
     }
 
@@ -350,7 +356,10 @@ impl Driver<'_> {
                 false => deadline.saturating_duration_since(Instant::now()),
             };
             let done = self.ports.wait_done(remaining.min(LIVENESS_CHECK))?;
-            localizer_done |= done.contains(&LOCALIZER_DONE);
+            // Its answer notifies only if it completes the tick: also read
+            // the count, or a tick stalled by an agent would blame it.
+            localizer_done |=
+                done.contains(&LOCALIZER_DONE) || self.ports.localizer_answered(self.host.tick());
             self.take_answers()?;
             if lockstep && self.host.everyone_answered() && localizer_done {
                 break;
