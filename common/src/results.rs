@@ -151,6 +151,20 @@ pub struct Detection {
     /// Mean ticks from `from_tick` to the first negative trust, over the
     /// observers whose trust went negative after it started; null if none.
     pub mean_ticks_to_detect: Option<f64>,
+    /// Honest observers that came within r_vis of it at some time.
+    #[serde(default)]
+    pub observers: u32,
+    /// Honest observers whose trust in it went below 0 at some time after it
+    /// started: it was caught, even if forgiven later.
+    #[serde(default)]
+    pub caught: u32,
+    /// Honest observers whose trust in it was below 0 at the end.
+    #[serde(default)]
+    pub distrusted_at_end: u32,
+    /// Seconds from its start to the first honest observer's negative trust;
+    /// null if nobody caught it.
+    #[serde(default)]
+    pub time_to_detect_s: Option<f64>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -457,6 +471,8 @@ impl Collector {
                     .filter(|t| t >= from_tick)
                     .map(|t| (t - from_tick) as f64)
                     .collect();
+                let count =
+                    |f: &dyn Fn(usize) -> bool| honest.iter().filter(|&&i| f(i)).count() as u32;
                 Detection {
                     id: self.agent_ids[*target],
                     mode: mode.clone(),
@@ -471,6 +487,14 @@ impl Collector {
                     detection_rate: (!near.is_empty()).then(|| caught as f64 / near.len() as f64),
                     mean_ticks_to_detect: (!delays.is_empty())
                         .then(|| delays.iter().sum::<f64>() / delays.len() as f64),
+                    observers: near.len() as u32,
+                    caught: delays.len() as u32,
+                    distrusted_at_end: count(&|i| self.trust_final[i][*target] < 0.0),
+                    time_to_detect_s: delays
+                        .iter()
+                        .copied()
+                        .reduce(f64::min)
+                        .map(|t| t * scenario.dt),
                 }
             })
             .collect();

@@ -619,13 +619,14 @@ fn print_summary(s: &Summary, path: &Path) {
     }
     for d in &s.detection {
         println!(
-            "  detection of {} ({}): rate {}  mean ticks to detect {}",
+            "  detection of {} ({}): caught by {} honest robots ({} came near){}, distrusted at the end by {}",
             d.id,
             d.mode,
-            d.detection_rate
-                .map_or("n/a".into(), |r| format!("{:.0} %", 100.0 * r)),
-            d.mean_ticks_to_detect
-                .map_or("n/a".into(), |t| format!("{t:.0}")),
+            d.caught,
+            d.observers,
+            d.time_to_detect_s
+                .map_or(String::new(), |t| format!(" (first after {t:.1} s)")),
+            d.distrusted_at_end,
         );
     }
     if !s.misbehaving.is_empty() {

@@ -190,3 +190,30 @@ fn without_trust_robot_1_comes_measurably_closer() {
         "--no-trust holds every t at 1"
     );
 }
+
+#[test]
+fn robot_1_is_caught_by_every_honest_robot_and_forgiven_by_the_end() {
+    let d = &fig56().summary.detection[0];
+    assert_eq!(d.id, 1);
+    assert_eq!(d.caught, 4, "all four honest robots distrusted it: {d:?}");
+    assert_eq!(
+        d.distrusted_at_end, 0,
+        "and forgave it after it rejoined: {d:?}"
+    );
+    let first = d.time_to_detect_s.expect("a time to detect");
+    let ticks = d
+        .first_negative_tick
+        .iter()
+        .filter_map(|o| o.tick)
+        .min()
+        .unwrap();
+    assert!(
+        (first - ticks as f64 * 0.05).abs() < 1e-9,
+        "{first} s vs tick {ticks}"
+    );
+    assert_eq!(
+        d.detection_rate,
+        Some(0.0),
+        "the old figure, which says the opposite"
+    );
+}
