@@ -220,7 +220,7 @@ fn text_of(cell: &Cell) -> String {
 
 /// A summary's scalar figures as (dotted name, cell): nested objects
 /// (`messages.fixes_fused`) and objects in lists (`detection.0.caught`) are
-/// flattened, and every list gives its length (`near_miss_ticks.count`);
+/// flattened, and every list gives its length (`events.count`);
 /// the elements of lists of numbers (per-agent rows, matrices) stay in the
 /// point's summary.json.
 pub fn figures(summary: &Value) -> Vec<(String, Cell)> {
