@@ -109,15 +109,10 @@ impl Checkpoint {
                 row.len()
             ));
         }
-        let finite = |s: &RobotState| {
-            [s.x, s.y, s.theta, s.v, s.omega]
-                .iter()
-                .all(|v| v.is_finite())
-        };
-        if !finite(&self.own) {
+        if !self.own.is_finite() {
             return bad("its own estimate is not finite".into());
         }
-        if let Some(i) = self.estimates.iter().position(|s| !finite(s)) {
+        if let Some(i) = self.estimates.iter().position(|s| !s.is_finite()) {
             return bad(format!("estimate {i} is not finite"));
         }
         let in_range = |v: f64, lo: f64, hi: f64| v.is_finite() && (lo..=hi).contains(&v);

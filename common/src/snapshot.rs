@@ -96,15 +96,10 @@ impl AgentSnapshot {
                 ));
             }
         }
-        let finite = |s: &RobotState| {
-            [s.x, s.y, s.theta, s.v, s.omega]
-                .iter()
-                .all(|v| v.is_finite())
-        };
-        if !finite(&self.estimate) {
+        if !self.estimate.is_finite() {
             return bad("its estimate is not finite".into());
         }
-        if let Some(i) = self.peer_estimates.iter().position(|s| !finite(s)) {
+        if let Some(i) = self.peer_estimates.iter().position(|s| !s.is_finite()) {
             return bad(format!("peer estimate {i} is not finite"));
         }
         if let Some(&t) = self.trust.iter().find(|t| !(-1.0..=1.0).contains(*t)) {
