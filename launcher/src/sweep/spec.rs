@@ -153,10 +153,7 @@ impl Spec {
                 points.len()
             )));
         }
-        if axes.iter().any(|a| a == "agents")
-            && base != Base::Builtin
-            && !matches!(base, Base::Grid(_))
-        {
+        if axes.iter().any(|a| a == "agents") && matches!(base, Base::File(_)) {
             return Err(invalid(
                 "the `agents` axis makes a grid of N robots: it cannot be combined with [base] scenario"
                     .into(),
@@ -542,6 +539,10 @@ mod tests {
                 "more than",
             ),
             ("nme = 1\n", "unknown field"),
+            (
+                "[base]\nscenario = \"x.toml\"\n[axes]\nagents = [5]\n",
+                "cannot be combined",
+            ),
         ] {
             let err = parse(text).unwrap_err().to_string();
             assert!(err.contains(says), "{text:?}: {err}");
