@@ -258,8 +258,11 @@ mod telemetry_properties {
                 prop_assert_eq!(report.trust.len(), n);
                 prop_assert!(report.trust.iter().all(|t| (-1.0..=1.0).contains(t)));
                 prop_assert!(report.predictability.iter().all(|p| (-1.0..=1.0).contains(p)));
-                let json = serde_json::to_string(&report).unwrap();
-                prop_assert!(!json.contains("null"), "{}", json);
+                // A non-finite number would be written as null; `mode` is
+                // null for an honest agent, which is not a number.
+                let mut json = serde_json::to_value(&report).unwrap();
+                json["mode"] = serde_json::Value::Bool(false);
+                prop_assert!(!json.to_string().contains("null"), "{}", json);
             }
         }
     }
