@@ -388,16 +388,8 @@ impl Agent {
                 self.stats.rejected_invalid += 1;
                 continue;
             };
-            match judge_tick(r.tick, tick, fresh_from) {
-                Ok(()) => {}
-                Err(Untimely::Stale) => {
-                    self.stats.dropped_stale += 1;
-                    continue;
-                }
-                Err(Untimely::Future) => {
-                    self.stats.rejected_invalid += 1;
-                    continue;
-                }
+            if !timely(&mut self.stats, r.tick, tick, fresh_from) {
+                continue;
             }
             self.stats.requests_received += 1;
             // E(d_j) of eq 196 is 0 at d_j = d_max, so an asker asking
@@ -419,16 +411,8 @@ impl Agent {
                     continue;
                 }
             };
-            match judge_tick(msg.tick, tick, fresh_from) {
-                Ok(()) => {}
-                Err(Untimely::Stale) => {
-                    self.stats.dropped_stale += 1;
-                    continue;
-                }
-                Err(Untimely::Future) => {
-                    self.stats.rejected_invalid += 1;
-                    continue;
-                }
+            if !timely(&mut self.stats, msg.tick, tick, fresh_from) {
+                continue;
             }
             if !self.asked[1].contains(&p) || heard.contains(&p) {
                 self.stats.dropped_unsolicited += 1;
@@ -805,6 +789,22 @@ impl Agent {
 /// from before `tick` (what is sent at k is read at k + 1; a later tick
 /// is refused) and no older than `fresh_from`, the tick the estimates
 /// already describe (older news is stale).
+/// Whether a message sent at `sent` may be read now; an untimely one is
+/// counted (stale or refused) in `stats`.
+fn timely(stats: &mut AgentStats, sent: u64, tick: u64, fresh_from: u64) -> bool {
+    match judge_tick(sent, tick, fresh_from) {
+        Ok(()) => true,
+        Err(Untimely::Stale) => {
+            stats.dropped_stale += 1;
+            false
+        }
+        Err(Untimely::Future) => {
+            stats.rejected_invalid += 1;
+            false
+        }
+    }
+}
+
 fn judge_tick(sent: u64, tick: u64, fresh_from: u64) -> Result<(), Untimely> {
     if sent >= tick {
         Err(Untimely::Future)
