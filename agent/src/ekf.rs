@@ -10,7 +10,8 @@
 //!    Riccati equation `Ṗ = F P + P Fᵀ + G Q Gᵀ` are integrated with sub-steps
 //!    of at most [`MAX_SUBSTEP`];
 //! 2. [`Ekf::update_odometry`] — measurement update with `[Ω_L Ω_R ω_gyro]`
-//!    (eqs 87–90, the wheel and gyro rows of eqs 97–98);
+//!    (eqs 87–90, the wheel and gyro rows of eqs 97–98), the wheel speeds
+//!    being means over the last tick (see "Encoder timing");
 //! 3. [`Ekf::update_fix`] — only on ticks with a camera fix: update with the
 //!    position rows of eqs 97–98, gated by Mahalanobis distance.
 //!
@@ -24,10 +25,13 @@
 //!
 //! - **Process noise (eq 96).** The printed `Q = diag[q_v cos θ, q_v sin θ,
 //!   q_ω, q_a, q_ω̇]` has entries that go negative for half of all headings,
-//!   which is not a covariance. We use `q_v cos²θ` and `q_v sin²θ` (always
-//!   ≥ 0), plus a floor of [`POSITION_NOISE_FLOOR`] on both position entries
-//!   so that `Q` is positive definite there and `P` never degenerates along
-//!   the axis perpendicular to the motion.
+//!   which is not a covariance. Its position entries are a speed noise of
+//!   density q_v entering through `g = [cos θ, sin θ]`; we keep the whole
+//!   `q_v g gᵀ` (with its off-diagonal `q_v cos θ sin θ`), noise along the
+//!   heading whatever the heading, where the diagonal alone put sideways
+//!   noise at 45° and none at 0°. A floor of [`POSITION_NOISE_FLOOR`] on both
+//!   position entries keeps `Q` positive definite there, so `P` never
+//!   degenerates across the motion.
 //! - **Wheel model (eqs 82, 98).** The thesis writes
 //!   `h = [x, y, (2V + lω)/(2d), (2V − lω)/(2d), ω]` with `y = [x y Ω_L Ω_R ω]`:
 //!   it calls `d` a diameter while using it as a radius, and its sign of ω is
@@ -35,6 +39,14 @@
 //!   use the standard convention of the rest of the workspace
 //!   ([`RobotTypeParams::wheel_speeds`]): `Ω_L = (V − lω/2)/r`,
 //!   `Ω_R = (V + lω/2)/r`, with `r` the wheel radius and `l` the axle length.
+//! - **Encoder timing.** The wheel speeds are encoder counts over the last
+//!   tick divided by its length T: the mean over the tick, where the state
+//!   holds the end of the tick. Under the process model (`V̇ = a`, `ω̇` noise
+//!   only) the mean speed is `V − a·T/2` and the mean yaw rate ω, so the
+//!   wheel rows are `((V − aT/2) ∓ lω/2)/r` with the tick's measured `a`; the
+//!   Jacobian is unchanged. Comparing the means with the end-of-tick V would
+//!   lag half a tick during accelerations. The gyro samples ω at the tick's
+//!   end and is compared with ω.
 //! - **Camera latency.** The camera pipeline delivers, at tick k, the position
 //!   the robot had `age` seconds earlier (one frame, `age = dt`). The position
 //!   rows of eq 98 become the back-propagated position
@@ -257,22 +269,29 @@ impl Ekf {
         self.commit(STAGE, x, p)
     }
 
-    /// Measurement update with the wheel speeds (rad/s) and the gyro (rad/s):
-    /// `h = [(V − lω/2)/r, (V + lω/2)/r, ω]`,
+    /// Measurement update with the wheel speeds (rad/s), averaged over the
+    /// last `window` seconds in which the acceleration was `accel`, and the
+    /// gyro (rad/s) at the end of it:
+    /// `h = [(V − a·window/2 − lω/2)/r, (V − a·window/2 + lω/2)/r, ω]`,
     /// `R = diag(wheel_sigma², wheel_sigma², gyro_sigma²)` (eqs 87–90, 97–98
-    /// with the standard wheel convention, see the module docs).
+    /// with the standard wheel convention and tick-mean encoders, see the
+    /// module docs). `window = 0` compares with the speed now.
     pub fn update_odometry(
         &mut self,
         wheel_left: f64,
         wheel_right: f64,
         gyro: f64,
+        accel: f64,
+        window: f64,
     ) -> Result<(), EkfError> {
         const STAGE: EkfStage = EkfStage::OdometryUpdate;
         check_finite(STAGE, "wheel_left", wheel_left)?;
         check_finite(STAGE, "wheel_right", wheel_right)?;
         check_finite(STAGE, "gyro", gyro)?;
+        check_finite(STAGE, "accel", accel)?;
+        check_finite(STAGE, "window", window)?;
         let z = Vector3::new(wheel_left, wheel_right, gyro);
-        let nu = z - odometry_model(&self.x, &self.robot);
+        let nu = z - odometry_model(&self.x, &self.robot, accel * window / 2.0);
         let h = odometry_jacobian(&self.robot);
         let (ws, gs) = (
             self.params.wheel_sigma.powi(2),
@@ -372,6 +391,17 @@ impl Ekf {
                 self.p[(j, i)] = 0.0;
             }
             self.p[(i, i)] = sp2;
+        }
+    }
+
+    /// Adds `variance` (m²) to both position variances: motion the model
+    /// does not know of (a robot pushed or slipping), which the owner
+    /// suspects when fixes keep failing the gate. Non-finite or negative
+    /// values are ignored.
+    pub fn inflate_position(&mut self, variance: f64) {
+        if variance.is_finite() && variance > 0.0 {
+            self.p[(X, X)] += variance;
+            self.p[(Y, Y)] += variance;
         }
     }
 
@@ -477,21 +507,26 @@ fn process_jacobian(x: &Vector5<f64>) -> Matrix5<f64> {
     f
 }
 
-/// `Q(θ)`, eq 96 with cos²θ and sin²θ and a floor on position (module docs).
+/// `Q(θ)`, eq 96 as the full `q_v g gᵀ` on position plus a floor (module
+/// docs).
 fn process_noise(theta: f64, params: &EkfParams) -> Matrix5<f64> {
     let (s, c) = theta.sin_cos();
-    Matrix5::from_diagonal(&Vector5::new(
+    let mut q = Matrix5::from_diagonal(&Vector5::new(
         params.q_v * c * c + POSITION_NOISE_FLOOR,
         params.q_v * s * s + POSITION_NOISE_FLOOR,
         params.q_theta,
         params.q_a,
         params.q_omega_dot,
-    ))
+    ));
+    q[(X, Y)] = params.q_v * c * s;
+    q[(Y, X)] = q[(X, Y)];
+    q
 }
 
-/// Wheel and gyro rows of `h`, eq 98 in the standard convention.
-fn odometry_model(x: &Vector5<f64>, robot: &RobotTypeParams) -> Vector3<f64> {
-    let (left, right) = robot.wheel_speeds(x[V], x[OMEGA]);
+/// Wheel and gyro rows of `h`, eq 98 in the standard convention, the wheels
+/// seeing the speed `lag` below the current one (tick-mean encoders).
+fn odometry_model(x: &Vector5<f64>, robot: &RobotTypeParams, lag: f64) -> Vector3<f64> {
+    let (left, right) = robot.wheel_speeds(x[V] - lag, x[OMEGA]);
     Vector3::new(left, right, x[OMEGA])
 }
 
@@ -607,7 +642,7 @@ mod tests {
         );
         for _ in 0..20 {
             ekf.predict(0.0, 0.05).unwrap();
-            ekf.update_odometry(6.25, 6.25, 0.0).unwrap();
+            ekf.update_odometry(6.25, 6.25, 0.0, 0.0, 0.0).unwrap();
         }
         let heading_var = ekf.covariance()[(THETA, THETA)];
         ekf.relocalize(2.0, 0.5, 0.05);
@@ -637,7 +672,7 @@ mod tests {
     fn odometry_jacobian_matches_finite_differences() {
         let robot = small();
         for x in sample_states() {
-            let num = numeric_jacobian(|x| odometry_model(x, &robot), &x);
+            let num = numeric_jacobian(|x| odometry_model(x, &robot, 0.0), &x);
             assert_close(&odometry_jacobian(&robot), &num, 1e-6);
         }
     }
@@ -655,7 +690,7 @@ mod tests {
     #[test]
     fn odometry_model_agrees_with_robot_type_convention() {
         let robot = small();
-        let z = odometry_model(&Vector5::new(0.0, 0.0, 0.0, 0.1, 0.5), &robot);
+        let z = odometry_model(&Vector5::new(0.0, 0.0, 0.0, 0.1, 0.5), &robot, 0.0);
         let (left, right) = robot.wheel_speeds(0.1, 0.5);
         assert_eq!((z[0], z[1], z[2]), (left, right, 0.5));
         assert!(
@@ -736,13 +771,13 @@ mod tests {
         );
         let (left, right) = robot.wheel_speeds(0.1, 0.5);
         ekf.predict(0.0, DT).unwrap();
-        ekf.update_odometry(left, right, 0.5).unwrap();
+        ekf.update_odometry(left, right, 0.5, 0.0, 0.0).unwrap();
         let s = ekf.state();
         assert!(s.v > 0.0 && s.v < 0.1, "V̂ = {}", s.v);
         assert!(s.omega > 0.0 && s.omega < 0.5 + 1e-12, "ω̂ = {}", s.omega);
         for _ in 0..40 {
             ekf.predict(0.0, DT).unwrap();
-            ekf.update_odometry(left, right, 0.5).unwrap();
+            ekf.update_odometry(left, right, 0.5, 0.0, 0.0).unwrap();
         }
         let s = ekf.state();
         assert!((s.v - 0.1).abs() < 2e-3, "V̂ = {}", s.v);
@@ -791,7 +826,7 @@ mod tests {
         let mut ekf = Ekf::new(start, &EkfParams::default(), small());
         ekf.predict(0.0, DT).unwrap();
         assert!((ekf.state().theta - (-PI + 0.04)).abs() < 1e-12);
-        ekf.update_odometry(0.0, 0.0, 1.0).unwrap();
+        ekf.update_odometry(0.0, 0.0, 1.0, 0.0, 0.0).unwrap();
         assert!(ekf.state().theta > -PI && ekf.state().theta <= PI);
         ekf.reset(RobotState {
             theta: 5.0 * PI / 2.0,
@@ -825,7 +860,7 @@ mod tests {
             Err(EkfError::InvalidInput { name: "dt", .. })
         ));
         assert!(matches!(
-            ekf.update_odometry(0.0, f64::INFINITY, 0.0),
+            ekf.update_odometry(0.0, f64::INFINITY, 0.0, 0.0, 0.0),
             Err(EkfError::InvalidInput {
                 name: "wheel_right",
                 ..
@@ -1044,8 +1079,14 @@ mod tests {
             let sensors = truth.advance();
             ekf.predict(sensors.accel, DT).unwrap();
             assert_spd(ekf.covariance(), "after predict");
-            ekf.update_odometry(sensors.wheel_left, sensors.wheel_right, sensors.gyro)
-                .unwrap();
+            ekf.update_odometry(
+                sensors.wheel_left,
+                sensors.wheel_right,
+                sensors.gyro,
+                sensors.accel,
+                DT,
+            )
+            .unwrap();
             assert_spd(ekf.covariance(), "after odometry");
             if has_fix(k) {
                 let (fx, fy) = truth.fix_of(previous);
@@ -1146,5 +1187,57 @@ mod tests {
         assert!(at_gap_end < 0.02, "dead-reckoning error {at_gap_end}");
         // The filter's own uncertainty covers the error (3σ).
         assert!(errors[gap - 1] < 3.0 * variances[gap - 1].sqrt());
+    }
+
+    #[test]
+    fn position_process_noise_lies_along_the_heading_whatever_the_heading() {
+        let params = EkfParams::default();
+        let along = process_noise(0.0, &params);
+        for theta in [0.3, PI / 4.0, 2.0, -2.7] {
+            let (s, c) = f64::sin_cos(theta);
+            let rot = Matrix2::new(c, -s, s, c);
+            let q = process_noise(theta, &params);
+            let position: Matrix2<f64> = q.fixed_view::<2, 2>(0, 0).into_owned();
+            let expected = rot * along.fixed_view::<2, 2>(0, 0) * rot.transpose();
+            assert!(
+                (position - expected).norm() < 1e-18,
+                "θ = {theta}: {position} vs {expected}"
+            );
+            // Across the heading only the floor.
+            let across = Vector2::new(-s, c);
+            let sideways = across.dot(&(position * across));
+            assert!(
+                (sideways - POSITION_NOISE_FLOOR).abs() < 1e-18,
+                "θ = {theta}"
+            );
+        }
+    }
+
+    #[test]
+    fn tick_mean_encoders_do_not_lag_an_acceleration() {
+        // From rest at a constant 0.4 m/s², noiseless: the encoders report
+        // each tick's mean speed, V − a·T/2, and the accelerometer a.
+        let robot = small();
+        let accel = 0.4;
+        let run = |window: f64| {
+            let mut ekf = Ekf::new(
+                RobotState::at_rest(0.0, 0.0, 0.0),
+                &EkfParams::default(),
+                robot,
+            );
+            let mut v = 0.0;
+            for _ in 0..20 {
+                ekf.predict(accel, DT).unwrap();
+                v += accel * DT;
+                let (l, r) = robot.wheel_speeds(v - accel * DT / 2.0, 0.0);
+                ekf.update_odometry(l, r, 0.0, accel, window).unwrap();
+            }
+            ekf.state().v - v
+        };
+        let (modelled, lagging) = (run(DT), run(0.0));
+        assert!(modelled.abs() < 1e-4, "speed error {modelled} m/s");
+        // Read as the speed now, the means pull V towards a·T/2 = 0.01 m/s
+        // behind the truth.
+        assert!(lagging < -2e-3, "speed error {lagging} m/s");
     }
 }

@@ -15,6 +15,18 @@
 //! connected in a tree structure with the formation leader at the root"): a
 //! breadth-first search over the visibility graph (eq 177) of the start
 //! positions.
+//!
+//! **Bound.** Eq 182 alone runs away: the nodes heard change every tick, and
+//! two nodes that hear only each other count each other up by one per tick
+//! (14 hops in the five-robot default, true maximum 4). And a node whose
+//! known count reaches α/ρ is never asked again (its IN score is ≤ 0), so a
+//! node that starts unreachable stays locked out. So every tick a node also
+//! runs the same breadth-first search over its own estimates of everyone's
+//! positions ([`graph_hops`]) and caps every count it holds, its own and the
+//! last reported ones, at that graph distance: `h_i = min(eq 182, d̂_i)`.
+//! Counts then never exceed the graph distance in the node's map, which is
+//! the true one up to the peer-estimate errors near the r_vis boundary; eq
+//! 182 still lowers a count faster when a short path is heard.
 
 use std::collections::VecDeque;
 
@@ -31,10 +43,12 @@ pub fn update_hops(is_leader: bool, previous: u32, heard_hops: &[u32], hops_cap:
     }
 }
 
-/// Initial hop counts: BFS over the graph of start positions within `r_vis`
-/// of each other (eq 177, strict), rooted at the leader; unreachable nodes
-/// (and every node, if `leader` is out of range) get `hops_cap`.
-pub fn initial_hops(positions: &[[f64; 2]], leader: usize, r_vis: f64, hops_cap: u32) -> Vec<u32> {
+/// Graph distances to the leader: BFS over the graph of `positions` within
+/// `r_vis` of each other (eq 177, strict), rooted at the leader; unreachable
+/// nodes (and every node, if `leader` is out of range) get `hops_cap`. The
+/// initial counts (start positions) and the per-tick bound (the node's
+/// estimates).
+pub fn graph_hops(positions: &[[f64; 2]], leader: usize, r_vis: f64, hops_cap: u32) -> Vec<u32> {
     let n = positions.len();
     let mut hops = vec![hops_cap; n];
     if leader >= n {
@@ -90,17 +104,17 @@ mod tests {
     }
 
     #[test]
-    fn initial_hops_is_a_bfs_on_a_chain() {
+    fn graph_hops_is_a_bfs_on_a_chain() {
         // 0 — 1 — 2 — 3 one metre apart, r_vis = 1.5; node 4 far away.
         let chain = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [10.0, 0.0]];
-        assert_eq!(initial_hops(&chain, 0, 1.5, 64), [0, 1, 2, 3, 64]);
-        assert_eq!(initial_hops(&chain, 2, 1.5, 64), [2, 1, 0, 1, 64]);
+        assert_eq!(graph_hops(&chain, 0, 1.5, 64), [0, 1, 2, 3, 64]);
+        assert_eq!(graph_hops(&chain, 2, 1.5, 64), [2, 1, 0, 1, 64]);
         // A shortcut: with r_vis = 2.5 node 2 is one hop from node 0.
-        assert_eq!(initial_hops(&chain, 0, 2.5, 64), [0, 1, 1, 2, 64]);
+        assert_eq!(graph_hops(&chain, 0, 2.5, 64), [0, 1, 1, 2, 64]);
         // Visibility is strict (eq 177): exactly r_vis apart is not linked.
-        assert_eq!(initial_hops(&chain, 0, 1.0, 64), [0, 64, 64, 64, 64]);
+        assert_eq!(graph_hops(&chain, 0, 1.0, 64), [0, 64, 64, 64, 64]);
         // Deep trees saturate at the cap; a bad leader index gives "unknown".
-        assert_eq!(initial_hops(&chain, 0, 1.5, 2), [0, 1, 2, 2, 2]);
-        assert_eq!(initial_hops(&chain, 9, 1.5, 64), [64; 5]);
+        assert_eq!(graph_hops(&chain, 0, 1.5, 2), [0, 1, 2, 2, 2]);
+        assert_eq!(graph_hops(&chain, 9, 1.5, 64), [64; 5]);
     }
 }

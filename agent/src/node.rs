@@ -28,9 +28,16 @@ use swarm_common::{
 /// Rejected frames that must agree before the EKF re-anchors on the camera.
 const REANCHOR_FRAMES: usize = 3;
 
-/// Allowance for odometry drift between the rejected frames of one
-/// re-anchoring (m), on top of the fixes' own noise.
+/// Allowance for the odometry's error between two consecutive rejected
+/// frames of one re-anchoring (m), on top of the fixes' own noise.
 const REANCHOR_DRIFT: f64 = 0.01;
+
+/// Speed (m/s) at which a robot may slide unseen by its odometry (pushed by
+/// another, wheels slipping): after a frame whose every candidate the gate
+/// rejected, the position variance grows by (this × the time since the
+/// last frame)², so a filter that lost track widens its gate until the LED
+/// is back in it, while a filter that is right rejects the reflections.
+const SLIP_SPEED: f64 = 0.1;
 
 /// Most ticks the peer estimates are propagated one by one in a step; a
 /// longer stall is covered by a longer first step.
@@ -182,7 +189,7 @@ impl Agent {
     pub fn new(config: AgentConfig) -> Self {
         let n = config.agent_ids.len();
         let start_positions: Vec<[f64; 2]> = config.starts.iter().map(|s| [s.x, s.y]).collect();
-        let initial_hops = hops::initial_hops(
+        let initial_hops = hops::graph_hops(
             &start_positions,
             config.leader,
             config.params.r_vis,
@@ -480,12 +487,20 @@ impl Agent {
             );
         }
         let heard_hops: Vec<u32> = heard.iter().map(|&j| self.hops[j]).collect();
-        self.hops[me] = hops::update_hops(
+        let eq182 = hops::update_hops(
             me == self.config.leader,
             self.hops[me],
             &heard_hops,
             p.hops_cap,
         );
+        // Eq 182 alone counts up round loops of nodes that hear only each
+        // other; the graph this agent sees in its estimates bounds every
+        // count, so no reachable node's count runs away (hops.rs).
+        let graph = hops::graph_hops(&self.positions, self.config.leader, p.r_vis, p.hops_cap);
+        for (h, bound) in self.hops.iter_mut().zip(&graph) {
+            *h = (*h).min(*bound);
+        }
+        self.hops[me] = eq182.min(graph[me]);
         self.reported_trust[me].copy_from_slice(&self.trust);
 
         let command = if self.waiting_for_fix {
@@ -543,7 +558,8 @@ impl Agent {
         }
         ok &= self
             .ekf
-            .update_odometry(s.wheel_left, s.wheel_right, s.gyro)
+            // The world's encoders average over its last tick.
+            .update_odometry(s.wheel_left, s.wheel_right, s.gyro, s.accel, self.config.dt)
             .is_ok();
         if let Some(fix) = input.fix.filter(|f| f.robot == self.config.id) {
             ok &= self.take_fix(&fix, input.tick);
@@ -593,7 +609,17 @@ impl Agent {
                     self.rejected.clear();
                     return true;
                 }
-                Ok(FixOutcome::Rejected { .. }) => self.stats.fixes_rejected += 1,
+                Ok(FixOutcome::Rejected { .. }) => {
+                    self.stats.fixes_rejected += 1;
+                    let since = self
+                        .rejected
+                        .last()
+                        .map_or(self.config.agent_ids.len() as u64, |f| {
+                            fix.tick.saturating_sub(f.fix.tick)
+                        });
+                    let slide = SLIP_SPEED * since as f64 * self.config.dt;
+                    self.ekf.inflate_position(slide * slide);
+                }
                 Err(_) => return false,
             }
         }
@@ -618,32 +644,47 @@ impl Agent {
 
     /// The newest rejected frame's candidate that heads the one chain of
     /// agreeing candidates over the kept frames, if there is exactly one
-    /// (see [`Self::take_fix`]).
+    /// (see [`Self::take_fix`]): each frame's candidate must be offset from
+    /// the prediction as the next frame's is, within the fixes' noise and
+    /// the odometry error the time between them allows.
     fn reanchor_candidate(&self) -> Option<FixCandidate> {
         if self.rejected.len() < REANCHOR_FRAMES {
             return None;
         }
-        // Two fixes of the same point differ by √2·σ_fix; allow 3 of those
-        // plus the odometry's drift over the frames.
-        let tolerance = 3.0 * std::f64::consts::SQRT_2 * self.config.ekf.fix_sigma + REANCHOR_DRIFT;
+        // Two fixes of the same point differ by √2·σ_fix; allow 3 of those.
+        let noise = 3.0 * std::f64::consts::SQRT_2 * self.config.ekf.fix_sigma + REANCHOR_DRIFT;
         let offset =
             |f: &RejectedFrame, c: &FixCandidate| [c.x - f.predicted[0], c.y - f.predicted[1]];
-        let close = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) <= tolerance;
+        let gap = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
         let (newest, older) = self.rejected.split_last()?;
         let mut chain: Option<(FixCandidate, [f64; 2])> = None;
         for c in newest.fix.candidates() {
-            let o = offset(newest, c);
-            let agrees = older
-                .iter()
-                .all(|f| f.fix.candidates().iter().any(|d| close(offset(f, d), o)));
+            let head = offset(newest, c);
+            let mut o = head;
+            let mut agrees = true;
+            for f in older.iter().rev() {
+                let nearest = f
+                    .fix
+                    .candidates()
+                    .iter()
+                    .map(|d| offset(f, d))
+                    .min_by(|a, b| gap(*a, o).total_cmp(&gap(*b, o)));
+                match nearest {
+                    Some(n) if gap(n, o) <= noise => o = n,
+                    _ => {
+                        agrees = false;
+                        break;
+                    }
+                }
+            }
             if !agrees {
                 continue;
             }
             match chain {
                 // Two different sources agree with the odometry: ambiguous.
-                Some((_, first)) if !close(first, o) => return None,
+                Some((_, first)) if gap(first, head) > noise => return None,
                 Some(_) => {}
-                None => chain = Some((*c, o)),
+                None => chain = Some((*c, head)),
             }
         }
         chain.map(|(c, _)| c)

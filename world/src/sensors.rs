@@ -10,7 +10,9 @@
 //!   real encoder is mounted at an arbitrary phase); the reported speed is
 //!   (count_k − count_{k−1})·q/T, so it is exact on average and off by up
 //!   to one quantum per sample. The quantisation is the encoders' only noise,
-//!   and it stays when `sensor_scale` is 0.
+//!   and it stays when `sensor_scale` is 0. It is the mean over the tick, not
+//!   the speed at its end: the agent's EKF models it so ("Encoder timing" in
+//!   `agent/src/ekf.rs`).
 //!
 //! Each robot draws from its own named streams (accel, gyro, and the two
 //! encoders' phases), so adding a robot changes nobody else's readings.
