@@ -118,7 +118,7 @@ mod tests {
     use super::*;
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_3, PI};
 
-    /// K2 = 0.3, K3 = 3, K4 = 0.15, r_robot = 0.08, k_goal = 0.6 (defaults).
+    /// Test values, not the defaults: K2 = 0.3, K3 = 3, K4 = 0.15, r_robot = 0.08, k_goal = 0.6.
     fn params() -> Params {
         Params {
             k2: 0.3,

@@ -112,9 +112,22 @@ pub fn find_spots(
     let Some(pixels) = width.checked_mul(height).and_then(|n| pixels.get(..n)) else {
         return 0;
     };
-    let mut maxima: Vec<u8> = pixels
-        .chunks(CHUNK)
-        .map(|c| c.iter().fold(0, |a: u8, &b| a.max(b)))
+    // Whole chunks have a length the compiler knows, so their maxima
+    // vectorise; the tail is one more, shorter chunk.
+    let chunks = pixels.chunks_exact(CHUNK);
+    let tail = chunks.remainder();
+    let mut maxima: Vec<u8> = Vec::with_capacity(pixels.len() / CHUNK + 1);
+    maxima.extend(chunks.map(|c| c.iter().fold(0, |a: u8, &b| a.max(b))));
+    if !tail.is_empty() {
+        maxima.push(tail.iter().fold(0, |a: u8, &b| a.max(b)));
+    }
+    // Only chunks that reach min_peak can hold a spot: usually a few dozen
+    // around each light, so the search below never walks the whole frame.
+    let mut bright: Vec<(usize, u8)> = maxima
+        .iter()
+        .copied()
+        .enumerate()
+        .filter(|&(_, m)| m >= min_peak)
         .collect();
     let same_spot = 2 * window + 1;
     let mut centres = [(0usize, 0usize); 8];
@@ -128,16 +141,13 @@ pub fn find_spots(
     };
     while found < capacity {
         // The chunk with the highest remaining maximum (the first on ties).
-        let Some((c, peak)) =
-            maxima
-                .iter()
-                .copied()
-                .enumerate()
-                .fold(None, |best: Option<(usize, u8)>, (c, m)| match best {
-                    Some((_, b)) if b >= m => best,
-                    _ => Some((c, m)),
-                })
-        else {
+        let Some((slot, (c, peak))) = bright.iter().copied().enumerate().fold(
+            None,
+            |best: Option<(usize, (usize, u8))>, (slot, (c, m))| match best {
+                Some((_, (_, b))) if b >= m => best,
+                _ => Some((slot, (c, m))),
+            },
+        ) else {
             break;
         };
         // A chunk left with nothing but found spots reads 0: done.
@@ -157,12 +167,15 @@ pub fn find_spots(
             centres[found] = (i, j);
             found += 1;
         }
-        // This chunk's maximum over what is not yet part of a found spot.
-        maxima[c] = chunk
-            .iter()
-            .enumerate()
-            .filter(|&(d, _)| !suppressed(&centres[..found], start + d))
-            .fold(0, |a, (_, &p)| a.max(p));
+        // This chunk's maximum over what is not yet part of a found spot
+        // (the suppression test only for pixels that would raise it).
+        let mut rest = 0;
+        for (d, &p) in chunk.iter().enumerate() {
+            if p > rest && !suppressed(&centres[..found], start + d) {
+                rest = p;
+            }
+        }
+        bright[slot].1 = rest;
     }
     found
 }
