@@ -17,16 +17,15 @@
 //! positions.
 //!
 //! **Bound.** Eq 182 alone runs away: the nodes heard change every tick, and
-//! two nodes that hear only each other count each other up by one per tick
-//! (14 hops in the five-robot default, true maximum 4). And a node whose
-//! known count reaches α/ρ is never asked again (its IN score is ≤ 0), so a
-//! node that starts unreachable stays locked out. So every tick a node also
-//! runs the same breadth-first search over its own estimates of everyone's
-//! positions ([`graph_hops`]) and caps every count it holds, its own and the
-//! last reported ones, at that graph distance: `h_i = min(eq 182, d̂_i)`.
-//! Counts then never exceed the graph distance in the node's map, which is
-//! the true one up to the peer-estimate errors near the r_vis boundary; eq
-//! 182 still lowers a count faster when a short path is heard.
+//! two nodes that hear only each other count each other up by one per tick.
+//! And a node whose known count reaches α/ρ is never asked again (its IN
+//! score is ≤ 0), so a node that starts unreachable stays locked out. So
+//! every tick a node also runs the same breadth-first search over its own
+//! estimates of everyone's positions ([`graph_hops`]): its own count is
+//! `h_i = min(eq 182, d̂_i)`, and a node it holds as unknown (`hops_cap`)
+//! gets `d̂_j`. Counts then never exceed the graph distance in the node's
+//! map, which is the true one up to the peer-estimate errors near the r_vis
+//! boundary; eq 182 still lowers a count faster when a short path is heard.
 
 use std::collections::VecDeque;
 

@@ -494,11 +494,14 @@ impl Agent {
             p.hops_cap,
         );
         // Eq 182 alone counts up round loops of nodes that hear only each
-        // other; the graph this agent sees in its estimates bounds every
-        // count, so no reachable node's count runs away (hops.rs).
+        // other: the graph this agent sees in its estimates bounds its own
+        // count, and stands in for a node never heard from, so that a node
+        // unreachable at the start is not locked out for good (hops.rs).
         let graph = hops::graph_hops(&self.positions, self.config.leader, p.r_vis, p.hops_cap);
         for (h, bound) in self.hops.iter_mut().zip(&graph) {
-            *h = (*h).min(*bound);
+            if *h >= p.hops_cap {
+                *h = *bound;
+            }
         }
         self.hops[me] = eq182.min(graph[me]);
         self.reported_trust[me].copy_from_slice(&self.trust);
