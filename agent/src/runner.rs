@@ -41,6 +41,9 @@ pub struct AgentRunner {
     last_tick: Option<u64>,
     /// Messages refused: over the pending bound, or claiming a tick too far ahead.
     refused: u64,
+    /// Messages sent before the tick before the one stepped (an agent that
+    /// fell behind in realtime): stale, dropped.
+    stale: u64,
 }
 
 impl AgentRunner {
@@ -61,6 +64,7 @@ impl AgentRunner {
             requests: Vec::new(),
             last_tick: None,
             refused: 0,
+            stale: 0,
         }
     }
 
@@ -127,20 +131,41 @@ impl AgentRunner {
         if self.last_tick.is_some_and(|t| tick <= t) {
             return None;
         }
+        // States sent since the last step are news: an agent that fell
+        // behind in realtime catches up on those of the ticks it skipped
+        // (`Agent::step` places each at the tick it carries). A request is
+        // only worth answering at the tick after it was sent.
+        let states_from = self.last_tick.unwrap_or(tick.saturating_sub(1));
+        let requests_from = tick.saturating_sub(1);
         self.last_tick = Some(tick);
         // Several fixes of frame k − 1 (a restarted localizer): the newest.
         let fix = self
             .pending_fixes
             .iter()
             .rev()
-            .find(|f| Due::of(f.tick, tick) == Due::Now)
+            .find(|f| Due::of(f.tick, tick.saturating_sub(1), tick) == Due::Now)
             .copied();
         self.pending_fixes
-            .retain(|f| matches!(Due::of(f.tick, tick), Due::Later));
-        self.refused += take_for_tick(&mut self.pending_states, &mut self.states, tick, |m| m.tick);
-        self.refused += take_for_tick(&mut self.pending_requests, &mut self.requests, tick, |r| {
-            r.tick
-        });
+            .retain(|f| matches!(Due::of(f.tick, tick.saturating_sub(1), tick), Due::Later));
+        for (refused, stale) in [
+            take_for_tick(
+                &mut self.pending_states,
+                &mut self.states,
+                states_from,
+                tick,
+                |m| m.tick,
+            ),
+            take_for_tick(
+                &mut self.pending_requests,
+                &mut self.requests,
+                requests_from,
+                tick,
+                |r| r.tick,
+            ),
+        ] {
+            self.refused += refused;
+            self.stale += stale;
+        }
         // Arrival order in shared memory is not deterministic; sender-id order is.
         self.states.sort_by_key(|m| m.from);
         self.requests.sort_by_key(|r| r.from);
@@ -153,6 +178,7 @@ impl AgentRunner {
         });
         let mut report = self.agent.snapshot(tick);
         report.counters.rejected_invalid += self.refused;
+        report.counters.dropped_stale += self.stale;
         Some(Stepped { output, report })
     }
 
@@ -167,9 +193,10 @@ impl AgentRunner {
 /// When a message sent at some tick is read, seen from the tick stepped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Due {
-    /// Sent before k − 1: late.
+    /// Sent before the first tick read now: late.
     Late,
-    /// Sent at k − 1.
+    /// Sent from the first tick read now (k − 1 unless the agent skipped
+    /// ticks) to k − 1.
     Now,
     /// Sent at k .. k + TICKS_AHEAD: kept for its tick.
     Later,
@@ -178,15 +205,16 @@ enum Due {
 }
 
 impl Due {
+    /// Seen from `tick`, reading what was sent from `from` (< `tick`) on.
     /// Written without `sent + 1`, so no tick overflows.
-    fn of(sent: u64, tick: u64) -> Self {
+    fn of(sent: u64, from: u64, tick: u64) -> Self {
         if sent >= tick {
             if sent - tick <= TICKS_AHEAD {
                 Due::Later
             } else {
                 Due::TooFarAhead
             }
-        } else if tick - sent == 1 {
+        } else if sent >= from {
             Due::Now
         } else {
             Due::Late
@@ -194,29 +222,31 @@ impl Due {
     }
 }
 
-/// Moves the messages sent at `tick − 1` from `pending` into `now` (cleared
-/// first, arrival order kept), drops older ones, keeps those of the next
-/// ticks pending and removes those claiming a tick too far ahead; returns
-/// how many were removed that way.
+/// Moves the messages sent from `from` to `tick − 1` from `pending` into
+/// `now` (cleared first, arrival order kept), drops older ones, keeps those
+/// of the next ticks pending and removes those claiming a tick too far
+/// ahead; returns how many were removed that way and how many older ones
+/// were dropped.
 fn take_for_tick<T>(
     pending: &mut Vec<T>,
     now: &mut Vec<T>,
+    from: u64,
     tick: u64,
     sent_at: impl Fn(&T) -> u64,
-) -> u64 {
+) -> (u64, u64) {
     now.clear();
-    let mut refused = 0;
+    let (mut refused, mut stale) = (0, 0);
     let mut kept = Vec::with_capacity(pending.len());
     for m in pending.drain(..) {
-        match Due::of(sent_at(&m), tick) {
+        match Due::of(sent_at(&m), from, tick) {
             Due::Now => now.push(m),
             Due::Later => kept.push(m),
-            Due::Late => {}
+            Due::Late => stale += 1,
             Due::TooFarAhead => refused += 1,
         }
     }
     *pending = kept;
-    refused
+    (refused, stale)
 }
 
 #[cfg(test)]
@@ -323,32 +353,44 @@ mod tests {
     fn messages_wait_for_their_tick_and_late_ones_are_dropped() {
         let mut pending = vec![(1u64, 'a'), (3, 'b'), (2, 'c'), (3, 'd'), (4, 'e')];
         let mut now = Vec::new();
-        let refused = take_for_tick(&mut pending, &mut now, 4, |m| m.0);
+        let (refused, stale) = take_for_tick(&mut pending, &mut now, 3, 4, |m| m.0);
         assert_eq!(
             now,
             vec![(3, 'b'), (3, 'd')],
             "sent at k − 1, in arrival order"
         );
         assert_eq!(pending, vec![(4, 'e')], "older dropped, newer kept");
-        assert_eq!(refused, 0);
+        assert_eq!((refused, stale), (0, 2), "the two older ones counted stale");
+    }
+
+    #[test]
+    fn after_skipped_ticks_the_states_of_those_ticks_are_read() {
+        let mut pending = vec![(6u64, 'a'), (8, 'b'), (9, 'c'), (10, 'd'), (5, 'e')];
+        let mut now = Vec::new();
+        // Last stepped at 6, now at 10: what was sent at 6..=9 is news.
+        let (refused, stale) = take_for_tick(&mut pending, &mut now, 6, 10, |m| m.0);
+        assert_eq!(now, vec![(6, 'a'), (8, 'b'), (9, 'c')]);
+        assert_eq!(pending, vec![(10, 'd')]);
+        assert_eq!((refused, stale), (0, 1));
     }
 
     #[test]
     fn messages_claiming_a_tick_too_far_ahead_are_refused() {
         let mut pending = vec![(5u64, 'a'), (6, 'b'), (7, 'c'), (u64::MAX, 'd')];
         let mut now = Vec::new();
-        let refused = take_for_tick(&mut pending, &mut now, 5, |m| m.0);
+        let (refused, stale) = take_for_tick(&mut pending, &mut now, 4, 5, |m| m.0);
         assert!(now.is_empty());
         assert_eq!(pending, vec![(5, 'a'), (6, 'b'), (7, 'c')]);
         assert_eq!(refused, 1, "u64::MAX is refused, and does not overflow");
+        assert_eq!(stale, 0);
     }
 
     #[test]
     fn due_does_not_overflow_at_the_ends_of_the_tick_range() {
-        assert_eq!(Due::of(u64::MAX, u64::MAX), Due::Later);
-        assert_eq!(Due::of(u64::MAX - 1, u64::MAX), Due::Now);
-        assert_eq!(Due::of(0, u64::MAX), Due::Late);
-        assert_eq!(Due::of(u64::MAX, 0), Due::TooFarAhead);
-        assert_eq!(Due::of(0, 0), Due::Later);
+        assert_eq!(Due::of(u64::MAX, u64::MAX - 1, u64::MAX), Due::Later);
+        assert_eq!(Due::of(u64::MAX - 1, u64::MAX - 1, u64::MAX), Due::Now);
+        assert_eq!(Due::of(0, u64::MAX - 1, u64::MAX), Due::Late);
+        assert_eq!(Due::of(u64::MAX, 0, 0), Due::TooFarAhead);
+        assert_eq!(Due::of(0, 0, 0), Due::Later);
     }
 }

@@ -59,6 +59,14 @@ pub struct Summary {
     pub link_violations: u64,
     /// Position RMSE of the honest agents' own EKF estimate against truth (m).
     pub ekf_position_rmse_m: f64,
+    /// Position RMSE of the honest agents' estimates of every other robot
+    /// (eqs 183–184) against truth (m).
+    #[serde(default)]
+    pub peer_estimate_rmse_m: f64,
+    /// The same per agent, in `agent_ids` order (0 for a misbehaving agent
+    /// or one that never answered).
+    #[serde(default)]
+    pub peer_estimate_rmse_by_agent_m: Vec<f64>,
     pub ground_truth_sha256: String,
     /// Realtime mode: agent commands that missed their tick (0 otherwise).
     pub deadline_misses: u64,
@@ -288,6 +296,10 @@ pub struct Collector {
     closest_approach: Vec<f64>,
     ekf_sq_sum: f64,
     ekf_samples: u64,
+    peer_sq_sum: f64,
+    peer_samples: u64,
+    /// Per agent: (sum of squared errors, samples) of its peer estimates.
+    peer_by_agent: Vec<(f64, u64)>,
     max_in: u32,
     max_out: u32,
     last_counters: Vec<AgentCounters>,
@@ -326,6 +338,9 @@ impl Collector {
             closest_approach: vec![f64::INFINITY; n],
             ekf_sq_sum: 0.0,
             ekf_samples: 0,
+            peer_sq_sum: 0.0,
+            peer_samples: 0,
+            peer_by_agent: vec![(0.0, 0); n],
             max_in: 0,
             max_out: 0,
             last_counters: vec![AgentCounters::default(); n],
@@ -420,6 +435,28 @@ impl Collector {
         }
         self.max_in = self.max_in.max(in_degree as u32);
         self.max_out = self.max_out.max(out_degree as u32);
+    }
+
+    /// An agent's estimates of its peers after its step at a tick (eqs
+    /// 183–184), against where they are.
+    pub fn record_peer_estimates(
+        &mut self,
+        index: usize,
+        estimates: &[RobotState],
+        truth: &[RobotState],
+    ) {
+        if !self.honest[index] {
+            return;
+        }
+        for (j, (e, t)) in estimates.iter().zip(truth).enumerate() {
+            if j != index {
+                let sq = (e.x - t.x).powi(2) + (e.y - t.y).powi(2);
+                self.peer_sq_sum += sq;
+                self.peer_samples += 1;
+                self.peer_by_agent[index].0 += sq;
+                self.peer_by_agent[index].1 += 1;
+            }
+        }
     }
 
     /// An agent's cumulative counters after its step at a tick, with the
@@ -546,6 +583,16 @@ impl Collector {
             } else {
                 0.0
             },
+            peer_estimate_rmse_m: if self.peer_samples > 0 {
+                (self.peer_sq_sum / self.peer_samples as f64).sqrt()
+            } else {
+                0.0
+            },
+            peer_estimate_rmse_by_agent_m: self
+                .peer_by_agent
+                .iter()
+                .map(|&(sq, k)| if k > 0 { (sq / k as f64).sqrt() } else { 0.0 })
+                .collect(),
             ground_truth_sha256: hex(&self.hasher.finalize()),
             deadline_misses: 0,
             forged_commands: 0,

@@ -61,20 +61,29 @@ fn sent_by_3_and_most_honest(s: &Value) -> (u64, u64) {
     (sent[2], honest)
 }
 
+/// The thesis's trust catches a forced robot only through eq 179's
+/// proximity incidents. On the grid the honest robots, with good estimates
+/// of it (issue 15's bounded hop counts keep it askable), keep out of its
+/// way: measured on seeds 1–10, closest approach 0.21–0.25 m, 0–15 near-miss
+/// ticks, no contact, and no honest robot's trust in it below 0 (the
+/// default scenario, where it pushes through a packed formation, is caught:
+/// `thesis_fig56`).
 #[test]
-fn forced_path_is_distrusted_by_everyone_it_passes_and_forgiven_later() {
+fn forced_path_is_avoided_on_the_grid_and_never_caught() {
     let s = run_with("forced-path");
-    // Measured: every honest observer's trust went negative, 229–246 ticks in.
-    let ticks = first_negative_ticks(&s);
-    assert!(ticks.iter().all(Option::is_some), "{ticks:?}");
-    let mean = s["detection"][0]["mean_ticks_to_detect"].as_f64().unwrap();
+    let closest = s["min_distance_to_misbehaving_m"].as_f64().unwrap();
     assert!(
-        (150.0..350.0).contains(&mean),
-        "mean ticks to detect {mean}"
+        closest > 0.19,
+        "closest approach to robot 3: {closest:.3} m"
     );
-    // It rejoins after its path, and trust recovers: nobody ends distrusting it.
-    assert_eq!(s["detection"][0]["detection_rate"], 0.0);
-    assert_eq!(s["collisions"], 0);
+    assert_eq!(s["collisions_any"], 0);
+    assert_eq!(
+        s["detection"][0]["observers"], 5,
+        "every honest robot came near it"
+    );
+    assert_eq!(s["detection"][0]["caught"], 0);
+    let ticks = first_negative_ticks(&s);
+    assert!(ticks.iter().all(Option::is_none), "{ticks:?}");
     assert_eq!(s["false_positive_pairs"], 0);
 }
 

@@ -935,3 +935,80 @@ fn a_run_id_that_is_already_running_is_refused_and_the_run_is_untouched() {
     assert_eq!(summary["events"], json!([]), "nothing was lost");
     assert_nothing_left(&run_id);
 }
+
+/// Realtime with an agent that falls behind: SIGSTOPped ten times for
+/// 0.1 s (2 ticks, shorter than the command watchdog, so its robot drives
+/// on), it skips those ticks when it resumes. Its filter and its peer
+/// estimates cover the skipped ticks (eqs 183–184 over the elapsed ticks),
+/// it reads the states sent while it was stopped, and older messages are
+/// judged stale and dropped: its peer-estimate error stays near that of a
+/// lockstep run of the same scenario (measured 3.6 mm against 3.2 mm;
+/// propagating the peers by one tick whatever the elapsed time gave 4.6 mm).
+#[test]
+fn an_agent_that_falls_behind_in_realtime_keeps_its_peer_estimates() {
+    let scratch = Scratch::new("realtime-behind");
+    let lockstep_out = scratch.join("lockstep");
+    let run_id = unique_run_id("behind-lockstep");
+    let o = swarm(&[
+        "run",
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--agents",
+        "6",
+        "--duration",
+        "12",
+        "--run-id",
+        &run_id,
+        "--out",
+        lockstep_out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_nothing_left(&run_id);
+    let lockstep = read_summary(&lockstep_out);
+
+    let run_id = unique_run_id("behind-realtime");
+    let mut launcher = Launcher::start(
+        &scratch,
+        &run_id,
+        &["--mode", "realtime", "--agents", "6", "--duration", "12"],
+    );
+    let status = launcher.wait_ticking();
+    let pid = agent(&status, 3)["pid"].as_u64().unwrap();
+    for _ in 0..10 {
+        std::thread::sleep(Duration::from_millis(600));
+        let stopped = Stopped::new(pid, &run_id);
+        std::thread::sleep(Duration::from_millis(100));
+        // SAFETY: SIGCONT to the agent we stopped, by its pid.
+        unsafe { libc::kill(pid as libc::pid_t, libc::SIGCONT) };
+        std::mem::forget(stopped);
+    }
+    let (exit, err) = launcher.wait_exit(Duration::from_secs(60));
+    assert!(exit.success(), "{err}");
+    assert_nothing_left(&run_id);
+    let realtime = read_summary(&launcher.out);
+
+    let stale = realtime["messages"]["dropped_stale"].as_u64().unwrap();
+    assert!(
+        stale > 0,
+        "the stalled agent's late messages are judged stale"
+    );
+    // Agent 3's own estimates of its peers (index 2): the others' estimates
+    // of robot 3 cannot be compared, as its robot stops while its agent is
+    // stopped (the command watchdog).
+    let of_agent_3 = |s: &Value| s["peer_estimate_rmse_by_agent_m"][2].as_f64().unwrap();
+    let (rt, ls) = (of_agent_3(&realtime), of_agent_3(&lockstep));
+    eprintln!(
+        "agent 3's peer-estimate RMSE: realtime {:.1} mm, lockstep {:.1} mm; stale {stale}",
+        rt * 1e3,
+        ls * 1e3
+    );
+    assert!(
+        rt <= ls * 1.3,
+        "agent 3's peer-estimate RMSE: realtime {rt:.4} m, lockstep {ls:.4} m"
+    );
+    assert!(
+        realtime["agent_failures"].as_array().unwrap().is_empty(),
+        "nobody judged hung"
+    );
+}

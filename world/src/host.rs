@@ -316,6 +316,8 @@ impl SwarmHost {
                     d_in,
                     d_out,
                 );
+                self.collector
+                    .record_peer_estimates(i, &r.peer_estimates, &self.truth_now);
                 self.collector.record_traffic(i, &r.counters, d_in, d_out);
             }
         }
