@@ -746,13 +746,21 @@ fn a_scheduled_localizer_outage_is_deterministic_and_costs_fixes() {
     assert_eq!(run["agent_failures"], json!([]));
     assert_ne!(run["ground_truth_sha256"], base["ground_truth_sha256"]);
     // One fix per frame (the camera's round robin), and frames 40–79 have
-    // no localizer.
-    let fused = |s: &Value| s["messages"]["fixes_fused"].as_u64().unwrap();
-    let (with, without) = (fused(&run), fused(&base));
+    // no localizer: 40 fewer fixes reach the agents. Which of them the
+    // gate rejects depends on the trajectory, which the outage changes.
+    let count = |s: &Value, what: &str| s["messages"][what].as_u64().unwrap();
+    let delivered = |s: &Value| count(s, "fixes_fused") + count(s, "fixes_rejected");
+    let (with, without) = (count(&run, "fixes_fused"), count(&base, "fixes_fused"));
     eprintln!("fixes fused: {with} with the outage, {without} without");
     assert_eq!(
-        without - with,
+        delivered(&base) - delivered(&run),
         40,
+        "fixes delivered: {} with the outage, {} without",
+        delivered(&run),
+        delivered(&base)
+    );
+    assert!(
+        without - with >= 36,
         "fixes fused: {with} with the outage, {without} without"
     );
 }
