@@ -621,14 +621,25 @@ fn hex(bytes: &[u8]) -> String {
 /// then a rename, so a reader (the launcher, a restarted agent) sees the old
 /// file or the new one, never half of one. Creates the directory if needed.
 pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
-    // Hidden, so whoever lists the directory does not take it for a file.
+    use std::io::Write;
+    let dir = match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)?;
+            dir
+        }
+        None => std::path::Path::new("."),
+    };
+    // Created exclusively under a random hidden name, so nobody can plant a
+    // file or symlink there first and a reader never sees a partial file.
     let name = path.file_name().unwrap_or_default().to_string_lossy();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
+    let mut tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(".tmp")
+        // What `fs::write` gives (the umask applies), not tempfile's 0600.
+        .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
+        .tempfile_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.persist(path).map(drop).map_err(|e| e.error)
 }
 
 /// Writes `value` as pretty JSON to `path` with [`write_atomically`].
@@ -641,4 +652,55 @@ pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::R
 pub fn read_json<T: for<'de> Deserialize<'de>>(path: &std::path::Path) -> std::io::Result<T> {
     let text = std::fs::read_to_string(path)?;
     serde_json::from_str(&text).map_err(std::io::Error::other)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("swarm-common-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn an_atomic_write_replaces_the_file_and_leaves_nothing_else() {
+        let dir = scratch("atomic");
+        let path = dir.join("summary.json");
+        write_atomically(&path, b"old").unwrap();
+        write_atomically(&path, b"new").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["summary.json"], "no temporary file left");
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(
+            mode & 0o600,
+            0o600,
+            "readable and writable by its owner: {mode:o}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The temporary name is not predictable: a symlink planted where the
+    /// old fixed name (`.NAME.tmp`) was is neither followed nor replaced.
+    #[test]
+    fn an_atomic_write_does_not_follow_a_planted_symlink() {
+        let dir = scratch("symlink");
+        let victim = dir.join("victim");
+        std::fs::write(&victim, b"precious").unwrap();
+        std::os::unix::fs::symlink(&victim, dir.join(".summary.json.tmp")).unwrap();
+        write_atomically(&dir.join("summary.json"), b"run results").unwrap();
+        assert_eq!(std::fs::read(&victim).unwrap(), b"precious");
+        assert_eq!(
+            std::fs::read(dir.join("summary.json")).unwrap(),
+            b"run results"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
