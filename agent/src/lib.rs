@@ -11,6 +11,7 @@ pub mod checkpoint;
 pub mod ekf;
 pub mod field;
 pub mod hops;
+pub mod linkfault;
 pub mod links;
 pub mod node;
 pub mod peers;

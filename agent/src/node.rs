@@ -71,6 +71,9 @@ pub struct AgentConfig {
     pub dt: f64,
     pub arena: [f64; 2],
     pub misbehaviour: Option<MisbehaviourPlan>,
+    /// The scenario's seed and link faults, for the runner's link model.
+    pub seed: u64,
+    pub links: swarm_common::linkfault::LinkFaults,
 }
 
 /// A misbehaviour with its start tick and resolved path.
@@ -113,6 +116,8 @@ impl AgentConfig {
             dt: scenario.dt,
             arena: [scenario.arena.width, scenario.arena.height],
             misbehaviour,
+            seed: scenario.seed,
+            links: scenario.links.clone(),
         })
     }
 }

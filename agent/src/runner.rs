@@ -4,10 +4,15 @@
 //! sent at k − 1 are read, in sender-id order), late ones are dropped, and
 //! the checkpoint falls due every [`CHECKPOINT_EVERY`] ticks.
 //!
+//! Link faults (`[links]`) are applied here, on the receiving side, as the
+//! messages of a tick are taken: the one place both drivers share. A
+//! delayed message is held and handed to the agent at its later tick.
+//!
 //! Pure: the driver delivers what it received and asks for a step.
 //! Whether a state was solicited is the agent's own business ([`Agent::step`]).
 
 use crate::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
+use crate::linkfault::{Fate, LinkModel, MessageKind};
 use crate::node::{Agent, AgentInput, AgentOutput};
 use swarm_common::snapshot::AgentSnapshot;
 use swarm_common::{AgentId, Fix, PeerState, Request, SensorPacket};
@@ -41,6 +46,21 @@ pub struct AgentRunner {
     last_tick: Option<u64>,
     /// Messages refused: over the pending bound, or claiming a tick too far ahead.
     refused: u64,
+    /// The link faults into this agent; None on perfect links.
+    links: Option<LinkModel>,
+    /// Delayed messages with the tick they are released at.
+    held_states: Vec<(u64, PeerState)>,
+    held_requests: Vec<(u64, Request)>,
+    faults: LinkCounts,
+}
+
+/// What the link faults did to the messages into one agent.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    pub lost: u64,
+    pub delayed: u64,
+    pub duplicated: u64,
+    pub partitioned: u64,
 }
 
 impl AgentRunner {
@@ -49,6 +69,7 @@ impl AgentRunner {
         let config = agent.config();
         let me = config.id;
         let peers = config.agent_ids.len().saturating_sub(1).max(1);
+        let links = LinkModel::new(&config.links, config.dt, config.seed, me);
         Self {
             agent,
             me,
@@ -61,7 +82,16 @@ impl AgentRunner {
             requests: Vec::new(),
             last_tick: None,
             refused: 0,
+            links,
+            held_states: Vec::new(),
+            held_requests: Vec::new(),
+            faults: LinkCounts::default(),
         }
+    }
+
+    /// What the link faults did so far.
+    pub fn link_counts(&self) -> LinkCounts {
+        self.faults
     }
 
     pub fn agent(&self) -> &Agent {
@@ -141,6 +171,29 @@ impl AgentRunner {
         self.refused += take_for_tick(&mut self.pending_requests, &mut self.requests, tick, |r| {
             r.tick
         });
+        if let Some(model) = self.links.as_mut() {
+            let counts = &mut self.faults;
+            let kind = MessageKind::State;
+            apply_faults(
+                model,
+                counts,
+                kind,
+                tick,
+                &mut self.states,
+                &mut self.held_states,
+                |m| (m.from, m.tick),
+            );
+            let kind = MessageKind::Request;
+            apply_faults(
+                model,
+                counts,
+                kind,
+                tick,
+                &mut self.requests,
+                &mut self.held_requests,
+                |r| (r.from, r.tick),
+            );
+        }
         // Arrival order in shared memory is not deterministic; sender-id order is.
         self.states.sort_by_key(|m| m.from);
         self.requests.sort_by_key(|r| r.from);
@@ -153,6 +206,10 @@ impl AgentRunner {
         });
         let mut report = self.agent.snapshot(tick);
         report.counters.rejected_invalid += self.refused;
+        report.counters.lost += self.faults.lost;
+        report.counters.delayed += self.faults.delayed;
+        report.counters.duplicated += self.faults.duplicated;
+        report.counters.partitioned += self.faults.partitioned;
         Some(Stepped { output, report })
     }
 
@@ -162,6 +219,54 @@ impl AgentRunner {
             .filter(|t| t.is_multiple_of(CHECKPOINT_EVERY))
             .map(|t| self.agent.checkpoint(&self.run_id, t))
     }
+}
+
+/// Puts the messages of `now` (sent at `tick` − 1, arrival order) through
+/// the link faults: cut and lost ones go, delayed ones (and their copies)
+/// are held, and the held ones due at `tick` join, after the fresh ones in
+/// the order they were held (deterministic: decided tick by tick).
+fn apply_faults<T: Clone>(
+    model: &mut LinkModel,
+    counts: &mut LinkCounts,
+    kind: MessageKind,
+    tick: u64,
+    now: &mut Vec<T>,
+    held: &mut Vec<(u64, T)>,
+    link_of: impl Fn(&T) -> (AgentId, u64),
+) {
+    let mut passed = Vec::with_capacity(now.len());
+    for m in now.drain(..) {
+        let (from, sent) = link_of(&m);
+        match model.fate(from, sent, kind) {
+            Fate::Partitioned => counts.partitioned += 1,
+            Fate::Lost => counts.lost += 1,
+            Fate::Delivered { delay, duplicated } => {
+                let copies = if duplicated {
+                    counts.duplicated += 1;
+                    2
+                } else {
+                    1
+                };
+                if delay == 0 {
+                    passed.extend(std::iter::repeat_n(m, copies));
+                } else {
+                    counts.delayed += 1;
+                    let due = tick.saturating_add(u64::from(delay));
+                    held.extend(std::iter::repeat_n((due, m), copies));
+                }
+            }
+        }
+    }
+    // `<=`: a realtime agent may skip a tick; what fell due then comes now.
+    let mut i = 0;
+    while i < held.len() {
+        if held[i].0 <= tick {
+            passed.push(held.remove(i).1);
+        } else {
+            i += 1;
+        }
+    }
+    *now = passed;
 }
 
 /// When a message sent at some tick is read, seen from the tick stepped.
@@ -317,6 +422,83 @@ mod tests {
             (cp.tick, cp.run_id.as_str()),
             (CHECKPOINT_EVERY, "test-run")
         );
+    }
+
+    fn faulty_runner(links: swarm_common::linkfault::LinkFaults, id: AgentId) -> AgentRunner {
+        let mut s = Scenario::grid(4, 1).unwrap();
+        s.links = links;
+        runner(&s, id)
+    }
+
+    #[test]
+    fn link_faults_lose_hold_and_copy_messages_at_the_receiver() {
+        use swarm_common::linkfault::{LinkFaults, Partition};
+        let mut r = faulty_runner(
+            LinkFaults {
+                loss: 1.0,
+                ..LinkFaults::default()
+            },
+            1,
+        );
+        r.deliver_request(request(2, 1, 0));
+        r.deliver_request(request(3, 1, 0));
+        r.step(0, sensors(0, 1)).unwrap();
+        let out = r.step(1, sensors(1, 1)).unwrap();
+        assert_eq!(out.report.counters.requests_received, 0);
+        assert_eq!(out.report.counters.lost, 2);
+
+        // Delayed by 2: sent at 0, due at 1, handed over at 3, where the
+        // agent judges it stale.
+        let mut r = faulty_runner(
+            LinkFaults {
+                delay: 2,
+                ..LinkFaults::default()
+            },
+            1,
+        );
+        r.deliver_request(request(2, 1, 0));
+        for t in 0..3 {
+            let out = r.step(t, sensors(t, 1)).unwrap();
+            assert_eq!(out.report.counters.dropped_stale, 0, "held at {t}");
+        }
+        assert_eq!(r.link_counts().delayed, 1);
+        let out = r.step(3, sensors(3, 1)).unwrap();
+        assert_eq!(out.report.counters.dropped_stale, 1, "released at 3, stale");
+        assert_eq!(out.report.counters.requests_received, 0);
+
+        let mut r = faulty_runner(
+            LinkFaults {
+                duplicate: 1.0,
+                ..LinkFaults::default()
+            },
+            1,
+        );
+        r.deliver_request(request(2, 1, 0));
+        r.step(0, sensors(0, 1)).unwrap();
+        let out = r.step(1, sensors(1, 1)).unwrap();
+        assert_eq!(out.report.counters.duplicated, 1);
+        assert_eq!(out.report.counters.requests_received, 2, "read twice");
+
+        // Robot 1 cut off from the rest for ticks 20..40.
+        let mut r = faulty_runner(
+            LinkFaults {
+                partitions: vec![Partition {
+                    a: vec![1],
+                    b: vec![],
+                    from: 1.0,
+                    until: 2.0,
+                }],
+                ..LinkFaults::default()
+            },
+            1,
+        );
+        // (tick sent, messages cut so far): the window is [from, until).
+        for (t, cut) in [(19u64, 0), (20, 1), (39, 2), (40, 2)] {
+            r.deliver_request(request(2, 1, t));
+            let out = r.step(t + 1, sensors(t + 1, 1)).unwrap();
+            assert_eq!(out.report.counters.partitioned, cut, "sent at {t}");
+        }
+        assert_eq!(r.link_counts().partitioned, 2);
     }
 
     #[test]

@@ -6,6 +6,7 @@
 
 pub mod angle;
 pub mod camera;
+pub mod linkfault;
 pub mod results;
 pub mod rng;
 pub mod robot_type;

@@ -192,6 +192,16 @@ pub struct Messages {
     pub requests_sent: u64,
     pub fixes_fused: u64,
     pub fixes_rejected: u64,
+    /// Link faults (`[links]`), counted by the receivers: messages lost,
+    /// delivered late, delivered twice, and cut by a partition.
+    #[serde(default)]
+    pub lost: u64,
+    #[serde(default)]
+    pub delayed: u64,
+    #[serde(default)]
+    pub duplicated: u64,
+    #[serde(default)]
+    pub partitioned: u64,
 }
 
 /// Defines [`AgentCounters`] once: the struct, its field names (the
@@ -239,6 +249,14 @@ agent_counters! {
     relocalizations,
     /// States older than the tick this agent's estimates already describe.
     dropped_stale,
+    /// Messages into this agent the link faults lost (`[links]`).
+    lost,
+    /// Messages into this agent the link faults delivered late.
+    delayed,
+    /// Messages into this agent the link faults delivered twice.
+    duplicated,
+    /// Messages into this agent a partition cut.
+    partitioned,
 }
 
 /// The counters of an agent's earlier incarnations (before restarts).
@@ -268,6 +286,10 @@ impl Messages {
         self.requests_sent += c.requests_sent;
         self.fixes_fused += c.fixes_fused;
         self.fixes_rejected += c.fixes_rejected;
+        self.lost += c.lost;
+        self.delayed += c.delayed;
+        self.duplicated += c.duplicated;
+        self.partitioned += c.partitioned;
     }
 }
 

@@ -9,6 +9,7 @@
 
 use crate::AgentId;
 use crate::camera::CameraConfig;
+use crate::linkfault::LinkFaults;
 use crate::robot_type::RobotKind;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -64,6 +65,8 @@ pub struct Scenario {
     pub camera: CameraConfig,
     /// What `swarm run` does when a process fails.
     pub supervision: Supervision,
+    /// Faults on the peer links (loss, delay, duplication, partitions).
+    pub links: LinkFaults,
 }
 
 impl Default for Scenario {
@@ -84,6 +87,7 @@ impl Default for Scenario {
             noise: Noise::default(),
             camera: CameraConfig::default(),
             supervision: Supervision::default(),
+            links: LinkFaults::default(),
         }
     }
 }
@@ -1019,6 +1023,7 @@ impl Scenario {
             v.positive(&["ekf", key], value);
         }
         v.non_negative(&["noise", "sensor_scale"], self.noise.sensor_scale);
+        self.check_links(&mut v);
         let c = &self.camera;
         v.check(
             &["camera", "width_px"],
@@ -1057,6 +1062,58 @@ impl Scenario {
         }
         v.positive(&["camera", "led_peak"], c.led_peak);
         v.positive(&["camera", "led_sigma_px"], c.led_sigma_px);
+    }
+
+    fn check_links(&self, v: &mut Checker<'_>) {
+        for (key, message) in self.links.problems() {
+            let mut path = vec![KeyPart::Key("links".into())];
+            path.extend(key.split('.').map(|k| KeyPart::Key(k.into())));
+            v.check_at(path, false, message);
+        }
+        for (i, part) in self.links.partitions.iter().enumerate() {
+            let at = |k: &str| {
+                vec![
+                    KeyPart::Key("links".into()),
+                    KeyPart::Key("partitions".into()),
+                    KeyPart::Index(i),
+                    KeyPart::Key(k.into()),
+                ]
+            };
+            v.check_at(
+                at("a"),
+                !part.a.is_empty(),
+                "a partition needs at least one robot on side `a`".into(),
+            );
+            for (key, side) in [("a", &part.a), ("b", &part.b)] {
+                if let Some(id) = side.iter().find(|id| self.index_of(**id).is_none()) {
+                    v.check_at(
+                        at(key),
+                        false,
+                        format!("robot {id} is not one of the robots"),
+                    );
+                }
+            }
+            if let Some(id) = part.a.iter().find(|id| part.b.contains(id)) {
+                v.check_at(
+                    at("b"),
+                    false,
+                    format!("robot {id} is on both sides of the partition"),
+                );
+            }
+            v.check_at(
+                at("from"),
+                part.from.is_finite() && part.from >= 0.0,
+                format!("must be ≥ 0 s (got {})", part.from),
+            );
+            v.check_at(
+                at("until"),
+                part.until.is_finite() && part.until > part.from,
+                format!(
+                    "must be after `from` = {} s (got {})",
+                    part.from, part.until
+                ),
+            );
+        }
     }
 
     fn inside_arena(&self, w: [f64; 2]) -> bool {
@@ -1246,6 +1303,49 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("params.r_vis"));
         assert_eq!(e.line, Some(7), "{e}");
         assert!(e.message.contains("-2"), "{e}");
+    }
+
+    #[test]
+    fn links_parse_and_bad_values_name_their_key() {
+        let two = "[[robots]]\nid = 1\nstart = [0.5, 0.5, 0.0]\n[[robots]]\nid = 2\nstart = [1.0, 0.5, 0.0]\n";
+        let ok = format!(
+            "{two}[links]\nloss = 0.3\ndelay = 2\nburst = {{ enter_bad = 0.1, leave_bad = 0.5 }}\n[[links.partitions]]\na = [1]\nfrom = 1.0\nuntil = 2.0\n"
+        );
+        let s = parse(&ok).unwrap();
+        assert_eq!((s.links.loss, s.links.delay), (0.3, 2));
+        assert_eq!(s.links.burst.as_ref().map(|b| b.loss_bad), Some(1.0));
+        assert!(s.links.partitions[0].separates(1, 2));
+        // What the launcher writes for the processes reads back the same.
+        let text = toml::to_string(&s).unwrap();
+        assert_eq!(parse(&text).unwrap().links, s.links);
+        assert!(!parse(two).unwrap().links.any(), "perfect links by default");
+
+        let e = parse(&format!("{two}[links]\nloss = 1.5\n")).unwrap_err();
+        assert_eq!(
+            (e.key.as_deref(), e.line),
+            (Some("links.loss"), Some(8)),
+            "{e}"
+        );
+        let e = parse(&format!("{two}[links]\ndelay = 100\n")).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("links.delay"), "{e}");
+        for (partition, key, words) in [
+            ("a = [1]\nb = [7]\nfrom = 1.0\nuntil = 2.0", "b", "robot 7"),
+            (
+                "a = [1]\nb = [1, 2]\nfrom = 1.0\nuntil = 2.0",
+                "b",
+                "both sides",
+            ),
+            ("a = [1]\nfrom = 3.0\nuntil = 2.0", "until", "after"),
+            ("a = []\nfrom = 1.0\nuntil = 2.0", "a", "at least one"),
+        ] {
+            let e = parse(&format!("{two}[[links.partitions]]\n{partition}\n")).unwrap_err();
+            assert_eq!(
+                e.key.as_deref(),
+                Some(format!("links.partitions[0].{key}").as_str()),
+                "{e}"
+            );
+            assert!(e.message.contains(words), "{e}");
+        }
     }
 
     #[test]

@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use swarm_common::linkfault::{Burst, Partition};
 use swarm_common::scenario::{Event, EventKind, Misbehaviour, Scenario};
 use swarm_common::snapshot::RunInfo;
 
@@ -142,6 +143,27 @@ pub struct RunArgs {
     /// Start robot ID's agent (or the localizer) again at SECONDS; an agent resumes from its last checkpoint (repeatable).
     #[arg(long, value_name = "ID@SECONDS", value_parser = parse_restart)]
     pub restart: Vec<Event>,
+    /// Link faults: lose each peer message with probability P (sets `links.loss`).
+    #[arg(long, value_name = "P")]
+    pub loss: Option<f64>,
+    /// Link faults: bursty Gilbert–Elliott loss, per-tick P(good→bad),P(bad→good)[,loss in bad] (`links.burst`).
+    #[arg(long, value_name = "ENTER,LEAVE[,LOSS_BAD]", value_parser = parse_burst)]
+    pub burst: Option<Burst>,
+    /// Link faults: every peer message arrives TICKS late (`links.delay`).
+    #[arg(long, value_name = "TICKS")]
+    pub delay: Option<u32>,
+    /// Link faults: up to TICKS more delay, uniform per message (`links.jitter`).
+    #[arg(long, value_name = "TICKS")]
+    pub jitter: Option<u32>,
+    /// Link faults: deliver a peer message twice with probability P (`links.duplicate`).
+    #[arg(long, value_name = "P")]
+    pub duplicate: Option<f64>,
+    /// Link faults: hold a peer message one tick, behind the next, with probability P (`links.reorder`).
+    #[arg(long, value_name = "P")]
+    pub reorder: Option<f64>,
+    /// Link faults: cut robots A off from robots B (default: all others) from FROM to UNTIL seconds, e.g. "1,2|3,4,5@5-10" (repeatable).
+    #[arg(long, value_name = "A|B@FROM-UNTIL", value_parser = parse_partition)]
+    pub partition: Vec<Partition>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -184,6 +206,26 @@ impl RunArgs {
             scenario.misbehaving.retain(|old| old.id != m.id);
             scenario.misbehaving.push(m.clone());
         }
+        let links = &mut scenario.links;
+        if let Some(p) = self.loss {
+            links.loss = p;
+        }
+        if let Some(b) = &self.burst {
+            links.burst = Some(b.clone());
+        }
+        if let Some(d) = self.delay {
+            links.delay = d;
+        }
+        if let Some(j) = self.jitter {
+            links.jitter = j;
+        }
+        if let Some(p) = self.duplicate {
+            links.duplicate = p;
+        }
+        if let Some(p) = self.reorder {
+            links.reorder = p;
+        }
+        links.partitions.extend(self.partition.iter().cloned());
         scenario.validate(Path::new("command line"), None)?;
         Ok(scenario)
     }
@@ -195,6 +237,14 @@ fn parse_kill(text: &str) -> Result<Event, String> {
 
 fn parse_restart(text: &str) -> Result<Event, String> {
     Event::parse_flag(EventKind::Restart, text)
+}
+
+fn parse_partition(text: &str) -> Result<Partition, String> {
+    Partition::parse_flag(text)
+}
+
+fn parse_burst(text: &str) -> Result<Burst, String> {
+    Burst::parse_flag(text)
 }
 
 fn parse_misbehave(text: &str) -> Result<Misbehaviour, String> {
@@ -599,6 +649,13 @@ fn print_summary(s: &Summary, path: &Path) {
         s.max_in_degree,
         s.max_out_degree
     );
+    let m = &s.messages;
+    if m.lost + m.delayed + m.duplicated + m.partitioned > 0 {
+        println!(
+            "  link faults: lost {}  delayed {}  duplicated {}  partitioned {}",
+            m.lost, m.delayed, m.duplicated, m.partitioned
+        );
+    }
     for &m in &s.misbehaving {
         let Some(col) = s.agent_ids.iter().position(|&id| id == m) else {
             continue;

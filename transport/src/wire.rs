@@ -395,7 +395,7 @@ pub struct CommandHeader {
     pub mode: u32,
     pub counters: [u64; COUNTERS],
 }
-const _: () = assert!(size_of::<CommandHeader>() == 168);
+const _: () = assert!(size_of::<CommandHeader>() == 200);
 
 /// [`WirePeerRow::links`] bit: the agent asked this peer for data this tick.
 pub const LINK_ASKED: u32 = 1;

@@ -56,7 +56,7 @@ fn sizes_match_the_compile_time_checks() {
     assert_eq!(size_of::<FrameWireHeader>(), 24);
     assert_eq!(size_of::<WireFix>(), 120);
     assert_eq!(size_of::<InboxHeader>(), 72);
-    assert_eq!(size_of::<CommandHeader>(), 168);
+    assert_eq!(size_of::<CommandHeader>(), 200);
     assert_eq!(size_of::<WireClock>(), 16);
 }
 
@@ -269,7 +269,23 @@ fn shared_memory_round_trip_is_bit_exact() {
         peer_estimates: vec![msg.state, RobotState::default(), msg.state],
         asked: vec![1, 3],
         sent_to: vec![3],
-        counters: AgentCounters::from_array([u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9]),
+        counters: AgentCounters::from_array([
+            u64::MAX,
+            0,
+            1,
+            2,
+            3,
+            4,
+            5,
+            6,
+            7,
+            8,
+            9,
+            10,
+            11,
+            12,
+            13,
+        ]),
     };
     let command = Command {
         v_ref: s[5],

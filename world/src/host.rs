@@ -186,6 +186,22 @@ impl SwarmHost {
     pub fn begin_tick(&mut self) {
         self.tick_events_from = self.events.len();
         self.answers.iter_mut().for_each(|a| *a = None);
+        // Partitions act in the agents' link models; their edges are events
+        // here, named by the first robot cut off.
+        let dt = self.scenario.dt;
+        let edges: Vec<(&str, Target, String)> = (self.scenario.links.partitions.iter())
+            .flat_map(|p| {
+                let (from, until) = p.ticks(dt);
+                let id = Target::Agent(p.a[0]);
+                [(from, "partition"), (until, "heal")]
+                    .into_iter()
+                    .filter(|(t, _)| *t == self.tick)
+                    .map(move |(_, kind)| (kind, id, p.describe()))
+            })
+            .collect();
+        for (kind, id, detail) in edges {
+            self.record(kind, id, Some(detail));
+        }
     }
 
     /// The faults the scenario schedules for this tick, in scenario order.

@@ -1,0 +1,158 @@
+//! Link faults (`[links]`, `--loss`, `--partition`, ...) in `swarm sim` and
+//! a lockstep `swarm run`: the faults are decided by the receiving agent
+//! from the seed, so processes and sim see the same ones, bit for bit.
+
+use swarm_tests::{Scratch, assert_nothing_left, read_summary, swarm, unique_run_id};
+
+const FAULTS: [&str; 10] = [
+    "--duration",
+    "15",
+    "--loss",
+    "0.3",
+    "--jitter",
+    "1",
+    "--duplicate",
+    "0.1",
+    "--partition",
+    "1,2|3,4,5@5-10",
+];
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn sim(test: &str, extra: &[&str]) -> serde_json::Value {
+    let dir = Scratch::new(test);
+    let mut args = vec!["sim", "--quiet", "--no-record", "--out"];
+    args.push(dir.path().to_str().unwrap());
+    args.extend_from_slice(extra);
+    let o = swarm(&args);
+    assert!(o.status.success(), "sim: {}", stderr(&o));
+    read_summary(dir.path())
+}
+
+fn lockstep(test: &str, extra: &[&str]) -> serde_json::Value {
+    let dir = Scratch::new(test);
+    let run_id = unique_run_id(test);
+    let mut args = vec![
+        "run",
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--no-record",
+        "--run-id",
+        &run_id,
+        "--out",
+    ];
+    args.push(dir.path().to_str().unwrap());
+    args.extend_from_slice(extra);
+    let o = swarm(&args);
+    assert!(o.status.success(), "run: {}", stderr(&o));
+    assert_nothing_left(&run_id);
+    read_summary(dir.path())
+}
+
+fn count(s: &serde_json::Value, key: &str) -> u64 {
+    s["messages"][key].as_u64().unwrap()
+}
+
+#[test]
+fn lockstep_with_loss_delay_and_a_partition_is_deterministic_and_equals_sim() {
+    let reference = sim("faults-sim", &FAULTS);
+    let first = lockstep("faults-run1", &FAULTS);
+    let second = lockstep("faults-run2", &FAULTS);
+    for run in [&first, &second] {
+        assert_eq!(run["mode"], "lockstep");
+        assert_eq!(run["ground_truth_sha256"], reference["ground_truth_sha256"]);
+        assert_eq!(run["messages"], reference["messages"], "the same faults");
+        assert_eq!(run["trust_final"], reference["trust_final"]);
+        assert_eq!(run["events"], reference["events"]);
+    }
+    let perfect = sim("faults-none", &FAULTS[..2]);
+    assert_ne!(
+        perfect["ground_truth_sha256"], reference["ground_truth_sha256"],
+        "the faults change the run"
+    );
+    assert_eq!(count(&perfect, "lost") + count(&perfect, "partitioned"), 0);
+}
+
+#[test]
+fn fault_counters_are_plausible_and_the_partition_is_an_event() {
+    let s = sim("faults-counts", &FAULTS);
+    let sent = count(&s, "peer_sent");
+    let (lost, delayed, duplicated, partitioned) = (
+        count(&s, "lost"),
+        count(&s, "delayed"),
+        count(&s, "duplicated"),
+        count(&s, "partitioned"),
+    );
+    // Every message sent is judged once (no agent dies, none is late in a
+    // sim): the cut first, then loss, then delay and duplication.
+    let judged = sent - partitioned;
+    let within = |hits: u64, n: u64, p: f64| {
+        let sd = (n as f64 * p * (1.0 - p)).sqrt();
+        (hits as f64 - p * n as f64).abs() <= 5.0 * sd
+    };
+    assert!(within(lost, judged, 0.3), "lost {lost} of {judged}");
+    let delivered = judged - lost;
+    assert!(
+        within(delayed, delivered, 0.5),
+        "delayed {delayed} of {delivered}"
+    );
+    assert!(
+        within(duplicated, delivered, 0.1),
+        "duplicated {duplicated} of {delivered}"
+    );
+    // Robots 1, 2 against 3, 4, 5 for 5..10 s: a third of the run, and
+    // the cut links carry a good share of the traffic.
+    assert!(
+        partitioned > 0 && partitioned < sent / 2,
+        "{partitioned} of {sent}"
+    );
+    let events: Vec<(u64, &str)> = s["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["tick"].as_u64().unwrap(), e["kind"].as_str().unwrap()))
+        .collect();
+    assert_eq!(events, vec![(100, "partition"), (200, "heal")]);
+}
+
+#[test]
+fn a_scenario_links_section_reaches_the_agents_and_bad_flags_are_refused() {
+    let dir = Scratch::new("faults-file");
+    let file = dir.join("lossy.toml");
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/thesis-fig56.toml"
+    ))
+    .unwrap();
+    std::fs::write(
+        &file,
+        format!("{base}\n[links]\nloss = 0.3\njitter = 1\nduplicate = 0.1\n\n[[links.partitions]]\na = [1, 2]\nb = [3, 4, 5]\nfrom = 5.0\nuntil = 10.0\n"),
+    )
+    .unwrap();
+    let from_file = ["--scenario", file.to_str().unwrap(), "--duration", "15"];
+    let a = lockstep("faults-file-run", &from_file);
+    let b = sim("faults-flags", &FAULTS);
+    assert_eq!(a["ground_truth_sha256"], b["ground_truth_sha256"]);
+    assert_eq!(a["messages"], b["messages"]);
+
+    for bad in [
+        ["--loss", "1.5"],
+        ["--partition", "1,9|2@1-2"],
+        ["--partition", "1|2@3-1"],
+    ] {
+        let o = swarm(&[
+            "sim",
+            "--quiet",
+            "--no-record",
+            "--duration",
+            "1",
+            bad[0],
+            bad[1],
+        ]);
+        assert!(!o.status.success(), "{bad:?} accepted");
+        assert!(stderr(&o).contains("links."), "{bad:?}: {}", stderr(&o));
+    }
+}
