@@ -178,7 +178,7 @@ impl Partition {
                 .join(",")
         };
         if self.b.is_empty() {
-            format!("{}|rest@{}-{}", list(&self.a), self.from, self.until)
+            format!("{}@{}-{}", list(&self.a), self.from, self.until)
         } else {
             format!(
                 "{}|{}@{}-{}",
@@ -253,10 +253,12 @@ mod tests {
     fn the_flags_parse_and_refuse_nonsense() {
         let p = Partition::parse_flag("1,2|3,4,5@5-10").unwrap();
         assert_eq!(
-            (p.a, p.b, p.from, p.until),
-            (vec![1, 2], vec![3, 4, 5], 5.0, 10.0)
+            (&p.a[..], &p.b[..], p.from, p.until),
+            (&[1, 2][..], &[3, 4, 5][..], 5.0, 10.0)
         );
+        assert_eq!(Partition::parse_flag(&p.describe()), Ok(p));
         let p = Partition::parse_flag("7@0.5-2.5").unwrap();
+        assert_eq!(Partition::parse_flag(&p.describe()), Ok(p.clone()));
         assert_eq!((p.a, p.b, p.from, p.until), (vec![7], vec![], 0.5, 2.5));
         for bad in ["1,2|3", "1,x|3@1-2", "1|2@1", "1|2@a-2"] {
             assert!(Partition::parse_flag(bad).is_err(), "{bad}");

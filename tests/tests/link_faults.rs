@@ -17,6 +17,26 @@ const FAULTS: [&str; 10] = [
     "1,2|3,4,5@5-10",
 ];
 
+/// Every kind of fault at once, for the determinism check.
+const ALL_FAULTS: [&str; 16] = [
+    "--duration",
+    "15",
+    "--loss",
+    "0.2",
+    "--burst",
+    "0.05,0.3",
+    "--jitter",
+    "1",
+    "--duplicate",
+    "0.1",
+    "--reorder",
+    "0.1",
+    "--partition",
+    "1,2|3,4,5@5-10",
+    "--partition",
+    "4@2-3",
+];
+
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -58,15 +78,18 @@ fn count(s: &serde_json::Value, key: &str) -> u64 {
 
 #[test]
 fn lockstep_with_loss_delay_and_a_partition_is_deterministic_and_equals_sim() {
-    let reference = sim("faults-sim", &FAULTS);
-    let first = lockstep("faults-run1", &FAULTS);
-    let second = lockstep("faults-run2", &FAULTS);
+    let reference = sim("faults-sim", &ALL_FAULTS);
+    let first = lockstep("faults-run1", &ALL_FAULTS);
+    let second = lockstep("faults-run2", &ALL_FAULTS);
     for run in [&first, &second] {
         assert_eq!(run["mode"], "lockstep");
         assert_eq!(run["ground_truth_sha256"], reference["ground_truth_sha256"]);
         assert_eq!(run["messages"], reference["messages"], "the same faults");
         assert_eq!(run["trust_final"], reference["trust_final"]);
         assert_eq!(run["events"], reference["events"]);
+    }
+    for key in ["lost", "delayed", "duplicated", "partitioned"] {
+        assert!(count(&reference, key) > 0, "{key}");
     }
     let perfect = sim("faults-none", &FAULTS[..2]);
     assert_ne!(
