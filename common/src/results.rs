@@ -192,6 +192,10 @@ pub struct Messages {
     pub requests_sent: u64,
     pub fixes_fused: u64,
     pub fixes_rejected: u64,
+    /// States plus requests that could not be sent (`swarm run`: a peer's
+    /// inbox unreachable); the sender went on with its other peers.
+    #[serde(default)]
+    pub send_failures: u64,
 }
 
 /// Defines [`AgentCounters`] once: the struct, its field names (the
@@ -239,6 +243,9 @@ agent_counters! {
     relocalizations,
     /// States older than the tick this agent's estimates already describe.
     dropped_stale,
+    /// States and requests that could not be sent (the peer's inbox
+    /// unreachable); the agent went on with its other peers.
+    send_failures,
 }
 
 /// The counters of an agent's earlier incarnations (before restarts).
@@ -268,6 +275,7 @@ impl Messages {
         self.requests_sent += c.requests_sent;
         self.fixes_fused += c.fixes_fused;
         self.fixes_rejected += c.fixes_rejected;
+        self.send_failures += c.send_failures;
     }
 }
 

@@ -135,3 +135,92 @@ fn nonsense_flags_are_refused_with_the_reason() {
     let (ok, err) = run_swarm(&runs, &["sim", "--scenario", fifo.to_str().unwrap()]);
     assert!(!ok && err.contains("not a regular file"), "{err}");
 }
+
+/// Waits for `child` at most `timeout`; SIGKILLs it by pid (its children
+/// die with it: PR_SET_PDEATHSIG) and panics if it is still running.
+fn wait_bounded(child: &mut std::process::Child, timeout: std::time::Duration, what: &str) {
+    let deadline = std::time::Instant::now() + timeout;
+    while child.try_wait().expect("try_wait").is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} still running after {timeout:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+/// Issue 12, item 6: a rogue process of the same user takes every free
+/// publisher slot of agent 2's inbox before the swarm starts. The agents
+/// that talk to 2 cannot reach it; before, the first of them to try ended
+/// on that error and the run failed. Now each failed send is counted and
+/// the agent goes on with its other peers.
+#[test]
+fn an_inbox_whose_publisher_slots_are_taken_costs_counted_sends_not_the_run() {
+    use std::io::BufRead;
+    let scratch = Scratch::new("hd-squat");
+    let runs = scratch.join("runs");
+    let out = scratch.join("out");
+    let run_id = unique_run_id("hdsquat");
+    let mut squatter = Command::new(env!("CARGO_BIN_EXE_inbox-squatter"))
+        .args([&run_id, "2", "1,2,3,4"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("start the squatter");
+    let mut line = String::new();
+    std::io::BufReader::new(squatter.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    // Every slot: 4 agents plus the spare ones for restarts.
+    assert_eq!(
+        line.trim(),
+        format!("taken {}", 4 + transport::services::SPARE)
+    );
+
+    let mut run = Command::new(binary("swarm"))
+        .args(["run", "--quiet", "--no-record", "--agents", "4"])
+        .args(["--duration", "3", "--run-id", &run_id, "--out"])
+        .arg(&out)
+        .env("SWARM_RUNS_DIR", &runs)
+        .stderr(std::fs::File::create(scratch.join("run.err")).unwrap())
+        .spawn()
+        .expect("start swarm run");
+    wait_bounded(&mut run, std::time::Duration::from_secs(120), "swarm run");
+    let status = run.wait().unwrap();
+    let err = std::fs::read_to_string(scratch.join("run.err")).unwrap();
+    drop(squatter.stdin.take()); // it lets go and exits
+    wait_bounded(
+        &mut squatter,
+        std::time::Duration::from_secs(10),
+        "squatter",
+    );
+    assert!(status.success(), "{err}");
+
+    let s = swarm_tests::read_summary(&out);
+    assert_eq!(s["ticks"], 60, "the whole run");
+    assert_eq!(s["agent_failures"], serde_json::json!([]), "{s}");
+    let m = &s["messages"];
+    eprintln!("messages: {m}");
+    let failures = m["send_failures"].as_u64().unwrap();
+    let sent = m["peer_sent"].as_u64().unwrap();
+    assert!(
+        failures > 0,
+        "sends to agent 2 failed and were counted: {m}"
+    );
+    assert!(failures < sent, "the other peers were still sent to: {m}");
+    assert!(m["peer_received"].as_u64().unwrap() > 0, "{m}");
+    for (i, n) in s["peer_sent_by_agent"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        assert!(n.as_u64().unwrap() > 0, "agent #{i} kept sending: {s}");
+    }
+    // Logged once per peer that became unreachable, not once per tick.
+    let log = std::fs::read_to_string(out.join("logs/agent-1.log")).unwrap();
+    assert_eq!(log.matches("send failed").count(), 1, "{log}");
+    assert!(log.contains("peer=2"), "{log}");
+    assert_nothing_left(&run_id);
+}

@@ -11,7 +11,7 @@
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -31,6 +31,10 @@ use crate::wire::{
     WireSensor, decode_sensors, peer_rows,
 };
 
+/// How long sends to a peer whose inbox publisher could not be created fail
+/// without trying again.
+pub const PEER_RETRY: Duration = Duration::from_secs(1);
+
 /// One agent's end of every service it uses.
 ///
 /// After `create`, announce readiness with [`Self::notify_done`]: a sample
@@ -48,6 +52,10 @@ pub struct AgentPorts {
     inbox_provenance: Provenance,
     /// Publishers into peers' inboxes, created on the first send to a peer.
     peers: HashMap<AgentId, Publisher<Ipc, [f64], InboxHeader>>,
+    /// Peers whose publisher could not be created, and when to try again:
+    /// creating one costs about 2 ms, too much to repeat on every send while
+    /// a peer's inbox stays unreachable (e.g. its slots taken).
+    unreachable: HashMap<AgentId, Instant>,
     command: Publisher<Ipc, [WirePeerRow], CommandHeader>,
     dropped: AtomicU64,
     impostors: AtomicU64,
@@ -91,6 +99,7 @@ impl AgentPorts {
             inbox,
             inbox_provenance: Provenance::default(),
             peers: HashMap::new(),
+            unreachable: HashMap::new(),
             command,
             dropped: AtomicU64::new(0),
             impostors: AtomicU64::new(0),
@@ -239,16 +248,32 @@ impl AgentPorts {
         self.peer(to).map(|_| ())
     }
 
-    /// The publisher into `to`'s inbox, created on first use.
+    /// The publisher into `to`'s inbox, created on first use. After a
+    /// failed creation, sends to `to` fail fast ([`SendErrorKind::Backoff`])
+    /// for [`PEER_RETRY`] before creation is tried again.
     fn peer(&mut self, to: AgentId) -> Result<&Publisher<Ipc, [f64], InboxHeader>, SendError> {
         if !self.peers.contains_key(&to) {
             let name = names::inbox(&self.ctx.run, to);
+            if let Some(&retry_at) = self.unreachable.get(&to) {
+                let wait = retry_at.saturating_duration_since(Instant::now());
+                if !wait.is_zero() {
+                    return Err(self.send_err(name, SendErrorKind::Backoff(wait)));
+                }
+            }
             let publisher = self
                 .ctx
                 .inbox(to)
-                .and_then(|s| self.ctx.slice_publisher(&s, &name, self.ctx.n(), None))
-                .map_err(|e| self.send_err(name, SendErrorKind::Setup(Box::new(e))))?;
-            self.peers.insert(to, publisher);
+                .and_then(|s| self.ctx.slice_publisher(&s, &name, self.ctx.n(), None));
+            match publisher {
+                Ok(p) => {
+                    self.unreachable.remove(&to);
+                    self.peers.insert(to, p);
+                }
+                Err(e) => {
+                    self.unreachable.insert(to, Instant::now() + PEER_RETRY);
+                    return Err(self.send_err(name, SendErrorKind::Setup(Box::new(e))));
+                }
+            }
         }
         Ok(&self.peers[&to])
     }

@@ -100,6 +100,10 @@ pub enum SendErrorKind {
     /// the first send).
     #[error("{0}")]
     Setup(Box<CreateError>),
+    /// Setting up the publisher for this peer failed recently; it is tried
+    /// again after this long.
+    #[error("the peer's inbox was unreachable; trying again in {0:.1?}")]
+    Backoff(std::time::Duration),
     /// The message does not fit the swarm (unknown recipient, trust row of
     /// the wrong length, a sender id that is not this agent's, ...).
     #[error("{0}")]

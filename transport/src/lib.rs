@@ -61,6 +61,7 @@ mod answers;
 pub mod control;
 pub mod error;
 pub mod health;
+pub mod intruder;
 pub mod localizer;
 pub mod logging;
 pub mod messages;

@@ -382,7 +382,7 @@ impl InboxMessage {
 /// which the world records with the run's statistics.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v3.CommandHeader")]
+#[type_name("swarm.v4.CommandHeader")]
 pub struct CommandHeader {
     pub version: u32,
     pub agent: u32,
@@ -395,7 +395,7 @@ pub struct CommandHeader {
     pub mode: u32,
     pub counters: [u64; COUNTERS],
 }
-const _: () = assert!(size_of::<CommandHeader>() == 168);
+const _: () = assert!(size_of::<CommandHeader>() == 176);
 
 /// [`WirePeerRow::links`] bit: the agent asked this peer for data this tick.
 pub const LINK_ASKED: u32 = 1;

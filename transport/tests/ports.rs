@@ -61,7 +61,7 @@ fn telemetry(agent: AgentId) -> Telemetry {
         hops: agent,
         asked: vec![1],
         sent_to: vec![2, 3],
-        counters: AgentCounters::from_array([agent as u64; 11]),
+        counters: AgentCounters::from_array([agent as u64; AgentCounters::COUNT]),
         mode: None,
     }
 }

@@ -269,7 +269,7 @@ fn shared_memory_round_trip_is_bit_exact() {
         peer_estimates: vec![msg.state, RobotState::default(), msg.state],
         asked: vec![1, 3],
         sent_to: vec![3],
-        counters: AgentCounters::from_array([u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9]),
+        counters: AgentCounters::from_array([u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]),
     };
     let command = Command {
         v_ref: s[5],

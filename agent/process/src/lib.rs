@@ -13,12 +13,13 @@ use agent::checkpoint::Checkpoint;
 use agent::node::{Agent, AgentConfig};
 use agent::runner::AgentRunner;
 use anyhow::{Context, Result, bail};
+use std::collections::HashSet;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 use swarm_common::scenario::Scenario;
 use swarm_common::{AgentId, PeerState, Request};
-use transport::{AgentPorts, ModeControl, RunId, Wake};
+use transport::{AgentPorts, ModeControl, RunId, SendError, Wake};
 
 #[derive(Debug, clap::Parser)]
 #[command(
@@ -63,8 +64,12 @@ pub fn run(args: &Args) -> Result<()> {
     // to them before the first tick.
     let me = config.starts[config.index];
     for (j, start) in config.starts.iter().enumerate() {
-        if j != config.index && start.distance_to(&me) < config.params.r_vis {
-            ports.connect_peer(ids[j])?;
+        if j != config.index
+            && start.distance_to(&me) < config.params.r_vis
+            && let Err(e) = ports.connect_peer(ids[j])
+        {
+            // Not fatal: sends to it are counted as failures until it is reachable.
+            tracing::warn!(agent = args.id, peer = ids[j], "cannot connect: {e}");
         }
     }
     let checkpoint_path = args
@@ -113,6 +118,7 @@ pub fn run(args: &Args) -> Result<()> {
     let mut requests: Vec<Request> = Vec::new();
     let mut control = ModeControl::Scenario;
     let mut world_watch = transport::PeerWatch::new(WORLD_SILENCE);
+    let mut sends = PeerSends::default();
     while !stop.load(Ordering::Relaxed) {
         match ports.wait_tick(POLL)? {
             Wake::Tick(_) => world_watch.heard(),
@@ -150,15 +156,17 @@ pub fn run(args: &Args) -> Result<()> {
         ports.inbox(&mut states, &mut requests)?;
         states.drain(..).for_each(|m| runner.deliver_state(m));
         requests.drain(..).for_each(|r| runner.deliver_request(r));
-        let Some(stepped) = runner.step(tick, sensors) else {
+        let Some(mut stepped) = runner.step(tick, sensors) else {
             continue; // already answered
         };
+        // One unreachable peer must not keep the others from hearing from us.
         for m in &stepped.output.states {
-            ports.send_state(m)?;
+            sends.record(args.id, tick, m.to, ports.send_state(m));
         }
         for r in &stepped.output.requests {
-            ports.send_request(r)?;
+            sends.record(args.id, tick, r.to, ports.send_request(r));
         }
+        stepped.report.counters.send_failures = sends.failures;
         ports.send_command(tick, stepped.output.command, &stepped.report)?;
         if let Some(path) = checkpoint_path.as_ref()
             && let Some(checkpoint) = runner.due_checkpoint()
@@ -168,6 +176,43 @@ pub fn run(args: &Args) -> Result<()> {
         }
         ports.notify_done()?;
     }
-    tracing::info!(agent = args.id, last_tick = runner.last_tick(), "stopped");
+    tracing::info!(
+        agent = args.id,
+        last_tick = runner.last_tick(),
+        send_failures = sends.failures,
+        "stopped"
+    );
     Ok(())
+}
+
+/// What became of the sends to peers: failures are counted (the
+/// `send_failures` counter) and logged when a peer becomes unreachable and
+/// when it is reachable again, not on every tick in between.
+#[derive(Default)]
+struct PeerSends {
+    failures: u64,
+    unreachable: HashSet<AgentId>,
+}
+
+impl PeerSends {
+    fn record(&mut self, me: AgentId, tick: u64, peer: AgentId, sent: Result<(), SendError>) {
+        match sent {
+            Ok(()) => {
+                if self.unreachable.remove(&peer) {
+                    tracing::info!(agent = me, tick, peer, "peer reachable again");
+                }
+            }
+            Err(e) => {
+                self.failures += 1;
+                if self.unreachable.insert(peer) {
+                    tracing::warn!(
+                        agent = me,
+                        tick,
+                        peer,
+                        "send failed (counted; the other peers are still served): {e}"
+                    );
+                }
+            }
+        }
+    }
 }
