@@ -227,33 +227,119 @@ impl Drop for Swarm {
 }
 
 /// Carries out the world's requests (see [`transport::control`]): kill
-/// (SIGKILL by pid, reap, clean the dead node's iceoryx2 resources), hung
-/// (the same, as a failure), restart (start it again, joining at a tick).
-/// Removing the request tells the world it is done.
-fn carry_out_requests(swarm: &mut Swarm, ctl: &ControlDir) -> Result<()> {
+/// (SIGKILL by pid, reap), hung (the same, as a failure), restart (start it
+/// again, joining at a tick). Removing the request tells the world it is
+/// done; for a kill that is as soon as the process is reaped. Cleaning up
+/// the dead node (it reads every node of the run and every service the dead
+/// one used: seconds at 60 agents on a loaded machine, and the world, which
+/// waits between two ticks, used to wait for it too) is left to
+/// `cleaner`'s thread.
+fn carry_out_requests(swarm: &mut Swarm, ctl: &ControlDir, cleaner: &mut Cleaner) -> Result<()> {
     for (request, path) in ctl
         .pending_requests()
         .context("read the world's requests")?
     {
+        let started = Instant::now();
         match request {
             ProcessRequest::Kill(t) | ProcessRequest::Hung(t) => {
-                if let Some(p) = swarm.live(t) {
+                let pid = swarm.live(t).map(|p| {
                     p.killed_on_request = matches!(request, ProcessRequest::Kill(_));
                     p.hung = matches!(request, ProcessRequest::Hung(_));
                     Swarm::kill(p);
-                }
-                transport::cleanup_dead_nodes(&swarm.run_id)
-                    .with_context(|| format!("clean up after killing {t}"))?;
+                    p.child.id()
+                });
+                tracing::info!(
+                    "{request}: pid {pid:?} killed in {:.0} ms",
+                    started.elapsed().as_secs_f64() * 1e3
+                );
+                cleaner.start();
             }
             ProcessRequest::Restart(t, tick) => {
                 // `gone/X` speaks of the newest process of X only.
                 ctl.clear_gone(t)?;
+                // A new node cleans dead nodes as it is created (iceoryx2's
+                // default), so the restart need not wait for `cleaner`.
                 swarm.spawn_target(t, Some(tick))?;
             }
         }
         std::fs::remove_file(&path).with_context(|| format!("remove {}", path.display()))?;
     }
+    cleaner.poll();
     Ok(())
+}
+
+/// Removes what killed processes left in the run's shared memory, on a
+/// thread of its own so the launcher's loop never waits for it.
+struct Cleaner {
+    run: RunId,
+    thread: Option<std::thread::JoinHandle<()>>,
+    /// A kill happened while a cleanup was already running.
+    again: bool,
+}
+
+impl Cleaner {
+    fn new(run: &RunId) -> Self {
+        Self {
+            run: run.clone(),
+            thread: None,
+            again: false,
+        }
+    }
+
+    /// Cleans up now, or after the cleanup that is running.
+    fn start(&mut self) {
+        if self.thread.as_ref().is_some_and(|t| !t.is_finished()) {
+            self.again = true;
+            return;
+        }
+        self.finish();
+        let run = self.run.clone();
+        let spawned = std::thread::Builder::new()
+            .name("cleanup".into())
+            .spawn(move || {
+                let started = Instant::now();
+                match transport::cleanup_dead_nodes(&run) {
+                    Ok(report) => {
+                        for (node, why) in &report.failed {
+                            tracing::warn!("cannot clean up dead node {}: {why}", node.name);
+                        }
+                        tracing::info!(
+                            "{} dead nodes cleaned in {:.0} ms",
+                            report.cleaned,
+                            started.elapsed().as_secs_f64() * 1e3
+                        );
+                    }
+                    Err(e) => tracing::warn!("cleaning up dead nodes: {e}"),
+                }
+            });
+        match spawned {
+            Ok(t) => self.thread = Some(t),
+            Err(e) => tracing::warn!("cannot start the cleanup thread: {e}"),
+        }
+    }
+
+    /// Starts the cleanup a kill asked for while another was running.
+    fn poll(&mut self) {
+        if self.again && self.thread.as_ref().is_none_or(|t| t.is_finished()) {
+            self.again = false;
+            self.start();
+        }
+    }
+
+    /// Waits for the running cleanup, if any.
+    fn finish(&mut self) {
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Cleaner {
+    /// Declared after the [`Swarm`], it is dropped first, also on an early
+    /// return: the run's files are removed only once no cleanup runs.
+    fn drop(&mut self) {
+        self.finish();
+    }
 }
 
 fn tail(path: &Path, lines: usize) -> String {
@@ -347,6 +433,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     // (request seq, target) of the supervisor's restarts the world has not answered.
     let mut supervised_restarts: Vec<(u64, Target)> = Vec::new();
     let mut next_seq = 1u64;
+    let mut cleaner = Cleaner::new(&options.run_id);
 
     loop {
         if interrupted.load(Ordering::Relaxed) {
@@ -355,7 +442,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         }
         swarm.reap();
         let world_ticking = ready_marker.exists();
-        carry_out_requests(&mut swarm, &ctl)?;
+        carry_out_requests(&mut swarm, &ctl, &mut cleaner)?;
 
         let world_done = swarm.procs[0].status;
         if let Some(status) = world_done.filter(|s| !s.success()) {
@@ -529,6 +616,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     while swarm.reap() < swarm.procs.len() && Instant::now() < until {
         std::thread::sleep(Duration::from_millis(20));
     }
+    // Before the run's files go: it may be removing some of them.
+    cleaner.finish();
     drop(swarm);
     // What only the running swarm needed.
     let _ = std::fs::remove_dir_all(ctl.path());

@@ -88,6 +88,16 @@ pub enum ProcessRequest {
     Restart(Target, u64),
 }
 
+impl fmt::Display for ProcessRequest {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ProcessRequest::Kill(t) => write!(f, "the kill of {t}"),
+            ProcessRequest::Hung(t) => write!(f, "the kill of hung {t}"),
+            ProcessRequest::Restart(t, tick) => write!(f, "the restart of {t} at tick {tick}"),
+        }
+    }
+}
+
 impl ProcessRequest {
     fn file_name(self) -> String {
         match self {

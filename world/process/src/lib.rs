@@ -382,7 +382,7 @@ impl Driver<'_> {
                     localizer_done = true;
                 } else if !localizer_done && lockstep && waited >= self.timeouts.hang {
                     self.s
-                        .hung(&mut self.host, Target::Process(ProcessKind::Localizer))?;
+                        .hung(&mut self.host, &[Target::Process(ProcessKind::Localizer)])?;
                     localizer_done = true;
                 }
             }
@@ -514,7 +514,7 @@ impl Swarm<'_> {
         match what {
             WorldCommand::Kill(t) => {
                 host.target_alive(t)?; // an id of this swarm
-                self.kill(ProcessRequest::Kill(t), &node_of(t))?;
+                self.kill(ProcessRequest::Kill(t))?;
                 host.kill(t)?;
             }
             WorldCommand::Restart(t) => {
@@ -526,7 +526,7 @@ impl Swarm<'_> {
                 if host.target_alive(t)? {
                     if live_nodes(&self.run)?.contains(&node) {
                         // Restarting a live process means replacing it.
-                        self.kill(ProcessRequest::Kill(t), &node)?;
+                        self.kill(ProcessRequest::Kill(t))?;
                         host.going_down(t)?;
                     } else {
                         // It died before the liveness check noticed.
@@ -600,8 +600,9 @@ impl Swarm<'_> {
             }
         }
         // Judged before any kill: waiting for one must not make others look silent.
-        for id in hung {
-            self.hung(host, Target::Agent(id))?;
+        if !hung.is_empty() {
+            let targets: Vec<Target> = hung.into_iter().map(Target::Agent).collect();
+            self.hung(host, &targets)?;
         }
         if host.localizer_alive() && !live.iter().any(|n| n == transport::names::LOCALIZER_NODE) {
             host.lost(Target::Process(ProcessKind::Localizer))?;
@@ -613,38 +614,94 @@ impl Swarm<'_> {
         Ok(())
     }
 
-    /// Has a hung process killed (the launcher counts it as failed).
-    fn hung(&mut self, host: &mut SwarmHost, t: Target) -> Result<()> {
-        tracing::warn!(tick = host.tick(), "{t} is alive but silent; killing it");
+    /// Has hung processes killed (the launcher counts them as failed), all
+    /// asked for at once. A process whose kill the launcher does not confirm
+    /// in time is given up on all the same: it is silent, and the swarm must
+    /// not wait for it.
+    fn hung(&mut self, host: &mut SwarmHost, targets: &[Target]) -> Result<()> {
+        for t in targets {
+            tracing::warn!(tick = host.tick(), "{t} is alive but silent; killing it");
+        }
         let started = Instant::now();
-        self.kill(ProcessRequest::Hung(t), &node_of(t))?;
+        let requests: Vec<_> = targets.iter().map(|&t| ProcessRequest::Hung(t)).collect();
+        let killed = self.kill_all(&requests);
         self.blocked += started.elapsed();
-        host.hung(t)?;
+        for (&t, killed) in targets.iter().zip(killed) {
+            host.hung(t)?;
+            if let Err(e) = killed {
+                if self.stop.load(Ordering::Relaxed) {
+                    return Err(e);
+                }
+                tracing::error!(
+                    tick = host.tick(),
+                    "{e:#}; {t} is no longer waited for, the swarm goes on"
+                );
+                host.record("failed", t, Some(format!("{e:#}")));
+            }
+        }
         Ok(())
     }
 
-    /// Asks the launcher to SIGKILL a process and waits until it is gone, so
-    /// the kill lands exactly between two ticks.
-    fn kill(&self, request: ProcessRequest, node: &str) -> Result<()> {
-        let path = self.ctl.request(request).context("write a kill request")?;
+    fn kill(&self, request: ProcessRequest) -> Result<()> {
+        self.kill_all(&[request])
+            .pop()
+            .expect("one answer per request")
+    }
+
+    /// Asks the launcher to SIGKILL processes and waits until it says it is
+    /// done with each, so the kills land exactly between two ticks. The
+    /// launcher removes a request once it has killed and reaped the process
+    /// (or found it already gone), so the request's file is all there is to
+    /// watch: a stat every few ms. (Listing the run's nodes, as before,
+    /// costs a file read per node and at 60 agents took the CPU the launcher
+    /// needed to carry the kill out: 7 s per kill, minutes at 200.) Gives up
+    /// on what is not done after [`KILL_TIMEOUT`].
+    fn kill_all(&self, requests: &[ProcessRequest]) -> Vec<Result<()>> {
+        let mut waiting: Vec<(usize, PathBuf)> = Vec::new();
+        let mut results: Vec<Result<()>> = requests.iter().map(|_| Ok(())).collect();
+        for (i, &request) in requests.iter().enumerate() {
+            match self.ctl.request(request) {
+                Ok(path) => waiting.push((i, path)),
+                Err(e) => results[i] = Err(anyhow::Error::new(e).context("write a kill request")),
+            }
+        }
         let started = Instant::now();
         let mut warned_at = KILL_WARN_EVERY;
-        while live_nodes(&self.run)?.iter().any(|n| n == node) || path.exists() {
-            if self.stop.load(Ordering::Relaxed) {
-                bail!("stopped while waiting for {node} to be killed");
+        loop {
+            waiting.retain(|(_, path)| path.exists());
+            if waiting.is_empty() {
+                break;
             }
-            // A slow launcher (an overloaded machine) is waited for: the
-            // world dies with the launcher anyway (parent-death signal).
+            let stopped = self.stop.load(Ordering::Relaxed);
+            if stopped || started.elapsed() > KILL_TIMEOUT {
+                for (i, _) in waiting.drain(..) {
+                    results[i] = Err(match stopped {
+                        true => anyhow::anyhow!(
+                            "stopped while waiting for the launcher to carry out {}",
+                            requests[i]
+                        ),
+                        false => anyhow::anyhow!(
+                            "the launcher did not carry out {} within {} s",
+                            requests[i],
+                            KILL_TIMEOUT.as_secs()
+                        ),
+                    });
+                }
+                break;
+            }
             if started.elapsed() > warned_at {
-                tracing::warn!(
-                    "{node} not killed after {:.0} s; still waiting for the launcher",
-                    started.elapsed().as_secs_f64()
-                );
+                for (i, _) in &waiting {
+                    tracing::warn!(
+                        "{} not carried out after {:.0} s; still waiting for the launcher",
+                        requests[*i],
+                        started.elapsed().as_secs_f64()
+                    );
+                }
                 warned_at += KILL_WARN_EVERY;
             }
             std::thread::sleep(Duration::from_millis(5));
         }
-        Ok(())
+        results
     }
 
     /// Asks the launcher to start a process again and waits for its ready
@@ -745,7 +802,12 @@ fn live_nodes(run: &RunId) -> Result<Vec<String>> {
 }
 
 /// How often the world says it is still waiting for a kill.
-const KILL_WARN_EVERY: Duration = Duration::from_secs(10);
+const KILL_WARN_EVERY: Duration = Duration::from_secs(5);
+
+/// How long the launcher may take to kill a process before the world gives
+/// up waiting (the launcher kills and reaps by pid, normally in
+/// milliseconds).
+const KILL_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// How long a restarted process may take to be up.
 const RESTART_TIMEOUT: Duration = Duration::from_secs(30);
