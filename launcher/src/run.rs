@@ -273,6 +273,8 @@ fn carry_out_requests(swarm: &mut Swarm, ctl: &ControlDir, cleaner: &mut Cleaner
 struct Cleaner {
     run: RunId,
     thread: Option<std::thread::JoinHandle<()>>,
+    /// Set at the end of the run: the run's files are removed whole anyway.
+    cancel: std::sync::Arc<AtomicBool>,
     /// A kill happened while a cleanup was already running.
     again: bool,
 }
@@ -282,6 +284,7 @@ impl Cleaner {
         Self {
             run: run.clone(),
             thread: None,
+            cancel: Default::default(),
             again: false,
         }
     }
@@ -294,11 +297,12 @@ impl Cleaner {
         }
         self.finish();
         let run = self.run.clone();
+        let cancel = self.cancel.clone();
         let spawned = std::thread::Builder::new()
             .name("cleanup".into())
             .spawn(move || {
                 let started = Instant::now();
-                match transport::cleanup_dead_nodes(&run) {
+                match transport::health::cleanup_dead_nodes_unless(&run, &cancel) {
                     Ok(report) => {
                         for (node, why) in &report.failed {
                             tracing::warn!("cannot clean up dead node {}: {why}", node.name);
@@ -332,13 +336,20 @@ impl Cleaner {
             let _ = t.join();
         }
     }
+
+    /// Stops the running cleanup after the node it is at, and waits for it.
+    fn cancel(&mut self) {
+        self.again = false;
+        self.cancel.store(true, Ordering::Relaxed);
+        self.finish();
+    }
 }
 
 impl Drop for Cleaner {
     /// Declared after the [`Swarm`], it is dropped first, also on an early
     /// return: the run's files are removed only once no cleanup runs.
     fn drop(&mut self) {
-        self.finish();
+        self.cancel();
     }
 }
 
@@ -617,7 +628,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         std::thread::sleep(Duration::from_millis(20));
     }
     // Before the run's files go: it may be removing some of them.
-    cleaner.finish();
+    cleaner.cancel();
     drop(swarm);
     // What only the running swarm needed.
     let _ = std::fs::remove_dir_all(ctl.path());

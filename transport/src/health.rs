@@ -96,6 +96,16 @@ pub fn list_nodes(run: &RunId) -> Result<Vec<NodeInfo>, HealthError> {
 /// (their ports, connections, node files), so their slots in the services'
 /// limits are free for a restarted process.
 pub fn cleanup_dead_nodes(run: &RunId) -> Result<CleanupReport, HealthError> {
+    cleanup_dead_nodes_unless(run, &std::sync::atomic::AtomicBool::new(false))
+}
+
+/// [`cleanup_dead_nodes`], stopping before the next dead node once `cancel`
+/// is set (cleaning one node can take seconds on a loaded machine, all of
+/// them minutes).
+pub fn cleanup_dead_nodes_unless(
+    run: &RunId,
+    cancel: &std::sync::atomic::AtomicBool,
+) -> Result<CleanupReport, HealthError> {
     let mut report = CleanupReport::default();
     let mut dead = Vec::new();
     Node::<Ipc>::list(&iceoryx_config(run), |state| {
@@ -112,6 +122,9 @@ pub fn cleanup_dead_nodes(run: &RunId) -> Result<CleanupReport, HealthError> {
         kind,
     })?;
     for (i, view) in dead {
+        if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
         report.dead.push(i.clone());
         match view.try_remove_stale_resources() {
             Ok(()) | Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp) => report.cleaned += 1,
@@ -180,33 +193,44 @@ pub fn remove_run_files(run: &RunId) -> io::Result<usize> {
     Ok(removed)
 }
 /// Notices that a process this one depends on (the world) is gone: after
-/// `silence` without hearing from it, looks its node up, at most once per
-/// `silence`. Slow ticks alone never count: only a node that is dead or
-/// missing does.
+/// `silence` without hearing from it, looks its node up. Slow ticks alone
+/// never count: only a node that is dead or missing does. While the node is
+/// there but silent, the lookups back off (doubling up to
+/// [`PeerWatch::MAX_INTERVAL`]): a lookup reads every node of the run, and
+/// 200 agents each looking 202 nodes up every second, while an overloaded
+/// world was slow to tick, made the world slower still (ticks of 40 s).
 #[derive(Debug)]
 pub struct PeerWatch {
     silence: std::time::Duration,
+    interval: std::time::Duration,
     last_heard: std::time::Instant,
 }
 
 impl PeerWatch {
+    /// The longest wait between two lookups of a silent peer.
+    pub const MAX_INTERVAL: std::time::Duration = std::time::Duration::from_secs(16);
+
     pub fn new(silence: std::time::Duration) -> Self {
         Self {
             silence,
+            interval: silence,
             last_heard: std::time::Instant::now(),
         }
     }
 
     pub fn heard(&mut self) {
         self.last_heard = std::time::Instant::now();
+        self.interval = self.silence;
     }
 
     /// Whether `node` of `run` is gone (checked only after the silence).
     pub fn is_gone(&mut self, run: &RunId, node: &str) -> Result<bool, HealthError> {
-        if self.last_heard.elapsed() < self.silence {
+        if self.last_heard.elapsed() < self.interval {
             return Ok(false);
         }
-        self.heard(); // next lookup after another silence
+        // The next lookup after twice as long a silence.
+        self.last_heard = std::time::Instant::now();
+        self.interval = (self.interval * 2).min(Self::MAX_INTERVAL.max(self.silence));
         Ok(!list_nodes(run)?
             .iter()
             .any(|n| n.name == node && n.status == NodeStatus::Alive))

@@ -169,6 +169,9 @@ fn fnv1a_48(bytes: &[u8]) -> u64 {
     (h ^ (h >> 48)) & 0xffff_ffff_ffff
 }
 
+/// How long opening a service that another process is creating may take.
+pub const SERVICE_CREATION_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
+
 /// Sets iceoryx2's log level once per process: `Warn`, or whatever
 /// `IOX2_LOG_LEVEL` says (handy when debugging a failing open).
 pub fn init_iceoryx_logging() {
@@ -185,6 +188,16 @@ pub fn init_iceoryx_logging() {
 ///   every service open, which made an N = 100 start 4.6x slower; dead nodes
 ///   are cleaned when a node is created (iceoryx2's default, kept) and by
 ///   [`crate::health::cleanup_dead_nodes`];
+/// - `creation_timeout` [`SERVICE_CREATION_TIMEOUT`] (default 1 s): how long
+///   opening a service another process is still creating may take; on an
+///   overloaded machine (200 agents on 2 cores) creation took longer, and an
+///   agent failed the start with `DoesNotExist`;
+/// - `node.cleanup_dead_nodes_on_destruction = false` (default true): every
+///   process cleaned up every dead node of the run as it exited; with the
+///   200 agents of an overloaded run killed as hung, the world took minutes
+///   to exit after its summary (each dead port lists all of `/dev/shm`).
+///   The launcher cleans dead nodes during the run and removes the run's
+///   files at its end;
 /// - `subscriber_expired_connection_buffer = 4` (default 128): each slot
 ///   costs memory in every subscriber, and a departed publisher's unread
 ///   samples are worth little here;
@@ -203,6 +216,8 @@ pub fn iceoryx_config(run: &RunId) -> Config {
         .global
         .set_root_path(&Path::new(root.as_bytes()).expect("run root is a valid path"));
     config.global.service.cleanup_dead_nodes_on_open = false;
+    config.global.creation_timeout = SERVICE_CREATION_TIMEOUT;
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
     config
         .defaults
         .publish_subscribe

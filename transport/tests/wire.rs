@@ -56,7 +56,7 @@ fn sizes_match_the_compile_time_checks() {
     assert_eq!(size_of::<FrameWireHeader>(), 24);
     assert_eq!(size_of::<WireFix>(), 120);
     assert_eq!(size_of::<InboxHeader>(), 72);
-    assert_eq!(size_of::<CommandHeader>(), 168);
+    assert_eq!(size_of::<CommandHeader>(), 176);
     assert_eq!(size_of::<WireClock>(), 16);
 }
 

@@ -144,6 +144,7 @@ pub fn run(args: &Args) -> Result<()> {
         last_live: now,
         last_inbox_read: now,
         last_answer: vec![now; n],
+        answered_since_publish: vec![false; n],
         last_check: now,
         reports: Vec::new(),
         forged: 0,
@@ -205,7 +206,14 @@ struct Driver<'a> {
     last_status: Instant,
     last_live: Instant,
     last_inbox_read: Instant,
+    /// Per agent: since when the world has been waiting for its answer
+    /// (realtime judges silence by it, across ticks).
     last_answer: Vec<Instant>,
+    /// Per agent: it answered after the last tick was announced, so its
+    /// silence starts with the next announcement, not with its answer: an
+    /// overloaded world that is slow to announce a tick must not take the
+    /// agents waiting for it for hung ones.
+    answered_since_publish: Vec<bool>,
     /// Across ticks: realtime judges silence over many short ticks.
     last_check: Instant,
     reports: Vec<CommandReport>,
@@ -345,6 +353,16 @@ impl Driver<'_> {
             .count();
         self.ports
             .notify_tick_awaiting(tick, self.host.localizer_alive(), agents)?;
+        let announced = Instant::now();
+        for (since, answered) in self
+            .last_answer
+            .iter_mut()
+            .zip(self.answered_since_publish.iter_mut())
+        {
+            if std::mem::take(answered) {
+                *since = announced;
+            }
+        }
         Ok(())
     }
 
@@ -411,9 +429,13 @@ impl Driver<'_> {
                 self.invalid_telemetry += 1;
                 continue;
             }
+            // Any answer, even one too late for its tick, shows the process
+            // alive and working: an overloaded agent that always answers
+            // late is slow, not hung.
+            self.s.answered_once[i] = true;
+            self.last_answer[i] = Instant::now();
+            self.answered_since_publish[i] = true;
             if r.tick == tick {
-                self.s.answered_once[i] = true;
-                self.last_answer[i] = Instant::now();
                 self.host.answer(i, r.command, r.telemetry);
             }
         }
@@ -556,8 +578,9 @@ impl Swarm<'_> {
     }
 
     /// Marks processes that are gone as lost and kills those alive but
-    /// silent for `hang_timeout` (by `waited` this tick, or since their last
-    /// answer when `waited` is `Duration::MAX`).
+    /// silent for `hang_timeout` (by `waited` this tick, or, when `waited`
+    /// is `Duration::MAX`, since the first tick announced after their last
+    /// answer).
     fn check_liveness(
         &mut self,
         host: &mut SwarmHost,
@@ -566,6 +589,9 @@ impl Swarm<'_> {
         timeouts: Timeouts,
     ) -> Result<()> {
         let tick = host.tick();
+        // Silence up to now: listing the nodes may take a while on a loaded
+        // machine, and answers that come meanwhile are not read yet.
+        let now = Instant::now();
         let live = live_nodes(&self.run)?;
         let mut hung = Vec::new();
         for (i, last_answer) in last_answer.iter().enumerate() {
@@ -574,7 +600,7 @@ impl Swarm<'_> {
                 continue;
             }
             let silent = if waited == Duration::MAX {
-                last_answer.elapsed()
+                now.saturating_duration_since(*last_answer)
             } else {
                 waited
             };
