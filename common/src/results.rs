@@ -210,6 +210,10 @@ pub struct Messages {
     pub duplicated: u64,
     #[serde(default)]
     pub partitioned: u64,
+    /// States plus requests that could not be sent (`swarm run`: a peer's
+    /// inbox unreachable); the sender went on with its other peers.
+    #[serde(default)]
+    pub send_failures: u64,
 }
 
 /// Defines [`AgentCounters`] once: the struct, its field names (the
@@ -265,6 +269,9 @@ agent_counters! {
     duplicated,
     /// Messages into this agent a partition cut.
     partitioned,
+    /// States and requests that could not be sent (the peer's inbox
+    /// unreachable); the agent went on with its other peers.
+    send_failures,
 }
 
 /// The counters of an agent's earlier incarnations (before restarts).
@@ -298,6 +305,7 @@ impl Messages {
         self.delayed += c.delayed;
         self.duplicated += c.duplicated;
         self.partitioned += c.partitioned;
+        self.send_failures += c.send_failures;
     }
 }
 

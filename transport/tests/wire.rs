@@ -56,7 +56,7 @@ fn sizes_match_the_compile_time_checks() {
     assert_eq!(size_of::<FrameWireHeader>(), 24);
     assert_eq!(size_of::<WireFix>(), 120);
     assert_eq!(size_of::<InboxHeader>(), 72);
-    assert_eq!(size_of::<CommandHeader>(), 200);
+    assert_eq!(size_of::<CommandHeader>(), 208);
     assert_eq!(size_of::<WireClock>(), 16);
 }
 
@@ -285,6 +285,7 @@ fn shared_memory_round_trip_is_bit_exact() {
             11,
             12,
             13,
+            14,
         ]),
     };
     let command = Command {
