@@ -102,7 +102,7 @@ pub enum FieldVariant {
 }
 
 /// The field that does not grow with N (issue 10; docs/model.md, "Beyond
-/// the thesis"). Not wired into the tick yet.
+/// the thesis"). Switched by `scaling.local_field`.
 ///
 /// * **Attraction normalised with the neighbourhood.** Eq 185 sums the
 ///   spring over all M nodes, so the pull on a node grows with M and packs a

@@ -66,7 +66,7 @@ pub enum LinkUtility {
 }
 
 /// The neighbour term added to eq 193 (issue 10; docs/model.md, "Beyond the
-/// thesis"; not wired into the tick yet). With d_max links a tick and a
+/// thesis"; switched by `scaling.neighbour_links`). With d_max links a tick and a
 /// utility that ignores distance, a near neighbour in a crowd of 50 is heard
 /// about every 1.3 s, so its estimate drifts by about the whole clearance;
 /// this term asks first the peers that are near now, or soon will be:

@@ -16,10 +16,13 @@
 use crate::behaviour::{self, PathFollower};
 use crate::checkpoint::Checkpoint;
 use crate::ekf::{Ekf, FixOutcome};
+use crate::field::{FieldVariant, LocalField, PeerGrid};
+use crate::links::{LinkUtility, NeighbourLinks};
+use crate::safety::{Bounds, Neighbour, SafetyFilter, SafetyInput, SafetyParams};
 use crate::validate::Validator;
 use crate::{field, hops, links, peers, predictability, trust};
 use swarm_common::robot_type::RobotTypeParams;
-use swarm_common::scenario::{EkfParams, MisbehaviourMode, Params, Scenario};
+use swarm_common::scenario::{EkfParams, MisbehaviourMode, Params, Scaling, Scenario};
 use swarm_common::snapshot::AgentSnapshot;
 use swarm_common::{
     AgentId, Command, Fix, FixCandidate, PeerState, Request, RobotState, SensorPacket,
@@ -35,6 +38,11 @@ const REANCHOR_DRIFT: f64 = 0.01;
 /// Most ticks the peer estimates are propagated one by one in a step; a
 /// longer stall is covered by a longer first step.
 const MAX_PEER_STEPS: u64 = 40;
+
+/// A sensed neighbour counts as cooperating in the safety layer (takes half
+/// of each pair's barrier) only if its state was accepted within this many
+/// ticks (1 s) and it is trusted; otherwise this robot takes the whole.
+const COOPERATION_TICKS: u64 = 20;
 
 /// Why a message's tick rules it out.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,6 +79,45 @@ pub struct AgentConfig {
     pub dt: f64,
     pub arena: [f64; 2],
     pub misbehaviour: Option<MisbehaviourPlan>,
+    /// The parts beyond the thesis in force (issue 10).
+    pub scaling: Scaling,
+}
+
+impl AgentConfig {
+    /// The form of eq 185 in force.
+    pub fn field_variant(&self) -> FieldVariant {
+        if self.scaling.local_field {
+            FieldVariant::Local(LocalField {
+                attraction_radius: self.params.r_vis,
+                ..LocalField::default()
+            })
+        } else {
+            FieldVariant::Thesis
+        }
+    }
+
+    /// The IN utility (eq 193) in force.
+    pub fn link_utility(&self) -> LinkUtility {
+        if self.scaling.neighbour_links {
+            LinkUtility::Neighbours(NeighbourLinks::default())
+        } else {
+            LinkUtility::Thesis
+        }
+    }
+
+    /// The safety layer for this robot's type (off unless switched on).
+    pub fn safety_params(&self) -> SafetyParams {
+        SafetyParams {
+            enabled: self.scaling.safety,
+            safe_distance: self.scaling.safe_distance,
+            v_min: -self.params.v_max,
+            v_max: self.params.v_max,
+            omega_max: self.params.omega_max,
+            rim_speed_max: self.robot.wheel_radius * self.robot.max_wheel_speed,
+            half_axle: 0.5 * self.robot.axle_length,
+            ..SafetyParams::default()
+        }
+    }
 }
 
 /// A misbehaviour with its start tick and resolved path.
@@ -113,6 +160,7 @@ impl AgentConfig {
             dt: scenario.dt,
             arena: [scenario.arena.width, scenario.arena.height],
             misbehaviour,
+            scaling: scenario.scaling.clone(),
         })
     }
 }
@@ -172,10 +220,25 @@ pub struct Agent {
     /// A restarted agent holds still until its first fix re-anchors it.
     waiting_for_fix: bool,
     stats: AgentStats,
+    /// The tick each peer's state was last accepted (safety cooperation).
+    last_heard: Vec<Option<u64>>,
+    /// The command sent last tick (the safety layer's acceleration limits).
+    previous_command: Command,
+    field_variant: FieldVariant,
+    link_utility: LinkUtility,
+    safety_params: SafetyParams,
+    safety: SafetyFilter,
     // Scratch buffers reused every tick.
     positions: Vec<[f64; 2]>,
     controls: Vec<Command>,
     errors: Vec<Option<f64>>,
+    /// This tick's sensed neighbours: (index, detection).
+    sensed: Vec<(usize, swarm_common::Detection)>,
+    /// Positions for this robot's own control: sensed where sensed.
+    own_view: Vec<[f64; 2]>,
+    distances: Vec<f64>,
+    neighbours: Vec<Neighbour>,
+    grid: PeerGrid,
 }
 
 impl Agent {
@@ -215,9 +278,20 @@ impl Agent {
             last_tick: None,
             waiting_for_fix: false,
             stats: AgentStats::default(),
+            last_heard: vec![None; n],
+            previous_command: Command::STOP,
+            field_variant: config.field_variant(),
+            link_utility: config.link_utility(),
+            safety_params: config.safety_params(),
+            safety: SafetyFilter::new(),
             positions: vec![[0.0; 2]; n],
             controls: vec![Command::STOP; n],
             errors: vec![None; n],
+            sensed: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
+            own_view: vec![[0.0; 2]; n],
+            distances: vec![0.0; n],
+            neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
+            grid: PeerGrid::new(),
             config,
         }
     }
@@ -419,6 +493,7 @@ impl Agent {
                 continue;
             }
             self.stats.states_received += 1;
+            self.last_heard[p] = Some(tick);
             heard.push(p);
             accepted.push(msg);
         }
@@ -429,6 +504,7 @@ impl Agent {
         for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
             *slot = [s.x, s.y];
         }
+        self.sense_neighbours(&input.sensors);
 
         let p = &self.config.params;
         predictability::update_predictability(
@@ -438,11 +514,15 @@ impl Agent {
             &self.errors,
             elapsed,
         );
-        let distances: Vec<f64> = self
-            .positions
-            .iter()
-            .map(|q| (q[0] - self.positions[me][0]).hypot(q[1] - self.positions[me][1]))
-            .collect();
+        // Eq 179's proximity incident: the sensed range where sensed, the
+        // radio estimate elsewhere.
+        for (d, q) in self.distances.iter_mut().zip(&self.positions) {
+            *d = (q[0] - self.positions[me][0]).hypot(q[1] - self.positions[me][1]);
+        }
+        for &(j, d) in &self.sensed {
+            self.distances[j] = d.range;
+        }
+        let distances = &self.distances;
         let heard_rows: Vec<(usize, &[f64])> = heard
             .iter()
             .map(|&j| (j, self.reported_trust[j].as_slice()))
@@ -461,7 +541,7 @@ impl Agent {
                 me,
                 &mut self.trust,
                 &heard_rows,
-                &distances,
+                distances,
                 &self.predictability,
                 elapsed,
             );
@@ -478,13 +558,35 @@ impl Agent {
         let command = if self.waiting_for_fix {
             Command::STOP
         } else {
-            self.steer(mode)
+            let nominal = self.steer(mode);
+            // The misbehaving robot is not filtered: that is its misbehaviour.
+            if mode.is_none() {
+                self.keep_safe(nominal)
+            } else {
+                nominal
+            }
         };
+        self.previous_command = command;
         let p = &self.config.params;
 
         // The game: whom to ask (IN, among visible nodes) and whom to answer
-        // (OUT, among the askers).
-        let visible = links::visible(&self.positions, me, p.r_vis);
+        // (OUT, among the askers). With sensing, the world says whom the
+        // radio reaches (true distance); otherwise eq 177 on the estimates.
+        let visible = if self.config.scaling.sensing {
+            let mut v: Vec<usize> = input
+                .sensors
+                .in_reach
+                .ids()
+                .iter()
+                .filter_map(|&id| self.validator.index_of(id))
+                .filter(|&j| j != me)
+                .collect();
+            v.sort_unstable();
+            v.dedup();
+            v
+        } else {
+            links::visible(&self.positions, me, p.r_vis)
+        };
         let (ask, answer) = match mode {
             Some(MisbehaviourMode::Silent) => (Vec::new(), Vec::new()),
             Some(MisbehaviourMode::Flood) => (visible.clone(), visible),
@@ -492,9 +594,18 @@ impl Agent {
                 let candidates: Vec<(usize, f64)> = visible
                     .iter()
                     .map(|&j| {
+                        let (distance, closing) = self.approach(j);
                         (
                             j,
-                            links::in_score(p, self.trust[j], self.predictability[j], self.hops[j]),
+                            links::in_score_with(
+                                p,
+                                &self.link_utility,
+                                self.trust[j],
+                                self.predictability[j],
+                                self.hops[j],
+                                distance,
+                                closing,
+                            ),
                         )
                     })
                     .collect();
@@ -673,20 +784,8 @@ impl Agent {
                 *slot = [s.x, s.y];
             }
             let leader_goal = self.tracked_leader_goal();
+            self.predict_peer_controls(leader_goal);
             let p = &self.config.params;
-            for q in 0..self.estimates.len() {
-                if q == me {
-                    continue;
-                }
-                let goal = if q == self.config.leader {
-                    leader_goal
-                } else {
-                    None
-                };
-                let force =
-                    field::field_force(p, q, &self.positions, &self.reported_trust[q], goal);
-                self.controls[q] = field::control_from_force(p, force, self.estimates[q].theta);
-            }
             for q in 0..self.estimates.len() {
                 if q != me {
                     self.estimates[q] =
@@ -722,14 +821,171 @@ impl Agent {
         {
             return f.command(&own, self.config.params.omega_max);
         }
-        let goal = if me == self.config.leader {
-            self.tracked_leader_goal()
-        } else {
-            None
-        };
+        let leader_goal = self.tracked_leader_goal();
+        let (goal, migration) = self.goal_terms(me, leader_goal);
+        // Sensed neighbours where they are sensed, radio estimates elsewhere.
+        self.own_view.copy_from_slice(&self.positions);
+        let (sin, cos) = own.theta.sin_cos();
+        for &(j, d) in &self.sensed {
+            let [ax, ay] = d.offset();
+            self.own_view[j] = [own.x + cos * ax - sin * ay, own.y + sin * ax + cos * ay];
+        }
         let p = &self.config.params;
-        let force = field::field_force(p, me, &self.positions, &self.trust, goal);
+        let force = match &self.field_variant {
+            FieldVariant::Thesis => field::field_force(p, me, &self.own_view, &self.trust, goal),
+            FieldVariant::Local(local) => field::local_field_force(
+                p,
+                local,
+                self.own_view[me],
+                self.own_view
+                    .iter()
+                    .zip(&self.trust)
+                    .enumerate()
+                    .filter(|&(j, _)| j != me)
+                    .map(|(_, (&q, &t))| (q, t)),
+                goal,
+                migration,
+            ),
+        };
         field::control_from_force(p, force, own.theta)
+    }
+
+    /// Node `q`'s goal (the leader's own waypoint, leader only) and migration
+    /// target (the leader's waypoint, for everyone else under the local
+    /// field) given the leader's current waypoint.
+    fn goal_terms(
+        &self,
+        q: usize,
+        leader_goal: Option<[f64; 2]>,
+    ) -> (Option<[f64; 2]>, Option<[f64; 2]>) {
+        let is_leader = q == self.config.leader;
+        let goal = leader_goal.filter(|_| is_leader);
+        let migration = match self.field_variant {
+            FieldVariant::Local(_) => leader_goal.filter(|_| !is_leader),
+            FieldVariant::Thesis => None,
+        };
+        (goal, migration)
+    }
+
+    /// Eq 183: the control this agent predicts for every peer from its
+    /// estimates (`positions`) and the peer's reported trust row, with the
+    /// field variant in force; the local field visits only the peers near
+    /// each one (a grid over the estimates), so the whole is O(N·neighbours).
+    fn predict_peer_controls(&mut self, leader_goal: Option<[f64; 2]>) {
+        let me = self.config.index;
+        if let FieldVariant::Local(local) = self.field_variant {
+            self.grid
+                .rebuild(&self.positions, local.reach(&self.config.params));
+        }
+        for q in 0..self.estimates.len() {
+            if q == me {
+                continue;
+            }
+            let (goal, migration) = self.goal_terms(q, leader_goal);
+            let p = &self.config.params;
+            let force = match &self.field_variant {
+                FieldVariant::Thesis => {
+                    field::field_force(p, q, &self.positions, &self.reported_trust[q], goal)
+                }
+                FieldVariant::Local(local) => field::local_field_force_near(
+                    p,
+                    local,
+                    &self.grid,
+                    q,
+                    &self.positions,
+                    &self.reported_trust[q],
+                    goal,
+                    migration,
+                ),
+            };
+            self.controls[q] = field::control_from_force(p, force, self.estimates[q].theta);
+        }
+    }
+
+    /// This tick's detections as (peer index, detection); unknown ids and
+    /// this robot itself are left out.
+    fn sense_neighbours(&mut self, sensors: &SensorPacket) {
+        self.sensed.clear();
+        if !self.config.scaling.sensing {
+            return;
+        }
+        let me = self.config.index;
+        for d in sensors.proximity.detections() {
+            if let Some(j) = self.validator.index_of(d.id).filter(|&j| j != me) {
+                self.sensed.push((j, *d));
+            }
+        }
+    }
+
+    /// Peer j's distance (sensed where sensed, else estimated) and closing
+    /// speed (from the estimates), for the neighbour link utility.
+    fn approach(&self, j: usize) -> (f64, f64) {
+        let me = self.config.index;
+        let (own, peer) = (self.estimates[me], self.estimates[j]);
+        let velocity = |s: &RobotState| [s.v * s.theta.cos(), s.v * s.theta.sin()];
+        let (vo, vp) = (velocity(&own), velocity(&peer));
+        let offset = [peer.x - own.x, peer.y - own.y];
+        let closing = links::closing_speed(offset, [vp[0] - vo[0], vp[1] - vo[1]]);
+        let distance = self
+            .sensed
+            .iter()
+            .find(|(k, _)| *k == j)
+            .map_or(offset[0].hypot(offset[1]), |(_, d)| d.range);
+        (distance, closing)
+    }
+
+    /// The safety layer on an honest robot's command: barriers over the
+    /// sensed neighbours and the walls. A neighbour that is distrusted or not
+    /// heard from lately (dead, silent, misbehaving, or simply not asked)
+    /// is not counted on to take its half of the pair's barrier.
+    fn keep_safe(&mut self, nominal: Command) -> Command {
+        if !self.safety_params.enabled {
+            return nominal;
+        }
+        let me = self.config.index;
+        let tick = self.last_tick.unwrap_or(0);
+        let own = self.estimates[me];
+        let (sin, cos) = own.theta.sin_cos();
+        self.neighbours.clear();
+        for &(j, d) in &self.sensed {
+            let peer = self.estimates[j];
+            // Its velocity over the ground, in this robot's axes.
+            let (wx, wy) = (peer.v * peer.theta.cos(), peer.v * peer.theta.sin());
+            let velocity = [cos * wx + sin * wy, -sin * wx + cos * wy];
+            let velocity = if velocity.iter().all(|v| v.is_finite()) {
+                velocity
+            } else {
+                [0.0; 2]
+            };
+            let recent = self.last_heard[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
+            self.neighbours.push(Neighbour {
+                offset: d.offset(),
+                velocity,
+                cooperative: recent && self.trust[j] > 0.0,
+            });
+        }
+        let r = self.config.params.r_robot;
+        let [w, h] = self.config.arena;
+        let out = self.safety.filter(
+            &self.safety_params,
+            &SafetyInput {
+                nominal,
+                previous: self.previous_command,
+                pose: [own.x, own.y, own.theta],
+                neighbours: &self.neighbours,
+                walls: Some(Bounds {
+                    x_min: r,
+                    x_max: w - r,
+                    y_min: r,
+                    y_max: h - r,
+                }),
+                dt: self.config.dt,
+            },
+        );
+        if out.intervened {
+            self.stats.safety_interventions += 1;
+        }
+        out.command
     }
 
     fn messages(
@@ -820,8 +1076,17 @@ mod tests {
     use super::*;
     use swarm_common::scenario::Misbehaviour;
 
+    /// The thesis's agent: these tests hand it packets without the world's
+    /// proximity and radio-reach slots (the additions have tests of their own).
+    fn thesis_config(scenario: &Scenario, id: AgentId) -> AgentConfig {
+        AgentConfig {
+            scaling: Scaling::thesis_only(),
+            ..AgentConfig::from_scenario(scenario, id).unwrap()
+        }
+    }
+
     fn agent(scenario: &Scenario, id: AgentId) -> Agent {
-        Agent::new(AgentConfig::from_scenario(scenario, id).unwrap())
+        Agent::new(thesis_config(scenario, id))
     }
 
     fn state_from(scenario: &Scenario, from: AgentId, to: AgentId, tick: u64) -> PeerState {
@@ -1012,7 +1277,7 @@ mod tests {
     #[test]
     fn a_restarted_agent_holds_still_until_a_fix_then_takes_it() {
         let s = Scenario::grid(3, 1).unwrap();
-        let config = AgentConfig::from_scenario(&s, 1).unwrap();
+        let config = thesis_config(&s, 1);
         let mut before = Agent::new(config.clone());
         for tick in 0..21 {
             step(&mut before, tick, &[], &[]);
@@ -1159,7 +1424,7 @@ mod tests {
     #[test]
     fn a_restarted_agent_with_several_candidates_waits_until_one_holds_still() {
         let s = Scenario::grid(1, 1).unwrap();
-        let config = AgentConfig::from_scenario(&s, 1).unwrap();
+        let config = thesis_config(&s, 1);
         let mut a = Agent::restarted(config, None, 10);
         let led = at(1.0, 0.9);
         for (i, tick) in (10..13u64).enumerate() {

@@ -1,6 +1,6 @@
 //! A safety layer on the (V, ω) command: control barrier functions in the
 //! manner of the Robotarium's safety barrier certificates (Wang, Ames &
-//! Egerstedt, 2016–17). Not part of the thesis; not wired into the tick yet
+//! Egerstedt, 2016–17). Not part of the thesis; switched by `scaling.safety`
 //! (docs/model.md, "Beyond the thesis").
 //!
 //! The potential field (eqs 185–189) stays the nominal controller; this

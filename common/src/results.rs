@@ -74,6 +74,10 @@ pub struct Summary {
     /// Per restart: ticks from the restart to the rejoin (its first fix).
     #[serde(default)]
     pub rejoin_ticks: Vec<u64>,
+    /// Ticks, summed over the agents, in which the safety layer changed a
+    /// command to keep a barrier (0 with the safety layer off).
+    #[serde(default)]
+    pub safety_interventions: u64,
     /// `swarm run`: this run's files in /dev/shm and /tmp/iceoryx2 when the
     /// swarm started ticking and after its last tick, every process still up
     /// (equal unless something leaks, e.g. over many restarts).
@@ -239,6 +243,9 @@ agent_counters! {
     relocalizations,
     /// States older than the tick this agent's estimates already describe.
     dropped_stale,
+    /// Ticks in which the safety layer changed the field's command to keep
+    /// a barrier (issue 10; limits alone do not count).
+    safety_interventions,
 }
 
 /// The counters of an agent's earlier incarnations (before restarts).
@@ -552,6 +559,7 @@ impl Collector {
             invalid_telemetry: 0,
             events: Vec::new(),
             rejoin_ticks: Vec::new(),
+            safety_interventions: 0,
             shm_files: [None, None],
             world_wakeups: None,
             agent_failures: Vec::new(),

@@ -17,6 +17,8 @@ pub enum Stream {
     Camera = 5,
     /// Randomised scenario generation and tests.
     Scenario = 6,
+    /// The proximity board's range and bearing noise.
+    Proximity = 7,
 }
 
 /// The RNG for `(seed, robot, stream)`.

@@ -31,6 +31,9 @@ pub const MAX_NAME_CHARS: usize = 128;
 /// Most waypoints in a leader's or a forced path.
 pub const MAX_PATH_POINTS: usize = 10_000;
 
+/// Largest proximity-board reach (m): a board, not a radio.
+pub const MAX_R_SENSE: f64 = 10.0;
+
 /// Longest supervision time (window, hang timeout, back-off), in seconds.
 pub const MAX_SUPERVISION_S: f64 = 3600.0;
 
@@ -64,6 +67,8 @@ pub struct Scenario {
     pub camera: CameraConfig,
     /// What `swarm run` does when a process fails.
     pub supervision: Supervision,
+    /// The parts beyond the thesis that make a large swarm safe (issue 10).
+    pub scaling: Scaling,
 }
 
 impl Default for Scenario {
@@ -84,7 +89,72 @@ impl Default for Scenario {
             noise: Noise::default(),
             camera: CameraConfig::default(),
             supervision: Supervision::default(),
+            scaling: Scaling::default(),
         }
+    }
+}
+
+/// The parts beyond the thesis (issue 10; docs/model.md, "Beyond the
+/// thesis"), each switched on its own; [`Scaling::thesis_only`] turns them
+/// all off and reproduces the thesis's behaviour bit for bit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scaling {
+    /// Each robot's proximity board senses the robots within `r_sense`
+    /// (range, bearing, id), and the world tells each agent who its radio
+    /// reaches (true distance < r_vis): repulsion, the proximity incident of
+    /// eq 179 and the safety layer use what is sensed, eq 177 what is reached.
+    pub sensing: bool,
+    /// The proximity board's reach (m).
+    pub r_sense: f64,
+    /// Standard deviation of a sensed range (m).
+    pub range_sigma: f64,
+    /// Standard deviation of a sensed bearing (degrees).
+    pub bearing_sigma_deg: f64,
+    /// The control-barrier safety filter on honest robots' (V, ω) over the
+    /// sensed neighbours and the walls (needs `sensing` for neighbours).
+    pub safety: bool,
+    /// Centres are kept at least this far apart by the safety filter (m).
+    pub safe_distance: f64,
+    /// Eq 185 over the neighbourhood: attraction normalised to 4 peers,
+    /// repulsion cut off below resolution, and everyone drawn to the
+    /// leader's waypoint (migration).
+    pub local_field: bool,
+    /// Nearer and faster-approaching peers first in eq 193.
+    pub neighbour_links: bool,
+}
+
+impl Default for Scaling {
+    /// Every addition on, with the defaults of docs/model.md.
+    fn default() -> Self {
+        Self {
+            sensing: true,
+            r_sense: 0.5,
+            range_sigma: 0.005,
+            bearing_sigma_deg: 1.0,
+            safety: true,
+            safe_distance: 0.2,
+            local_field: true,
+            neighbour_links: true,
+        }
+    }
+}
+
+impl Scaling {
+    /// Every addition off: the thesis's own behaviour.
+    pub fn thesis_only() -> Self {
+        Self {
+            sensing: false,
+            safety: false,
+            local_field: false,
+            neighbour_links: false,
+            ..Self::default()
+        }
+    }
+
+    /// Whether every addition is off.
+    pub fn is_thesis_only(&self) -> bool {
+        !(self.sensing || self.safety || self.local_field || self.neighbour_links)
     }
 }
 
@@ -787,6 +857,27 @@ impl Scenario {
             format!(
                 "must be within 0 ≤ backoff ≤ backoff_max = {} s (got {})",
                 sv.backoff_max, sv.backoff
+            ),
+        );
+        let sc = &self.scaling;
+        v.positive(&["scaling", "r_sense"], sc.r_sense);
+        v.check(
+            &["scaling", "r_sense"],
+            sc.r_sense.is_nan() || sc.r_sense <= MAX_R_SENSE,
+            format!("must be at most {MAX_R_SENSE} m (got {})", sc.r_sense),
+        );
+        v.non_negative(&["scaling", "range_sigma"], sc.range_sigma);
+        v.non_negative(&["scaling", "bearing_sigma_deg"], sc.bearing_sigma_deg);
+        v.check(
+            &["scaling", "safe_distance"],
+            sc.safe_distance.is_finite()
+                && sc.safe_distance >= 2.0 * self.params.r_robot
+                && sc.safe_distance < sc.r_sense,
+            format!(
+                "must be at least the contact distance 2·r_robot = {} m and below r_sense = {} m (got {})",
+                2.0 * self.params.r_robot,
+                sc.r_sense,
+                sc.safe_distance
             ),
         );
         v.positive(&["arena", "width"], self.arena.width);

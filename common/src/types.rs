@@ -88,6 +88,88 @@ pub struct SensorPacket {
     pub wheel_left: f64,
     /// Right wheel angular speed from the quantised encoder (rad/s).
     pub wheel_right: f64,
+    /// The proximity board's detections, nearest first (issue 10; empty
+    /// when sensing is off).
+    pub proximity: Proximity,
+    /// Who the radio reaches: the peers within r_vis by true distance,
+    /// nearest first (issue 10; empty when sensing is off).
+    pub in_reach: InReach,
+}
+
+/// Most detections a [`SensorPacket`] carries (a packed crowd has 6 nearest
+/// neighbours; the transport's slot is this long).
+pub const MAX_DETECTIONS: usize = 8;
+
+/// Most peers a [`SensorPacket`] lists as within radio reach: the nearest
+/// ones; far more than the game's d_max links can use.
+pub const MAX_IN_REACH: usize = 32;
+
+/// One robot seen by a proximity (infrared range-and-bearing) board, in the
+/// sensing robot's frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    /// The neighbour's id (the board decodes it from the neighbour's emitter).
+    pub id: AgentId,
+    /// Centre-to-centre distance (m), noisy, never negative.
+    pub range: f64,
+    /// Direction of the neighbour's centre, counter-clockwise from the
+    /// sensing robot's heading, in (−π, π] (rad), noisy.
+    pub bearing: f64,
+}
+
+impl Detection {
+    /// The neighbour's centre in the sensing robot's frame (x ahead, y left).
+    pub fn offset(&self) -> [f64; 2] {
+        [
+            self.range * self.bearing.cos(),
+            self.range * self.bearing.sin(),
+        ]
+    }
+}
+
+/// A robot's detections of one tick: a fixed-size slot, `count` used.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Proximity {
+    count: u8,
+    slots: [Detection; MAX_DETECTIONS],
+}
+
+impl Proximity {
+    /// The first [`MAX_DETECTIONS`] of `detections`.
+    pub fn new(detections: &[Detection]) -> Self {
+        let mut p = Self::default();
+        let count = detections.len().min(MAX_DETECTIONS);
+        p.slots[..count].copy_from_slice(&detections[..count]);
+        p.count = count as u8;
+        p
+    }
+
+    pub fn detections(&self) -> &[Detection] {
+        &self.slots[..usize::from(self.count).min(MAX_DETECTIONS)]
+    }
+}
+
+/// The ids the radio reaches in one tick: a fixed-size slot, `count` used.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct InReach {
+    count: u8,
+    ids: [AgentId; MAX_IN_REACH],
+}
+
+impl InReach {
+    /// The first [`MAX_IN_REACH`] of `ids`.
+    pub fn new(ids: impl IntoIterator<Item = AgentId>) -> Self {
+        let mut r = Self::default();
+        for id in ids.into_iter().take(MAX_IN_REACH) {
+            r.ids[usize::from(r.count)] = id;
+            r.count += 1;
+        }
+        r
+    }
+
+    pub fn ids(&self) -> &[AgentId] {
+        &self.ids[..usize::from(self.count).min(MAX_IN_REACH)]
+    }
 }
 
 /// Header of a camera frame: which robot's LED was lit.

@@ -133,6 +133,9 @@ pub struct RunArgs {
     /// Hold every trust value at 1 (the no-trust baseline).
     #[arg(long)]
     pub no_trust: bool,
+    /// Turn off every part beyond the thesis (proximity sensing and radio reach, safety layer, local field, neighbour links): the thesis's own behaviour.
+    #[arg(long)]
+    pub thesis_only: bool,
     /// Make robot ID misbehave: forced-path, liar, trust-attack, flood or silent, optionally from SECONDS on (repeatable).
     #[arg(long, value_name = "ID=MODE[@SECONDS]", value_parser = parse_misbehave)]
     pub misbehave: Vec<Misbehaviour>,
@@ -176,6 +179,9 @@ impl RunArgs {
         }
         if self.no_trust {
             scenario.params.trust_enabled = false;
+        }
+        if self.thesis_only {
+            scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
         }
         scenario
             .events

@@ -1,7 +1,8 @@
 //! Each misbehaviour mode, run as real processes (`swarm run`, lockstep) on
 //! six robots of the `--agents` grid with robot 3 misbehaving from the start.
 //! The figures asserted are the ones measured (README, "Misbehaving agents"),
-//! with margin: what the thesis's defences catch, and what they do not.
+//! with margin: what the thesis's defences catch, and what they do not, so
+//! the runs are `--thesis-only` (issue 10's additions off).
 
 use serde_json::Value;
 use swarm_tests::{Scratch, read_summary, swarm, unique_run_id};
@@ -22,6 +23,7 @@ fn run_with(mode: &str) -> Value {
         "30",
         "--misbehave",
         &flag,
+        "--thesis-only",
         "--run-id",
         &run_id,
         "--out",

@@ -159,7 +159,11 @@ fn ekf_tracks_every_honest_robot() {
 
 #[test]
 fn without_trust_robot_1_comes_measurably_closer() {
+    // The thesis's own comparison: with issue 10's additions on, the forced
+    // robot still reaches robot 1 (contact, with trust or without; see
+    // docs/model.md, "Beyond the thesis", known limits).
     let mut scenario = Scenario::thesis_fig56();
+    scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
     let with = run(&scenario).summary;
     scenario.params.trust_enabled = false;
     let without = run(&scenario).summary;

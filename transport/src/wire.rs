@@ -25,8 +25,8 @@
 
 use iceoryx2::prelude::*;
 use swarm_common::{
-    AgentId, Command, FIX_CANDIDATES, Fix, FixCandidate, FrameHeader, PeerState, Request,
-    RobotState, SensorPacket,
+    AgentId, Command, Detection, FIX_CANDIDATES, Fix, FixCandidate, FrameHeader, InReach,
+    MAX_DETECTIONS, MAX_IN_REACH, PeerState, Proximity, Request, RobotState, SensorPacket,
 };
 
 use crate::messages::{ModeControl, Telemetry, mode_index};
@@ -35,7 +35,7 @@ use swarm_common::scenario::MisbehaviourMode;
 
 /// The version every wire type carries. Bump it (and the `type_name`s) when
 /// a layout or meaning changes.
-pub const WIRE_VERSION: u32 = 2;
+pub const WIRE_VERSION: u32 = 3;
 
 /// Inbox message kinds ([`InboxHeader::kind`]).
 pub const KIND_STATE: u32 = 0;
@@ -93,10 +93,24 @@ pub struct SensorsHeader {
 }
 const _: () = assert!(size_of::<SensorsHeader>() == 16);
 
-/// One robot's [`SensorPacket`] on the wire.
+/// One proximity detection on the wire.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v2.WireSensor")]
+#[type_name("swarm.v1.WireDetection")]
+pub struct WireDetection {
+    pub id: u32,
+    pub reserved: u32,
+    pub range: f64,
+    pub bearing: f64,
+}
+const _: () = assert!(size_of::<WireDetection>() == 24);
+
+/// One robot's [`SensorPacket`] on the wire: the proximity detections and the
+/// ids in radio reach in fixed-size slots, `*_count` of them used (a count
+/// beyond the slot is read as the slot's length).
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v3.WireSensor")]
 pub struct WireSensor {
     pub tick: u64,
     pub robot: u32,
@@ -107,12 +121,16 @@ pub struct WireSensor {
     pub gyro: f64,
     pub wheel_left: f64,
     pub wheel_right: f64,
+    pub detection_count: u32,
+    pub in_reach_count: u32,
+    pub detections: [WireDetection; MAX_DETECTIONS],
+    pub in_reach: [u32; MAX_IN_REACH],
 }
-const _: () = assert!(size_of::<WireSensor>() == 48);
+const _: () = assert!(size_of::<WireSensor>() == 56 + 24 * MAX_DETECTIONS + 4 * MAX_IN_REACH);
 
 impl From<&SensorPacket> for WireSensor {
     fn from(p: &SensorPacket) -> Self {
-        Self {
+        let mut w = Self {
             tick: p.tick,
             robot: p.robot,
             mode_control: 0,
@@ -120,12 +138,37 @@ impl From<&SensorPacket> for WireSensor {
             gyro: p.gyro,
             wheel_left: p.wheel_left,
             wheel_right: p.wheel_right,
+            ..Self::default()
+        };
+        let detections = p.proximity.detections();
+        w.detection_count = detections.len() as u32;
+        for (slot, d) in w.detections.iter_mut().zip(detections) {
+            *slot = WireDetection {
+                id: d.id,
+                reserved: 0,
+                range: d.range,
+                bearing: d.bearing,
+            };
         }
+        let reach = p.in_reach.ids();
+        w.in_reach_count = reach.len() as u32;
+        w.in_reach[..reach.len()].copy_from_slice(reach);
+        w
     }
 }
 
 impl From<&WireSensor> for SensorPacket {
     fn from(w: &WireSensor) -> Self {
+        let mut detections = [Detection::default(); MAX_DETECTIONS];
+        let n = (w.detection_count as usize).min(MAX_DETECTIONS);
+        for (slot, d) in detections.iter_mut().zip(&w.detections[..n]) {
+            *slot = Detection {
+                id: d.id,
+                range: d.range,
+                bearing: d.bearing,
+            };
+        }
+        let reach = (w.in_reach_count as usize).min(MAX_IN_REACH);
         Self {
             tick: w.tick,
             robot: w.robot,
@@ -133,6 +176,8 @@ impl From<&WireSensor> for SensorPacket {
             gyro: w.gyro,
             wheel_left: w.wheel_left,
             wheel_right: w.wheel_right,
+            proximity: Proximity::new(&detections[..n]),
+            in_reach: InReach::new(w.in_reach[..reach].iter().copied()),
         }
     }
 }
@@ -382,7 +427,7 @@ impl InboxMessage {
 /// which the world records with the run's statistics.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v3.CommandHeader")]
+#[type_name("swarm.v4.CommandHeader")]
 pub struct CommandHeader {
     pub version: u32,
     pub agent: u32,
@@ -395,7 +440,7 @@ pub struct CommandHeader {
     pub mode: u32,
     pub counters: [u64; COUNTERS],
 }
-const _: () = assert!(size_of::<CommandHeader>() == 168);
+const _: () = assert!(size_of::<CommandHeader>() == 80 + 8 * COUNTERS);
 
 /// [`WirePeerRow::links`] bit: the agent asked this peer for data this tick.
 pub const LINK_ASKED: u32 = 1;

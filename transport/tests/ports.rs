@@ -26,6 +26,7 @@ fn packets(tick: u64) -> Vec<SensorPacket> {
             gyro: -(robot as f64),
             wheel_left: 1.25,
             wheel_right: tick as f64 / 3.0,
+            ..SensorPacket::default()
         })
         .collect()
 }
@@ -61,7 +62,7 @@ fn telemetry(agent: AgentId) -> Telemetry {
         hops: agent,
         asked: vec![1],
         sent_to: vec![2, 3],
-        counters: AgentCounters::from_array([agent as u64; 11]),
+        counters: AgentCounters::from_array([agent as u64; AgentCounters::COUNT]),
         mode: None,
     }
 }

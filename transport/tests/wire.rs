@@ -11,8 +11,8 @@ use common::{DEADLINE, IDS, TestRun};
 use swarm_common::results::AgentCounters;
 use swarm_common::scenario::MisbehaviourMode;
 use swarm_common::{
-    Command, FIX_CANDIDATES, Fix, FixCandidate, FrameHeader, PeerState, Request, RobotState,
-    SensorPacket,
+    Command, Detection, FIX_CANDIDATES, Fix, FixCandidate, FrameHeader, InReach, PeerState,
+    Proximity, Request, RobotState, SensorPacket,
 };
 use transport::messages::Telemetry;
 use transport::wire::*;
@@ -52,11 +52,11 @@ fn state_bits(s: &RobotState) -> [u64; 5] {
 fn sizes_match_the_compile_time_checks() {
     assert_eq!(size_of::<WireState>(), 40);
     assert_eq!(size_of::<SensorsHeader>(), 16);
-    assert_eq!(size_of::<WireSensor>(), 48);
+    assert_eq!(size_of::<WireSensor>(), 376);
     assert_eq!(size_of::<FrameWireHeader>(), 24);
     assert_eq!(size_of::<WireFix>(), 120);
     assert_eq!(size_of::<InboxHeader>(), 72);
-    assert_eq!(size_of::<CommandHeader>(), 168);
+    assert_eq!(size_of::<CommandHeader>(), 176);
     assert_eq!(size_of::<WireClock>(), 16);
 }
 
@@ -81,12 +81,26 @@ fn conversions_are_bit_exact() {
             gyro: w[1],
             wheel_left: w[2],
             wheel_right: w[3],
+            proximity: Proximity::new(&[Detection {
+                id: 9,
+                range: w[4],
+                bearing: w[0],
+            }]),
+            in_reach: InReach::new([9, 3]),
         };
         let q = SensorPacket::from(&WireSensor::from(&p));
         assert_eq!(
             [q.accel, q.gyro, q.wheel_left, q.wheel_right].map(f64::to_bits),
             [p.accel, p.gyro, p.wheel_left, p.wheel_right].map(f64::to_bits)
         );
+        let (d, e) = (q.proximity.detections(), p.proximity.detections());
+        assert_eq!(d.len(), 1);
+        assert_eq!(d[0].id, 9);
+        assert_eq!(
+            [d[0].range, d[0].bearing].map(f64::to_bits),
+            [e[0].range, e[0].bearing].map(f64::to_bits)
+        );
+        assert_eq!(q.in_reach.ids(), &[9, 3]);
         assert_eq!((q.tick, q.robot), (p.tick, p.robot));
 
         let candidates = [
@@ -218,6 +232,12 @@ fn shared_memory_round_trip_is_bit_exact() {
             gyro: s[i + 3],
             wheel_left: s[i + 6],
             wheel_right: s[i + 9],
+            proximity: Proximity::new(&[Detection {
+                id: 40 + robot,
+                range: s[i + 1],
+                bearing: s[i + 4],
+            }]),
+            in_reach: InReach::new([40 + robot, 7]),
         })
         .collect();
     let controls = [
@@ -236,6 +256,13 @@ fn shared_memory_round_trip_is_bit_exact() {
         [got.accel, got.gyro, got.wheel_left, got.wheel_right].map(f64::to_bits),
         [s[0], s[3], s[6], s[9]].map(f64::to_bits)
     );
+    let d = got.proximity.detections();
+    assert_eq!((d.len(), d[0].id), (1, 40 + IDS[0]));
+    assert_eq!(
+        [d[0].range, d[0].bearing].map(f64::to_bits),
+        [s[1], s[4]].map(f64::to_bits)
+    );
+    assert_eq!(got.in_reach.ids(), &[40 + IDS[0], 7]);
 
     let trust = vec![s[2], s[5], s[6]];
     let msg = PeerState {
@@ -269,7 +296,7 @@ fn shared_memory_round_trip_is_bit_exact() {
         peer_estimates: vec![msg.state, RobotState::default(), msg.state],
         asked: vec![1, 3],
         sent_to: vec![3],
-        counters: AgentCounters::from_array([u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9]),
+        counters: AgentCounters::from_array([u64::MAX, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]),
     };
     let command = Command {
         v_ref: s[5],

@@ -352,9 +352,11 @@ impl SwarmHost {
     /// The run's summary (`mode` "sim", "lockstep" or "realtime").
     pub fn finish(self, run_id: String, mode: &str, wall_time_s: f64) -> Summary {
         let mut messages = Messages::default();
+        let mut safety_interventions = 0;
         for (c, r) in self.counters.iter().zip(&self.retired) {
             messages.add(c);
             messages.add(&r.counters());
+            safety_interventions += c.safety_interventions + r.counters().safety_interventions;
         }
         let mut summary =
             self.collector
@@ -362,6 +364,7 @@ impl SwarmHost {
         summary.ticks = self.world.tick();
         summary.events = self.events;
         summary.rejoin_ticks = self.rejoin_ticks;
+        summary.safety_interventions = safety_interventions;
         summary
     }
 }

@@ -17,9 +17,14 @@ pub mod render;
 pub mod sensors;
 
 use physics::{Contacts, DriveTrain, Walls};
+use proximity::{ProximityConfig, ProximityScan};
+use rand_chacha::ChaCha8Rng;
 use sensors::SensorModel;
+use swarm_common::rng::{Stream, stream};
 use swarm_common::scenario::Scenario;
-use swarm_common::{AgentId, Command, RobotState, SensorPacket};
+use swarm_common::{
+    AgentId, Command, InReach, MAX_DETECTIONS, MAX_IN_REACH, Proximity, RobotState, SensorPacket,
+};
 
 /// Ticks without a fresh command after which a robot's body is stopped (the
 /// world-side command watchdog: a dead agent's robot does not drive on).
@@ -72,6 +77,18 @@ pub struct World {
     wall_contacts: Vec<u64>,
     /// Scratch: index pairs that entered contact during the current step.
     entered: Vec<(u32, u32)>,
+    /// The proximity boards and the radio's reach (issue 10), if sensing is on.
+    proximity: Option<ProximitySensing>,
+}
+
+/// What the world needs to fill the packets' proximity and reach slots.
+#[derive(Clone, Debug)]
+struct ProximitySensing {
+    config: ProximityConfig,
+    r_vis: f64,
+    /// One noise stream per sensing robot, scenario order.
+    rngs: Vec<ChaCha8Rng>,
+    scan: ProximityScan,
 }
 
 impl World {
@@ -115,6 +132,21 @@ impl World {
             readings_tick: None,
             wall_contacts: vec![0; n],
             entered: Vec::new(),
+            proximity: scenario.scaling.sensing.then(|| ProximitySensing {
+                config: ProximityConfig {
+                    r_sense: scenario.scaling.r_sense,
+                    max_detections: MAX_DETECTIONS,
+                    range_sigma: scenario.scaling.range_sigma,
+                    bearing_sigma: scenario.scaling.bearing_sigma_deg.to_radians(),
+                },
+                r_vis: scenario.params.r_vis,
+                rngs: scenario
+                    .robots
+                    .iter()
+                    .map(|r| stream(scenario.seed, r.id, Stream::Proximity))
+                    .collect(),
+                scan: ProximityScan::new(),
+            }),
         }
     }
 
@@ -150,6 +182,19 @@ impl World {
         self.readings.clear();
         for ((s, d), m) in self.states.iter().zip(&self.drives).zip(&mut self.sensors) {
             self.readings.push(m.read(self.tick, s, d, self.dt));
+        }
+        if let Some(p) = self.proximity.as_mut() {
+            // Every body is sensed and reached, whether or not its agent lives.
+            p.scan
+                .sense(&self.ids, &self.states, &p.config, &mut p.rngs);
+            for (i, reading) in self.readings.iter_mut().enumerate() {
+                reading.proximity = Proximity::new(p.scan.detections(i));
+            }
+            let readings = &mut self.readings;
+            p.scan
+                .reach(&self.ids, &self.states, p.r_vis, MAX_IN_REACH, |i, ids| {
+                    readings[i].in_reach = InReach::new(ids.iter().copied());
+                });
         }
         self.readings_tick = Some(self.tick);
     }

@@ -6,8 +6,10 @@
 //! Not part of the thesis's experiment (ch. 6 localises peers only by radio);
 //! ch. 2's control architecture has exteroceptive sensors for exactly this,
 //! and issue 10 needs it so that collision avoidance sees where neighbours
-//! are rather than where they were last heard to be. Not wired into the tick
-//! yet (see docs/model.md, "Beyond the thesis").
+//! are rather than where they were last heard to be. `World::sensors` puts
+//! the detections, and the ids within radio reach ([`ProximityScan::reach`]),
+//! in every sensor packet when `scaling.sensing` is on (docs/model.md,
+//! "Beyond the thesis").
 //!
 //! Shape of the computation: a uniform grid of cells at least `r_sense`
 //! wide, filled by a counting sort every call, so a robot looks only into the
@@ -26,6 +28,7 @@
 
 use rand::Rng;
 use rand_distr::StandardNormal;
+pub use swarm_common::Detection;
 use swarm_common::angle::wrap;
 use swarm_common::{AgentId, RobotState};
 
@@ -57,28 +60,6 @@ impl Default for ProximityConfig {
     }
 }
 
-/// One sensed neighbour, in the sensing robot's frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Detection {
-    /// The neighbour's id (the board decodes it from the neighbour's emitter).
-    pub id: AgentId,
-    /// Centre-to-centre distance (m), noisy, never negative.
-    pub range: f64,
-    /// Direction of the neighbour's centre, counter-clockwise from the
-    /// sensing robot's heading, in (−π, π] (rad), noisy.
-    pub bearing: f64,
-}
-
-impl Detection {
-    /// The neighbour's centre in the sensing robot's frame (x ahead, y left).
-    pub fn offset(&self) -> [f64; 2] {
-        [
-            self.range * self.bearing.cos(),
-            self.range * self.bearing.sin(),
-        ]
-    }
-}
-
 /// The grid, the scratch lists and the latest detections of every robot.
 #[derive(Clone, Debug, Default)]
 pub struct ProximityScan {
@@ -94,6 +75,8 @@ pub struct ProximityScan {
     detections: Vec<Detection>,
     counts: Vec<u32>,
     max_detections: usize,
+    /// Scratch of [`Self::reach`].
+    reach_ids: Vec<AgentId>,
 }
 
 /// A robot not placed in the grid.
@@ -145,31 +128,11 @@ impl ProximityScan {
         let grid = self.fill_grid(states, config.r_sense);
         let r_sense_sq = config.r_sense * config.r_sense;
         for i in 0..n {
-            let cell = self.cell_of[i];
-            if cell == NOT_PLACED {
+            if self.cell_of[i] == NOT_PLACED {
                 continue;
             }
-            let (cx, cy) = (cell as usize % grid.columns, cell as usize / grid.columns);
             let me = &states[i];
-            self.candidates.clear();
-            for ny in cy.saturating_sub(1)..=(cy + 1).min(grid.rows - 1) {
-                for nx in cx.saturating_sub(1)..=(cx + 1).min(grid.columns - 1) {
-                    let c = ny * grid.columns + nx;
-                    let items = self.cell_start[c] as usize..self.cell_start[c + 1] as usize;
-                    for &j in &self.cell_items[items] {
-                        let other = &states[j as usize];
-                        let (dx, dy) = (other.x - me.x, other.y - me.y);
-                        let d_sq = dx * dx + dy * dy;
-                        if j as usize != i && d_sq < r_sense_sq {
-                            self.candidates.push((d_sq, j));
-                        }
-                    }
-                }
-            }
-            // Nearest first; equal distances by the smaller index, so the
-            // result does not depend on the order of the cells.
-            self.candidates
-                .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            self.gather(i, states, grid, r_sense_sq);
             let kept = self.candidates.len().min(config.max_detections);
             let base = i * config.max_detections;
             for (k, &(d_sq, j)) in self.candidates[..kept].iter().enumerate() {
@@ -185,6 +148,72 @@ impl ProximityScan {
             }
             self.counts[i] = kept as u32;
         }
+    }
+
+    /// Lists, for every robot, the ids of the robots whose centres are
+    /// within `radius` of its own (true distance, no noise: a radio's reach),
+    /// nearest first, at most `max` of them; `found(i, ids)` is called for
+    /// robot i in index order. Robots with a non-finite pose reach nobody.
+    pub fn reach(
+        &mut self,
+        ids: &[AgentId],
+        states: &[RobotState],
+        radius: f64,
+        max: usize,
+        mut found: impl FnMut(usize, &[AgentId]),
+    ) {
+        let n = states.len();
+        assert!(
+            ids.len() == n,
+            "one id per robot ({n} robots, {} ids)",
+            ids.len()
+        );
+        if n == 0 || radius.is_nan() || radius <= 0.0 {
+            (0..n).for_each(|i| found(i, &[]));
+            return;
+        }
+        let grid = self.fill_grid(states, radius);
+        let mut listed: Vec<AgentId> = std::mem::take(&mut self.reach_ids);
+        for i in 0..n {
+            listed.clear();
+            if self.cell_of[i] != NOT_PLACED {
+                self.gather(i, states, grid, radius * radius);
+                listed.extend(
+                    self.candidates
+                        .iter()
+                        .take(max)
+                        .map(|&(_, j)| ids[j as usize]),
+                );
+            }
+            found(i, &listed);
+        }
+        self.reach_ids = listed;
+    }
+
+    /// Fills `candidates` with the robots within √`r_sq` of robot i from
+    /// the 3 × 3 cells around its own, nearest first; equal distances by the
+    /// smaller index, so the result does not depend on the order of the cells.
+    fn gather(&mut self, i: usize, states: &[RobotState], grid: Grid, r_sq: f64) {
+        let cell = self.cell_of[i] as usize;
+        let (cx, cy) = (cell % grid.columns, cell / grid.columns);
+        let me = &states[i];
+        self.candidates.clear();
+        for ny in cy.saturating_sub(1)..=(cy + 1).min(grid.rows - 1) {
+            for nx in cx.saturating_sub(1)..=(cx + 1).min(grid.columns - 1) {
+                let c = ny * grid.columns + nx;
+                let items = self.cell_start[c] as usize..self.cell_start[c + 1] as usize;
+                for &j in &self.cell_items[items] {
+                    let other = &states[j as usize];
+                    let (dx, dy) = (other.x - me.x, other.y - me.y);
+                    let d_sq = dx * dx + dy * dy;
+                    if j as usize != i && d_sq < r_sq {
+                        self.candidates.push((d_sq, j));
+                    }
+                }
+            }
+        }
+        self.candidates
+            .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     }
 
     /// Robot `index`'s detections from the last [`Self::sense`], nearest

@@ -98,6 +98,8 @@ impl SensorModel {
             gyro: state.omega + self.gyro_sigma * gyro_noise,
             wheel_left: wheel[0],
             wheel_right: wheel[1],
+            // The world fills the proximity slots (`World::sensors`).
+            ..SensorPacket::default()
         }
     }
 

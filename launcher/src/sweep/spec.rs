@@ -7,7 +7,8 @@
 //! validated exactly as it would be in a scenario file. A few axes are
 //! shorthands: `agents` (a grid of N robots, as `swarm sim --agents N`),
 //! `trust` (`params.trust_enabled`), `misbehave` (a `--misbehave` flag, or
-//! `"none"`) and the pair `mode` + `misbehaver` (one misbehaving robot).
+//! `"none"`), the pair `mode` + `misbehaver` (one misbehaving robot) and
+//! `thesis_only` (true: every part beyond the thesis off, as `--thesis-only`).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -247,16 +248,24 @@ impl Spec {
                 scenario.misbehaving.push(Misbehaviour::parse_flag(&flag)?);
             }
         }
+        if let Some(value) = value_of("thesis_only") {
+            let on = value
+                .as_bool()
+                .ok_or_else(|| format!("thesis_only = {value}: true or false"))?;
+            if on {
+                scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
+            }
+        }
         scenario.validate(&label, None).map_err(|e| e.to_string())?;
         Ok(scenario)
     }
 }
 
 /// The scenario-file key an axis sets; `None` for the shorthands handled
-/// apart (`agents`, `misbehave`, `mode`, `misbehaver`).
+/// apart (`agents`, `misbehave`, `mode`, `misbehaver`, `thesis_only`).
 fn scenario_key(axis: &str) -> Option<&str> {
     match axis {
-        "agents" | "misbehave" | "mode" | "misbehaver" => None,
+        "agents" | "misbehave" | "mode" | "misbehaver" | "thesis_only" => None,
         "trust" => Some("params.trust_enabled"),
         key => Some(key),
     }

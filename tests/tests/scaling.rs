@@ -1,0 +1,128 @@
+//! Issue 10's additions in the whole tick (proximity sensing and radio reach,
+//! the safety layer, the local field, neighbour links): growing honest swarms
+//! keep apart, `--thesis-only` is the thesis's own behaviour, and a lockstep
+//! `swarm run` still equals `swarm sim` with the additions on.
+
+use swarm_tests::{Scratch, assert_nothing_left, read_summary, swarm, unique_run_id};
+
+fn sim(test: &str, args: &[&str]) -> serde_json::Value {
+    let dir = Scratch::new(test);
+    let mut all = vec![
+        "sim",
+        "--quiet",
+        "--no-record",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ];
+    all.extend_from_slice(args);
+    let o = swarm(&all);
+    assert!(
+        o.status.success(),
+        "swarm {all:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    read_summary(dir.path())
+}
+
+fn count(s: &serde_json::Value, key: &str) -> u64 {
+    s[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{key} missing: {s}"))
+}
+
+/// The grids that collide under the thesis's own control (issue 10's table:
+/// 9 contacts at N = 20 and 261 at N = 50, seed 1) do not with the additions.
+#[test]
+fn honest_grids_of_20_and_50_never_touch() {
+    for (n, seeds) in [("20", ["1", "2", "3"].as_slice()), ("50", &["1", "2"])] {
+        for seed in seeds {
+            let s = sim(
+                &format!("scaling-{n}-{seed}"),
+                &["--agents", n, "--seed", seed, "--duration", "20"],
+            );
+            let at = format!("N = {n}, seed {seed}");
+            assert_eq!(count(&s, "collisions_any"), 0, "{at}: contacts");
+            let closest = s["min_distance_m"].as_f64().unwrap();
+            assert!(closest > 0.2, "{at}: closest pair {closest} m");
+            assert_eq!(count(&s, "false_positive_pairs"), 0, "{at}: distrust");
+            assert!(
+                count(&s, "safety_interventions") > 0,
+                "{at}: a packed crowd needs the safety layer"
+            );
+        }
+    }
+}
+
+/// The same grid without the additions collides, so the test above is about
+/// them; and `--thesis-only` is the four scenario keys turned off.
+#[test]
+fn thesis_only_is_the_thesis_and_collides_at_20() {
+    let args = ["--agents", "20", "--seed", "1", "--duration", "20"];
+    let thesis = sim("scaling-thesis", &[&args[..], &["--thesis-only"]].concat());
+    assert!(count(&thesis, "collisions") > 0, "{thesis}");
+    assert_eq!(count(&thesis, "safety_interventions"), 0);
+
+    let dir = Scratch::new("scaling-keys");
+    let file = dir.join("grid.toml");
+    // The built-in scenario with the keys off equals --thesis-only on it.
+    let base = swarm_common::scenario::Scenario::thesis_fig56();
+    let mut table = toml::Table::try_from(&base).unwrap();
+    let scaling = table["scaling"].as_table_mut().unwrap();
+    for key in ["sensing", "safety", "local_field", "neighbour_links"] {
+        scaling.insert(key.into(), toml::Value::Boolean(false));
+    }
+    std::fs::write(&file, toml::to_string(&table).unwrap()).unwrap();
+    let keys = sim("scaling-keys-run", &["--scenario", file.to_str().unwrap()]);
+    let flag = sim("scaling-flag-run", &["--thesis-only"]);
+    let on = sim("scaling-on-run", &[]);
+    assert_eq!(keys["ground_truth_sha256"], flag["ground_truth_sha256"]);
+    assert_ne!(on["ground_truth_sha256"], flag["ground_truth_sha256"]);
+}
+
+/// With the additions on, the processes (proximity and reach slots over the
+/// transport, the new counter in the command) still equal `swarm sim`.
+#[test]
+fn lockstep_equals_sim_with_the_additions_and_a_forced_robot() {
+    let args = [
+        "--agents",
+        "20",
+        "--duration",
+        "6",
+        "--misbehave",
+        "5=forced-path",
+    ];
+    let dirs = [
+        Scratch::new("scaling-ls-sim"),
+        Scratch::new("scaling-ls-run"),
+    ];
+    let run_id = unique_run_id("scaling-ls");
+    let mut sim_args = vec![
+        "sim",
+        "--quiet",
+        "--no-record",
+        "--out",
+        dirs[0].path().to_str().unwrap(),
+    ];
+    sim_args.extend_from_slice(&args);
+    assert!(swarm(&sim_args).status.success());
+    let mut run_args = vec![
+        "run",
+        "--mode",
+        "lockstep",
+        "--quiet",
+        "--no-record",
+        "--run-id",
+        &run_id,
+        "--out",
+        dirs[1].path().to_str().unwrap(),
+    ];
+    run_args.extend_from_slice(&args);
+    let o = swarm(&run_args);
+    assert_nothing_left(&run_id);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (sim, run) = (read_summary(dirs[0].path()), read_summary(dirs[1].path()));
+    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
+    assert_eq!(run["safety_interventions"], sim["safety_interventions"]);
+    assert!(count(&sim, "safety_interventions") > 0);
+    assert_eq!(run["messages"], sim["messages"]);
+}
