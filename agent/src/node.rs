@@ -1455,4 +1455,85 @@ mod tests {
         assert_eq!(out.states.len(), visible.len());
         assert_eq!(out.requests.len(), visible.len());
     }
+
+    /// A packet whose board sees robot `id` `range` metres dead ahead.
+    fn sensing(
+        tick: u64,
+        robot: AgentId,
+        id: AgentId,
+        range: f64,
+        reach: &[AgentId],
+    ) -> SensorPacket {
+        SensorPacket {
+            tick,
+            robot,
+            proximity: swarm_common::Proximity::new(&[swarm_common::Detection {
+                id,
+                range,
+                bearing: 0.0,
+            }]),
+            in_reach: swarm_common::InReach::new(reach.iter().copied()),
+            ..Default::default()
+        }
+    }
+
+    fn step_sensing(a: &mut Agent, sensors: SensorPacket) -> AgentOutput {
+        a.step(&AgentInput {
+            tick: sensors.tick,
+            sensors,
+            fix: None,
+            states: &[],
+            requests: &[],
+        })
+    }
+
+    #[test]
+    fn an_honest_robot_backs_off_a_sensed_neighbour_inside_the_safe_distance() {
+        let s = Scenario::thesis_fig56();
+        assert!(s.scaling.safety && s.scaling.sensing, "on by default");
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        // The field never drives backwards (eq 189 with V ≥ 0): only the
+        // filter can, and must, with robot 3 at 0.17 m < D_s = 0.2 m ahead.
+        let out = step_sensing(&mut a, sensing(1, 2, 3, 0.17, &[3]));
+        assert!(out.command.v_ref < 0.0, "{:?}", out.command);
+        // From rest, at most a_max·dt = 0.1 m/s of change in one tick.
+        assert!(out.command.v_ref >= -0.1 - 1e-9, "{:?}", out.command);
+        assert_eq!(a.stats().safety_interventions, 1);
+        // Far away, the same robot is left alone.
+        let mut b = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        let out = step_sensing(&mut b, sensing(1, 2, 3, 0.45, &[3]));
+        assert!(out.command.v_ref >= 0.0);
+    }
+
+    #[test]
+    fn a_misbehaving_robot_is_not_filtered() {
+        let s = Scenario::thesis_fig56();
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        a.set_mode(Some(MisbehaviourMode::Liar), 0);
+        let out = step_sensing(&mut a, sensing(1, 2, 3, 0.17, &[3]));
+        assert!(out.command.v_ref >= 0.0, "{:?}", out.command);
+        assert_eq!(a.stats().safety_interventions, 0);
+    }
+
+    #[test]
+    fn with_sensing_the_game_asks_only_among_the_peers_the_radio_reaches() {
+        let s = Scenario::thesis_fig56();
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        // The estimates put every robot within r_vis; the world says only
+        // robot 5 is reached.
+        let out = step_sensing(&mut a, sensing(1, 2, 5, 0.45, &[5]));
+        assert_eq!(
+            out.requests.iter().map(|r| r.to).collect::<Vec<_>>(),
+            [5],
+            "{:?}",
+            out.requests
+        );
+        let mut thesis = agent(&s, 2);
+        let out = step_sensing(&mut thesis, sensing(1, 2, 5, 0.45, &[5]));
+        assert!(
+            out.requests.len() > 1,
+            "eq 177 on the estimates: {:?}",
+            out.requests
+        );
+    }
 }

@@ -446,6 +446,42 @@ mod tests {
     }
 
     #[test]
+    fn reach_lists_the_ids_within_the_radius_nearest_first_like_all_pairs() {
+        let mut layout_rng = ChaCha8Rng::seed_from_u64(0x5EAC);
+        let mut scan = ProximityScan::new();
+        for case in 0..100 {
+            let n = layout_rng.random_range(0..=80);
+            let extent = [1.0, 4.0, 30.0][case % 3];
+            let states: Vec<RobotState> = (0..n)
+                .map(|_| {
+                    at(
+                        layout_rng.random_range(0.0..extent),
+                        layout_rng.random_range(0.0..extent),
+                        0.0,
+                    )
+                })
+                .collect();
+            let radius = layout_rng.random_range(0.1..2.0);
+            let max = layout_rng.random_range(1..=40);
+            let ids: Vec<AgentId> = (1..=n as u32).collect();
+            // Noise-free reach is the noise-free board with that reach.
+            let config = exact(radius, max);
+            let mut seen = Vec::new();
+            scan.reach(&ids, &states, radius, max, |i, found| {
+                seen.push((i, found.to_vec()));
+            });
+            assert_eq!(seen.len(), n, "case {case}: one call per robot");
+            for (i, found) in seen {
+                let want: Vec<u32> = brute_force(&states, &config, i)
+                    .into_iter()
+                    .map(|(id, _)| id)
+                    .collect();
+                assert_eq!(found, want, "case {case} robot {i}");
+            }
+        }
+    }
+
+    #[test]
     fn noise_has_the_configured_spread_and_is_reproducible() {
         let states = [at(1.0, 1.0, 0.0), at(1.3, 1.0, 0.0)];
         let config = ProximityConfig::default();
