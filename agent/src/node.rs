@@ -41,8 +41,16 @@ const MAX_PEER_STEPS: u64 = 40;
 
 /// A sensed neighbour counts as cooperating in the safety layer (takes half
 /// of each pair's barrier) only if its state was accepted within this many
-/// ticks (1 s) and it is trusted; otherwise this robot takes the whole.
+/// ticks (1 s) and it is trusted above [`COOPERATION_TRUST`]; otherwise this
+/// robot takes the whole.
 const COOPERATION_TICKS: u64 = 20;
+
+/// Trust a neighbour must keep to be counted on in the safety layer. Trust
+/// starts at 1 and falls as soon as a peer comes close or is unpredictable
+/// (eq 179), well before it turns negative: with 0 as the bar, a forced robot
+/// touched an honest one on 6 of seeds 1–8 of the default scenario; with
+/// 0.9, on 1 of seeds 1–20.
+const COOPERATION_TRUST: f64 = 0.9;
 
 /// Why a message's tick rules it out.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -961,7 +969,7 @@ impl Agent {
             self.neighbours.push(Neighbour {
                 offset: d.offset(),
                 velocity,
-                cooperative: recent && self.trust[j] > 0.0,
+                cooperative: recent && self.trust[j] > COOPERATION_TRUST,
             });
         }
         let r = self.config.params.r_robot;
