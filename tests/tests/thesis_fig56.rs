@@ -91,8 +91,9 @@ fn robot_2_distrusts_robot_1_when_close_then_trusts_again() {
     );
 }
 
-/// The default scenario over seeds 1–20 (its own seed is 8), with trust on
-/// or off, run on both cores.
+/// The default scenario over seeds 1–20 (its own seed is 8), thesis-only
+/// (the thesis's mechanism alone, as the README's sweep), with trust on or
+/// off, run on both cores.
 fn over_seeds(trust: bool) -> Vec<Summary> {
     let seeds: Vec<u64> = (1..=20).collect();
     std::thread::scope(|scope| {
@@ -104,6 +105,7 @@ fn over_seeds(trust: bool) -> Vec<Summary> {
                         .iter()
                         .map(|&seed| {
                             let mut scenario = Scenario::thesis_fig56();
+                            scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
                             scenario.seed = seed;
                             scenario.params.trust_enabled = trust;
                             run(&scenario).summary

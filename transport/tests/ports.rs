@@ -26,6 +26,7 @@ fn packets(tick: u64) -> Vec<SensorPacket> {
             gyro: -(robot as f64),
             wheel_left: 1.25,
             wheel_right: tick as f64 / 3.0,
+            ..SensorPacket::default()
         })
         .collect()
 }
