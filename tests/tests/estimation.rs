@@ -125,11 +125,12 @@ fn the_default_scenario_holds_without_reflections() {
 
 #[test]
 fn a_20_robot_grid_holds_with_reflections_brighter_than_the_leds() {
-    // Honest contacts are not checked here: the 20-robot grid has some with
-    // or without reflections (the field law lets the crowded formation
-    // touch), so they do not measure the estimation.
-    check(
+    // With the default additions (sensing, safety layer): thesis-only the
+    // crowded grid touches with or without reflections (the field law), so
+    // contacts there would not measure the estimation.
+    let r = check(
         "grid-20, reflections",
         &with_reflections(Scenario::grid(20, 1).unwrap()),
     );
+    assert_eq!(r.summary.collisions, 0, "honest contacts");
 }

@@ -179,3 +179,31 @@ fn a_scenario_links_section_reaches_the_agents_and_bad_flags_are_refused() {
         assert!(stderr(&o).contains("links."), "{bad:?}: {}", stderr(&o));
     }
 }
+
+/// 30 % independent loss on every link of an honest 20-robot grid (in
+/// process, `swarm sim`'s loop; seeds 1–3, 30 s): no honest contact and no
+/// honest pair ending in distrust, as on a perfect radio. Collision safety
+/// rests on what each robot senses on board, not on the radio.
+#[test]
+fn thirty_percent_loss_costs_no_contact_and_no_false_distrust() {
+    use launcher::sim::{self, SimOptions};
+    use swarm_common::scenario::Scenario;
+    for seed in 1..=3 {
+        let mut scenario = Scenario::grid(20, seed).unwrap();
+        scenario.duration = 30.0;
+        scenario.links.loss = 0.3;
+        let s = sim::run(&scenario, SimOptions::default(), |_, _| {}).summary;
+        let lost = s.messages.lost;
+        let received = s.messages.peer_received;
+        let rate = lost as f64 / (lost + received) as f64;
+        assert!(
+            (0.25..0.35).contains(&rate),
+            "seed {seed}: loss rate {rate:.3}"
+        );
+        assert_eq!(s.collisions, 0, "seed {seed}: honest contacts");
+        assert_eq!(
+            s.false_positive_pairs, 0,
+            "seed {seed}: honest pairs ending in distrust"
+        );
+    }
+}
