@@ -353,6 +353,47 @@ impl Drop for Cleaner {
     }
 }
 
+/// How long a ticking world may go without progress beyond its own
+/// deadlines: it waits up to `hang_timeout` for an answer before judging
+/// the agent hung, then up to 20 s for the kill (world/process).
+const WORLD_STALL_GRACE: Duration = Duration::from_secs(30);
+
+/// The world's progress as the launcher sees it: the world rewrites
+/// `live.json` after its ticks (5 times a second), so a file that stops
+/// changing for longer than any wait of the world's is a world that stopped
+/// (stopped by a signal, deadlocked, starved). Only the file's modification
+/// time is read, never its contents.
+struct WorldWatch {
+    path: PathBuf,
+    modified: Option<std::time::SystemTime>,
+    since: Instant,
+    limit: Duration,
+}
+
+impl WorldWatch {
+    fn new(out: &Path, scenario: &Scenario) -> Self {
+        Self {
+            path: out.join(LIVE_STATUS_FILE),
+            modified: None,
+            since: Instant::now(),
+            limit: WORLD_STALL_GRACE
+                + Duration::from_secs_f64(2.0 * scenario.supervision.hang_timeout),
+        }
+    }
+
+    /// True once the world has made no progress for longer than `limit`.
+    fn stalled(&mut self, now: Instant) -> bool {
+        let modified = std::fs::metadata(&self.path)
+            .and_then(|m| m.modified())
+            .ok();
+        if modified != self.modified {
+            self.modified = modified;
+            self.since = now;
+        }
+        now.duration_since(self.since) > self.limit
+    }
+}
+
 fn tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
@@ -445,6 +486,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut supervised_restarts: Vec<(u64, Target)> = Vec::new();
     let mut next_seq = 1u64;
     let mut cleaner = Cleaner::new(&options.run_id);
+    let mut world_watch = WorldWatch::new(&options.out, scenario);
 
     loop {
         if interrupted.load(Ordering::Relaxed) {
@@ -460,6 +502,21 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             return Err(world_died(&mut swarm, status, &options.out));
         }
         let now = Instant::now();
+        if !world_ticking {
+            world_watch.since = now;
+        } else if world_done.is_none() && world_watch.stalled(now) {
+            let tick = summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
+                .map(|l| format!("after tick {}", l.tick))
+                .unwrap_or_else(|_| "before its first tick".into());
+            let log = swarm.procs[0].log.clone();
+            swarm.terminate(Duration::from_secs(3));
+            bail!(
+                "the world made no progress for {:.0} s ({tick}): it and every other process of run {run_id} were stopped; no summary was written. The world's log ({}) ends with:\n{}",
+                world_watch.limit.as_secs_f64(),
+                log.display(),
+                tail(&log, 5)
+            );
+        }
         for k in 1..swarm.procs.len() {
             let p = &swarm.procs[k];
             let Some(status) = p.status.filter(|_| !p.handled) else {

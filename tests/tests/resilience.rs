@@ -1020,3 +1020,41 @@ fn an_agent_that_falls_behind_in_realtime_keeps_its_peer_estimates() {
         "nobody judged hung"
     );
 }
+
+/// A world that stops making progress (SIGSTOPped here) is not waited for
+/// forever: after its own longest wait (2 × hang_timeout for an answer and
+/// the kill, plus 30 s) the launcher stops it and every other process and
+/// says so, and nothing of the run is left.
+#[test]
+fn a_world_that_stops_ticking_ends_the_run_with_a_clear_error() {
+    let scratch = Scratch::new("world-stalled");
+    let scenario = scenario_file(&scratch, "hang_timeout = 0.5");
+    let run_id = unique_run_id("world-stalled");
+    let mut launcher = Launcher::start(
+        &scratch,
+        &run_id,
+        &[
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--mode",
+            "lockstep",
+        ],
+    );
+    let status = launcher.wait_ticking();
+    let world = process(&status, "world")["pid"].as_u64().unwrap();
+    let stopped_at = Instant::now();
+    let _stopped = Stopped::new(world, &run_id);
+    let (exit, err) = launcher.wait_exit(Duration::from_secs(90));
+    let waited = stopped_at.elapsed();
+    assert!(!exit.success(), "a run whose world stalled is a failure");
+    assert!(
+        err.contains("the world made no progress for 31 s"),
+        "the error says what happened: {err}"
+    );
+    assert!(
+        waited >= Duration::from_secs(31) && waited < Duration::from_secs(60),
+        "ended {waited:?} after the world stopped"
+    );
+    assert!(!pid_exists(world), "the stopped world was killed");
+    assert_nothing_left(&run_id);
+}
