@@ -27,6 +27,7 @@
 //! map, which is the true one up to the peer-estimate errors near the r_vis
 //! boundary; eq 182 still lowers a count faster when a short path is heard.
 
+use crate::field::PeerGrid;
 use std::collections::VecDeque;
 
 /// Leader: 0. Otherwise 1 + min of the hops reported by the nodes heard from
@@ -61,7 +62,8 @@ pub fn graph_hops(positions: &[[f64; 2]], leader: usize, r_vis: f64, hops_cap: u
     while let Some((i, h)) = queue.pop_front() {
         let [xi, yi] = positions[i];
         for (j, &[xj, yj]) in positions.iter().enumerate() {
-            if seen[j] || (xi - xj).hypot(yi - yj) >= r_vis {
+            // `!(d < r_vis)`: a non-finite position is nobody's neighbour.
+            if seen[j] || !((xi - xj).hypot(yi - yj) < r_vis) {
                 continue;
             }
             seen[j] = true;
@@ -71,6 +73,63 @@ pub fn graph_hops(positions: &[[f64; 2]], leader: usize, r_vis: f64, hops_cap: u
         }
     }
     hops
+}
+
+/// [`graph_hops`] for every tick: the same breadth-first search, but each
+/// node's neighbours come from a grid of cell `r_vis` (O(N·neighbours)
+/// instead of O(N²)), and the buffers are kept between calls.
+#[derive(Clone, Debug, Default)]
+pub struct HopSearch {
+    grid: PeerGrid,
+    seen: Vec<bool>,
+    queue: VecDeque<(usize, u32)>,
+    hops: Vec<u32>,
+}
+
+impl HopSearch {
+    /// The same as [`graph_hops`] (breadth-first distances do not depend
+    /// on the order in which neighbours are visited).
+    pub fn run(
+        &mut self,
+        positions: &[[f64; 2]],
+        leader: usize,
+        r_vis: f64,
+        hops_cap: u32,
+    ) -> &[u32] {
+        let n = positions.len();
+        self.hops.clear();
+        self.hops.resize(n, hops_cap);
+        if leader >= n {
+            return &self.hops;
+        }
+        self.grid.rebuild(positions, r_vis);
+        self.seen.clear();
+        self.seen.resize(n, false);
+        self.queue.clear();
+        self.seen[leader] = true;
+        self.hops[leader] = 0;
+        self.queue.push_back((leader, 0));
+        let Self {
+            grid,
+            seen,
+            queue,
+            hops,
+        } = self;
+        while let Some((i, h)) = queue.pop_front() {
+            let [xi, yi] = positions[i];
+            grid.for_each_near(positions[i], r_vis, |j| {
+                let [xj, yj] = positions[j];
+                if seen[j] || !((xi - xj).hypot(yi - yj) < r_vis) {
+                    return;
+                }
+                seen[j] = true;
+                let hj = h.saturating_add(1);
+                hops[j] = hj.min(hops_cap);
+                queue.push_back((j, hj));
+            });
+        }
+        &self.hops
+    }
 }
 
 #[cfg(test)]
@@ -100,6 +159,33 @@ mod tests {
         assert_eq!(update_hops(false, 2, &[64], 64), 64);
         assert_eq!(update_hops(false, 2, &[u32::MAX], 64), 64);
         assert_eq!(update_hops(false, 100, &[], 64), 64);
+    }
+
+    /// The grid search equals the all-pairs one on random layouts, sparse
+    /// and dense, with the leader anywhere and a non-finite position.
+    #[test]
+    fn the_grid_search_equals_the_all_pairs_search() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut search = HopSearch::default();
+        for case in 0..200 {
+            let n = rng.random_range(1..80);
+            let side = rng.random_range(0.5..20.0);
+            let mut positions: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(0.0..side), rng.random_range(0.0..side)])
+                .collect();
+            if case % 10 == 0 {
+                positions[n - 1] = [f64::NAN, 1.0];
+            }
+            let r_vis = rng.random_range(0.2..3.0);
+            let leader = rng.random_range(0..n + 1);
+            let expected = graph_hops(&positions, leader, r_vis, 64);
+            assert_eq!(
+                search.run(&positions, leader, r_vis, 64),
+                expected.as_slice(),
+                "case {case}"
+            );
+        }
     }
 
     #[test]

@@ -259,6 +259,7 @@ pub struct Agent {
     distances: Vec<f64>,
     neighbours: Vec<Neighbour>,
     grid: PeerGrid,
+    hop_search: hops::HopSearch,
 }
 
 impl Agent {
@@ -312,6 +313,7 @@ impl Agent {
             distances: vec![0.0; n],
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::new(),
+            hop_search: hops::HopSearch::default(),
             config,
         }
     }
@@ -589,8 +591,10 @@ impl Agent {
         // other: the graph this agent sees in its estimates bounds its own
         // count, and stands in for a node never heard from, so that a node
         // unreachable at the start is not locked out for good (hops.rs).
-        let graph = hops::graph_hops(&self.positions, self.config.leader, p.r_vis, p.hops_cap);
-        for (h, bound) in self.hops.iter_mut().zip(&graph) {
+        let graph = self
+            .hop_search
+            .run(&self.positions, self.config.leader, p.r_vis, p.hops_cap);
+        for (h, bound) in self.hops.iter_mut().zip(graph) {
             if *h >= p.hops_cap {
                 *h = *bound;
             }
