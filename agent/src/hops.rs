@@ -62,8 +62,9 @@ pub fn graph_hops(positions: &[[f64; 2]], leader: usize, r_vis: f64, hops_cap: u
     while let Some((i, h)) = queue.pop_front() {
         let [xi, yi] = positions[i];
         for (j, &[xj, yj]) in positions.iter().enumerate() {
-            // `!(d < r_vis)`: a non-finite position is nobody's neighbour.
-            if seen[j] || !((xi - xj).hypot(yi - yj) < r_vis) {
+            // Written as `d < r_vis`: a non-finite position is nobody's neighbour.
+            let near = (xi - xj).hypot(yi - yj) < r_vis;
+            if seen[j] || !near {
                 continue;
             }
             seen[j] = true;
@@ -119,7 +120,8 @@ impl HopSearch {
             let [xi, yi] = positions[i];
             grid.for_each_near(positions[i], r_vis, |j| {
                 let [xj, yj] = positions[j];
-                if seen[j] || !((xi - xj).hypot(yi - yj) < r_vis) {
+                let near = (xi - xj).hypot(yi - yj) < r_vis;
+                if seen[j] || !near {
                     return;
                 }
                 seen[j] = true;
