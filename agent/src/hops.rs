@@ -46,38 +46,16 @@ pub fn update_hops(is_leader: bool, previous: u32, heard_hops: &[u32], hops_cap:
 /// Graph distances to the leader: BFS over the graph of `positions` within
 /// `r_vis` of each other (eq 177, strict), rooted at the leader; unreachable
 /// nodes (and every node, if `leader` is out of range) get `hops_cap`. The
-/// initial counts (start positions) and the per-tick bound (the node's
-/// estimates).
+/// initial counts (start positions); each tick's bound uses [`HopSearch`]
+/// directly, keeping its buffers.
 pub fn graph_hops(positions: &[[f64; 2]], leader: usize, r_vis: f64, hops_cap: u32) -> Vec<u32> {
-    let n = positions.len();
-    let mut hops = vec![hops_cap; n];
-    if leader >= n {
-        return hops;
-    }
-    let mut seen = vec![false; n];
-    let mut queue = VecDeque::with_capacity(n);
-    seen[leader] = true;
-    hops[leader] = 0;
-    queue.push_back((leader, 0u32));
-    while let Some((i, h)) = queue.pop_front() {
-        let [xi, yi] = positions[i];
-        for (j, &[xj, yj]) in positions.iter().enumerate() {
-            // Written as `d < r_vis`: a non-finite position is nobody's neighbour.
-            let near = (xi - xj).hypot(yi - yj) < r_vis;
-            if seen[j] || !near {
-                continue;
-            }
-            seen[j] = true;
-            let hj = h.saturating_add(1);
-            hops[j] = hj.min(hops_cap);
-            queue.push_back((j, hj));
-        }
-    }
-    hops
+    HopSearch::default()
+        .run(positions, leader, r_vis, hops_cap)
+        .to_vec()
 }
 
-/// [`graph_hops`] for every tick: the same breadth-first search, but each
-/// node's neighbours come from a grid of cell `r_vis` (O(N·neighbours)
+/// The breadth-first search behind [`graph_hops`]: each node's neighbours
+/// come from a grid of cell `r_vis` (O(N·neighbours)
 /// instead of O(N²)), and the buffers are kept between calls.
 #[derive(Clone, Debug, Default)]
 pub struct HopSearch {
@@ -88,8 +66,8 @@ pub struct HopSearch {
 }
 
 impl HopSearch {
-    /// The same as [`graph_hops`] (breadth-first distances do not depend
-    /// on the order in which neighbours are visited).
+    /// Hops to `leader` for every node (breadth-first distances do not
+    /// depend on the order in which neighbours are visited).
     pub fn run(
         &mut self,
         positions: &[[f64; 2]],
@@ -163,6 +141,39 @@ mod tests {
         assert_eq!(update_hops(false, 100, &[], 64), 64);
     }
 
+    /// The reference: the same search over all pairs.
+    fn all_pairs_hops(
+        positions: &[[f64; 2]],
+        leader: usize,
+        r_vis: f64,
+        hops_cap: u32,
+    ) -> Vec<u32> {
+        let n = positions.len();
+        let mut hops = vec![hops_cap; n];
+        if leader >= n {
+            return hops;
+        }
+        let mut seen = vec![false; n];
+        let mut queue = VecDeque::with_capacity(n);
+        seen[leader] = true;
+        hops[leader] = 0;
+        queue.push_back((leader, 0u32));
+        while let Some((i, h)) = queue.pop_front() {
+            let [xi, yi] = positions[i];
+            for (j, &[xj, yj]) in positions.iter().enumerate() {
+                let near = (xi - xj).hypot(yi - yj) < r_vis;
+                if seen[j] || !near {
+                    continue;
+                }
+                seen[j] = true;
+                let hj = h.saturating_add(1);
+                hops[j] = hj.min(hops_cap);
+                queue.push_back((j, hj));
+            }
+        }
+        hops
+    }
+
     /// The grid search equals the all-pairs one on random layouts, sparse
     /// and dense, with the leader anywhere and a non-finite position.
     #[test]
@@ -181,7 +192,7 @@ mod tests {
             }
             let r_vis = rng.random_range(0.2..3.0);
             let leader = rng.random_range(0..n + 1);
-            let expected = graph_hops(&positions, leader, r_vis, 64);
+            let expected = all_pairs_hops(&positions, leader, r_vis, 64);
             assert_eq!(
                 search.run(&positions, leader, r_vis, 64),
                 expected.as_slice(),

@@ -188,10 +188,8 @@ fn unit(seed: u64, from: AgentId, to: AgentId, tick: u64, kind: u64, what: u64) 
 
 /// SplitMix64's step and finaliser.
 fn mix(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    use swarm_common::rng::{GOLDEN_GAMMA, splitmix64_finish};
+    splitmix64_finish(x.wrapping_add(GOLDEN_GAMMA))
 }
 
 #[cfg(test)]

@@ -333,8 +333,6 @@ pub struct Collector {
     closest_approach: Vec<f64>,
     ekf_sq_sum: f64,
     ekf_samples: u64,
-    peer_sq_sum: f64,
-    peer_samples: u64,
     /// Per agent: (sum of squared errors, samples) of its peer estimates.
     peer_by_agent: Vec<(f64, u64)>,
     max_in: u32,
@@ -375,8 +373,6 @@ impl Collector {
             closest_approach: vec![f64::INFINITY; n],
             ekf_sq_sum: 0.0,
             ekf_samples: 0,
-            peer_sq_sum: 0.0,
-            peer_samples: 0,
             peer_by_agent: vec![(0.0, 0); n],
             max_in: 0,
             max_out: 0,
@@ -488,8 +484,6 @@ impl Collector {
         for (j, (e, t)) in estimates.iter().zip(truth).enumerate() {
             if j != index {
                 let sq = (e.x - t.x).powi(2) + (e.y - t.y).powi(2);
-                self.peer_sq_sum += sq;
-                self.peer_samples += 1;
                 self.peer_by_agent[index].0 += sq;
                 self.peer_by_agent[index].1 += 1;
             }
@@ -615,20 +609,18 @@ impl Collector {
             max_in_degree: self.max_in,
             max_out_degree: self.max_out,
             link_violations: self.link_violations,
-            ekf_position_rmse_m: if self.ekf_samples > 0 {
-                (self.ekf_sq_sum / self.ekf_samples as f64).sqrt()
-            } else {
-                0.0
-            },
-            peer_estimate_rmse_m: if self.peer_samples > 0 {
-                (self.peer_sq_sum / self.peer_samples as f64).sqrt()
-            } else {
-                0.0
+            ekf_position_rmse_m: rmse(self.ekf_sq_sum, self.ekf_samples),
+            peer_estimate_rmse_m: {
+                let (sq, k) = self
+                    .peer_by_agent
+                    .iter()
+                    .fold((0.0, 0), |(sq, k), &(s, n)| (sq + s, k + n));
+                rmse(sq, k)
             },
             peer_estimate_rmse_by_agent_m: self
                 .peer_by_agent
                 .iter()
-                .map(|&(sq, k)| if k > 0 { (sq / k as f64).sqrt() } else { 0.0 })
+                .map(|&(sq, k)| rmse(sq, k))
                 .collect(),
             ground_truth_sha256: hex(&self.hasher.finalize()),
             deadline_misses: 0,
@@ -648,6 +640,15 @@ impl Collector {
                 0.0
             },
         }
+    }
+}
+
+/// Root mean square from a sum of squares over `samples` (0 without any).
+fn rmse(sum_sq: f64, samples: u64) -> f64 {
+    if samples > 0 {
+        (sum_sq / samples as f64).sqrt()
+    } else {
+        0.0
     }
 }
 

@@ -21,13 +21,20 @@ pub enum Stream {
     Proximity = 7,
 }
 
-/// The RNG for `(seed, robot, stream)`.
-pub fn stream(seed: u64, robot: u32, stream: Stream) -> ChaCha8Rng {
-    // SplitMix64 finaliser spreads (seed, robot) over the 256-bit key.
-    let mut z = seed ^ (u64::from(robot)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+/// SplitMix64's golden-ratio increment.
+pub const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// SplitMix64's finaliser: every input bit affects every output bit.
+pub fn splitmix64_finish(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
+    z ^ (z >> 31)
+}
+
+/// The RNG for `(seed, robot, stream)`.
+pub fn stream(seed: u64, robot: u32, stream: Stream) -> ChaCha8Rng {
+    // The finaliser spreads (seed, robot) over the 256-bit key.
+    let z = splitmix64_finish(seed ^ u64::from(robot).wrapping_mul(GOLDEN_GAMMA));
     let mut rng = ChaCha8Rng::seed_from_u64(z);
     rng.set_stream(stream as u64);
     rng
