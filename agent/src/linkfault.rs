@@ -7,12 +7,17 @@
 //!
 //! Bursty loss follows a Gilbert–Elliott chain per directed link, evolved
 //! tick by tick from the same hash, so its state at a tick is a pure
-//! function of the seed and the link too.
+//! function of the seed and the link too (and of the parameters in force at
+//! each tick: a live override's start is the tick the agent learnt of it).
+//!
+//! The parameters of a message are the scenario's for its link and tick
+//! (top level, then its `[[links.override]]`s), then the live overrides
+//! of `swarm ctl RUN links` ([`LinkModel::set_live`]).
 //!
 //! Pure: no IPC, no clock.
 
 use swarm_common::AgentId;
-use swarm_common::linkfault::LinkFaults;
+use swarm_common::linkfault::{LinkFaults, LinkOverride, LinkSettings};
 
 /// Which message an outcome is for: states and requests on one link and
 /// tick get independent draws.
@@ -66,9 +71,12 @@ struct Cut {
 #[derive(Clone, Debug)]
 pub struct LinkModel {
     faults: LinkFaults,
+    /// `swarm ctl`'s overrides, applied after the scenario's.
+    live: Vec<LinkOverride>,
     cuts: Vec<Cut>,
     seed: u64,
     me: AgentId,
+    dt: f64,
     /// Per sender: the last tick its link's Gilbert–Elliott state was
     /// worked out for, and whether the link was bad then.
     chain: Vec<(AgentId, u64, bool)>,
@@ -77,7 +85,12 @@ pub struct LinkModel {
 impl LinkModel {
     /// The model of the links into agent `me`; None without any fault.
     pub fn new(faults: &LinkFaults, dt: f64, seed: u64, me: AgentId) -> Option<Self> {
-        faults.any().then(|| Self {
+        faults.any().then(|| Self::always(faults, dt, seed, me))
+    }
+
+    /// The model even on perfect links (for live overrides to come).
+    pub fn always(faults: &LinkFaults, dt: f64, seed: u64, me: AgentId) -> Self {
+        Self {
             cuts: faults
                 .partitions
                 .iter()
@@ -91,14 +104,38 @@ impl LinkModel {
                 })
                 .collect(),
             faults: faults.clone(),
+            live: Vec::new(),
             seed,
             me,
+            dt,
             chain: Vec::new(),
-        })
+        }
     }
 
     pub fn faults(&self) -> &LinkFaults {
         &self.faults
+    }
+
+    /// Replaces the live overrides (every message from now on meets them).
+    pub fn set_live(&mut self, live: &[LinkOverride]) {
+        live.clone_into(&mut self.live);
+    }
+
+    pub fn live(&self) -> &[LinkOverride] {
+        &self.live
+    }
+
+    /// The parameters of the link from `from` for a message sent at `tick`.
+    pub fn settings(&self, from: AgentId, tick: u64) -> LinkSettings {
+        let mut s = self.faults.settings(from, self.me, tick, self.dt);
+        for o in self
+            .live
+            .iter()
+            .filter(|o| o.covers(from, self.me, tick, self.dt))
+        {
+            o.apply(&mut s);
+        }
+        s
     }
 
     /// The fate of the message of `kind` that `from` sent to this agent at `tick`.
@@ -108,10 +145,11 @@ impl LinkModel {
         }
         let (seed, me) = (self.seed, self.me);
         let draw = |what: Draw| unit(seed, from, me, tick, kind as u64, what as u64);
-        if draw(Draw::Loss) < self.faults.loss {
+        let f = self.settings(from, tick);
+        if draw(Draw::Loss) < f.loss {
             return Fate::Lost;
         }
-        if let Some(b) = self.faults.burst.clone() {
+        if let Some(b) = f.burst {
             let loss = if self.bad_at(from, tick) {
                 b.loss_bad
             } else {
@@ -121,7 +159,6 @@ impl LinkModel {
                 return Fate::Lost;
             }
         }
-        let f = &self.faults;
         let jitter = if f.jitter > 0 {
             // floor(u · (jitter + 1)) is uniform on 0..=jitter; min guards u → 1.
             ((draw(Draw::Jitter) * f64::from(f.jitter + 1)) as u32).min(f.jitter)
@@ -148,9 +185,6 @@ impl LinkModel {
     /// costs one step per tick, and an earlier tick is worked out again
     /// from 0 (a restarted agent).
     pub fn bad_at(&mut self, from: AgentId, tick: u64) -> bool {
-        let Some(b) = &self.faults.burst else {
-            return false;
-        };
         let slot = match self.chain.iter().position(|c| c.0 == from) {
             Some(i) => i,
             None => {
@@ -164,6 +198,11 @@ impl LinkModel {
         }
         while at < tick {
             at += 1;
+            // Ticks without bursty loss leave the link good.
+            let Some(b) = self.settings(from, at).burst else {
+                bad = false;
+                continue;
+            };
             let u = unit(self.seed, from, self.me, at, 0, Draw::BurstStep as u64);
             bad = if bad {
                 u >= b.leave_bad
@@ -431,5 +470,92 @@ mod tests {
         let mut into5 = model(rest, 5);
         assert_eq!(into5.fate(1, 25, MessageKind::State), Fate::Partitioned);
         assert_eq!(into5.fate(3, 25, MessageKind::State), Fate::ON_TIME);
+    }
+
+    #[test]
+    fn overrides_change_only_their_links_and_window_and_live_ones_come_last() {
+        use swarm_common::linkfault::LinkOverride;
+        let faults = LinkFaults {
+            loss: 0.2,
+            overrides: vec![
+                LinkOverride {
+                    from: vec![2],
+                    loss: Some(1.0),
+                    ..LinkOverride::default()
+                },
+                LinkOverride {
+                    start: 1.0,
+                    end: Some(2.0),
+                    delay: Some(4),
+                    ..LinkOverride::default()
+                },
+            ],
+            ..LinkFaults::default()
+        };
+        let mut m = model(faults.clone(), 1);
+        let from2: Vec<Fate> = (0..400).map(|t| m.fate(2, t, MessageKind::State)).collect();
+        assert!(from2.iter().all(|f| *f == Fate::Lost), "2 → 1 is dead");
+        let from3: Vec<Fate> = (0..TICKS)
+            .map(|t| m.fate(3, t, MessageKind::State))
+            .collect();
+        let lost = from3.iter().filter(|f| **f == Fate::Lost).count();
+        assert!(
+            binomial_ok(lost, from3.len(), 0.2),
+            "3 → 1 has the base loss: {lost}"
+        );
+        for (t, f) in from3.iter().enumerate().take(60) {
+            let expected = if (20..40).contains(&t) { 4 } else { 0 };
+            if let Fate::Delivered { delay, .. } = f {
+                assert_eq!(*delay, expected, "tick {t}");
+            }
+        }
+        // The draws are the base model's where no override changes them.
+        let mut plain = model(
+            LinkFaults {
+                loss: 0.2,
+                ..LinkFaults::default()
+            },
+            1,
+        );
+        let plain4: Vec<Fate> = (0..TICKS)
+            .map(|t| plain.fate(4, t, MessageKind::State))
+            .collect();
+        let m4: Vec<Fate> = (0..TICKS)
+            .map(|t| m.fate(4, t, MessageKind::State))
+            .collect();
+        let outside = |v: &[Fate]| -> Vec<Fate> {
+            v.iter()
+                .enumerate()
+                .filter(|(t, _)| !(20..40).contains(t))
+                .map(|(_, f)| *f)
+                .collect()
+        };
+        assert_eq!(outside(&plain4), outside(&m4));
+
+        // Live: every link from 3 loses everything, on top of the scenario's.
+        let live = LinkOverride::parse_words(&["3->*", "loss=1"]).unwrap();
+        m.set_live(std::slice::from_ref(&live));
+        assert!((0..200).all(|t| m.fate(3, t, MessageKind::Request) == Fate::Lost));
+        assert_eq!(
+            m.settings(2, 0).loss,
+            1.0,
+            "the scenario's override still holds"
+        );
+        m.set_live(&[]);
+        let back: Vec<Fate> = (0..TICKS)
+            .map(|t| m.fate(3, t, MessageKind::State))
+            .collect();
+        assert_eq!(back, from3, "cleared: the scenario's fates again");
+        // A perfect radio's model with a live override only.
+        let mut perfect = LinkModel::always(&LinkFaults::default(), DT, 7, 1);
+        assert_eq!(perfect.fate(2, 5, MessageKind::State), Fate::ON_TIME);
+        perfect.set_live(&[LinkOverride::parse_words(&["delay=2"]).unwrap()]);
+        assert_eq!(
+            perfect.fate(2, 5, MessageKind::State),
+            Fate::Delivered {
+                delay: 2,
+                duplicated: false
+            }
+        );
     }
 }

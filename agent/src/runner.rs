@@ -14,6 +14,7 @@
 use crate::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
 use crate::linkfault::{Fate, LinkModel, MessageKind};
 use crate::node::{Agent, AgentInput, AgentOutput};
+use swarm_common::linkfault::LinkOverride;
 use swarm_common::snapshot::AgentSnapshot;
 use swarm_common::{AgentId, Fix, PeerState, Request, SensorPacket};
 
@@ -91,6 +92,16 @@ impl AgentRunner {
             held_requests: Vec::new(),
             faults: LinkCounts::default(),
         }
+    }
+
+    /// Puts `swarm ctl`'s link overrides in force from the next step on
+    /// (an empty list: the scenario's links again).
+    pub fn set_live_links(&mut self, live: &[LinkOverride]) {
+        let config = self.agent.config();
+        let model = self.links.get_or_insert_with(|| {
+            LinkModel::always(&config.links, config.dt, config.seed, self.me)
+        });
+        model.set_live(live);
     }
 
     /// What the link faults did so far.
@@ -458,6 +469,30 @@ mod tests {
         let mut s = Scenario::grid(4, 1).unwrap();
         s.links = links;
         runner(&s, id)
+    }
+
+    #[test]
+    fn live_link_overrides_take_effect_at_the_next_step_and_clear() {
+        use swarm_common::linkfault::LinkOverride;
+        let mut r = runner(&Scenario::grid(4, 1).unwrap(), 1);
+        r.step(0, sensors(0, 1)).unwrap();
+        r.set_live_links(&[LinkOverride::parse_words(&["2->1", "loss=1"]).unwrap()]);
+        r.deliver_request(request(2, 1, 0));
+        r.deliver_request(request(3, 1, 0));
+        let out = r.step(1, sensors(1, 1)).unwrap();
+        assert_eq!(
+            (
+                out.report.counters.requests_received,
+                out.report.counters.lost
+            ),
+            (1, 1),
+            "2 → 1 cut, 3 → 1 not"
+        );
+        r.set_live_links(&[]);
+        r.deliver_request(request(2, 1, 1));
+        let out = r.step(2, sensors(2, 1)).unwrap();
+        assert_eq!(out.report.counters.requests_received, 2);
+        assert_eq!(out.report.counters.lost, 1, "nothing more lost");
     }
 
     #[test]

@@ -3,9 +3,12 @@
 //! The decisions themselves are `agent::linkfault`'s; this is only what is
 //! asked for, in scenario units (probabilities, ticks, seconds).
 //!
-//! Every link (sender → receiver) gets the same parameters and its own,
-//! independent draws, so "30 % loss" means each message on each link is
-//! lost with probability 0.3.
+//! Every link (sender → receiver) gets the top-level parameters and its
+//! own, independent draws, so "30 % loss" means each message on each link
+//! is lost with probability 0.3. [`LinkOverride`]s change the parameters
+//! of some links (`from` → `to`) for a time window: a bad radio between two
+//! robots, or the whole radio getting worse at t = 10 s. `swarm ctl RUN
+//! links` adds overrides to a running swarm ([`LiveLinks`]).
 
 use crate::AgentId;
 use serde::{Deserialize, Serialize};
@@ -38,12 +41,260 @@ pub struct LinkFaults {
     pub reorder: f64,
     /// Sets of robots cut off from each other for a time.
     pub partitions: Vec<Partition>,
+    /// Other parameters for some links, some of the time; later entries
+    /// win over earlier ones.
+    #[serde(rename = "override", skip_serializing_if = "Vec::is_empty")]
+    pub overrides: Vec<LinkOverride>,
+}
+
+/// The parameters of one link at one tick: what a message on it meets.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LinkSettings {
+    pub loss: f64,
+    pub burst: Option<Burst>,
+    pub delay: u32,
+    pub jitter: u32,
+    pub duplicate: f64,
+    pub reorder: f64,
+}
+
+/// Parameters for the links from robots `from` to robots `to` (empty: any
+/// robot) while the scenario time is in `start..end` (s); a parameter not
+/// given keeps its value from the top level (or an earlier override).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkOverride {
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub from: Vec<AgentId>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub to: Vec<AgentId>,
+    /// Scenario time (s) of the first message it applies to.
+    pub start: f64,
+    /// Scenario time (s) from which it no longer applies; None: never.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub end: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loss: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub burst: Option<Burst>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delay: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub duplicate: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reorder: Option<f64>,
+}
+
+impl LinkOverride {
+    /// Whether it applies to the message `from` sent `to` at `tick`.
+    pub fn covers(&self, from: AgentId, to: AgentId, tick: u64, dt: f64) -> bool {
+        let time = tick as f64 * dt;
+        (self.from.is_empty() || self.from.contains(&from))
+            && (self.to.is_empty() || self.to.contains(&to))
+            && time >= self.start - dt / 2.0
+            && self.end.is_none_or(|end| time < end - dt / 2.0)
+    }
+
+    /// `settings` with this override's parameters put in.
+    pub fn apply(&self, settings: &mut LinkSettings) {
+        let s = settings;
+        s.loss = self.loss.unwrap_or(s.loss);
+        s.burst = self.burst.or(s.burst);
+        s.delay = self.delay.unwrap_or(s.delay);
+        s.jitter = self.jitter.unwrap_or(s.jitter);
+        s.duplicate = self.duplicate.unwrap_or(s.duplicate);
+        s.reorder = self.reorder.unwrap_or(s.reorder);
+    }
+
+    /// Whether it sets no parameter (then it changes nothing).
+    pub fn is_empty(&self) -> bool {
+        self.loss.is_none()
+            && self.burst.is_none()
+            && self.delay.is_none()
+            && self.jitter.is_none()
+            && self.duplicate.is_none()
+            && self.reorder.is_none()
+    }
+
+    /// Parses `swarm ctl`'s words: `[FROM->TO] KEY=VALUE...`, FROM and TO a
+    /// robot id or `*`, keys `loss`, `burst` (ENTER,LEAVE[,LOSS_BAD]),
+    /// `delay`, `jitter`, `duplicate`, `reorder`. Ranges are checked too.
+    pub fn parse_words(words: &[&str]) -> Result<Self, String> {
+        let mut out = Self::default();
+        let mut rest = words;
+        if let Some((first, tail)) = words.split_first()
+            && let Some((from, to)) = first.split_once("->")
+        {
+            let end = |w: &str| -> Result<Vec<AgentId>, String> {
+                match w.trim() {
+                    "*" => Ok(Vec::new()),
+                    id => id
+                        .parse()
+                        .map(|id| vec![id])
+                        .map_err(|_| format!("`{id}` is not a robot id or `*`")),
+                }
+            };
+            out.from = end(from)?;
+            out.to = end(to)?;
+            rest = tail;
+        }
+        for word in rest {
+            let (key, value) = word
+                .split_once('=')
+                .ok_or_else(|| format!("`{word}`: expected KEY=VALUE"))?;
+            let number = |v: &str| {
+                v.parse::<f64>()
+                    .map_err(|_| format!("`{word}`: `{v}` is not a number"))
+            };
+            let ticks = |v: &str| {
+                v.parse::<u32>()
+                    .map_err(|_| format!("`{word}`: `{v}` is not a number of ticks"))
+            };
+            match key {
+                "loss" => out.loss = Some(number(value)?),
+                "burst" => out.burst = Some(Burst::parse_flag(value)?),
+                "delay" => out.delay = Some(ticks(value)?),
+                "jitter" => out.jitter = Some(ticks(value)?),
+                "duplicate" => out.duplicate = Some(number(value)?),
+                "reorder" => out.reorder = Some(number(value)?),
+                _ => {
+                    return Err(format!(
+                        "`{key}`: expected loss, burst, delay, jitter, duplicate or reorder"
+                    ));
+                }
+            }
+        }
+        if out.is_empty() {
+            return Err("no link parameter given (e.g. loss=0.3 delay=2)".into());
+        }
+        if let Some((key, message)) = out.problems(&LinkSettings::default()).first() {
+            return Err(format!("{key} {message}"));
+        }
+        Ok(out)
+    }
+
+    /// Parses the command line's `[FROM->TO] KEY=VALUE...[@START-[END]]`,
+    /// e.g. `2->* loss=1@3-6` (robot 2's links dead from 3 s to 6 s).
+    pub fn parse_flag(text: &str) -> Result<Self, String> {
+        let (words, window) = match text.rsplit_once('@') {
+            Some((words, window)) => (words, Some(window)),
+            None => (text, None),
+        };
+        let words: Vec<&str> = words.split_whitespace().collect();
+        let mut out = Self::parse_words(&words).map_err(|e| format!("`{text}`: {e}"))?;
+        if let Some(window) = window {
+            let (start, end) = window
+                .split_once('-')
+                .ok_or_else(|| format!("`{text}`: `{window}` is not START-[END] in seconds"))?;
+            let seconds = |s: &str| {
+                s.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("`{text}`: `{s}` is not a number of seconds"))
+            };
+            out.start = seconds(start)?;
+            out.end = (!end.trim().is_empty()).then(|| seconds(end)).transpose()?;
+        }
+        Ok(out)
+    }
+
+    /// The override as `swarm ctl` writes it (without the time window).
+    pub fn describe(&self) -> String {
+        let end = |ids: &[AgentId]| match ids {
+            [] => "*".to_string(),
+            ids => ids
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(","),
+        };
+        let mut words = Vec::new();
+        if !(self.from.is_empty() && self.to.is_empty()) {
+            words.push(format!("{}->{}", end(&self.from), end(&self.to)));
+        }
+        if let Some(v) = self.loss {
+            words.push(format!("loss={v}"));
+        }
+        if let Some(b) = self.burst {
+            words.push(format!(
+                "burst={},{},{}",
+                b.enter_bad, b.leave_bad, b.loss_bad
+            ));
+        }
+        if let Some(v) = self.delay {
+            words.push(format!("delay={v}"));
+        }
+        if let Some(v) = self.jitter {
+            words.push(format!("jitter={v}"));
+        }
+        if let Some(v) = self.duplicate {
+            words.push(format!("duplicate={v}"));
+        }
+        if let Some(v) = self.reorder {
+            words.push(format!("reorder={v}"));
+        }
+        words.join(" ")
+    }
+
+    /// Range problems as (key, message), on top of `base` for what it
+    /// does not set (the delay bound is on the sum).
+    pub fn problems(&self, base: &LinkSettings) -> Vec<(String, String)> {
+        let mut settings = *base;
+        self.apply(&mut settings);
+        let mut out = settings.problems();
+        let ends_after_start = |end: f64| end > self.start;
+        if self.end.is_some_and(|end| !ends_after_start(end)) || !self.start.is_finite() {
+            out.push((
+                "end".into(),
+                format!("must be after start ({} s), got {:?}", self.start, self.end),
+            ));
+        }
+        out
+    }
+}
+
+/// The overrides `swarm ctl RUN links` added to a running swarm, newest
+/// last, at most [`MAX_LIVE_LINKS`]; they apply to every message an agent
+/// receives from the tick it learns of them, on top of the scenario's.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LiveLinks {
+    pub overrides: Vec<LinkOverride>,
+}
+
+/// Most live overrides at a time: they travel with every sensor sample.
+pub const MAX_LIVE_LINKS: usize = 8;
+
+impl LiveLinks {
+    /// Adds `o`, replacing an earlier one for the same links; refuses more
+    /// than [`MAX_LIVE_LINKS`] and an override of more than one robot on a
+    /// side (the wire carries one id or any).
+    pub fn add(&mut self, o: LinkOverride) -> Result<(), String> {
+        if o.from.len() > 1 || o.to.len() > 1 {
+            return Err("a live override names one robot or `*` on each side".into());
+        }
+        if let Some(old) = self
+            .overrides
+            .iter_mut()
+            .find(|old| old.from == o.from && old.to == o.to)
+        {
+            *old = o;
+            return Ok(());
+        }
+        if self.overrides.len() == MAX_LIVE_LINKS {
+            return Err(format!(
+                "at most {MAX_LIVE_LINKS} live link overrides; `links reset` clears them"
+            ));
+        }
+        self.overrides.push(o);
+        Ok(())
+    }
 }
 
 /// Gilbert–Elliott loss: every link is in a good or a bad state, which
 /// changes from tick to tick with the given probabilities; a message is
 /// lost with the loss probability of its link's state at its tick.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Burst {
     /// P(good → bad) per tick.
@@ -195,17 +446,61 @@ impl LinkFaults {
     /// Whether any fault is configured (without, links are perfect and the
     /// run is bit for bit what it was before link faults existed).
     pub fn any(&self) -> bool {
+        self.base().any() || !self.partitions.is_empty() || !self.overrides.is_empty()
+    }
+
+    /// The top-level parameters, before overrides.
+    pub fn base(&self) -> LinkSettings {
+        LinkSettings {
+            loss: self.loss,
+            burst: self.burst,
+            delay: self.delay,
+            jitter: self.jitter,
+            duplicate: self.duplicate,
+            reorder: self.reorder,
+        }
+    }
+
+    /// The parameters of the link `from` → `to` for a message sent at `tick`.
+    pub fn settings(&self, from: AgentId, to: AgentId, tick: u64, dt: f64) -> LinkSettings {
+        let mut s = self.base();
+        for o in self
+            .overrides
+            .iter()
+            .filter(|o| o.covers(from, to, tick, dt))
+        {
+            o.apply(&mut s);
+        }
+        s
+    }
+
+    /// Range problems as (dotted key below `links`, message), overrides
+    /// aside ([`LinkOverride::problems`]); cross checks against the robots
+    /// are the scenario's.
+    pub fn problems(&self) -> Vec<(String, String)> {
+        let mut out = self.base().problems();
+        if self.partitions.len() > MAX_PARTITIONS {
+            out.push((
+                "partitions".into(),
+                format!("at most {MAX_PARTITIONS} partitions are allowed"),
+            ));
+        }
+        out
+    }
+}
+
+impl LinkSettings {
+    /// Whether a message may meet any fault.
+    pub fn any(&self) -> bool {
         self.loss > 0.0
             || self.burst.is_some()
             || self.delay > 0
             || self.jitter > 0
             || self.duplicate > 0.0
             || self.reorder > 0.0
-            || !self.partitions.is_empty()
     }
 
-    /// Range problems as (dotted key below `links`, message); cross checks
-    /// against the robots are the scenario's.
+    /// Range problems as (key, message).
     pub fn problems(&self) -> Vec<(String, String)> {
         let mut out = Vec::new();
         let mut probability = |key: &str, p: f64| {
@@ -233,12 +528,6 @@ impl LinkFaults {
                     "delay + jitter + reordering may hold a message at most {MAX_DELAY_TICKS} ticks (got {} + {} + 1)",
                     self.delay, self.jitter
                 ),
-            ));
-        }
-        if self.partitions.len() > MAX_PARTITIONS {
-            out.push((
-                "partitions".into(),
-                format!("at most {MAX_PARTITIONS} partitions are allowed"),
             ));
         }
         out
@@ -273,5 +562,65 @@ mod tests {
         for bad in ["0.1", "0.1,x", "1,2,3,4"] {
             assert!(Burst::parse_flag(bad).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn ctl_words_parse_round_trip_and_refuse_nonsense() {
+        let o =
+            LinkOverride::parse_words(&["2->*", "loss=0.5", "delay=3", "burst=0.1,0.4"]).unwrap();
+        assert_eq!((&o.from[..], &o.to[..]), (&[2][..], &[][..]));
+        assert_eq!((o.loss, o.delay, o.jitter), (Some(0.5), Some(3), None));
+        assert_eq!(o.burst.map(|b| b.leave_bad), Some(0.4));
+        let words = o.describe();
+        let again: Vec<&str> = words.split_whitespace().collect();
+        assert_eq!(LinkOverride::parse_words(&again), Ok(o));
+        let f = LinkOverride::parse_flag("2->3,4 loss=1 delay=2@3-6").unwrap_err();
+        assert!(
+            f.contains("robot id"),
+            "one id per side on the command line too: {f}"
+        );
+        let f = LinkOverride::parse_flag("2->* loss=1@3-6").unwrap();
+        assert_eq!((f.start, f.end, f.loss), (3.0, Some(6.0), Some(1.0)));
+        let open = LinkOverride::parse_flag("delay=1@4-").unwrap();
+        assert_eq!((open.start, open.end), (4.0, None));
+        assert!(LinkOverride::parse_flag("loss=0.1@x-2").is_err());
+        let all = LinkOverride::parse_words(&["reorder=0.2"]).unwrap();
+        assert!(all.from.is_empty() && all.to.is_empty());
+        for bad in [
+            &["loss=1.5"][..],
+            &["loss"],
+            &["speed=3"],
+            &["x->2", "loss=0.1"],
+            &["2->3"],
+            &["delay=200"],
+            &[],
+        ] {
+            assert!(LinkOverride::parse_words(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn live_overrides_replace_their_own_links_and_are_bounded() {
+        let mut live = LiveLinks::default();
+        let o = |w: &[&str]| LinkOverride::parse_words(w).unwrap();
+        live.add(o(&["loss=0.2"])).unwrap();
+        live.add(o(&["1->2", "loss=1"])).unwrap();
+        live.add(o(&["loss=0.4"])).unwrap();
+        assert_eq!(
+            live.overrides.len(),
+            2,
+            "the second global one replaced the first"
+        );
+        assert_eq!(live.overrides[0].loss, Some(0.4));
+        for i in 0..MAX_LIVE_LINKS as u32 - 2 {
+            live.add(o(&[&format!("{}->*", i + 10), "loss=1"])).unwrap();
+        }
+        assert!(live.add(o(&["99->*", "loss=1"])).is_err(), "bounded");
+        let wide = LinkOverride {
+            from: vec![1, 2],
+            loss: Some(0.1),
+            ..LinkOverride::default()
+        };
+        assert!(LiveLinks::default().add(wide).is_err());
     }
 }

@@ -1161,6 +1161,29 @@ impl Scenario {
             path.extend(key.split('.').map(|k| KeyPart::Key(k.into())));
             v.check_at(path, false, message);
         }
+        let base = self.links.base();
+        for (i, o) in self.links.overrides.iter().enumerate() {
+            let at = |k: &str| {
+                vec![
+                    KeyPart::Key("links".into()),
+                    KeyPart::Key("override".into()),
+                    KeyPart::Index(i),
+                    KeyPart::Key(k.into()),
+                ]
+            };
+            for (key, message) in o.problems(&base) {
+                v.check_at(at(&key), false, message);
+            }
+            for (key, side) in [("from", &o.from), ("to", &o.to)] {
+                if let Some(id) = side.iter().find(|id| self.index_of(**id).is_none()) {
+                    v.check_at(
+                        at(key),
+                        false,
+                        format!("robot {id} is not one of the robots"),
+                    );
+                }
+            }
+        }
         for (i, part) in self.links.partitions.iter().enumerate() {
             let at = |k: &str| {
                 vec![
@@ -1433,6 +1456,47 @@ mod tests {
             assert_eq!(
                 e.key.as_deref(),
                 Some(format!("links.partitions[0].{key}").as_str()),
+                "{e}"
+            );
+            assert!(e.message.contains(words), "{e}");
+        }
+    }
+
+    #[test]
+    fn link_overrides_parse_apply_to_their_links_and_window_and_are_checked() {
+        let two = "[[robots]]\nid = 1\nstart = [0.5, 0.5, 0.0]\n[[robots]]\nid = 2\nstart = [1.0, 0.5, 0.0]\n";
+        let ok = format!(
+            "{two}[links]\nloss = 0.1\n[[links.override]]\nfrom = [1]\nto = [2]\nloss = 0.9\ndelay = 3\n[[links.override]]\nstart = 10.0\nend = 20.0\nduplicate = 0.5\n"
+        );
+        let s = parse(&ok).unwrap();
+        let l = &s.links;
+        let dt = 0.05;
+        assert_eq!(
+            (l.settings(1, 2, 0, dt).loss, l.settings(1, 2, 0, dt).delay),
+            (0.9, 3)
+        );
+        assert_eq!(l.settings(2, 1, 0, dt), l.base(), "only 1 → 2");
+        // The second override: ticks 200..400, every link, on top of the first.
+        let at = |tick| l.settings(1, 2, tick, dt);
+        assert_eq!(
+            (at(199).duplicate, at(200).duplicate, at(399).duplicate),
+            (0.0, 0.5, 0.5)
+        );
+        assert_eq!((at(400).duplicate, at(200).loss), (0.0, 0.9));
+        assert_eq!(l.settings(2, 1, 300, dt).duplicate, 0.5);
+        let text = toml::to_string(&s).unwrap();
+        assert_eq!(parse(&text).unwrap().links, s.links);
+
+        for (body, key, words) in [
+            ("from = [7]\nloss = 0.5", "from", "robot 7"),
+            ("loss = 2.0", "loss", "probability"),
+            ("delay = 99\njitter = 5", "delay", "at most"),
+            ("start = 5.0\nend = 5.0\nloss = 0.5", "end", "after"),
+        ] {
+            let e = parse(&format!("{two}[[links.override]]\n{body}\n")).unwrap_err();
+            assert_eq!(
+                e.key.as_deref(),
+                Some(format!("links.override[0].{key}").as_str()),
                 "{e}"
             );
             assert!(e.message.contains(words), "{e}");

@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use swarm_common::linkfault::{Burst, Partition};
+use swarm_common::linkfault::{Burst, LinkOverride, Partition};
 use swarm_common::scenario::{Event, EventKind, Misbehaviour, Scenario};
 use swarm_common::snapshot::RunInfo;
 
@@ -167,6 +167,9 @@ pub struct RunArgs {
     /// Link faults: cut robots A off from robots B (default: all others) from FROM to UNTIL seconds, e.g. "1,2|3,4,5@5-10" (repeatable).
     #[arg(long, value_name = "A|B@FROM-UNTIL", value_parser = parse_partition)]
     pub partition: Vec<Partition>,
+    /// Link faults on some links for a time: FROM and TO a robot id or `*`, keys loss, burst, delay, jitter, duplicate, reorder, e.g. "2->* loss=1@3-6" (`links.override`, repeatable).
+    #[arg(long = "link", value_name = "[FROM->TO] KEY=VALUE...[@START-[END]]", value_parser = parse_link_override)]
+    pub link_overrides: Vec<LinkOverride>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -217,7 +220,7 @@ impl RunArgs {
             links.loss = p;
         }
         if let Some(b) = &self.burst {
-            links.burst = Some(b.clone());
+            links.burst = Some(*b);
         }
         if let Some(d) = self.delay {
             links.delay = d;
@@ -232,6 +235,7 @@ impl RunArgs {
             links.reorder = p;
         }
         links.partitions.extend(self.partition.iter().cloned());
+        links.overrides.extend(self.link_overrides.iter().cloned());
         scenario.validate(Path::new("command line"), None)?;
         Ok(scenario)
     }
@@ -247,6 +251,10 @@ fn parse_restart(text: &str) -> Result<Event, String> {
 
 fn parse_partition(text: &str) -> Result<Partition, String> {
     Partition::parse_flag(text)
+}
+
+fn parse_link_override(text: &str) -> Result<LinkOverride, String> {
+    LinkOverride::parse_flag(text)
 }
 
 fn parse_burst(text: &str) -> Result<Burst, String> {

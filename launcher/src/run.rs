@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use swarm_common::AgentId;
 use swarm_common::scenario::{ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{LIVE_STATUS_FILE, LiveStatus};
 use transport::RunId;
@@ -731,14 +732,18 @@ fn handle_ctl(
             Swarm::kill(world);
             return CtlAction::Reply(Reply::ok("world killed; the agents stop on their own"));
         }
-        CtlRequest::World(c) => *c,
+        CtlRequest::World(c) => c.clone(),
     };
-    let agent = match command {
-        WorldCommand::Kill(t) | WorldCommand::Restart(t) => t.agent(),
-        WorldCommand::Misbehave(id, _) | WorldCommand::Honest(id) => Some(id),
-        WorldCommand::Stop => None,
+    let named: Vec<AgentId> = match &command {
+        WorldCommand::Kill(t) | WorldCommand::Restart(t) => t.agent().into_iter().collect(),
+        WorldCommand::Misbehave(id, _) | WorldCommand::Honest(id) => vec![*id],
+        WorldCommand::Links(o) => o.from.iter().chain(&o.to).copied().collect(),
+        WorldCommand::LinksReset | WorldCommand::Stop => Vec::new(),
     };
-    if let Some(id) = agent.filter(|id| scenario.index_of(*id).is_none()) {
+    if let Some(id) = named
+        .into_iter()
+        .find(|id| scenario.index_of(*id).is_none())
+    {
         return CtlAction::Reply(Reply::error(format!(
             "robot {id} is not in this swarm (robots {:?})",
             scenario.agent_ids()

@@ -180,6 +180,81 @@ fn a_scenario_links_section_reaches_the_agents_and_bad_flags_are_refused() {
     }
 }
 
+/// `[[links.override]]`: robot 2's outgoing links dead from 3 s to 6 s and
+/// every link delayed from 4 s on. The same in sim and lockstep, recorded
+/// as events, and only robot 2's messages of the window are lost.
+#[test]
+fn scenario_link_overrides_act_on_their_links_and_window_alike_in_sim_and_lockstep() {
+    let dir = Scratch::new("faults-override");
+    let file = dir.join("override.toml");
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/thesis-fig56.toml"
+    ))
+    .unwrap();
+    std::fs::write(
+        &file,
+        format!(
+            "{base}\n[[links.override]]\nfrom = [2]\nstart = 3.0\nend = 6.0\nloss = 1.0\n\n[[links.override]]\nstart = 4.0\ndelay = 1\n"
+        ),
+    )
+    .unwrap();
+    let args = ["--scenario", file.to_str().unwrap(), "--duration", "8"];
+    let a = sim("faults-override-sim", &args);
+    let b = lockstep("faults-override-run", &args);
+    assert_eq!(a["ground_truth_sha256"], b["ground_truth_sha256"]);
+    assert_eq!(a["messages"], b["messages"]);
+    assert_eq!(a["events"], b["events"]);
+    let events: Vec<(u64, &str, &str)> = a["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["tick"].as_u64().unwrap(),
+                e["kind"].as_str().unwrap(),
+                e["detail"].as_str().unwrap_or(""),
+            )
+        })
+        .collect();
+    assert_eq!(
+        events,
+        vec![
+            (60, "links", "2->* loss=1"),
+            (80, "links", "delay=1"),
+            (120, "links-end", "2->* loss=1"),
+        ]
+    );
+    // 60 ticks of robot 2's messages, at most a state and a request to each
+    // of 4 peers a tick; it talks to someone every tick.
+    let lost = count(&a, "lost");
+    assert!((60..=60 * 8).contains(&lost), "lost {lost}");
+    // Delayed from tick 80 to the end (160): every message delivered then.
+    let delayed = count(&a, "delayed");
+    let sent = count(&a, "peer_sent");
+    assert!(
+        delayed > sent / 4 && delayed < sent * 3 / 4,
+        "delayed {delayed} of {sent}"
+    );
+    let flags = sim(
+        "faults-override-flags",
+        &[
+            "--duration",
+            "8",
+            "--link",
+            "2->* loss=1@3-6",
+            "--link",
+            "delay=1@4-",
+        ],
+    );
+    assert_eq!(
+        flags["ground_truth_sha256"], a["ground_truth_sha256"],
+        "--link = the file"
+    );
+    let plain = sim("faults-override-plain", &args[2..]);
+    assert_eq!(count(&plain, "lost") + count(&plain, "delayed"), 0);
+}
+
 /// 30 % independent loss on every link of an honest 20-robot grid (in
 /// process, `swarm sim`'s loop; seeds 1–3, 30 s): no honest contact and no
 /// honest pair ending in distrust, as on a perfect radio. Collision safety

@@ -285,6 +285,78 @@ fn scenario_file(dir: &Scratch, supervision: &str) -> PathBuf {
     path
 }
 
+/// `swarm ctl RUN links`: an override cuts robot 2's outgoing links on a
+/// live swarm, `links reset` restores them; both are events, the losses are
+/// counted, and bad overrides are refused with what is wrong.
+#[test]
+fn ctl_links_change_the_radio_of_a_live_swarm() {
+    let dir = Scratch::new("ctl-links");
+    let run_id = unique_run_id("ctl-links");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "realtime", "--agents", "4", "--duration", "60"],
+    );
+    l.wait_ticking();
+    for (request, says) in [
+        (&["links", "9->*", "loss=1"][..], "robot 9"),
+        (&["links", "loss=2"], "probability"),
+        (&["links", "speed=3"], "expected loss"),
+        (&["links"], "no link parameter"),
+    ] {
+        let o = l.ctl(request);
+        assert!(!o.status.success(), "{request:?} is refused");
+        assert!(
+            text(&o.stderr).contains(says),
+            "{request:?}: {}",
+            text(&o.stderr)
+        );
+    }
+    let answer = l.ctl_ok(&["links", "2->*", "loss=1"]);
+    assert!(
+        answer.contains("links 2->* loss=1: done at tick"),
+        "{answer}"
+    );
+    l.wait_event("links", json!(2), 1, SHORT);
+    std::thread::sleep(Duration::from_secs(2));
+    l.ctl_ok(&["links", "reset"]);
+    l.wait_event("links-reset", json!(1), 1, SHORT);
+    std::thread::sleep(Duration::from_secs(1));
+    let s = l.stop();
+    assert_nothing_left(&run_id);
+
+    assert_eq!(
+        event_list(&s["events"]),
+        [
+            ev("links", json!(2), Some("2->* loss=1")),
+            ev("links-reset", json!(1), None),
+        ],
+        "{}",
+        s["events"]
+    );
+    let tick_of = |kind: &str| {
+        s["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["kind"] == kind)
+            .and_then(|e| e["tick"].as_u64())
+            .unwrap()
+    };
+    let window = tick_of("links-reset") - tick_of("links");
+    let lost = s["messages"]["lost"].as_u64().unwrap();
+    eprintln!("lost {lost} over a window of {window} ticks");
+    // Robot 2 sends at most a state and a request to each of its 3 peers a
+    // tick; every one of them sent inside the window (± the tick the agents
+    // learn of each change) is lost, and none other.
+    assert!(window >= 30, "two seconds at 20 Hz: {window}");
+    assert!(lost <= (window + 2) * 6, "lost {lost} > 6 per tick");
+    assert!(
+        lost >= window / 2,
+        "robot 2 talks to someone most ticks: lost {lost}"
+    );
+}
+
 /// Every `swarm ctl` request on a live realtime swarm, and its errors.
 #[test]
 fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {

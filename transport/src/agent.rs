@@ -16,13 +16,13 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use swarm_common::{AgentId, Command, Fix, PeerState, Request, SensorPacket};
+use swarm_common::{AgentId, Command, Fix, PeerState, Request};
 
 use crate::answers::Answerer;
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
-use crate::messages::{ModeControl, Telemetry, Wake};
+use crate::messages::{SensorSample, Telemetry, Wake};
 use crate::names;
 use crate::services::{Ctx, InboxService, Ipc, Provenance};
 use crate::tick::TickWaiter;
@@ -139,9 +139,9 @@ impl AgentPorts {
     }
 
     /// The newest sensor sample: its tick, this agent's packet and what the
-    /// world says about its mode. `None` if nothing arrived since the last
-    /// call.
-    pub fn sensors(&self) -> Result<Option<(u64, SensorPacket, ModeControl)>, ReceiveError> {
+    /// world says about its mode and the links. `None` if nothing arrived
+    /// since the last call.
+    pub fn sensors(&self) -> Result<Option<SensorSample>, ReceiveError> {
         let mut newest = None;
         loop {
             let sample = match self.sensors.receive() {

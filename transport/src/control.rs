@@ -23,16 +23,21 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use swarm_common::AgentId;
+use swarm_common::linkfault::LinkOverride;
 use swarm_common::results::write_atomically;
 use swarm_common::scenario::{MisbehaviourMode, ProcessKind, Target};
 
 /// What the world is asked to do before its next tick.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum WorldCommand {
     Kill(Target),
     Restart(Target),
     Misbehave(AgentId, MisbehaviourMode),
     Honest(AgentId),
+    /// Add a live link override (replacing one for the same links).
+    Links(LinkOverride),
+    /// Drop every live link override: the scenario's links again.
+    LinksReset,
     /// End the run now, with results.
     Stop,
 }
@@ -44,6 +49,8 @@ impl fmt::Display for WorldCommand {
             WorldCommand::Restart(t) => write!(f, "restart {}", target_key(*t)),
             WorldCommand::Misbehave(id, m) => write!(f, "misbehave {id} {m}"),
             WorldCommand::Honest(id) => write!(f, "honest {id}"),
+            WorldCommand::Links(o) => write!(f, "links {}", o.describe()),
+            WorldCommand::LinksReset => f.write_str("links reset"),
             WorldCommand::Stop => f.write_str("stop"),
         }
     }
@@ -61,9 +68,11 @@ impl FromStr for WorldCommand {
             ["restart", t] => Ok(WorldCommand::Restart(t.parse()?)),
             ["misbehave", i, m] => Ok(WorldCommand::Misbehave(id(i)?, m.parse()?)),
             ["honest", i] => Ok(WorldCommand::Honest(id(i)?)),
+            ["links", "reset"] => Ok(WorldCommand::LinksReset),
+            ["links", words @ ..] => Ok(WorldCommand::Links(LinkOverride::parse_words(words)?)),
             ["stop"] => Ok(WorldCommand::Stop),
             _ => Err(format!(
-                "`{s}`: expected kill|restart ID|localizer, misbehave ID MODE, honest ID or stop"
+                "`{s}`: expected kill|restart ID|localizer, misbehave ID MODE, honest ID, links [FROM->TO] KEY=VALUE..., links reset or stop"
             )),
         }
     }
@@ -276,9 +285,13 @@ mod tests {
             WorldCommand::Restart(Target::Process(ProcessKind::Localizer)),
             WorldCommand::Misbehave(2, MisbehaviourMode::TrustAttack),
             WorldCommand::Honest(2),
+            WorldCommand::Links(
+                LinkOverride::parse_words(&["3->*", "loss=0.5", "delay=2"]).unwrap(),
+            ),
+            WorldCommand::LinksReset,
             WorldCommand::Stop,
         ] {
-            assert_eq!(c.to_string().parse::<WorldCommand>(), Ok(c));
+            assert_eq!(c.to_string().parse::<WorldCommand>(), Ok(c.clone()));
         }
         assert!(
             "misbehave 2 evil"

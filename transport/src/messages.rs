@@ -48,6 +48,17 @@ pub(crate) fn mode_index(m: MisbehaviourMode) -> u32 {
         .expect("every mode is in ALL") as u32
 }
 
+/// What an agent reads from one sensors sample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorSample {
+    pub tick: u64,
+    pub packet: swarm_common::SensorPacket,
+    /// What the world says about its misbehaviour.
+    pub mode: ModeControl,
+    /// `swarm ctl RUN links`' overrides in force.
+    pub links: swarm_common::linkfault::LiveLinks,
+}
+
 /// One command sample as the world sees it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CommandReport {

@@ -29,7 +29,8 @@ use swarm_common::{
     MAX_DETECTIONS, MAX_IN_REACH, PeerState, Proximity, Request, RobotState, SensorPacket,
 };
 
-use crate::messages::{ModeControl, Telemetry, mode_index};
+use crate::messages::{ModeControl, SensorSample, Telemetry, mode_index};
+use swarm_common::linkfault::{Burst, LinkOverride, LinkSettings, LiveLinks, MAX_LIVE_LINKS};
 use swarm_common::results::AgentCounters;
 use swarm_common::scenario::MisbehaviourMode;
 
@@ -85,13 +86,142 @@ impl From<WireState> for RobotState {
 /// one per robot in scenario order.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("swarm.v1.SensorsHeader")]
+#[type_name("swarm.v2.SensorsHeader")]
 pub struct SensorsHeader {
     pub version: u32,
     pub n: u32,
     pub tick: u64,
+    /// How many of `live_links` are used.
+    pub live_count: u32,
+    pub reserved: u32,
+    /// `swarm ctl RUN links`' overrides, the same for every agent.
+    pub live_links: [WireLinkOverride; MAX_LIVE_LINKS],
 }
-const _: () = assert!(size_of::<SensorsHeader>() == 16);
+const _: () = assert!(size_of::<SensorsHeader>() == 24 + 80 * MAX_LIVE_LINKS);
+
+/// A [`LinkOverride`] on the wire: `given` says which parameters (and ends)
+/// it sets, as `LINK_*` bits.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("swarm.v1.WireLinkOverride")]
+pub struct WireLinkOverride {
+    pub given: u32,
+    pub from: u32,
+    pub to: u32,
+    pub delay: u32,
+    pub jitter: u32,
+    pub reserved: u32,
+    pub loss: f64,
+    pub duplicate: f64,
+    pub reorder: f64,
+    /// enter_bad, leave_bad, loss_good, loss_bad.
+    pub burst: [f64; 4],
+}
+const _: () = assert!(size_of::<WireLinkOverride>() == 80);
+
+pub const LINK_FROM: u32 = 1;
+pub const LINK_TO: u32 = 1 << 1;
+pub const LINK_LOSS: u32 = 1 << 2;
+pub const LINK_BURST: u32 = 1 << 3;
+pub const LINK_DELAY: u32 = 1 << 4;
+pub const LINK_JITTER: u32 = 1 << 5;
+pub const LINK_DUPLICATE: u32 = 1 << 6;
+pub const LINK_REORDER: u32 = 1 << 7;
+
+impl SensorsHeader {
+    /// The header of `tick`'s sample for `n` robots with the live overrides
+    /// (at most [`MAX_LIVE_LINKS`], each one robot or any on a side, as
+    /// [`LiveLinks::add`] makes them; more are cut off).
+    pub fn new(n: usize, tick: u64, live: &LiveLinks) -> Self {
+        let mut h = Self {
+            version: WIRE_VERSION,
+            n: n as u32,
+            tick,
+            live_count: live.overrides.len().min(MAX_LIVE_LINKS) as u32,
+            reserved: 0,
+            live_links: [WireLinkOverride::default(); MAX_LIVE_LINKS],
+        };
+        for (w, o) in h.live_links.iter_mut().zip(&live.overrides) {
+            *w = WireLinkOverride::from(o);
+        }
+        h
+    }
+
+    /// The live overrides, checked as `swarm ctl` checks them.
+    pub fn live_links(&self) -> Result<LiveLinks, Malformed> {
+        let count = self.live_count as usize;
+        if count > MAX_LIVE_LINKS {
+            return Err(Malformed::Links(format!(
+                "{count} live overrides, at most {MAX_LIVE_LINKS}"
+            )));
+        }
+        let overrides = self.live_links[..count]
+            .iter()
+            .map(|w| {
+                let o = LinkOverride::from(w);
+                match o.problems(&LinkSettings::default()).first() {
+                    Some((key, message)) => Err(Malformed::Links(format!("{key} {message}"))),
+                    None => Ok(o),
+                }
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(LiveLinks { overrides })
+    }
+}
+
+impl From<&LinkOverride> for WireLinkOverride {
+    fn from(o: &LinkOverride) -> Self {
+        let mut w = Self::default();
+        let mut give = |bit: u32, set: bool| {
+            if set {
+                w.given |= bit;
+            }
+        };
+        give(LINK_FROM, !o.from.is_empty());
+        give(LINK_TO, !o.to.is_empty());
+        give(LINK_LOSS, o.loss.is_some());
+        give(LINK_BURST, o.burst.is_some());
+        give(LINK_DELAY, o.delay.is_some());
+        give(LINK_JITTER, o.jitter.is_some());
+        give(LINK_DUPLICATE, o.duplicate.is_some());
+        give(LINK_REORDER, o.reorder.is_some());
+        w.from = o.from.first().copied().unwrap_or(0);
+        w.to = o.to.first().copied().unwrap_or(0);
+        w.loss = o.loss.unwrap_or(0.0);
+        w.delay = o.delay.unwrap_or(0);
+        w.jitter = o.jitter.unwrap_or(0);
+        w.duplicate = o.duplicate.unwrap_or(0.0);
+        w.reorder = o.reorder.unwrap_or(0.0);
+        if let Some(b) = o.burst {
+            w.burst = [b.enter_bad, b.leave_bad, b.loss_good, b.loss_bad];
+        }
+        w
+    }
+}
+
+impl From<&WireLinkOverride> for LinkOverride {
+    fn from(w: &WireLinkOverride) -> Self {
+        let given = |bit: u32| w.given & bit != 0;
+        let [enter_bad, leave_bad, loss_good, loss_bad] = w.burst;
+        Self {
+            from: given(LINK_FROM).then_some(w.from).into_iter().collect(),
+            to: given(LINK_TO).then_some(w.to).into_iter().collect(),
+            start: 0.0,
+            end: None,
+            loss: given(LINK_LOSS).then_some(w.loss),
+            burst: given(LINK_BURST).then_some(Burst {
+                enter_bad,
+                leave_bad,
+                loss_good,
+                loss_bad,
+            }),
+            delay: given(LINK_DELAY).then_some(w.delay),
+            jitter: given(LINK_JITTER).then_some(w.jitter),
+            duplicate: given(LINK_DUPLICATE).then_some(w.duplicate),
+            reorder: given(LINK_REORDER).then_some(w.reorder),
+        }
+    }
+}
 
 /// One proximity detection on the wire.
 #[repr(C)]
@@ -355,6 +485,8 @@ pub enum Malformed {
     Robot { expected: AgentId, got: AgentId },
     #[error("unknown misbehaviour mode {0}")]
     Mode(u32),
+    #[error("live link override: {0}")]
+    Links(String),
 }
 
 fn check_version(version: u32) -> Result<(), Malformed> {
@@ -567,7 +699,7 @@ pub fn decode_sensors(
     index: usize,
     me: AgentId,
     n: usize,
-) -> Result<(u64, SensorPacket, ModeControl), Malformed> {
+) -> Result<SensorSample, Malformed> {
     check_version(h.version)?;
     check_len(n, packets.len())?;
     check_len(n, h.n as usize)?;
@@ -578,8 +710,13 @@ pub fn decode_sensors(
             got: p.robot,
         });
     }
-    let control = ModeControl::from_wire(p.mode_control).ok_or(Malformed::Mode(p.mode_control))?;
-    Ok((h.tick, p.into(), control))
+    let mode = ModeControl::from_wire(p.mode_control).ok_or(Malformed::Mode(p.mode_control))?;
+    Ok(SensorSample {
+        tick: h.tick,
+        packet: p.into(),
+        mode,
+        links: h.live_links()?,
+    })
 }
 
 /// Checks a frame sample's header against its payload.

@@ -10,6 +10,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use swarm_common::linkfault::LiveLinks;
 use swarm_common::{AgentId, SensorPacket};
 
 use crate::answers::AnswerCount;
@@ -132,12 +133,13 @@ impl WorldPorts {
 
     /// Publishes every robot's sensor packet for `tick`, in scenario order
     /// (`packets[i].robot` must be `ids[i]`).
-    /// `controls[i]` goes to agent i with its packet.
+    /// `controls[i]` goes to agent i with its packet, `live_links` to all.
     pub fn publish_sensors(
         &self,
         tick: u64,
         packets: &[SensorPacket],
         controls: &[ModeControl],
+        live_links: &LiveLinks,
     ) -> Result<(), SendError> {
         let name = || names::sensors(&self.ctx.run);
         let n = self.ctx.n();
@@ -165,11 +167,7 @@ impl WorldPorts {
             .sensors
             .loan_slice_uninit(n)
             .map_err(|e| self.send_err(name(), SendErrorKind::Loan(e)))?;
-        *sample.user_header_mut() = SensorsHeader {
-            version: WIRE_VERSION,
-            n: n as u32,
-            tick,
-        };
+        *sample.user_header_mut() = SensorsHeader::new(n, tick, live_links);
         let sample = sample.write_from_fn(|i| WireSensor {
             mode_control: controls[i].to_wire(),
             ..WireSensor::from(&packets[i])

@@ -112,6 +112,8 @@ fn send_errors_name_the_service_and_the_sender() {
         .unwrap_err();
     assert_eq!(e.service, names::command(&t.run, 1));
 
-    let e = world.publish_sensors(0, &[], &[]).unwrap_err();
+    let e = world
+        .publish_sensors(0, &[], &[], &Default::default())
+        .unwrap_err();
     assert!(e.to_string().contains(&names::sensors(&t.run)), "{e}");
 }

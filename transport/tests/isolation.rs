@@ -30,7 +30,12 @@ fn two_runs_with_the_same_ids_do_not_see_each_other() {
         })
         .collect();
     world1
-        .publish_sensors(1, &packets, &[ModeControl::Scenario; IDS.len()])
+        .publish_sensors(
+            1,
+            &packets,
+            &[ModeControl::Scenario; IDS.len()],
+            &Default::default(),
+        )
         .unwrap();
     world1.notify_tick(1).unwrap();
     assert_eq!(a1.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));

@@ -12,7 +12,9 @@ use common::{DEADLINE, IDS, TestRun};
 use swarm_common::results::AgentCounters;
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState, SensorPacket};
 use transport::messages::Telemetry;
-use transport::{AgentPorts, LOCALIZER_DONE, LocalizerPorts, ModeControl, Wake, WorldPorts};
+use transport::{
+    AgentPorts, LOCALIZER_DONE, LocalizerPorts, ModeControl, SensorSample, Wake, WorldPorts,
+};
 
 const W: u32 = 64;
 const H: u32 = 48;
@@ -111,7 +113,12 @@ fn every_service_delivers_to_the_right_receiver() {
 
     // tick 1: sensors, frame, tick
     world
-        .publish_sensors(1, &packets(1), &[ModeControl::Scenario; 3])
+        .publish_sensors(
+            1,
+            &packets(1),
+            &[ModeControl::Scenario; 3],
+            &Default::default(),
+        )
         .unwrap();
     let mut rendered = Vec::new();
     world
@@ -129,7 +136,12 @@ fn every_service_delivers_to_the_right_receiver() {
         assert_eq!(agent.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
         assert_eq!(
             agent.sensors().unwrap(),
-            Some((1, expected, ModeControl::Scenario))
+            Some(SensorSample {
+                tick: 1,
+                packet: expected,
+                mode: ModeControl::Scenario,
+                links: Default::default(),
+            })
         );
         assert_eq!(agent.sensors().unwrap(), None, "each sample is read once");
     }
@@ -278,7 +290,8 @@ fn lockstep_over_threads() {
                     Wake::Timeout => panic!("agent {me}: no tick within {DEADLINE:?}"),
                     Wake::Tick(k) => {
                         ticks += 1;
-                        let (tick, packet, _) = ports.sensors().unwrap().expect("sensors");
+                        let s = ports.sensors().unwrap().expect("sensors");
+                        let (tick, packet) = (s.tick, s.packet);
                         assert_eq!((tick, packet.robot), (k, me));
                         // A peer's state of tick k may arrive during k
                         // (peers run concurrently) but must be here by k + 1.
@@ -336,7 +349,12 @@ fn lockstep_over_threads() {
     let mut reports = vec![];
     for k in 1..=TICKS {
         world
-            .publish_sensors(k, &packets(k), &[ModeControl::Scenario; 3])
+            .publish_sensors(
+                k,
+                &packets(k),
+                &[ModeControl::Scenario; 3],
+                &Default::default(),
+            )
             .unwrap();
         let lit = IDS[k as usize % IDS.len()];
         world

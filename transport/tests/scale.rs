@@ -38,7 +38,12 @@ fn a_hundred_agents_tick_together() {
             })
             .collect();
         world
-            .publish_sensors(k, &packets, &vec![ModeControl::Scenario; packets.len()])
+            .publish_sensors(
+                k,
+                &packets,
+                &vec![ModeControl::Scenario; packets.len()],
+                &Default::default(),
+            )
             .unwrap();
         world
             .publish_frame(k, ids[k as usize % n], |px| px[0] = 255)
@@ -46,7 +51,8 @@ fn a_hundred_agents_tick_together() {
         world.notify_tick(k).unwrap();
         for a in agents.iter_mut() {
             assert_eq!(a.wait_tick(DEADLINE).unwrap(), Wake::Tick(k));
-            let (tick, packet, _) = a.sensors().unwrap().unwrap();
+            let s = a.sensors().unwrap().unwrap();
+            let (tick, packet) = (s.tick, s.packet);
             assert_eq!((tick, packet.robot), (k, a.me()));
             let me = a.me();
             // the next PEERS agents, wrapping around

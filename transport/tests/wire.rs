@@ -8,6 +8,7 @@ mod common;
 use std::mem::size_of;
 
 use common::{DEADLINE, IDS, TestRun};
+use swarm_common::linkfault::{LinkOverride, LiveLinks};
 use swarm_common::results::AgentCounters;
 use swarm_common::scenario::MisbehaviourMode;
 use swarm_common::{
@@ -51,7 +52,7 @@ fn state_bits(s: &RobotState) -> [u64; 5] {
 #[test]
 fn sizes_match_the_compile_time_checks() {
     assert_eq!(size_of::<WireState>(), 40);
-    assert_eq!(size_of::<SensorsHeader>(), 16);
+    assert_eq!(size_of::<SensorsHeader>(), 24 + 80 * 8);
     assert_eq!(size_of::<WireSensor>(), 376);
     assert_eq!(size_of::<FrameWireHeader>(), 24);
     assert_eq!(size_of::<WireFix>(), 120);
@@ -245,13 +246,26 @@ fn shared_memory_round_trip_is_bit_exact() {
         ModeControl::Honest,
         ModeControl::Scenario,
     ];
-    world.publish_sensors(1, &packets, &controls).unwrap();
+    let mut live = LiveLinks::default();
+    for words in [
+        &["loss=0.25", "delay=3"][..],
+        &["2->*", "burst=0.1,0.4,0.9"],
+        &["*->3", "duplicate=0.5", "reorder=0.125", "jitter=2"],
+    ] {
+        live.add(LinkOverride::parse_words(words).unwrap()).unwrap();
+    }
+    world
+        .publish_sensors(1, &packets, &controls, &live)
+        .unwrap();
     world.notify_tick(1).unwrap();
     assert_eq!(a.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
-    let (tick, got, control) = a.sensors().unwrap().unwrap();
+    let sample = a.sensors().unwrap().unwrap();
+    let (tick, got, control) = (sample.tick, sample.packet, sample.mode);
     assert_eq!(tick, 1);
     assert_eq!(control, controls[0], "each agent gets its own mode control");
-    assert_eq!(b.sensors().unwrap().unwrap().2, controls[1]);
+    assert_eq!(sample.links, live, "the live link overrides arrive whole");
+    let b_sample = b.sensors().unwrap().unwrap();
+    assert_eq!((b_sample.mode, b_sample.links), (controls[1], live));
     assert_eq!(
         [got.accel, got.gyro, got.wheel_left, got.wheel_right].map(f64::to_bits),
         [s[0], s[3], s[6], s[9]].map(f64::to_bits)
@@ -369,5 +383,30 @@ fn shared_memory_round_trip_is_bit_exact() {
         ]
         .map(f64::to_bits),
         [fix.best().x, fix.best().y, fix.best().quality].map(f64::to_bits)
+    );
+}
+
+#[test]
+fn live_link_overrides_round_trip_and_bad_ones_are_refused() {
+    let mut live = LiveLinks::default();
+    live.add(LinkOverride::parse_words(&["4->2", "loss=0.5", "burst=0.2,0.3,0.7"]).unwrap())
+        .unwrap();
+    live.add(LinkOverride::parse_words(&["delay=5"]).unwrap())
+        .unwrap();
+    let h = SensorsHeader::new(3, 9, &live);
+    assert_eq!((h.tick, h.live_count), (9, 2));
+    assert_eq!(h.live_links(), Ok(live));
+    let mut over = h;
+    over.live_count = 9;
+    assert!(matches!(over.live_links(), Err(Malformed::Links(_))));
+    let mut bad = h;
+    bad.live_links[0].loss = 2.0;
+    assert!(matches!(bad.live_links(), Err(Malformed::Links(_))));
+    let mut long = h;
+    long.live_links[1].delay = 500;
+    assert!(matches!(long.live_links(), Err(Malformed::Links(_))));
+    assert_eq!(
+        SensorsHeader::new(3, 0, &LiveLinks::default()).live_links(),
+        Ok(LiveLinks::default())
     );
 }

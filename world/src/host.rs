@@ -202,6 +202,22 @@ impl SwarmHost {
         for (kind, id, detail) in edges {
             self.record(kind, id, Some(detail));
         }
+        // Overrides that start or end during the run, likewise.
+        let changes: Vec<(&str, String)> = (self.scenario.links.overrides.iter())
+            .flat_map(|o| {
+                let tick_of = |t: f64| (t / dt).round() as u64;
+                let start = (o.start > 0.0).then(|| (tick_of(o.start), "links"));
+                let end = o.end.map(|e| (tick_of(e), "links-end"));
+                start
+                    .into_iter()
+                    .chain(end)
+                    .filter(|(t, _)| *t == self.tick)
+                    .map(|(_, kind)| (kind, o.describe()))
+            })
+            .collect();
+        for (kind, detail) in changes {
+            self.record_links(kind, &detail);
+        }
     }
 
     /// The faults the scenario schedules for this tick, in scenario order.
@@ -221,6 +237,19 @@ impl SwarmHost {
             detail,
             ..EventRecord::new(self.tick, kind, target)
         });
+    }
+
+    /// Records a change of the links (`detail` as `swarm ctl` writes it),
+    /// named by the first robot it names, else the swarm's first robot.
+    pub fn record_links(&mut self, kind: &str, detail: &str) {
+        let named = detail
+            .split_whitespace()
+            .next()
+            .and_then(|w| w.split_once("->"))
+            .and_then(|(from, to)| from.parse().or_else(|_| to.parse()).ok());
+        let id = Target::Agent(named.unwrap_or(self.ids[0]));
+        let detail = (!detail.is_empty()).then(|| detail.to_string());
+        self.record(kind, id, detail);
     }
 
     fn set_alive(&mut self, t: Target, alive: bool) -> Result<(), UnknownRobot> {

@@ -17,6 +17,7 @@ use std::collections::HashSet;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
+use swarm_common::linkfault::LiveLinks;
 use swarm_common::scenario::Scenario;
 use swarm_common::{AgentId, PeerState, Request};
 use transport::{AgentPorts, ModeControl, RunId, SendError, Wake};
@@ -117,6 +118,7 @@ pub fn run(args: &Args) -> Result<()> {
     let mut states: Vec<PeerState> = Vec::new();
     let mut requests: Vec<Request> = Vec::new();
     let mut control = ModeControl::Scenario;
+    let mut live_links = LiveLinks::default();
     let mut world_watch = transport::PeerWatch::new(WORLD_SILENCE);
     let mut sends = PeerSends::default();
     while !stop.load(Ordering::Relaxed) {
@@ -137,11 +139,18 @@ pub fn run(args: &Args) -> Result<()> {
                 continue;
             }
         }
-        let Some((tick, sensors, new_control)) = ports.sensors()? else {
+        let Some(sample) = ports.sensors()? else {
             continue;
         };
-        if new_control != control && runner.last_tick().is_none_or(|t| tick > t) {
-            control = new_control;
+        let (tick, sensors) = (sample.tick, sample.packet);
+        let fresh = runner.last_tick().is_none_or(|t| tick > t);
+        if fresh && sample.links != live_links {
+            live_links = sample.links;
+            tracing::info!(agent = args.id, tick, links = ?live_links.overrides, "live link overrides changed by the world");
+            runner.set_live_links(&live_links.overrides);
+        }
+        if sample.mode != control && fresh {
+            control = sample.mode;
             let mode = match control {
                 ModeControl::Scenario => scenario.misbehaviour_of(args.id).map(|m| m.mode),
                 ModeControl::Honest => None,

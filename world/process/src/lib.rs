@@ -19,6 +19,7 @@ use anyhow::{Context, Result, bail};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use swarm_common::linkfault::LiveLinks;
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo};
 use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
@@ -130,6 +131,7 @@ pub fn run(args: &Args) -> Result<()> {
             run: run_id.clone(),
             stop: &stop,
             controls: vec![ModeControl::Scenario; n],
+            live_links: LiveLinks::default(),
             answered_once: vec![false; n],
             blocked: Duration::ZERO,
         },
@@ -274,7 +276,7 @@ impl Driver<'_> {
                 EventKind::Kill => WorldCommand::Kill(target),
                 EventKind::Restart => WorldCommand::Restart(target),
             };
-            match self.s.execute(&mut self.host, &self.ports, what) {
+            match self.s.execute(&mut self.host, &self.ports, what.clone()) {
                 Ok(()) => tracing::info!(tick, "{what} (scheduled)"),
                 // The swarm goes on without it, as after any failure.
                 Err(err) => {
@@ -311,9 +313,10 @@ impl Driver<'_> {
                 }
                 Ok(c) => {
                     tracing::info!(tick, "{c} (asked)");
+                    let done = format!("{c}: done at tick {tick}");
                     self.s
                         .execute(&mut self.host, &self.ports, c)
-                        .map(|()| format!("{c}: done at tick {tick}"))
+                        .map(|()| done)
                         .map_err(|e| format!("{e:#}"))
                 }
                 Err(e) => Err(e),
@@ -328,7 +331,7 @@ impl Driver<'_> {
         let tick = self.host.tick();
         let sensors = self.host.sensors();
         self.ports
-            .publish_sensors(tick, &sensors, &self.s.controls)?;
+            .publish_sensors(tick, &sensors, &self.s.controls, &self.s.live_links)?;
         let lit = self.host.lit();
         let cam = &self.host.scenario().camera;
         let (width, height) = (cam.width_px, cam.height_px);
@@ -517,6 +520,8 @@ struct Swarm<'a> {
     run: RunId,
     stop: &'a AtomicBool,
     controls: Vec<ModeControl>,
+    /// `swarm ctl RUN links`' overrides, sent with every sensor sample.
+    live_links: LiveLinks,
     /// Whether each agent's current process has sent a command yet.
     answered_once: Vec<bool>,
     /// Wall time spent waiting for the launcher to kill and restart.
@@ -570,6 +575,18 @@ impl Swarm<'_> {
                 let i = host.index_of(id)?;
                 self.controls[i] = ModeControl::Honest;
                 host.record("honest", Target::Agent(id), None);
+            }
+            WorldCommand::Links(o) => {
+                for id in o.from.iter().chain(&o.to) {
+                    host.index_of(*id)?;
+                }
+                let detail = o.describe();
+                self.live_links.add(o).map_err(anyhow::Error::msg)?;
+                host.record_links("links", &detail);
+            }
+            WorldCommand::LinksReset => {
+                self.live_links = LiveLinks::default();
+                host.record_links("links-reset", "");
             }
             WorldCommand::Stop => {}
         }
