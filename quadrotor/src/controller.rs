@@ -26,6 +26,7 @@
 //! the wind or any imbalance.
 
 use crate::attitude::{TiltYawError, body_error};
+use crate::critic::{AxisLearner, ErrorModel, LearnerConfig, Utility};
 use crate::estimator::AttitudeEstimator;
 use crate::inversion::{
     NewtonOptions, RotorSpeedTarget, motor_voltages, rotor_speeds, thrust_and_attitude,
@@ -129,6 +130,94 @@ pub struct FlightController {
     translation_actor: Option<TranslationActor>,
     /// Sum of the sample periods seen: the actor's clock.
     elapsed: f64,
+    policy_search: Option<TranslationLearners>,
+}
+
+/// The critic-driven translation actors: one [`AxisLearner`] per
+/// horizontal axis over that axis's error (position, velocity), replacing
+/// the horizontal PD they start as.
+#[derive(Debug, Clone)]
+struct TranslationLearners {
+    north: AxisLearner<2>,
+    east: AxisLearner<2>,
+    /// Control periods per ADP update, and periods left to the next.
+    every: usize,
+    countdown: usize,
+}
+
+/// Settings of the critic scheme of ch. 5.4 for the translation subsystem
+/// (see [`crate::critic`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolicySearch {
+    /// Period of the ADP updates (s): the critic's slower time scale.
+    pub period: f64,
+    /// Q diagonal on (position, velocity) error, R, S of eq (153).
+    pub error_weight: Vector2<f64>,
+    pub change_weight: f64,
+    pub deviation_weight: f64,
+    /// γ, α, β.
+    pub discount: f64,
+    pub critic_rate: f64,
+    pub actor_rate: f64,
+    /// Error range of the actor and critic networks, (m, m/s).
+    pub range: Vector2<f64>,
+    /// Width of added actor / critic neurons, (m, m/s).
+    pub actor_width: Vector2<f64>,
+    pub critic_width: Vector2<f64>,
+    /// Largest command change per policy update (m/s²).
+    pub max_step: f64,
+    /// Probing noise on the command (m/s², standard deviation).
+    pub exploration: f64,
+    pub seed: u64,
+}
+
+impl Default for PolicySearch {
+    fn default() -> Self {
+        Self {
+            period: 0.1,
+            error_weight: Vector2::new(1.0, 0.25),
+            change_weight: 0.5,
+            deviation_weight: 0.05,
+            discount: 0.95,
+            critic_rate: 0.2,
+            actor_rate: 0.1,
+            range: Vector2::new(2.0, 2.0),
+            actor_width: Vector2::new(0.3, 0.3),
+            critic_width: Vector2::new(0.25, 0.25),
+            max_step: 0.3,
+            exploration: 0.05,
+            seed: 1,
+        }
+    }
+}
+
+impl PolicySearch {
+    fn learner_config(&self) -> LearnerConfig<2> {
+        let network = |width: Vector2<f64>, tolerance: f64, capacity: usize| RbfConfig {
+            input_min: -self.range,
+            input_max: self.range,
+            new_width: width,
+            tolerance,
+            coverage: 0.6,
+            capacity,
+            max_age: 60.0,
+        };
+        LearnerConfig {
+            utility: Utility {
+                error_weight: self.error_weight,
+                change_weight: self.change_weight,
+                deviation_weight: self.deviation_weight,
+            },
+            model: ErrorModel::double_integrator(self.period),
+            actor: network(self.actor_width, 0.01, 64),
+            actor_rate: self.actor_rate,
+            critic: network(self.critic_width, 0.005, 128),
+            discount: self.discount,
+            critic_rate: self.critic_rate,
+            max_step: self.max_step,
+            exploration: self.exploration,
+        }
+    }
 }
 
 /// The attitude subsystem's adaptive actor (ch. 5.3, 5.7): the PD of eq
@@ -215,6 +304,7 @@ impl FlightController {
             attitude_actor: None,
             translation_actor: None,
             elapsed: 0.0,
+            policy_search: None,
             model,
             estimator: AttitudeEstimator::new(initial_attitude, gains.estimator),
             gains,
@@ -266,6 +356,35 @@ impl FlightController {
         self
     }
 
+    /// Fly the horizontal translation with critic-trained actors that start
+    /// as the horizontal PD; `dt` is the control period.
+    pub fn with_policy_search(mut self, search: PolicySearch, dt: f64) -> Self {
+        let config = search.learner_config();
+        let gains = Vector2::new(-self.gains.horizontal_p, -self.gains.horizontal_d);
+        let every = ((search.period / dt).round() as usize).max(1);
+        self.policy_search = Some(TranslationLearners {
+            north: AxisLearner::new(config, gains, search.seed),
+            east: AxisLearner::new(config, gains, search.seed ^ 0x9e37_79b9_7f4a_7c15),
+            every,
+            countdown: 0,
+        });
+        self
+    }
+
+    /// Mean utility (eq 153) the translation learners collected, summed
+    /// over the two axes; `None` without policy search.
+    pub fn mean_translation_utility(&self) -> Option<f64> {
+        self.policy_search
+            .as_ref()
+            .map(|l| l.north.mean_cost() + l.east.mean_cost())
+    }
+
+    /// The translation actors' outputs at a grid of errors for plots:
+    /// `(north, east)` learners, if any.
+    pub fn translation_learners(&self) -> Option<(&AxisLearner<2>, &AxisLearner<2>)> {
+        self.policy_search.as_ref().map(|l| (&l.north, &l.east))
+    }
+
     /// Neurons added to and removed from the actors so far.
     pub fn neurons_added_removed(&self) -> (usize, usize) {
         let attitude = self
@@ -276,7 +395,17 @@ impl FlightController {
             .translation_actor
             .as_ref()
             .map_or((0, 0), |a| (a.network.added(), a.network.removed()));
-        (attitude.0 + translation.0, attitude.1 + translation.1)
+        let search = self.policy_search.as_ref().map_or((0, 0), |l| {
+            let (n, e) = (
+                l.north.neurons_added_removed(),
+                l.east.neurons_added_removed(),
+            );
+            (n.0 + e.0, n.1 + e.1)
+        });
+        (
+            attitude.0 + translation.0 + search.0,
+            attitude.1 + translation.1 + search.1,
+        )
     }
 
     pub fn attitude_estimate(&self) -> UnitQuaternion<f64> {
@@ -306,6 +435,28 @@ impl FlightController {
                     + g.vertical_i * self.altitude_integral
                     + g.vertical_d * velocity_error.z,
             );
+        if let Some(learners) = &mut self.policy_search {
+            // The horizontal feedback is the actors' (they start as the
+            // PD above); z = (position, velocity) error per axis.
+            let z_north = Vector2::new(-position_error.x, -velocity_error.x);
+            let z_east = Vector2::new(-position_error.y, -velocity_error.y);
+            let now = self.elapsed + dt;
+            let (north, east) = if learners.countdown == 0 {
+                learners.countdown = learners.every;
+                (
+                    learners.north.update(&z_north, 0.0, now),
+                    learners.east.update(&z_east, 0.0, now),
+                )
+            } else {
+                (
+                    learners.north.command(&z_north),
+                    learners.east.command(&z_east),
+                )
+            };
+            learners.countdown -= 1;
+            accel.x = reference.acceleration.x + north;
+            accel.y = reference.acceleration.y + east;
+        }
         if let Some(actor) = &mut self.translation_actor {
             if let Some((input, demanded, velocity)) = actor.last {
                 let achieved = (readings.velocity_ned - velocity) / dt;

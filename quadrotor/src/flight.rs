@@ -2,7 +2,7 @@
 //! Figure 32, with the controller sampled at 50 Hz as on the thesis's
 //! testbed (ch. 3.1) and the model integrated with RK4 in between.
 
-use crate::controller::{Adaptation, FlightController, Gains, Reference};
+use crate::controller::{Adaptation, FlightController, Gains, PolicySearch, Reference};
 use crate::inversion::{InversionError, hover_trim};
 use crate::model::{Environment, Quadrotor, State};
 use crate::params::Params;
@@ -92,6 +92,8 @@ pub struct FlightConfig {
     pub divergence: f64,
     /// Adapt the attitude actor; `None` flies the plain PD.
     pub adaptation: Option<Adaptation>,
+    /// Fly the horizontal translation with the critic-trained actors.
+    pub policy_search: Option<PolicySearch>,
 }
 
 impl FlightConfig {
@@ -108,6 +110,7 @@ impl FlightConfig {
             plant: Params::f450_class(),
             divergence: 20.0,
             adaptation: None,
+            policy_search: None,
         }
     }
 }
@@ -141,6 +144,8 @@ pub struct FlightSummary {
     /// Neurons the actors added and removed.
     pub neurons_added: usize,
     pub neurons_removed: usize,
+    /// Mean translation utility (eq 153) of the policy search, if flown.
+    pub translation_utility: Option<f64>,
     pub samples: Vec<Sample>,
 }
 
@@ -157,6 +162,9 @@ pub fn fly(config: &FlightConfig) -> Result<FlightSummary, InversionError> {
     let mut controller = FlightController::new(nominal, config.gains, state.attitude, speeds);
     if let Some(adaptation) = config.adaptation {
         controller = controller.with_adaptation(adaptation);
+    }
+    if let Some(search) = config.policy_search {
+        controller = controller.with_policy_search(search, config.control_dt);
     }
     let mut sensors = Sensors::new(config.noise, config.seed);
     let dt = config.control_dt / config.substeps as f64;
@@ -216,6 +224,7 @@ pub fn fly(config: &FlightConfig) -> Result<FlightSummary, InversionError> {
         flown: samples.len() as f64 * config.control_dt,
         neurons_added,
         neurons_removed,
+        translation_utility: controller.mean_translation_utility(),
         samples,
     })
 }

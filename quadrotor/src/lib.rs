@@ -15,6 +15,7 @@
 
 pub mod attitude;
 pub mod controller;
+pub mod critic;
 pub mod estimator;
 pub mod flight;
 pub mod inversion;
