@@ -180,11 +180,11 @@ impl Default for PolicySearch {
             deviation_weight: 0.05,
             discount: 0.95,
             critic_rate: 0.2,
-            actor_rate: 0.1,
+            actor_rate: 0.02,
             range: Vector2::new(2.0, 2.0),
             actor_width: Vector2::new(0.3, 0.3),
             critic_width: Vector2::new(0.25, 0.25),
-            max_step: 0.3,
+            max_step: 0.1,
             exploration: 0.05,
             seed: 1,
         }
@@ -383,6 +383,31 @@ impl FlightController {
     /// `(north, east)` learners, if any.
     pub fn translation_learners(&self) -> Option<(&AxisLearner<2>, &AxisLearner<2>)> {
         self.policy_search.as_ref().map(|l| (&l.north, &l.east))
+    }
+
+    /// The attitude actor's augmentation (rad/s²) at a body tilt error
+    /// (rad); `None` without adaptation.
+    pub fn attitude_actor_output(&self, tilt: &Vector2<f64>) -> Option<Vector3<f64>> {
+        self.attitude_actor
+            .as_ref()
+            .map(|a| a.network.evaluate(tilt))
+    }
+
+    /// The translation actor's augmentation (m/s², NED) at a horizontal
+    /// velocity (m/s); `None` without it.
+    pub fn translation_actor_output(&self, velocity: &Vector2<f64>) -> Option<Vector3<f64>> {
+        self.translation_actor
+            .as_ref()
+            .map(|a| a.network.evaluate(velocity))
+    }
+
+    /// Input ranges of the attitude and translation actors.
+    pub fn actor_ranges(&self) -> (Option<f64>, Option<f64>) {
+        let edge = |n: &RbfNetwork<2, 3>| n.clamp(&Vector2::repeat(f64::INFINITY)).x;
+        (
+            self.attitude_actor.as_ref().map(|a| edge(&a.network)),
+            self.translation_actor.as_ref().map(|a| edge(&a.network)),
+        )
     }
 
     /// Neurons added to and removed from the actors so far.

@@ -88,8 +88,7 @@ impl<const Z: usize> Critic<Z> {
     ) -> f64 {
         let target = cost + self.discount * self.value(z_next);
         let error = target - self.value(z);
-        self.network
-            .store(z, &Vector1::new(target), self.rate, now);
+        self.network.store(z, &Vector1::new(target), self.rate, now);
         self.network.prune(now);
         error
     }
@@ -295,7 +294,9 @@ mod tests {
         let mut critic = Critic::new(scalar_config(0.1), gamma, 0.1);
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         for i in 0..40_000 {
-            let x: f64 = rand_distr::Uniform::new(-1.0, 1.0).unwrap().sample(&mut rng);
+            let x: f64 = rand_distr::Uniform::new(-1.0, 1.0)
+                .unwrap()
+                .sample(&mut rng);
             let u = -k * x;
             critic.backup(
                 &Vector1::new(x),
@@ -366,12 +367,17 @@ mod tests {
                 let u = learner.update(&Vector1::new(x), 0.0, (episode * 30 + step) as f64);
                 x = a * x + b * u;
             }
-            x = rand_distr::Uniform::new(-0.9, 0.9).unwrap().sample(&mut rng);
+            x = rand_distr::Uniform::new(-0.9, 0.9)
+                .unwrap()
+                .sample(&mut rng);
         }
         let after = rollout(&learner, 0.8);
         let optimum = riccati * 0.8 * 0.8;
         assert!(after < before, "{after} vs {before}");
-        assert!(after - optimum < 0.7 * (before - optimum), "{after} {before} {optimum}");
+        assert!(
+            after - optimum < 0.7 * (before - optimum),
+            "{after} {before} {optimum}"
+        );
         // Measured: gain 0.95 at x = 0.8 and 1.03 at −0.8 (optimal 0.93,
         // start 0.4); the cost from 0.8 fell from 1.63 to 1.42 (optimum
         // 1.23). Near x = 0 the utility is flat and the actor learns little.

@@ -7,7 +7,7 @@ use crate::inversion::{InversionError, hover_trim};
 use crate::model::{Environment, Quadrotor, State};
 use crate::params::Params;
 use crate::sensors::{SensorNoise, Sensors};
-use nalgebra::{Vector3, Vector4};
+use nalgebra::{Vector2, Vector3, Vector4};
 
 /// The reference to fly.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,6 +126,19 @@ pub struct Sample {
     pub estimation_error: f64,
 }
 
+/// What the actors learned, one input dimension each (the thesis plots
+/// one or two, Figures 47, 49, 50): (input, output) over the input range.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ActorProfiles {
+    /// Attitude actor: body x angular acceleration (rad/s²) over the tilt
+    /// error about x (rad).
+    pub attitude: Vec<(f64, f64)>,
+    /// Translation actor: north acceleration over the north velocity and
+    /// east acceleration over the east velocity (m/s², m/s).
+    pub north: Vec<(f64, f64)>,
+    pub east: Vec<(f64, f64)>,
+}
+
 /// Figures of a flight.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FlightSummary {
@@ -146,6 +159,7 @@ pub struct FlightSummary {
     pub neurons_removed: usize,
     /// Mean translation utility (eq 153) of the policy search, if flown.
     pub translation_utility: Option<f64>,
+    pub actors: ActorProfiles,
     pub samples: Vec<Sample>,
 }
 
@@ -225,6 +239,43 @@ pub fn fly(config: &FlightConfig) -> Result<FlightSummary, InversionError> {
         neurons_added,
         neurons_removed,
         translation_utility: controller.mean_translation_utility(),
+        actors: actor_profiles(&controller),
         samples,
     })
+}
+
+/// Samples the actors along one input axis, a little beyond their range so
+/// that the saturation at its edge shows.
+fn actor_profiles(controller: &FlightController) -> ActorProfiles {
+    const POINTS: usize = 81;
+    let sweep = |range: f64, f: &dyn Fn(f64) -> Option<f64>| -> Vec<(f64, f64)> {
+        (0..POINTS)
+            .filter_map(|i| {
+                let x = -1.5 * range + 3.0 * range * i as f64 / (POINTS - 1) as f64;
+                f(x).map(|y| (x, y))
+            })
+            .collect()
+    };
+    let (attitude_range, translation_range) = controller.actor_ranges();
+    let mut profiles = ActorProfiles::default();
+    if let Some(range) = attitude_range {
+        profiles.attitude = sweep(range, &|x| {
+            controller
+                .attitude_actor_output(&Vector2::new(x, 0.0))
+                .map(|y| y.x)
+        });
+    }
+    if let Some(range) = translation_range {
+        profiles.north = sweep(range, &|x| {
+            controller
+                .translation_actor_output(&Vector2::new(x, 0.0))
+                .map(|y| y.x)
+        });
+        profiles.east = sweep(range, &|x| {
+            controller
+                .translation_actor_output(&Vector2::new(0.0, x))
+                .map(|y| y.y)
+        });
+    }
+    profiles
 }
