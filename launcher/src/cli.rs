@@ -36,6 +36,32 @@ pub enum Command {
     Report(ReportArgs),
     /// Run a sweep file (a base scenario over axes of seeds, sizes, parameters, misbehaviours): one table of results.
     Sweep(SweepArgs),
+    /// Fly the thesis's quadrotor (ch. 5.9): summary.json, recording.mcap, report/.
+    Quad(QuadArgs),
+}
+
+/// `swarm quad`.
+#[derive(Debug, Args, Clone)]
+pub struct QuadArgs {
+    /// Flight settings (TOML: trajectory, duration, wind, imbalance, adapt, seed); flags override.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Wind towards north and east, m/s.
+    #[arg(long, value_name = "N,E", value_parser = crate::quad::parse_wind)]
+    pub wind: Option<[f64; 2]>,
+    /// Weight imbalance: KG at (X, Y) m in body axes.
+    #[arg(long, value_name = "KG,X,Y", value_parser = crate::quad::parse_imbalance)]
+    pub imbalance: Option<crate::quad::Imbalance>,
+    /// Fly the plain PD, without the adaptive actors.
+    #[arg(long)]
+    pub no_adapt: bool,
+    /// Flight time in seconds (default 160, the thesis's two laps).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
 }
 
 /// `swarm sweep`.
@@ -313,6 +339,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Ctl(args) => control(&args),
         Command::Report(args) => report(&args),
         Command::Sweep(args) => sweep(&args),
+        Command::Quad(args) => quad(&args),
     }
 }
 
@@ -362,6 +389,29 @@ fn sweep(args: &SweepArgs) -> Result<()> {
             result.names.len()
         );
     }
+    Ok(())
+}
+
+fn quad(args: &QuadArgs) -> Result<()> {
+    let mut flight = match &args.scenario {
+        Some(path) => crate::quad::QuadFlight::load(path)?,
+        None => crate::quad::QuadFlight::default(),
+    };
+    flight.wind = args.wind.unwrap_or(flight.wind);
+    flight.imbalance = args.imbalance.or(flight.imbalance);
+    flight.adapt &= !args.no_adapt;
+    flight.duration = args.duration.unwrap_or(flight.duration);
+    flight.seed = args.seed.unwrap_or(flight.seed);
+    let s = crate::quad::run(&flight, &args.out)?;
+    println!(
+        "rms {:.3} m, max {:.3} m, stable {}, neurons +{} -{}: {}",
+        s.rms_error,
+        s.max_error,
+        s.stable,
+        s.neurons_added,
+        s.neurons_removed,
+        args.out.display()
+    );
     Ok(())
 }
 

@@ -5,6 +5,7 @@ pub mod cli;
 pub mod ctl;
 pub mod out;
 pub mod progress;
+pub mod quad;
 pub mod registry;
 pub mod run;
 pub mod sim;

@@ -13,6 +13,7 @@
 //! nanoseconds from 0, so viewers show the run on its own time line.
 
 mod error;
+pub mod quad;
 mod reader;
 mod snapshot;
 mod writer;

@@ -476,7 +476,7 @@ const GREY: Color = rgba(0.5, 0.5, 0.5, 0.6);
 const WHITE: Color = rgba(1.0, 1.0, 1.0, 1.0);
 const YELLOW: Color = rgba(1.0, 0.85, 0.1, 0.9);
 
-const fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
+pub(crate) const fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
     Color { r, g, b, a }
 }
 
@@ -484,7 +484,7 @@ fn robot_frame(id: AgentId) -> String {
     format!("robot_{id}")
 }
 
-fn timestamp(ns: u64) -> Timestamp {
+pub(crate) fn timestamp(ns: u64) -> Timestamp {
     Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
 }
 

@@ -25,6 +25,7 @@
 //! rendering never depends on the fonts of the machine.
 
 mod figures;
+pub mod quad;
 mod series;
 #[cfg(test)]
 mod tests;
