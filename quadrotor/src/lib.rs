@@ -1,4 +1,4 @@
-//! The quadrotor of the thesis's chapters 3.2–3.3 and 4, as pure code: no
+//! The quadrotor of the thesis's chapters 3.2–3.3, 4 and 5, as pure code: no
 //! IPC, no clock; time steps and seeds are arguments.
 //!
 //! - [`params`]: a documented ~1 kg quadrotor;
@@ -10,6 +10,8 @@
 //! - [`sensors`], [`estimator`]: simulated gyros, accelerometers and
 //!   magnetometer, and the attitude estimation of Figure 26;
 //! - [`controller`]: the structured flight controller of Figure 32;
+//! - [`rbf`], [`critic`]: the adaptive RBF networks of ch. 5.7 and the
+//!   actor–critic of ch. 5.4 (utility, TD critic, ∂Q/∂u policy update);
 //! - [`flight`]: closed-loop flights (hover, the 10 m square) and their
 //!   tracking figures.
 

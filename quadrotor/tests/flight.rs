@@ -208,3 +208,42 @@ fn adapting_actors_take_out_wind_and_imbalance() {
     let both = fly(&both).unwrap();
     assert!(both.stable && both.rms_error < 0.6, "{}", both.rms_error);
 }
+
+/// The thesis gives neither the imbalance's mass nor its place. Swept in
+/// `examples/imbalance_sweep.rs`: at the front-right corner the PD's
+/// stability ends between 0.18 and 0.20 kg calm, and the ch. 5.9 wind
+/// moves that edge below 0.18 kg; at the rear-left corner the wind helps
+/// instead. So "unstable without adaptation only under both" holds here
+/// at 0.18 kg front-right, at the edge of what the PD holds at all.
+#[test]
+fn near_its_edge_the_pd_holds_the_imbalance_but_not_imbalance_and_wind() {
+    // Measured: PD calm RMS 5.09 m, max 16.8 m, flown to the end; PD in
+    // wind lost after 7.6 s; the actors 0.302 / 0.264 m RMS.
+    let heavy = || {
+        let mut config = FlightConfig::new(Trajectory::thesis_square(), 160.0);
+        config.plant = config.plant.with_imbalance(0.18, 0.1, 0.1);
+        config
+    };
+    let windy = || {
+        let mut config = heavy();
+        config.wind_ned = WIND;
+        config
+    };
+    let pd_calm = fly(&heavy()).unwrap();
+    assert!(
+        pd_calm.stable && pd_calm.rms_error > 2.0,
+        "{}",
+        pd_calm.rms_error
+    );
+    let pd_windy = fly(&windy()).unwrap();
+    assert!(!pd_windy.stable);
+    assert!(pd_windy.flown < 30.0, "{}", pd_windy.flown);
+    for config in [heavy(), windy()] {
+        let adapted = fly(&adapting(config)).unwrap();
+        assert!(
+            adapted.stable && adapted.rms_error < 0.5,
+            "{}",
+            adapted.rms_error
+        );
+    }
+}
