@@ -1,6 +1,7 @@
 //! Cost of one model step (RK4, 4 model evaluations) and of one controller
 //! step (estimator, three loops, Newton–Raphson rotor-speed inversion), and
-//! of one sample stored into an adaptive RBF network.
+//! of one sample stored into an adaptive RBF network, and of one ADP
+//! update (critic backup, policy search, actor store).
 //!
 //! `cargo bench -p quadrotor --bench step`
 
@@ -64,5 +65,28 @@ fn rbf_store(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, steps, rbf_store);
+/// One ADP update of one axis (ch. 5.4): critic backup (eq 171), the
+/// ∂Q/∂u search (eq 172, 3 Newton steps of 3 Q evaluations) and the actor
+/// store (eq 173), on networks grown by a few hundred updates first.
+fn adp_update(c: &mut Criterion) {
+    use nalgebra::Vector2;
+    use quadrotor::controller::PolicySearch;
+    let search = PolicySearch::default();
+    let mut learner = search.axis_learner(Vector2::new(-1.44, -2.2));
+    for k in 0..600 {
+        let t = k as f64 * 0.1;
+        let z = Vector2::new(0.4 * (0.3 * t).sin(), 0.3 * (0.3 * t).cos());
+        learner.update(&z, 0.0, t);
+    }
+    let z = Vector2::new(0.1, -0.05);
+    let mut t = 60.0;
+    c.bench_function("adp_update", |b| {
+        b.iter(|| {
+            t += 0.1;
+            learner.update(black_box(&z), 0.0, t)
+        })
+    });
+}
+
+criterion_group!(benches, steps, rbf_store, adp_update);
 criterion_main!(benches);

@@ -192,6 +192,12 @@ impl Default for PolicySearch {
 }
 
 impl PolicySearch {
+    /// One axis's learner with the actor starting at the feedback
+    /// `gains` · (position error, velocity error).
+    pub fn axis_learner(&self, gains: Vector2<f64>) -> AxisLearner<2> {
+        AxisLearner::new(self.learner_config(), gains, self.seed)
+    }
+
     fn learner_config(&self) -> LearnerConfig<2> {
         let network = |width: Vector2<f64>, tolerance: f64, capacity: usize| RbfConfig {
             input_min: -self.range,
@@ -359,12 +365,15 @@ impl FlightController {
     /// Fly the horizontal translation with critic-trained actors that start
     /// as the horizontal PD; `dt` is the control period.
     pub fn with_policy_search(mut self, search: PolicySearch, dt: f64) -> Self {
-        let config = search.learner_config();
         let gains = Vector2::new(-self.gains.horizontal_p, -self.gains.horizontal_d);
         let every = ((search.period / dt).round() as usize).max(1);
         self.policy_search = Some(TranslationLearners {
-            north: AxisLearner::new(config, gains, search.seed),
-            east: AxisLearner::new(config, gains, search.seed ^ 0x9e37_79b9_7f4a_7c15),
+            north: search.axis_learner(gains),
+            east: AxisLearner::new(
+                search.learner_config(),
+                gains,
+                search.seed ^ 0x9e37_79b9_7f4a_7c15,
+            ),
             every,
             countdown: 0,
         });

@@ -5,7 +5,7 @@
 //! not interfere.
 
 use nalgebra::Vector3;
-use quadrotor::controller::{Adaptation, FlightController, Gains, Reference};
+use quadrotor::controller::{Adaptation, FlightController, Gains, PolicySearch, Reference};
 use quadrotor::inversion::hover_trim;
 use quadrotor::model::{Environment, Quadrotor, State};
 use quadrotor::params::Params;
@@ -53,7 +53,8 @@ fn model_and_controller_steps_do_not_allocate() {
     state.rotor_speed = speeds;
     let mut controller =
         FlightController::new(model.clone(), Gains::default(), state.attitude, speeds)
-            .with_adaptation(Adaptation::default());
+            .with_adaptation(Adaptation::default())
+            .with_policy_search(PolicySearch::default(), 0.02);
     let mut sensors = Sensors::new(SensorNoise::typical(), 7);
     let reference = Reference::hold(Vector3::new(1.0, -1.0, -6.0), 0.3);
     let mut run = |periods: usize| {
