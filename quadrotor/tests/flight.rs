@@ -146,8 +146,8 @@ fn an_unmodelled_imbalance_costs_metres_but_stays_stable() {
 fn wind_and_imbalance_together_stay_stable_here() {
     // Measured: RMS 1.780 m, max 2.142 m. The thesis found its vehicle
     // unstable in this case without adaptation (ch. 5.9); this one, with
-    // these gains and this imbalance, is not. Recorded as a difference, not
-    // tuned away.
+    // these gains and a 0.1 kg imbalance, is not; with 0.18 kg it is (the
+    // test below).
     let mut config = imbalanced(FlightConfig::new(Trajectory::thesis_square(), 160.0));
     config.wind_ned = WIND;
     let s = fly(&config).unwrap();
