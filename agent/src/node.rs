@@ -16,13 +16,17 @@
 use crate::behaviour::{self, PathFollower};
 use crate::checkpoint::Checkpoint;
 use crate::ekf::{Ekf, FixOutcome};
+use crate::evidence::{self, Barrier, Check, Verdict};
 use crate::field::{FieldVariant, LocalField, PeerGrid};
 use crate::links::{LinkUtility, NeighbourLinks};
 use crate::safety::{Bounds, Neighbour, SafetyFilter, SafetyInput, SafetyParams};
+use crate::trust::PeerEvidence;
 use crate::validate::Validator;
 use crate::{field, hops, links, peers, predictability, trust};
 use swarm_common::robot_type::RobotTypeParams;
-use swarm_common::scenario::{EkfParams, MisbehaviourMode, Params, Scaling, Scenario};
+use swarm_common::scenario::{
+    EkfParams, MisbehaviourMode, Params, Scaling, Scenario, TrustConfig, TrustMode,
+};
 use swarm_common::snapshot::AgentSnapshot;
 use swarm_common::{
     AgentId, Command, Fix, FixCandidate, PeerState, Request, RobotState, SensorPacket,
@@ -58,6 +62,17 @@ const COOPERATION_TICKS: u64 = 20;
 /// touched an honest one on 6 of seeds 1–8 of the default scenario; with
 /// 0.9, on 1 of seeds 1–20.
 const COOPERATION_TRUST: f64 = 0.9;
+
+/// Rate at which a voter's agreement with this robot's first-hand verdicts
+/// follows each comparison (per message).
+const AGREEMENT_RATE: f64 = 0.2;
+
+/// A robot within this many safe distances of one not to be counted on is
+/// excused for breaking the barrier with another (it may be fleeing).
+const FLEEING_RANGE: f64 = 2.0;
+
+/// Agreement below which a voter's rows count as forged (robust trust).
+const AGREEMENT_FLOOR: f64 = 0.5;
 
 /// Why a message's tick rules it out.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -99,6 +114,8 @@ pub struct AgentConfig {
     pub links: swarm_common::linkfault::LinkFaults,
     /// The parts beyond the thesis in force (issue 10).
     pub scaling: Scaling,
+    /// The trust update in force (issue 11).
+    pub trust: TrustConfig,
 }
 
 impl AgentConfig {
@@ -112,6 +129,11 @@ impl AgentConfig {
         } else {
             FieldVariant::Thesis
         }
+    }
+
+    /// Whether the robust trust layer runs: it needs the sensing.
+    pub fn robust_trust(&self) -> bool {
+        self.trust.mode == TrustMode::Robust && self.scaling.sensing
     }
 
     /// The IN utility (eq 193) in force.
@@ -181,6 +203,7 @@ impl AgentConfig {
             seed: scenario.seed,
             links: scenario.links.clone(),
             scaling: scenario.scaling.clone(),
+            trust: scenario.trust.clone(),
         })
     }
 }
@@ -223,6 +246,15 @@ pub struct Agent {
     reported_trust: Vec<Vec<f64>>,
     trust: Vec<f64>,
     predictability: Vec<f64>,
+    /// Robust trust: peers this robot caught itself, not yet forgiven.
+    suspect: Vec<bool>,
+    /// Robust trust: how well each voter's rows agree with this robot's
+    /// first-hand verdicts, in [0, 1].
+    agreement: Vec<f64>,
+    /// Robust trust: the tick and outcome of each peer's last checked claim.
+    last_check: Vec<Option<(u64, Check)>>,
+    /// Robust trust: each peer's motion as the board follows it.
+    tracks: Vec<Option<evidence::Track>>,
     /// Last hop count each peer reported; own entry: h_i.
     hops: Vec<u32>,
     /// Nodes asked at k − 1 (`[0]`) and k − 2 (`[1]`).
@@ -257,6 +289,11 @@ pub struct Agent {
     /// Positions for this robot's own control: sensed where sensed.
     own_view: Vec<[f64; 2]>,
     distances: Vec<f64>,
+    /// This tick's first-hand evidence and verdicts (robust trust).
+    evidence: Vec<PeerEvidence>,
+    verdicts: Vec<Verdict>,
+    /// Sensed peers that do not keep their half of the barrier this tick.
+    uncooperative: Vec<bool>,
     neighbours: Vec<Neighbour>,
     grid: PeerGrid,
     hop_search: hops::HopSearch,
@@ -290,6 +327,10 @@ impl Agent {
             reported_trust: vec![vec![1.0; n]; n],
             trust: vec![1.0; n],
             predictability: vec![0.0; n],
+            suspect: vec![false; n],
+            agreement: vec![1.0; n],
+            last_check: vec![None; n],
+            tracks: vec![None; n],
             hops: initial_hops,
             asked: [Vec::new(), Vec::new()],
             sent_to: Vec::new(),
@@ -311,6 +352,9 @@ impl Agent {
             sensed: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             own_view: vec![[0.0; 2]; n],
             distances: vec![0.0; n],
+            evidence: vec![PeerEvidence::NONE; n],
+            verdicts: vec![Verdict::Unknown; n],
+            uncooperative: vec![false; n],
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::new(),
             hop_search: hops::HopSearch::default(),
@@ -539,6 +583,9 @@ impl Agent {
             *slot = [s.x, s.y];
         }
         self.sense_neighbours(&input.sensors);
+        if self.config.robust_trust() {
+            self.gather_evidence(tick, &input.sensors, &heard);
+        }
 
         let p = &self.config.params;
         predictability::update_predictability(
@@ -569,7 +616,23 @@ impl Agent {
                 .misbehaviour
                 .as_ref()
                 .is_some_and(|m| m.updates_trust);
-        if !taken_over {
+        if taken_over {
+            // A forced robot's trust row stays as it was taken over.
+        } else if self.config.robust_trust() {
+            trust::update_trust_robust(
+                p,
+                &self.config.trust,
+                me,
+                &mut self.trust,
+                &mut self.suspect,
+                &heard_rows,
+                &self.agreement,
+                &self.evidence,
+                distances,
+                &self.predictability,
+                elapsed,
+            );
+        } else {
             trust::update_trust(
                 p,
                 me,
@@ -990,6 +1053,142 @@ impl Agent {
         }
     }
 
+    /// Robust trust's first-hand evidence for this tick (see
+    /// [`crate::evidence`]): every claim heard is checked against the board,
+    /// every sensed peer's approach against the barrier, every voter's row
+    /// against this robot's verdicts. Fills `evidence`, `verdicts` and
+    /// `uncooperative`, and moves `agreement` and `last_check` on.
+    fn gather_evidence(&mut self, tick: u64, sensors: &SensorPacket, heard: &[usize]) {
+        let me = self.config.index;
+        let own = self.estimates[me];
+        let own_at = [own.x, own.y];
+        let velocity = |s: &RobotState| [s.v * s.theta.cos(), s.v * s.theta.sin()];
+        let own_velocity = velocity(&own);
+        let cfg = &self.config.trust;
+        let detections = sensors.proximity.detections();
+        // The board reports the nearest first: a full board vouches only
+        // for the range of its farthest detection.
+        let horizon = if detections.len() < swarm_common::MAX_DETECTIONS {
+            self.config.scaling.r_sense
+        } else {
+            detections.iter().map(|d| d.range).fold(0.0, f64::max)
+        };
+        let safety = &self.safety_params;
+        // Sensed where sensed, estimated elsewhere (for the fleeing excuse).
+        self.own_view.copy_from_slice(&self.positions);
+        for &(j, d) in &self.sensed {
+            self.own_view[j] = self.own_view_of(d);
+        }
+        let barrier = Barrier {
+            safe_distance: safety.safe_distance,
+            lookahead: safety.lookahead,
+            gamma: safety.gamma,
+        };
+        // Verdicts from what this robot knew before this tick's evidence.
+        for p in 0..self.verdicts.len() {
+            let checked = self.last_check[p]
+                .filter(|(t, _)| tick - t <= COOPERATION_TICKS)
+                .map(|(_, c)| c);
+            let sensed = self.sensed.iter().any(|(j, _)| *j == p);
+            self.verdicts[p] = if p == me {
+                Verdict::Unknown
+            } else if self.suspect[p] && self.trust[p] < 0.0 {
+                Verdict::Bad
+            } else if sensed && checked == Some(Check::Held) && self.trust[p] > COOPERATION_TRUST {
+                Verdict::Honest
+            } else {
+                Verdict::Unknown
+            };
+        }
+        self.evidence.fill(PeerEvidence::NONE);
+        self.uncooperative.fill(false);
+        for &(j, d) in &self.sensed {
+            let at = self.own_view_of(d);
+            let e = &mut self.evidence[j];
+            e.observed = true;
+            let offset = [at[0] - own_at[0], at[1] - own_at[1]];
+            let track = evidence::Track::follow(self.tracks[j], tick, at, self.config.dt);
+            self.tracks[j] = Some(track);
+            // Its claimed motion when it has spoken lately, else its motion
+            // as the board followed it.
+            let recent = self.last_heard[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
+            let peer_velocity = if recent {
+                Some(velocity(&self.estimates[j]))
+            } else {
+                track.velocity()
+            };
+            if let Some(peer_velocity) = peer_velocity {
+                self.uncooperative[j] =
+                    evidence::endangers(offset, peer_velocity, own_velocity, &barrier, 0.0);
+                e.endangering = evidence::endangers(
+                    offset,
+                    peer_velocity,
+                    own_velocity,
+                    &barrier,
+                    cfg.danger_margin,
+                );
+            }
+        }
+        // A robot fleeing one that is not to be counted on may have to break
+        // the barrier with a third: not its fault.
+        for j in 0..self.evidence.len() {
+            if !self.evidence[j].endangering {
+                continue;
+            }
+            let at = self.own_view[j];
+            let threatened = (0..self.evidence.len()).any(|q| {
+                q != j
+                    && q != me
+                    && (self.suspect[q]
+                        || self.uncooperative[q]
+                        || self.trust[q] < COOPERATION_TRUST)
+                    && (self.own_view[q][0] - at[0]).hypot(self.own_view[q][1] - at[1])
+                        < FLEEING_RANGE * safety.safe_distance
+            });
+            if threatened {
+                self.evidence[j].endangering = false;
+            }
+        }
+        for &p in heard {
+            let sensed = self
+                .sensed
+                .iter()
+                .find(|(j, _)| *j == p)
+                .map(|&(_, d)| self.own_view_of(d));
+            let check = evidence::check_claim(
+                self.positions[p],
+                own_at,
+                sensed,
+                horizon,
+                cfg.lie_tolerance,
+            );
+            self.evidence[p].check = check;
+            if check != Check::Unchecked {
+                self.last_check[p] = Some((tick, check));
+            }
+            let voter_at = self.own_view[p];
+            let view = &self.own_view;
+            let near_voter = |q: usize| {
+                (view[q][0] - voter_at[0]).hypot(view[q][1] - voter_at[1])
+                    < FLEEING_RANGE * safety.safe_distance
+            };
+            if let Some(a) =
+                evidence::vote_agreement(&self.reported_trust[p], &self.verdicts, p, me, near_voter)
+            {
+                self.agreement[p] += AGREEMENT_RATE * (a - self.agreement[p]);
+            }
+            self.evidence[p].vote_lie = self.agreement[p] < AGREEMENT_FLOOR;
+        }
+    }
+
+    /// Where a detection puts the sensed robot in the arena.
+    fn own_view_of(&self, d: swarm_common::Detection) -> [f64; 2] {
+        let own = self.estimates[self.config.index];
+        let (sin, cos) = own.theta.sin_cos();
+        let [ax, ay] = d.offset();
+        [own.x + cos * ax - sin * ay, own.y + sin * ax + cos * ay]
+    }
+
     /// Peer j's distance (sensed where sensed, else estimated) and closing
     /// speed (from the estimates), for the neighbour link utility.
     fn approach(&self, j: usize) -> (f64, f64) {
@@ -1031,10 +1230,13 @@ impl Agent {
                 [0.0; 2]
             };
             let recent = self.last_heard[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
+            // Robust trust: one caught, or not keeping its half of the
+            // barrier right now, is not counted on, whatever its trust.
+            let doubted = self.config.robust_trust() && (self.suspect[j] || self.uncooperative[j]);
             self.neighbours.push(Neighbour {
                 offset: d.offset(),
                 velocity,
-                cooperative: recent && self.trust[j] > COOPERATION_TRUST,
+                cooperative: recent && self.trust[j] > COOPERATION_TRUST && !doubted,
             });
         }
         let r = self.config.params.r_robot;
@@ -1154,6 +1356,7 @@ mod tests {
     fn thesis_config(scenario: &Scenario, id: AgentId) -> AgentConfig {
         AgentConfig {
             scaling: Scaling::thesis_only(),
+            trust: TrustConfig::thesis(),
             ..AgentConfig::from_scenario(scenario, id).unwrap()
         }
     }

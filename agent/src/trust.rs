@@ -26,7 +26,8 @@
 //! The update is O(N·|N_i|) and allocation-free for up to
 //! [`INLINE_VOTERS`] voters (the in-degree is small by construction).
 
-use swarm_common::scenario::Params;
+use crate::evidence::Check;
+use swarm_common::scenario::{Params, TrustConfig};
 
 /// Voters whose weights are kept on the stack; more than this (never with a
 /// sane `d_max_in`) costs one small allocation.
@@ -125,6 +126,183 @@ pub fn update_trust(
             old,
         );
     }
+}
+
+/// What this robot's own sensing said about one peer this tick (see
+/// [`crate::evidence`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PeerEvidence {
+    /// Sensed this tick: first-hand knowledge, the vote is not asked.
+    pub observed: bool,
+    /// This tick's claim against the sensing (`Unchecked` if none came).
+    pub check: Check,
+    /// Closing in faster than a robot keeping the safety barrier can.
+    pub endangering: bool,
+    /// Its reported trust row contradicts what this robot senses.
+    pub vote_lie: bool,
+}
+
+impl PeerEvidence {
+    /// No first-hand evidence at all.
+    pub const NONE: Self = Self {
+        observed: false,
+        check: Check::Unchecked,
+        endangering: false,
+        vote_lie: false,
+    };
+
+    /// Whether this tick's evidence is an incident against the peer.
+    pub fn incident(&self) -> bool {
+        self.check == Check::Lie || self.endangering || self.vote_lie
+    }
+}
+
+/// The robust form of eq 179 (docs/model.md, "Robust trust"), for every
+/// p ≠ `self_index`:
+///
+/// ```text
+/// t_ip ← sat[ V_ip + λ1·g_ip − (λ2·exp(−r_ip²/(2 r_min²)) + π_danger)·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
+/// ```
+///
+/// * V_ip is t_ip itself when p is sensed this tick (first-hand knowledge
+///   is not put to a vote); otherwise the W-MSR vote over t_ip and the rows
+///   `heard`: the `cfg.f` highest of the votes above t_ip and the `f` lowest
+///   below it are dropped (all of them when there are fewer), and the rest
+///   are averaged with weights δ(t_ij)·t_ij·a_ij, a_ij = `agreement[j]`
+///   (how well j's rows match this robot's own verdicts), t_ip weighing 1.
+/// * A *suspect* peer (one this robot caught itself lying or forging
+///   votes, until its trust is back at 0) is never raised by the vote
+///   (V_ip = min(t_ip, vote)) and regains trust, λ1 per tick, only on ticks
+///   in which its claim was checked against the sensing and held
+///   (g_ip = 1 then, else 0). Any other peer grows by λ1 every tick.
+///
+/// The quiet ticks of a step over `ticks` ticks apply only the growth and
+/// the λ6 term, as in [`update_trust`]; evidence belongs to this tick.
+#[allow(clippy::too_many_arguments)]
+pub fn update_trust_robust(
+    params: &Params,
+    cfg: &TrustConfig,
+    self_index: usize,
+    trust: &mut [f64],
+    suspect: &mut [bool],
+    heard: &[(usize, &[f64])],
+    agreement: &[f64],
+    evidence: &[PeerEvidence],
+    distances: &[f64],
+    predictability: &[f64],
+    ticks: u64,
+) {
+    if !params.trust_enabled {
+        trust.fill(1.0);
+        return;
+    }
+    let n = trust.len();
+    debug_assert_eq!(suspect.len(), n, "one suspect flag per agent");
+    debug_assert_eq!(evidence.len(), n, "one evidence per agent");
+    let two_r_min_sq = 2.0 * params.r_min * params.r_min;
+    // Eq 179's proximity term, charged only to a peer that breaks the
+    // barrier (honest crowding is no incident).
+    let proximity = |p: usize| {
+        let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
+        params.lambda2 * (-(r * r) / two_r_min_sq).exp()
+    };
+    let unpredictable =
+        |p: usize| params.lambda6 * (-predictability.get(p).copied().unwrap_or(0.0)).max(0.0);
+    let quiet = ticks.saturating_sub(1) as f64;
+    if quiet > 0.0 {
+        for p in (0..n).filter(|&p| p != self_index) {
+            let growth = if suspect[p] { 0.0 } else { params.lambda1 };
+            trust[p] = sat(trust[p] + quiet * (growth - unpredictable(p)), trust[p]);
+        }
+    }
+
+    // Weights from the OLD row, fixed before any entry changes.
+    let mut inline = [0.0; INLINE_VOTERS];
+    let mut spilled = Vec::new();
+    let weights: &mut [f64] = if heard.len() <= INLINE_VOTERS {
+        &mut inline[..heard.len()]
+    } else {
+        spilled.resize(heard.len(), 0.0);
+        &mut spilled
+    };
+    for (w, &(j, row)) in weights.iter_mut().zip(heard) {
+        let votes = j != self_index && j < n && row.len() == n;
+        let t_ij = if votes { trust[j] } else { 0.0 };
+        let a_ij = agreement.get(j).copied().unwrap_or(1.0).clamp(0.0, 1.0);
+        *w = if t_ij > 0.0 { t_ij * a_ij } else { 0.0 };
+    }
+    let mut kept_inline = [false; INLINE_VOTERS];
+    let mut kept_spilled = Vec::new();
+    let kept: &mut [bool] = if heard.len() <= INLINE_VOTERS {
+        &mut kept_inline[..heard.len()]
+    } else {
+        kept_spilled.resize(heard.len(), false);
+        &mut kept_spilled
+    };
+
+    for p in 0..n {
+        if p == self_index {
+            trust[p] = 1.0;
+            suspect[p] = false;
+            continue;
+        }
+        let old = trust[p];
+        let e = evidence[p];
+        let v = trimmed_vote(old, p, heard, weights, kept, cfg.f);
+        let vote = if suspect[p] { v.min(old) } else { v };
+        let growth = if !suspect[p] || e.check == Check::Held {
+            params.lambda1
+        } else {
+            0.0
+        };
+        let penalty = cfg.lie_penalty * f64::from(u8::from(e.check == Check::Lie))
+            + proximity(p)
+            + cfg.danger_penalty * f64::from(u8::from(e.endangering))
+            + cfg.vote_penalty * f64::from(u8::from(e.vote_lie))
+            + unpredictable(p);
+        trust[p] = sat(vote + growth - penalty, old);
+        // Lies and forged votes are intent: only first-hand checks forgive them.
+        if e.check == Check::Lie || e.vote_lie {
+            suspect[p] = true;
+        } else if trust[p] >= 0.0 {
+            suspect[p] = false;
+        }
+    }
+}
+
+/// W-MSR over entry p: of the votes `row[p]` (weights `weights`, zero
+/// weight = no vote) drops the `f` largest above `own` and the `f` smallest
+/// below it (all of them if fewer), and returns the weighted mean of `own`
+/// (weight 1) and the rest. `kept` is scratch, one slot per voter.
+fn trimmed_vote(
+    own: f64,
+    p: usize,
+    heard: &[(usize, &[f64])],
+    weights: &[f64],
+    kept: &mut [bool],
+    f: usize,
+) -> f64 {
+    for (k, w) in kept.iter_mut().zip(weights) {
+        *k = *w > 0.0;
+    }
+    let value = |i: usize| heard[i].1[p];
+    for _ in 0..f {
+        let above = (0..heard.len())
+            .filter(|&i| kept[i] && value(i) > own)
+            .max_by(|&a, &b| value(a).total_cmp(&value(b)));
+        let below = (0..heard.len())
+            .filter(|&i| kept[i] && value(i) < own)
+            .min_by(|&a, &b| value(a).total_cmp(&value(b)));
+        for i in [above, below].into_iter().flatten() {
+            kept[i] = false;
+        }
+    }
+    let (mut sum, mut weight) = (own, 1.0);
+    for i in (0..heard.len()).filter(|&i| kept[i]) {
+        sum += weights[i] * value(i);
+        weight += weights[i];
+    }
+    sum / weight
 }
 
 #[cfg(test)]

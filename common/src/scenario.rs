@@ -72,6 +72,9 @@ pub struct Scenario {
     pub links: LinkFaults,
     /// The parts beyond the thesis that make a large swarm safe (issue 10).
     pub scaling: Scaling,
+    /// Which trust update runs (issue 11): the thesis's eq 179 or the
+    /// robust layer over it.
+    pub trust: TrustConfig,
 }
 
 impl Default for Scenario {
@@ -94,6 +97,7 @@ impl Default for Scenario {
             supervision: Supervision::default(),
             links: LinkFaults::default(),
             scaling: Scaling::default(),
+            trust: TrustConfig::default(),
         }
     }
 }
@@ -159,6 +163,70 @@ impl Scaling {
     /// Whether every addition is off.
     pub fn is_thesis_only(&self) -> bool {
         !(self.sensing || self.safety || self.local_field || self.neighbour_links)
+    }
+}
+
+/// Which trust update an honest agent runs (docs/model.md, "Robust trust").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrustMode {
+    /// Eq 179 as printed (with DESIGN.md's λ6 term): the ablation baseline.
+    Thesis,
+    /// Eq 179 with first-hand evidence from the sensing, a trimmed and
+    /// agreement-weighted vote, and stated forgiveness. Needs
+    /// `scaling.sensing`; without it the thesis's update runs.
+    Robust,
+}
+
+/// The robust trust layer's settings (`[trust]`; issue 11). Every penalty is
+/// per tick (or per checked claim) in trust units; trust lives in [−1, 1].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrustConfig {
+    pub mode: TrustMode,
+    /// F of the W-MSR vote: the F highest and F lowest votes beyond the
+    /// observer's own value are dropped (resilient to F attackers among
+    /// the voters of each observer).
+    pub f: usize,
+    /// A claimed position farther than this from where the peer is sensed
+    /// (or a claim inside the sensing range of a peer not sensed) is a lie (m).
+    pub lie_tolerance: f64,
+    /// Trust lost per claim found to be a lie.
+    pub lie_penalty: f64,
+    /// Trust lost per tick in which a sensed peer closes in faster than a
+    /// robot keeping its half of the safety barrier can.
+    pub danger_penalty: f64,
+    /// Allowance over that barrier speed for noise and lag (m/s).
+    pub danger_margin: f64,
+    /// Trust lost per tick heard while a voter's trust row disagrees with
+    /// what this robot senses for most of the peers both can judge.
+    pub vote_penalty: f64,
+    /// A peer asked this long (s) without a single answer is unresponsive.
+    pub unresponsive_s: f64,
+}
+
+impl Default for TrustConfig {
+    fn default() -> Self {
+        Self {
+            mode: TrustMode::Robust,
+            f: 1,
+            lie_tolerance: 0.25,
+            lie_penalty: 0.5,
+            danger_penalty: 0.0,
+            danger_margin: 0.05,
+            vote_penalty: 0.2,
+            unresponsive_s: 1.9,
+        }
+    }
+}
+
+impl TrustConfig {
+    /// The thesis's update, the robust settings kept for a switch back.
+    pub fn thesis() -> Self {
+        Self {
+            mode: TrustMode::Thesis,
+            ..Self::default()
+        }
     }
 }
 
@@ -883,6 +951,18 @@ impl Scenario {
                 sc.r_sense,
                 sc.safe_distance
             ),
+        );
+        let tc = &self.trust;
+        v.positive(&["trust", "lie_tolerance"], tc.lie_tolerance);
+        v.non_negative(&["trust", "lie_penalty"], tc.lie_penalty);
+        v.non_negative(&["trust", "danger_penalty"], tc.danger_penalty);
+        v.non_negative(&["trust", "danger_margin"], tc.danger_margin);
+        v.non_negative(&["trust", "vote_penalty"], tc.vote_penalty);
+        v.positive(&["trust", "unresponsive_s"], tc.unresponsive_s);
+        v.check(
+            &["trust", "f"],
+            tc.f <= 8,
+            format!("must be at most 8 (got {})", tc.f),
         );
         v.positive(&["arena", "width"], self.arena.width);
         v.positive(&["arena", "height"], self.arena.height);

@@ -204,6 +204,7 @@ impl RunArgs {
         }
         if self.thesis_only {
             scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
+            scenario.trust = swarm_common::scenario::TrustConfig::thesis();
         }
         scenario
             .events

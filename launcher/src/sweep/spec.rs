@@ -254,6 +254,7 @@ impl Spec {
                 .ok_or_else(|| format!("thesis_only = {value}: true or false"))?;
             if on {
                 scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
+                scenario.trust = swarm_common::scenario::TrustConfig::thesis();
             }
         }
         scenario.validate(&label, None).map_err(|e| e.to_string())?;

@@ -1,0 +1,396 @@
+//! First-hand evidence about peers for the robust trust layer (issue 11;
+//! docs/model.md, "Robust trust"). Pure: positions, velocities and
+//! thresholds in, verdicts out.
+//!
+//! Three checks, each against what this robot senses itself:
+//!
+//! * [`check_claim`]: a peer's claimed position against where the proximity
+//!   board sees it (or, inside the board's reach, against not seeing it).
+//! * [`endangers`]: a sensed peer closing in faster than a robot that runs
+//!   the safety filter and keeps its half of the pair's barrier can: the
+//!   field and the filter would never drive an honest robot so.
+//! * [`vote_agreement`]: a voter's trust row against this robot's own
+//!   verdicts on the peers it can judge first-hand.
+
+/// What checking one claim against the sensing showed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Check {
+    /// Nothing to check against: the claim and the peer are both beyond
+    /// what the board can rule on.
+    Unchecked,
+    /// Sensed where it says it is.
+    Held,
+    /// Sensed elsewhere, or claimed inside the board's reach and not sensed.
+    Lie,
+}
+
+/// Checks peer p's claimed position against this robot's sensing.
+///
+/// `claimed` is the peer's reported position moved on to this tick (eq 183),
+/// `own` this robot's position, `sensed` where the board put p this tick
+/// (own pose plus the rotated detection), and `horizon` the range within
+/// which the board would have reported p had it been there: its reach when
+/// it reported fewer detections than it can, else the farthest one's range
+/// (it reports the nearest first). `tolerance` covers the sensing and
+/// localisation noise and one tick of motion.
+pub fn check_claim(
+    claimed: [f64; 2],
+    own: [f64; 2],
+    sensed: Option<[f64; 2]>,
+    horizon: f64,
+    tolerance: f64,
+) -> Check {
+    let gap = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    if !claimed.iter().all(|v| v.is_finite()) {
+        return Check::Lie;
+    }
+    match sensed {
+        Some(at) if gap(at, claimed) > tolerance => Check::Lie,
+        Some(_) => Check::Held,
+        None if gap(claimed, own) < horizon - tolerance => Check::Lie,
+        None => Check::Unchecked,
+    }
+}
+
+/// The safety filter's barrier in the terms a neighbour can check: the
+/// separation it keeps, its look-ahead and its rate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Barrier {
+    /// D_s: the centre distance kept (m).
+    pub safe_distance: f64,
+    /// l: the look-ahead of the controlled point (m).
+    pub lookahead: f64,
+    /// γ (1/s).
+    pub gamma: f64,
+}
+
+impl Barrier {
+    /// The fastest a robot keeping its half of the pair's barrier may move
+    /// towards a neighbour at centre distance `d` (m/s). With h = d² −
+    /// (D_s + l)², the filter's half is 2d·approach ≤ (γ/2)·h, so approach ≤
+    /// γ·h / (4d); inside D_s + l it must move away (negative bound).
+    pub fn half_speed(&self, d: f64) -> f64 {
+        let reach = self.safe_distance + self.lookahead;
+        let h = d * d - reach * reach;
+        self.gamma * h / (4.0 * d.max(1e-3))
+    }
+}
+
+/// Whether a sensed peer endangers this robot: it moves towards this robot
+/// faster than a robot keeping its half of the barrier may, and the pair
+/// closes faster than a robot taking the whole barrier allows, both by
+/// more than `margin` (m/s). `offset` is the peer's position minus this
+/// robot's, both velocities over the ground. Either test alone would blame
+/// an honest robot: one that follows a neighbour moving away (fast towards
+/// it, the pair not closing) or one that stands while the other comes.
+pub fn endangers(
+    offset: [f64; 2],
+    peer_velocity: [f64; 2],
+    own_velocity: [f64; 2],
+    barrier: &Barrier,
+    margin: f64,
+) -> bool {
+    let d = offset[0].hypot(offset[1]);
+    if !(d.is_finite() && d > 0.0) {
+        return false;
+    }
+    let towards_me = [-offset[0] / d, -offset[1] / d];
+    let peer_approach = peer_velocity[0] * towards_me[0] + peer_velocity[1] * towards_me[1];
+    let own_approach = -(own_velocity[0] * towards_me[0] + own_velocity[1] * towards_me[1]);
+    let half = barrier.half_speed(d);
+    peer_approach > half.max(0.0) + margin && peer_approach + own_approach > 2.0 * half + margin
+}
+
+/// A peer's motion as the board follows it: its sensed position smoothed
+/// into a velocity, for a peer whose own claims are missing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Track {
+    tick: u64,
+    position: [f64; 2],
+    velocity: [f64; 2],
+    /// Consecutive sightings folded in.
+    samples: u32,
+}
+
+/// Weight of each new sighting in the tracked velocity.
+const TRACK_GAIN: f64 = 0.3;
+/// Sightings before the velocity is believed.
+const TRACK_SAMPLES: u32 = 4;
+/// A gap longer than this (ticks) starts the track afresh.
+const TRACK_GAP: u64 = 3;
+
+impl Track {
+    /// The track after a sighting at `position` at `tick` (`dt` s per tick).
+    pub fn follow(last: Option<Track>, tick: u64, position: [f64; 2], dt: f64) -> Track {
+        match last {
+            Some(t) if tick > t.tick && tick - t.tick <= TRACK_GAP => {
+                let span = (tick - t.tick) as f64 * dt;
+                let raw = [
+                    (position[0] - t.position[0]) / span,
+                    (position[1] - t.position[1]) / span,
+                ];
+                let velocity = if t.samples == 1 {
+                    raw
+                } else {
+                    [
+                        t.velocity[0] + TRACK_GAIN * (raw[0] - t.velocity[0]),
+                        t.velocity[1] + TRACK_GAIN * (raw[1] - t.velocity[1]),
+                    ]
+                };
+                Track {
+                    tick,
+                    position,
+                    velocity,
+                    samples: t.samples + 1,
+                }
+            }
+            _ => Track {
+                tick,
+                position,
+                velocity: [0.0; 2],
+                samples: 1,
+            },
+        }
+    }
+
+    /// The smoothed velocity, once enough sightings are in.
+    pub fn velocity(&self) -> Option<[f64; 2]> {
+        (self.samples >= TRACK_SAMPLES).then_some(self.velocity)
+    }
+}
+
+/// This robot's first-hand verdict on a peer this tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Verdict {
+    /// Not judged first-hand (not sensed, or nothing checked lately).
+    Unknown,
+    /// Sensed, its claims held, trusted.
+    Honest,
+    /// Distrusted on this robot's own evidence.
+    Bad,
+}
+
+/// The fraction of the peers this robot judges first-hand (`verdicts`,
+/// leaving out `voter` and `me`) on which `row`, the voter's reported
+/// trust, agrees: a positive entry for an honest peer, a negative one for
+/// a bad one; None unless at least two peers could be compared. Peers `near_voter` are left out: eq 179's proximity term
+/// may rightly have lowered the voter's trust in them.
+pub fn vote_agreement(
+    row: &[f64],
+    verdicts: &[Verdict],
+    voter: usize,
+    me: usize,
+    near_voter: impl Fn(usize) -> bool,
+) -> Option<f64> {
+    let (mut agree, mut judged) = (0u32, 0u32);
+    for (p, (&t, &v)) in row.iter().zip(verdicts).enumerate() {
+        if p == voter || p == me || near_voter(p) {
+            continue;
+        }
+        let agrees = match v {
+            Verdict::Unknown => continue,
+            // Only a firm distrust contradicts: a voter's trust may dip
+            // for reasons of its own (eq 179's proximity term).
+            Verdict::Honest => t >= -0.5,
+            // Another robot may not have seen what this one saw: a
+            // positive entry for a bad peer is no disagreement.
+            Verdict::Bad if t < 0.0 => true,
+            Verdict::Bad => continue,
+        };
+        judged += 1;
+        agree += u32::from(agrees);
+    }
+    // One peer is too little to call a row forged.
+    (judged >= 2).then(|| f64::from(agree) / f64::from(judged))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const BARRIER: Barrier = Barrier {
+        safe_distance: 0.2,
+        lookahead: 0.03,
+        gamma: 3.0,
+    };
+
+    #[test]
+    fn a_claim_is_checked_against_the_sensed_position_and_the_empty_reach() {
+        let own = [0.0, 0.0];
+        // Sensed 3 cm from the claim: held; 50 cm: a lie.
+        assert_eq!(
+            check_claim([0.3, 0.0], own, Some([0.3, 0.03]), 0.5, 0.08),
+            Check::Held
+        );
+        assert_eq!(
+            check_claim([0.8, 0.0], own, Some([0.3, 0.0]), 0.5, 0.08),
+            Check::Lie
+        );
+        // Claimed 0.3 m away, inside the 0.5 m reach, and not sensed: a lie.
+        assert_eq!(check_claim([0.3, 0.0], own, None, 0.5, 0.08), Check::Lie);
+        // Claimed at the edge of the reach or beyond: nothing to rule on.
+        assert_eq!(
+            check_claim([0.45, 0.0], own, None, 0.5, 0.08),
+            Check::Unchecked
+        );
+        assert_eq!(
+            check_claim([2.0, 0.0], own, None, 0.5, 0.08),
+            Check::Unchecked
+        );
+        // A full board only vouches for the range of its farthest detection.
+        assert_eq!(
+            check_claim([0.3, 0.0], own, None, 0.25, 0.08),
+            Check::Unchecked
+        );
+        assert_eq!(
+            check_claim([f64::NAN, 0.0], own, None, 0.5, 0.08),
+            Check::Lie
+        );
+    }
+
+    #[test]
+    fn the_half_barrier_speed_matches_the_filter() {
+        // d = 0.3: h = 0.09 − 0.0529 = 0.0371; 3·0.0371/1.2 = 0.09275.
+        assert!((BARRIER.half_speed(0.3) - 0.092_75).abs() < 1e-12);
+        assert!(BARRIER.half_speed(0.2) < 0.0);
+        assert!(
+            BARRIER.half_speed(0.5) > 0.29,
+            "no bound at the board's reach"
+        );
+    }
+
+    #[test]
+    fn a_robot_driving_into_this_one_endangers_it_a_follower_does_not() {
+        // Peer 0.25 m ahead (+x), coming at 0.15 m/s: endangers.
+        assert!(endangers(
+            [0.25, 0.0],
+            [-0.15, 0.0],
+            [0.0, 0.0],
+            &BARRIER,
+            0.05
+        ));
+        // The same peer passing across (no approach): does not.
+        assert!(!endangers(
+            [0.25, 0.0],
+            [0.0, 0.15],
+            [0.0, 0.0],
+            &BARRIER,
+            0.05
+        ));
+        // This robot leads at 0.2 m/s, the peer follows at 0.2 m/s: the pair
+        // does not close, no danger although the peer heads this way.
+        assert!(!endangers(
+            [-0.25, 0.0],
+            [0.2, 0.0],
+            [0.2, 0.0],
+            &BARRIER,
+            0.05
+        ));
+        // This robot drives at a standing peer: the peer is not to blame.
+        assert!(!endangers(
+            [0.25, 0.0],
+            [0.0, 0.0],
+            [0.2, 0.0],
+            &BARRIER,
+            0.05
+        ));
+        // Far away even a fast approach is within the barrier.
+        assert!(!endangers(
+            [0.5, 0.0],
+            [-0.2, 0.0],
+            [0.0, 0.0],
+            &BARRIER,
+            0.05
+        ));
+    }
+
+    #[test]
+    fn votes_agree_where_they_match_first_hand_verdicts() {
+        use Verdict::*;
+        let verdicts = [Unknown, Honest, Honest, Bad, Unknown];
+        // Me = 0, voter = 4. An honest row: agrees on 1, 2 and 3.
+        assert_eq!(
+            vote_agreement(&[1.0, 1.0, 0.9, -0.5, 1.0], &verdicts, 4, 0, |_| false),
+            Some(1.0)
+        );
+        // A forged row (−1 for all but itself): agrees only on the bad one.
+        assert_eq!(
+            vote_agreement(&[-1.0, -1.0, -1.0, -1.0, 1.0], &verdicts, 4, 0, |_| false),
+            Some(1.0 / 3.0)
+        );
+        // Not having seen the bad one is no disagreement.
+        assert_eq!(
+            vote_agreement(&[1.0, 1.0, 1.0, 1.0, 1.0], &verdicts, 4, 0, |_| false),
+            Some(1.0)
+        );
+        assert_eq!(
+            vote_agreement(&[1.0; 5], &[Unknown; 5], 4, 0, |_| false),
+            None
+        );
+        // A voter that distrusts the peer next to it is not judged on it…
+        let honest = [Unknown, Honest, Honest, Honest, Unknown];
+        assert_eq!(
+            vote_agreement(&[1.0, -1.0, 1.0, 1.0, 1.0], &honest, 4, 0, |p| p == 1),
+            Some(1.0)
+        );
+        assert_eq!(
+            vote_agreement(&[1.0, -1.0, 1.0, 1.0, 1.0], &honest, 4, 0, |_| false),
+            Some(2.0 / 3.0)
+        );
+        // …and one peer to compare is too little to judge a row.
+        assert_eq!(
+            vote_agreement(&[1.0, -1.0, 1.0, 1.0, 1.0], &honest, 4, 0, |p| p != 2),
+            None
+        );
+    }
+
+    #[test]
+    fn a_track_learns_a_steady_velocity_and_restarts_after_a_gap() {
+        let mut t = Track::follow(None, 0, [0.0, 0.0], 0.05);
+        assert_eq!(t.velocity(), None);
+        for k in 1..30 {
+            t = Track::follow(Some(t), k, [0.01 * k as f64, 0.0], 0.05);
+        }
+        let v = t.velocity().unwrap();
+        assert!((v[0] - 0.2).abs() < 1e-9 && v[1].abs() < 1e-12, "{v:?}");
+        let t = Track::follow(Some(t), 40, [1.0, 1.0], 0.05);
+        assert_eq!(t.velocity(), None);
+    }
+
+    proptest! {
+        #[test]
+        fn an_honest_claim_within_the_noise_always_holds(
+            x in -3.0f64..3.0, y in -3.0f64..3.0,
+            ex in -0.05f64..0.05, ey in -0.05f64..0.05,
+        ) {
+            let sensed = [x + ex, y + ey];
+            prop_assert_eq!(check_claim([x, y], [0.0, 0.0], Some(sensed), 0.5, 0.08), Check::Held);
+        }
+
+        #[test]
+        fn two_robots_keeping_their_halves_never_endanger_each_other(
+            d in 0.16f64..0.5, bearing in -3.2f64..3.2,
+            own_frac in 0.0f64..1.0, peer_frac in 0.0f64..1.0,
+            side_own in -0.3f64..0.3, side_peer in -0.3f64..0.3,
+        ) {
+            // Each approaches at most at its half speed, with any sideways part.
+            let u = [bearing.cos(), bearing.sin()];
+            let n = [-u[1], u[0]];
+            let half = BARRIER.half_speed(d);
+            let (a_own, a_peer) = (half.min(0.29) * own_frac, half.min(0.29) * peer_frac);
+            let own_v = [a_own * u[0] + side_own * n[0], a_own * u[1] + side_own * n[1]];
+            let peer_v = [-a_peer * u[0] + side_peer * n[0], -a_peer * u[1] + side_peer * n[1]];
+            let offset = [d * u[0], d * u[1]];
+            prop_assert!(!endangers(offset, peer_v, own_v, &BARRIER, 0.05));
+        }
+
+        #[test]
+        fn agreement_is_a_fraction(row in proptest::collection::vec(-1.0f64..1.0, 6), code in proptest::collection::vec(0u8..3, 6)) {
+            let verdicts: Vec<Verdict> = code.iter().map(|c| match c { 0 => Verdict::Unknown, 1 => Verdict::Honest, _ => Verdict::Bad }).collect();
+            if let Some(a) = vote_agreement(&row, &verdicts, 1, 0, |_| false) {
+                prop_assert!((0.0..=1.0).contains(&a));
+            }
+        }
+    }
+}
