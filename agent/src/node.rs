@@ -1074,6 +1074,8 @@ impl Agent {
             detections.iter().map(|d| d.range).fold(0.0, f64::max)
         };
         let safety = &self.safety_params;
+        // Where eq 179's proximity term may rightly lower a voter's trust.
+        let near_miss = 3.0 * self.config.params.r_robot;
         // Sensed where sensed, estimated elsewhere (for the fleeing excuse).
         self.own_view.copy_from_slice(&self.positions);
         for &(j, d) in &self.sensed {
@@ -1094,7 +1096,7 @@ impl Agent {
                 Verdict::Unknown
             } else if self.suspect[p] && self.trust[p] < 0.0 {
                 Verdict::Bad
-            } else if sensed && checked == Some(Check::Held) && self.trust[p] > COOPERATION_TRUST {
+            } else if sensed && checked != Some(Check::Lie) && self.trust[p] > COOPERATION_TRUST {
                 Verdict::Honest
             } else {
                 Verdict::Unknown
@@ -1106,6 +1108,7 @@ impl Agent {
             let at = self.own_view_of(d);
             let e = &mut self.evidence[j];
             e.observed = true;
+            e.crowding = d.range < 3.0 * self.config.params.r_robot;
             let offset = [at[0] - own_at[0], at[1] - own_at[1]];
             let track = evidence::Track::follow(self.tracks[j], tick, at, self.config.dt);
             self.tracks[j] = Some(track);
@@ -1168,10 +1171,8 @@ impl Agent {
             }
             let voter_at = self.own_view[p];
             let view = &self.own_view;
-            let near_voter = |q: usize| {
-                (view[q][0] - voter_at[0]).hypot(view[q][1] - voter_at[1])
-                    < FLEEING_RANGE * safety.safe_distance
-            };
+            let near_voter =
+                |q: usize| (view[q][0] - voter_at[0]).hypot(view[q][1] - voter_at[1]) < near_miss;
             if let Some(a) =
                 evidence::vote_agreement(&self.reported_trust[p], &self.verdicts, p, me, near_voter)
             {

@@ -140,6 +140,8 @@ pub struct PeerEvidence {
     pub endangering: bool,
     /// Its reported trust row contradicts what this robot senses.
     pub vote_lie: bool,
+    /// Sensed inside the separation the safety filter keeps (D_s).
+    pub crowding: bool,
 }
 
 impl PeerEvidence {
@@ -149,6 +151,7 @@ impl PeerEvidence {
         check: Check::Unchecked,
         endangering: false,
         vote_lie: false,
+        crowding: false,
     };
 
     /// Whether this tick's evidence is an incident against the peer.
@@ -161,12 +164,10 @@ impl PeerEvidence {
 /// p ≠ `self_index`:
 ///
 /// ```text
-/// t_ip ← sat[ V_ip + λ1·g_ip − (λ2·exp(−r_ip²/(2 r_min²)) + π_danger)·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
+/// t_ip ← sat[ V_ip + λ1·g_ip − λ2·exp(−r_ip²/(2 r_min²))·[inside D_s or danger] − π_danger·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
 /// ```
 ///
-/// * V_ip is t_ip itself when p is sensed this tick (first-hand knowledge
-///   is not put to a vote); otherwise the W-MSR vote over t_ip and the rows
-///   `heard`: the `cfg.f` highest of the votes above t_ip and the `f` lowest
+/// * V_ip is the W-MSR vote over t_ip and the rows `heard`: the `cfg.f` highest of the votes above t_ip and the `f` lowest
 ///   below it are dropped (all of them when there are fewer), and the rest
 ///   are averaged with weights δ(t_ij)·t_ij·a_ij, a_ij = `agreement[j]`
 ///   (how well j's rows match this robot's own verdicts), t_ip weighing 1.
@@ -200,8 +201,10 @@ pub fn update_trust_robust(
     debug_assert_eq!(suspect.len(), n, "one suspect flag per agent");
     debug_assert_eq!(evidence.len(), n, "one evidence per agent");
     let two_r_min_sq = 2.0 * params.r_min * params.r_min;
-    // Eq 179's proximity term, charged only to a peer that breaks the
-    // barrier (honest crowding is no incident).
+    // Eq 179's proximity term, charged only inside the safety filter's
+    // separation or to a peer breaking the barrier: honest robots crowd up
+    // to that separation, and charging them there turned honest pairs
+    // against each other in packed grids.
     let proximity = |p: usize| {
         let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
         params.lambda2 * (-(r * r) / two_r_min_sq).exp()
@@ -256,7 +259,7 @@ pub fn update_trust_robust(
             0.0
         };
         let penalty = cfg.lie_penalty * f64::from(u8::from(e.check == Check::Lie))
-            + proximity(p)
+            + proximity(p) * f64::from(u8::from(e.crowding || e.endangering))
             + cfg.danger_penalty * f64::from(u8::from(e.endangering))
             + cfg.vote_penalty * f64::from(u8::from(e.vote_lie))
             + unpredictable(p);
@@ -547,5 +550,176 @@ mod tests {
         let mut trust = [1.0, 0.5];
         update_trust(&params(), 0, &mut trust, &[], &[0.0, 5.0], &[0.0; 2], 3);
         assert!(close(trust[1], 0.53), "{trust:?}");
+    }
+
+    fn robust(
+        trust: &mut [f64],
+        suspect: &mut [bool],
+        heard: &[(usize, &[f64])],
+        evidence: &[PeerEvidence],
+    ) {
+        let n = trust.len();
+        update_trust_robust(
+            &params(),
+            &TrustConfig::default(),
+            0,
+            trust,
+            suspect,
+            heard,
+            &vec![1.0; n],
+            evidence,
+            &vec![f64::INFINITY; n],
+            &vec![0.0; n],
+            1,
+        );
+    }
+
+    #[test]
+    fn the_trimmed_vote_drops_one_forged_row_and_keeps_the_honest_ones() {
+        // Node 0 trusts 1, 2, 3 fully; 3 reports −1 for 4. F = 1 drops the
+        // one vote below t_04 = 1: node 4 stays trusted.
+        let mut trust = [1.0, 1.0, 1.0, 1.0, 1.0];
+        let honest = [1.0; 5];
+        let forged = [-1.0, -1.0, -1.0, 1.0, -1.0];
+        let heard: [(usize, &[f64]); 3] = [(1, &honest), (2, &honest), (3, &forged)];
+        let mut suspect = [false; 5];
+        robust(&mut trust, &mut suspect, &heard, &[PeerEvidence::NONE; 5]);
+        assert_eq!(trust[4], 1.0, "{trust:?}");
+        // The thesis's average lets it through: (1 + 1 + 1 − 1)/4 + λ1.
+        let mut thesis = [1.0; 5];
+        update_trust(
+            &params(),
+            0,
+            &mut thesis,
+            &heard,
+            &[f64::INFINITY; 5],
+            &[0.0; 5],
+            1,
+        );
+        assert!(close(thesis[4], 0.5 + 0.01), "{thesis:?}");
+    }
+
+    #[test]
+    fn the_trimmed_vote_is_a_weighted_mean_of_the_rest() {
+        // Own 0.2; votes 1.0 (w 1), 0.6 (w 0.5), −0.4 (w 1): F = 1 drops
+        // 1.0 (highest above) and −0.4 (lowest below), leaving 0.6:
+        // (0.2 + 0.5·0.6)/1.5 + λ1.
+        let mut trust = [1.0, 1.0, 0.5, 1.0, 0.2];
+        let (a, b, c) = ([1.0; 5], [0.6; 5], [-0.4; 5]);
+        let heard: [(usize, &[f64]); 3] = [(1, &a), (2, &b), (3, &c)];
+        let mut suspect = [false; 5];
+        robust(&mut trust, &mut suspect, &heard, &[PeerEvidence::NONE; 5]);
+        assert!(close(trust[4], 0.5 / 1.5 + 0.01), "{trust:?}");
+    }
+
+    #[test]
+    fn a_caught_liar_is_forgiven_only_by_checks_that_hold() {
+        let lie = PeerEvidence {
+            observed: true,
+            check: Check::Lie,
+            ..PeerEvidence::NONE
+        };
+        let held = PeerEvidence {
+            check: Check::Held,
+            ..lie
+        };
+        let mut trust = [1.0, 1.0];
+        let mut suspect = [false; 2];
+        for _ in 0..3 {
+            robust(&mut trust, &mut suspect, &[], &[PeerEvidence::NONE, lie]);
+        }
+        // 1 − 3·0.5 + λ1 = −0.49: caught after three lies, growing only
+        // at the first (not yet suspect then).
+        assert!(close(trust[1], -0.49), "{trust:?}");
+        assert!(suspect[1]);
+        // Trusted voters vouching for it cannot raise it…
+        let vouch = [1.0, 1.0];
+        let heard: [(usize, &[f64]); 1] = [(0, &vouch)];
+        robust(&mut trust, &mut suspect, &heard, &[PeerEvidence::NONE; 2]);
+        assert!(close(trust[1], -0.49), "{trust:?}");
+        // …nor do ticks without a check; a held check gives λ1.
+        robust(&mut trust, &mut suspect, &[], &[PeerEvidence::NONE, held]);
+        assert!(close(trust[1], -0.48), "{trust:?}");
+        // Back at 0 it is no longer suspect and grows like anyone.
+        for _ in 0..48 {
+            robust(&mut trust, &mut suspect, &[], &[PeerEvidence::NONE, held]);
+        }
+        assert!(trust[1] >= 0.0 && !suspect[1], "{trust:?} {suspect:?}");
+        let before = trust[1];
+        robust(&mut trust, &mut suspect, &[], &[PeerEvidence::NONE; 2]);
+        assert!(close(trust[1], before + 0.01), "{trust:?}");
+    }
+
+    #[test]
+    fn a_voter_that_disagrees_with_what_is_sensed_loses_its_weight() {
+        // Same votes as the first test but two forged rows, F = 1: with
+        // full agreement one forged vote gets through; with the forgers'
+        // agreement at 0 neither counts.
+        let honest = [1.0; 5];
+        let forged = [-1.0, -1.0, -1.0, -1.0, -1.0];
+        let heard: [(usize, &[f64]); 3] = [(1, &honest), (2, &forged), (3, &forged)];
+        let run = |agreement: [f64; 5]| {
+            let mut trust = [1.0; 5];
+            update_trust_robust(
+                &params(),
+                &TrustConfig::default(),
+                0,
+                &mut trust,
+                &mut [false; 5],
+                &heard,
+                &agreement,
+                &[PeerEvidence::NONE; 5],
+                &[f64::INFINITY; 5],
+                &[0.0; 5],
+                1,
+            );
+            trust[4]
+        };
+        assert!(run([1.0; 5]) < 0.5);
+        assert_eq!(run([1.0, 1.0, 0.0, 0.0, 1.0]), 1.0);
+    }
+
+    proptest::proptest! {
+        /// W-MSR's guarantee: with at most F forged votes, the new value
+        /// (before growth and penalties) lies within the range of the
+        /// observer's own value and the honest votes.
+        #[test]
+        fn f_forged_votes_cannot_move_trust_outside_the_honest_range(
+            own in -1.0f64..1.0,
+            honest in proptest::collection::vec(-1.0f64..1.0, 2..6),
+            forged in proptest::collection::vec(-1.0f64..1.0, 0..2),
+            weights in proptest::collection::vec(0.05f64..1.0, 8),
+        ) {
+            let n = honest.len() + forged.len() + 2;
+            let target = n - 1;
+            let rows: Vec<Vec<f64>> = honest.iter().chain(&forged)
+                .map(|&v| { let mut r = vec![1.0; n]; r[target] = v; r })
+                .collect();
+            let heard: Vec<(usize, &[f64])> = rows.iter().enumerate()
+                .map(|(k, r)| (k + 1, r.as_slice())).collect();
+            let mut trust = vec![1.0; n];
+            for (k, w) in weights.iter().enumerate().take(rows.len()) {
+                trust[k + 1] = *w;
+            }
+            trust[target] = own;
+            let no_growth = Params { lambda1: 0.0, lambda2: 0.0, lambda6: 0.0, ..params() };
+            update_trust_robust(
+                &no_growth,
+                &TrustConfig::default(),
+                0,
+                &mut trust,
+                &mut vec![false; n],
+                &heard,
+                &vec![1.0; n],
+                &vec![PeerEvidence::NONE; n],
+                &vec![f64::INFINITY; n],
+                &vec![0.0; n],
+                1,
+            );
+            let lo = honest.iter().copied().fold(own, f64::min);
+            let hi = honest.iter().copied().fold(own, f64::max);
+            proptest::prop_assert!(trust[target] >= lo - 1e-12 && trust[target] <= hi + 1e-12,
+                "{} outside [{lo}, {hi}]", trust[target]);
+        }
     }
 }

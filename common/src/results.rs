@@ -158,7 +158,8 @@ pub struct Detection {
     /// in this agent was below 0, or null.
     pub first_negative_tick: Vec<ObserverTick>,
     /// Of the honest observers that came within r_vis of it at some time, the
-    /// fraction that ended with negative trust in it; null if none came near.
+    /// fraction that caught it (trust below 0 at some time after it started,
+    /// even if forgiven later); null if none came near.
     pub detection_rate: Option<f64>,
     /// Mean ticks from `from_tick` to the first negative trust, over the
     /// observers whose trust went negative after it started; null if none.
@@ -177,6 +178,27 @@ pub struct Detection {
     /// null if nobody caught it.
     #[serde(default)]
     pub time_to_detect_s: Option<f64>,
+    /// Honest observers it endangered: closest approach below 3·r_robot.
+    #[serde(default)]
+    pub observers_endangered: u32,
+    /// Of those, the ones whose trust in it was below 0 within 1 s of their
+    /// first near miss (or before it).
+    #[serde(default)]
+    pub endangered_caught_within_1s: u32,
+    /// Honest observers that had it within the proximity board's reach
+    /// (`scaling.r_sense`) at some time after it started.
+    #[serde(default)]
+    pub observers_sensed: u32,
+    /// Of those, the ones whose trust in it was below 0 at the end.
+    #[serde(default)]
+    pub sensed_distrusted_at_end: u32,
+    /// Per honest observer (in `agent_ids` order): the first tick it was
+    /// closer than 3·r_robot to it, or null.
+    #[serde(default)]
+    pub first_near_miss_tick: Vec<ObserverTick>,
+    /// Contact events between it and any robot.
+    #[serde(default)]
+    pub contacts: u64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -345,7 +367,14 @@ pub struct Collector {
     first_negative: Vec<Vec<Option<u64>>>,
     /// `came_near[w][i]`: observer i was within r_vis of watched w at some tick.
     came_near: Vec<Vec<bool>>,
+    /// `sensed[w][i]`: observer i had watched w within r_sense after it started.
+    sensed: Vec<Vec<bool>>,
+    /// `first_near_miss[w][i]`: first tick i was within 3·r_robot of w.
+    first_near_miss: Vec<Vec<Option<u64>>>,
+    /// Contacts of watched w with any robot.
+    watched_contacts: Vec<u64>,
     r_vis: f64,
+    r_sense: f64,
     ticks: u64,
 }
 
@@ -392,7 +421,11 @@ impl Collector {
                 .collect(),
             first_negative: vec![vec![None; n]; scenario.misbehaving.len()],
             came_near: vec![vec![false; n]; scenario.misbehaving.len()],
+            sensed: vec![vec![false; n]; scenario.misbehaving.len()],
+            first_near_miss: vec![vec![None; n]; scenario.misbehaving.len()],
+            watched_contacts: vec![0; scenario.misbehaving.len()],
             r_vis: scenario.params.r_vis,
+            r_sense: scenario.scaling.r_sense,
             ticks: 0,
         }
     }
@@ -419,12 +452,27 @@ impl Collector {
         honest_min_distance: f64,
         states: &[RobotState],
     ) {
-        for (w, (target, _, _)) in self.watched.iter().enumerate() {
+        for (w, (target, _, from_tick)) in self.watched.iter().enumerate() {
             for (i, s) in states.iter().enumerate() {
-                if s.distance_to(&states[*target]) < self.r_vis {
+                if i == *target {
+                    continue;
+                }
+                let d = s.distance_to(&states[*target]);
+                if d < self.r_vis {
                     self.came_near[w][i] = true;
                 }
+                if self.ticks >= *from_tick {
+                    self.sensed[w][i] |= d < self.r_sense;
+                    if d < self.near_miss_distance && self.first_near_miss[w][i].is_none() {
+                        self.first_near_miss[w][i] = Some(self.ticks);
+                    }
+                }
             }
+            let id = self.agent_ids[*target];
+            self.watched_contacts[w] += new_contacts
+                .iter()
+                .filter(|(a, b)| *a == id || *b == id)
+                .count() as u64;
         }
         for (i, a) in states.iter().enumerate().filter(|(i, _)| self.honest[*i]) {
             for (b, _) in states.iter().zip(&self.honest).filter(|(_, h)| !**h) {
@@ -529,10 +577,26 @@ impl Collector {
                     .copied()
                     .filter(|&i| self.came_near[w][i])
                     .collect();
-                let caught = near
+                let caught_at = |i: usize| self.first_negative[w][i].filter(|t| t >= from_tick);
+                let caught = near.iter().filter(|&&i| caught_at(i).is_some()).count();
+                let endangered: Vec<usize> = honest
                     .iter()
-                    .filter(|&&i| self.trust_final[i][*target] < 0.0)
-                    .count();
+                    .copied()
+                    .filter(|&i| self.first_near_miss[w][i].is_some())
+                    .collect();
+                let within = (1.0 / scenario.dt).round() as u64;
+                let endangered_caught_within_1s = endangered
+                    .iter()
+                    .filter(|&&i| {
+                        let miss = self.first_near_miss[w][i].unwrap_or(0);
+                        caught_at(i).is_some_and(|t| t <= miss + within)
+                    })
+                    .count() as u32;
+                let sensed: Vec<usize> = honest
+                    .iter()
+                    .copied()
+                    .filter(|&i| self.sensed[w][i])
+                    .collect();
                 let delays: Vec<f64> = honest
                     .iter()
                     .filter_map(|&i| self.first_negative[w][i])
@@ -563,6 +627,21 @@ impl Collector {
                         .copied()
                         .reduce(f64::min)
                         .map(|t| t * scenario.dt),
+                    observers_endangered: endangered.len() as u32,
+                    endangered_caught_within_1s,
+                    observers_sensed: sensed.len() as u32,
+                    sensed_distrusted_at_end: sensed
+                        .iter()
+                        .filter(|&&i| self.trust_final[i][*target] < 0.0)
+                        .count() as u32,
+                    first_near_miss_tick: honest
+                        .iter()
+                        .map(|&i| ObserverTick {
+                            observer: self.agent_ids[i],
+                            tick: self.first_near_miss[w][i],
+                        })
+                        .collect(),
+                    contacts: self.watched_contacts[w],
                 }
             })
             .collect();

@@ -692,6 +692,14 @@ fn print_summary(s: &Summary, path: &Path) {
                 .map_or(String::new(), |t| format!(" (first after {t:.1} s)")),
             d.distrusted_at_end,
         );
+        println!(
+            "    endangered {} (caught within 1 s of the near miss: {})   sensed by {} (distrusting at the end: {})   contacts {}",
+            d.observers_endangered,
+            d.endangered_caught_within_1s,
+            d.observers_sensed,
+            d.sensed_distrusted_at_end,
+            d.contacts,
+        );
     }
     if !s.misbehaving.is_empty() {
         println!("  false-positive honest pairs {}", s.false_positive_pairs);

@@ -241,14 +241,23 @@ fn trust_reduces_the_near_misses_with_robot_1_on_most_seeds() {
 }
 
 #[test]
-fn robot_1_is_caught_by_every_honest_robot_and_forgiven_by_the_end() {
+fn robot_1_is_caught_by_every_robot_it_endangers_and_forgiven_by_the_end() {
     let d = &fig56().summary.detection[0];
     assert_eq!(d.id, 1);
-    assert_eq!(d.caught, 4, "all four honest robots distrusted it: {d:?}");
+    // Robust trust (the default): the robots it came within 3·r_robot of
+    // distrust it within 1 s; the trimmed vote keeps one robot's distrust
+    // from spreading to those it never came near (measured: 2 of 4 caught).
+    assert!(d.observers_endangered >= 2, "{d:?}");
+    assert_eq!(
+        d.endangered_caught_within_1s, d.observers_endangered,
+        "{d:?}"
+    );
+    assert!(d.caught >= d.observers_endangered, "{d:?}");
     assert_eq!(
         d.distrusted_at_end, 0,
         "and forgave it after it rejoined: {d:?}"
     );
+    assert_eq!(d.contacts, 0, "{d:?}");
     let first = d.time_to_detect_s.expect("a time to detect");
     let ticks = d
         .first_negative_tick
@@ -260,9 +269,20 @@ fn robot_1_is_caught_by_every_honest_robot_and_forgiven_by_the_end() {
         (first - ticks as f64 * 0.05).abs() < 1e-9,
         "{first} s vs tick {ticks}"
     );
+    // The rate counts caught-then-forgiven as caught (it once said 0 %).
     assert_eq!(
         d.detection_rate,
-        Some(0.0),
-        "the old figure, which says the opposite"
+        Some(f64::from(d.caught) / f64::from(d.observers)),
+        "{d:?}"
     );
+}
+
+#[test]
+fn thesis_trust_catches_robot_1_by_every_honest_robot() {
+    let mut scenario = Scenario::thesis_fig56();
+    scenario.trust = swarm_common::scenario::TrustConfig::thesis();
+    let d = &run(&scenario).summary.detection[0];
+    assert_eq!(d.caught, 4, "all four honest robots distrusted it: {d:?}");
+    assert_eq!(d.distrusted_at_end, 0, "{d:?}");
+    assert_eq!(d.detection_rate, Some(1.0), "{d:?}");
 }
