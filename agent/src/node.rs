@@ -71,6 +71,10 @@ const AGREEMENT_RATE: f64 = 0.2;
 /// excused for breaking the barrier with another (it may be fleeing).
 const FLEEING_RANGE: f64 = 2.0;
 
+/// Requests a peer must have left unanswered, besides the time, before it
+/// counts as unresponsive: one or two asks over a long gap prove nothing.
+const UNRESPONSIVE_ASKS: u32 = 10;
+
 /// Agreement below which a voter's rows count as forged (robust trust).
 const AGREEMENT_FLOOR: f64 = 0.5;
 
@@ -255,6 +259,9 @@ pub struct Agent {
     last_check: Vec<Option<(u64, Check)>>,
     /// Robust trust: each peer's motion as the board follows it.
     tracks: Vec<Option<evidence::Track>>,
+    /// Per peer: the tick of the first request not answered since its last
+    /// answer, and the requests sent since (the unresponsive state).
+    unanswered: Vec<Option<(u64, u32)>>,
     /// Last hop count each peer reported; own entry: h_i.
     hops: Vec<u32>,
     /// Nodes asked at k − 1 (`[0]`) and k − 2 (`[1]`).
@@ -331,6 +338,7 @@ impl Agent {
             agreement: vec![1.0; n],
             last_check: vec![None; n],
             tracks: vec![None; n],
+            unanswered: vec![None; n],
             hops: initial_hops,
             asked: [Vec::new(), Vec::new()],
             sent_to: Vec::new(),
@@ -572,6 +580,7 @@ impl Agent {
             }
             self.stats.states_received += 1;
             self.last_heard[p] = Some(tick);
+            self.unanswered[p] = None;
             heard.push(p);
             accepted.push(msg);
         }
@@ -725,6 +734,10 @@ impl Agent {
                 )
             }
         };
+        for &j in &ask {
+            let (_, asks) = self.unanswered[j].get_or_insert((tick, 0));
+            *asks += 1;
+        }
         let in_degree = ask.len() as u32;
         let output = self.messages(tick, mode, &ask, &answer, in_degree, command);
         self.asked.swap(0, 1);
@@ -1051,6 +1064,30 @@ impl Agent {
                 self.sensed.push((j, *d));
             }
         }
+    }
+
+    /// Whether peer j is unresponsive (robust trust): asked at least
+    /// [`UNRESPONSIVE_ASKS`] times over `trust.unresponsive_s` without a
+    /// single answer. A peer behind a lossy radio answers some of them and
+    /// is not. This is no distrust; nothing acts on it yet (the game asking
+    /// someone else instead was tried: a peer that answers others, out of
+    /// its d_max_out, is unresponsive to this robot too, and the changed
+    /// links cost an honest pair in distrust in one liar run).
+    fn is_unresponsive(&self, j: usize, tick: u64) -> bool {
+        if !self.config.robust_trust() {
+            return false;
+        }
+        let span = (self.config.trust.unresponsive_s / self.config.dt).round() as u64;
+        self.unanswered[j].is_some_and(|(since, asks)| {
+            asks >= UNRESPONSIVE_ASKS && tick.saturating_sub(since) >= span
+        })
+    }
+
+    /// Every peer's unresponsive state at `tick` (see [`Self::is_unresponsive`]).
+    pub fn unresponsive(&self, tick: u64) -> Vec<bool> {
+        (0..self.unanswered.len())
+            .map(|j| self.is_unresponsive(j, tick))
+            .collect()
     }
 
     /// Robust trust's first-hand evidence for this tick (see
@@ -1811,6 +1848,70 @@ mod tests {
             out.requests.len() > 1,
             "eq 177 on the estimates: {:?}",
             out.requests
+        );
+    }
+
+    /// Robot 2 of the default scenario, sensing and reaching only robot 3,
+    /// for `ticks` ticks; robot 3 answers the requests `answers` says.
+    fn asked_robot_3(ticks: u64, answers: impl Fn(u64) -> bool) -> (Agent, Vec<u64>) {
+        let s = Scenario::thesis_fig56();
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        let mut asked_at = Vec::new();
+        for tick in 1..=ticks {
+            // An answer to a request of tick k − 2, sent at k − 1.
+            let states: Vec<PeerState> =
+                if asked_at.contains(&(tick.saturating_sub(2))) && answers(tick) {
+                    vec![state_from(&s, 3, 2, tick - 1)]
+                } else {
+                    Vec::new()
+                };
+            let out = a.step(&AgentInput {
+                tick,
+                sensors: sensing(tick, 2, 3, 0.45, &[3]),
+                fix: None,
+                states: &states,
+                requests: &[],
+            });
+            if out.requests.iter().any(|r| r.to == 3) {
+                asked_at.push(tick);
+            }
+        }
+        (a, asked_at)
+    }
+
+    #[test]
+    fn a_silent_peer_is_unresponsive_within_two_seconds() {
+        let (a, asked) = asked_robot_3(100, |_| false);
+        let three = 2;
+        let first = *asked.first().unwrap();
+        assert!(a.unresponsive(100)[three]);
+        // Noticed within 2 s (40 ticks) of the first request, not before 1.5 s.
+        let (b, _) = asked_robot_3(first + 40, |_| false);
+        assert!(b.unresponsive(first + 40)[three]);
+        let (c, _) = asked_robot_3(first + 30, |_| false);
+        assert!(!c.unresponsive(first + 30)[three]);
+        // One answer clears it.
+        let (d, _) = asked_robot_3(100, |t| t == 99);
+        assert!(!d.unresponsive(100)[three]);
+    }
+
+    #[test]
+    fn a_peer_that_loses_half_its_answers_is_never_unresponsive() {
+        // Every other answer lost, and some runs of three.
+        let (a, asked) = asked_robot_3(200, |t| t % 2 == 0 && t % 7 != 0);
+        assert!(!a.unresponsive(200)[2]);
+        assert!(asked.len() > 150, "asked on most ticks: {}", asked.len());
+        let (thesis, _) = {
+            let s = Scenario::thesis_fig56();
+            let mut a = agent(&s, 2);
+            for tick in 1..=100 {
+                step(&mut a, tick, &[], &[]);
+            }
+            (a, ())
+        };
+        assert!(
+            thesis.unresponsive(100).iter().all(|u| !u),
+            "thesis trust has no such state"
         );
     }
 }
