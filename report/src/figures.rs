@@ -540,7 +540,8 @@ fn trust_in_misbehaving<DB: DrawingBackend>(
     let (area, legend) = frame(root, &title, style)?;
     let mut chart = time_chart(&area, s, TRUST_RANGE.0..TRUST_RANGE.1, "trust", style)?;
     draw_horizontal(&mut chart, 0.0, BLACK.stroke_width(1))?;
-    let mut entries = vec![Entry::new(Swatch::Heading, "observer → target")];
+    // Caught: trust below 0 at some time; kept: still below 0 at the end.
+    let mut entries = vec![Entry::new(Swatch::Heading, "robot → robot: caught")];
     let dash = (style.small * 0.6).round() as i32;
     for curve in &s.trust_in_misbehaving {
         let colour = robot_colour(s, curve.observer);
@@ -552,8 +553,10 @@ fn trust_in_misbehaving<DB: DrawingBackend>(
             draw_dashed_track(&mut chart, &curve.track, line, dash)?;
         }
         let label = format!(
-            "robot {} → robot {}",
-            s.robots[curve.observer].id, s.robots[curve.target].id
+            "{} → {}: {}",
+            s.robots[curve.observer].id,
+            s.robots[curve.target].id,
+            curve.verdict()
         );
         let swatch = if first_target {
             Swatch::Line(colour, style.line)

@@ -138,6 +138,23 @@ pub struct TrustCurve {
     pub track: Track,
 }
 
+impl TrustCurve {
+    /// What the curve says in the summary's terms: when the observer first
+    /// distrusted the target (caught, even if forgiven later) and whether
+    /// it still did at the end.
+    pub fn verdict(&self) -> String {
+        let caught = self.track.points().find(|&(_, t)| t < 0.0).map(|(x, _)| x);
+        let end = self.track.points().last().map(|(_, t)| t);
+        match (caught, end) {
+            (Some(at), Some(end)) if end < 0.0 => {
+                format!("at {at:.1} s, kept")
+            }
+            (Some(at), _) => format!("at {at:.1} s, forgiven"),
+            (None, _) => "not caught".to_string(),
+        }
+    }
+}
+
 /// Everything the figures draw.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunSeries {

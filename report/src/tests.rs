@@ -198,8 +198,8 @@ fn every_figure_is_written_as_a_png_of_the_chosen_size_and_an_svg_with_labels() 
     assert!(trajectories.colours.contains(&[r, g, b]));
     let svg = std::fs::read_to_string(dir.join("trust-in-misbehaving.svg")).unwrap();
     assert!(
-        svg.contains("robot 2 → robot 1"),
-        "legend names observer and target"
+        svg.contains("robot → robot: caught") && svg.contains("2 → 1: "),
+        "legend names observer, target and whether it caught it"
     );
     let svg = std::fs::read_to_string(dir.join("links.svg")).unwrap();
     assert!(
@@ -307,4 +307,26 @@ fn inconsistent_snapshots_and_sizes_are_errors() {
     };
     let e = write_report(&temp_dir("tiny"), &info, &ticks, &tiny).unwrap_err();
     assert!(matches!(e, ReportError::InvalidSize { .. }), "{e}");
+}
+
+#[test]
+fn a_trust_curve_says_when_it_caught_and_whether_it_forgave() {
+    use crate::series::{Track, TrustCurve};
+    let curve = |values: &[f64]| {
+        let mut track = Track::default();
+        for (k, &v) in values.iter().enumerate() {
+            track.push(k as f64 * 0.5, Some(v));
+        }
+        TrustCurve {
+            observer: 1,
+            target: 0,
+            track,
+        }
+    };
+    assert_eq!(
+        curve(&[1.0, 0.5, -0.2, 0.4, 1.0]).verdict(),
+        "at 1.0 s, forgiven"
+    );
+    assert_eq!(curve(&[1.0, -0.5, -1.0]).verdict(), "at 0.5 s, kept");
+    assert_eq!(curve(&[1.0, 0.1, 0.9]).verdict(), "not caught");
 }
