@@ -233,6 +233,7 @@ impl RunArgs {
         }
         if self.thesis_only {
             scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
+            scenario.trust = swarm_common::scenario::TrustConfig::thesis();
         }
         scenario
             .events
@@ -748,6 +749,14 @@ fn print_summary(s: &Summary, path: &Path) {
             d.time_to_detect_s
                 .map_or(String::new(), |t| format!(" (first after {t:.1} s)")),
             d.distrusted_at_end,
+        );
+        println!(
+            "    endangered {} (caught within 1 s of the near miss: {})   sensed by {} (distrusting at the end: {})   contacts {}",
+            d.observers_endangered,
+            d.endangered_caught_within_1s,
+            d.observers_sensed,
+            d.sensed_distrusted_at_end,
+            d.contacts,
         );
     }
     if !s.misbehaving.is_empty() {
