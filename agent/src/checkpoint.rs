@@ -11,7 +11,7 @@ use swarm_common::{AgentId, RobotState};
 /// Bumped whenever the layout changes.
 pub const CHECKPOINT_VERSION: u32 = 1;
 
-/// Largest checkpoint decoded: 512 agents' trust tables are ~2 MB.
+/// Largest checkpoint decoded: 1024 agents' trust tables are ~8 MB.
 pub const MAX_CHECKPOINT_BYTES: usize = 16 << 20;
 
 /// Ticks between checkpoints (deterministic ticks: k % EVERY == 0).

@@ -132,17 +132,26 @@ pub struct LocalField {
     pub resolution: f64,
     /// Gain of the migration term towards the leader's waypoint.
     pub k_migrate: f64,
+    /// An agent predicts with this field only the peers within this
+    /// distance of itself (m) and those heard from lately; the others
+    /// coast (`node.rs`). Infinite by default: with 0.8 m the peers that
+    /// coast lag behind a moving formation in the agent's map, the hop
+    /// bound's search over that map falls apart and hop counts run away
+    /// (tests/tests/estimation.rs, 20-robot grid: 11 above the graph
+    /// distance), so the bound needs another map first.
+    pub prediction_radius: f64,
 }
 
 impl Default for LocalField {
-    /// The radio's reach (r_vis = 1.2 m), the thesis's 4 peers, 10⁻⁶, and
-    /// half the leader's goal gain.
+    /// The radio's reach (r_vis = 1.2 m), the thesis's 4 peers, 10⁻⁶,
+    /// half the leader's goal gain, and every peer predicted.
     fn default() -> Self {
         Self {
             attraction_radius: 1.2,
             reference_peers: 4.0,
             resolution: 1e-6,
             k_migrate: 0.3,
+            prediction_radius: f64::INFINITY,
         }
     }
 }
@@ -219,6 +228,10 @@ impl LocalSums {
     fn add(&mut self, params: &Params, [xj, yj]: [f64; 2], t: f64) {
         let (dx, dy) = (xj - self.own[0], yj - self.own[1]);
         let r_sq = dx * dx + dy * dy;
+        // Beyond both radii a peer adds nothing: skip the square root.
+        if r_sq >= self.attraction_sq && r_sq >= self.cutoff_sq {
+            return;
+        }
         let r = r_sq.sqrt();
         if !(r >= COINCIDENT && r.is_finite()) {
             return;
@@ -276,6 +289,8 @@ pub struct PeerGrid {
     /// `cell_start[c]..cell_start[c + 1]` indexes `items` for cell c.
     cell_start: Vec<u32>,
     items: Vec<u32>,
+    /// The nodes filed (indices into the positions), and each one's cell.
+    members: Vec<u32>,
     cell_of: Vec<u32>,
 }
 
@@ -289,16 +304,33 @@ impl PeerGrid {
 
     /// Files every finite position into cells at least `cell` wide.
     pub fn rebuild(&mut self, positions: &[[f64; 2]], cell: f64) {
+        self.members.clear();
+        self.members.extend(0..positions.len() as u32);
+        self.file_members(positions, cell);
+    }
+
+    /// Files only the nodes in `members` (indices into `positions`,
+    /// ascending), so that a query near one robot costs what its
+    /// neighbourhood holds, not what the swarm does.
+    pub fn rebuild_over(&mut self, positions: &[[f64; 2]], members: &[u32], cell: f64) {
+        self.members.clear();
+        self.members.extend_from_slice(members);
+        self.file_members(positions, cell);
+    }
+
+    fn file_members(&mut self, positions: &[[f64; 2]], cell: f64) {
         let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for p in positions.iter().filter(|p| finite(p)) {
-            (x0, y0, x1, y1) = (x0.min(p[0]), y0.min(p[1]), x1.max(p[0]), y1.max(p[1]));
+        for p in self.members.iter().map(|&m| &positions[m as usize]) {
+            if finite(p) {
+                (x0, y0, x1, y1) = (x0.min(p[0]), y0.min(p[1]), x1.max(p[0]), y1.max(p[1]));
+            }
         }
         if x0 > x1 {
             (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
         }
         let along = |extent: f64, cell: f64| (extent / cell).floor() + 1.0;
-        let max_cells = (CELLS_PER_NODE * positions.len()).max(1) as f64;
+        let max_cells = (CELLS_PER_NODE * self.members.len()).max(1) as f64;
         let mut size = if cell > 0.0 { cell } else { 1.0 };
         while along(x1 - x0, size) * along(y1 - y0, size) > max_cells {
             size *= 2.0;
@@ -311,9 +343,10 @@ impl PeerGrid {
         self.cell_start.clear();
         self.cell_start.resize(cells + 1, 0);
         self.cell_of.clear();
-        for p in positions {
-            let c = if finite(p) {
-                let (cx, cy) = self.coordinates(*p);
+        for &m in &self.members {
+            let p = positions[m as usize];
+            let c = if finite(&p) {
+                let (cx, cy) = self.coordinates(p);
                 let c = cy * self.columns + cx;
                 self.cell_start[c + 1] += 1;
                 c as u32
@@ -328,11 +361,11 @@ impl PeerGrid {
         self.items.clear();
         self.items.resize(self.cell_start[cells] as usize, 0);
         // Backwards from each cell's end: ascending indices within a cell.
-        for (i, &c) in self.cell_of.iter().enumerate().rev() {
+        for (&m, &c) in self.members.iter().zip(&self.cell_of).rev() {
             if c != u32::MAX {
                 let end = &mut self.cell_start[c as usize + 1];
                 *end -= 1;
-                self.items[*end as usize] = i as u32;
+                self.items[*end as usize] = m;
             }
         }
         self.cell_start.rotate_left(1);
@@ -705,6 +738,51 @@ mod tests {
                 let ok = |a: f64, b: f64| {
                     (a - b).abs() <= 1e-12 * (1.0 + a.abs()) || (a.is_nan() && b.is_nan())
                 };
+                assert!(
+                    ok(want[0], got[0]) && ok(want[1], got[1]),
+                    "case {case}, node {p}: {want:?} vs {got:?}"
+                );
+            }
+        }
+    }
+
+    /// A grid over some of the nodes (cells of half the reach, as the agent
+    /// builds it) finds, for each member, exactly what the sum over the
+    /// members finds, and never a node that is not a member.
+    #[test]
+    fn a_grid_over_members_sums_exactly_the_members() {
+        use rand::{Rng, SeedableRng};
+        let (params, local) = defaults();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5EB);
+        let mut grid = PeerGrid::new();
+        for case in 0..60 {
+            let n = rng.random_range(2..150);
+            let extent = [2.0, 6.0, 30.0][case % 3];
+            let positions: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
+                .collect();
+            let members: Vec<u32> = (0..n as u32).filter(|_| rng.random_bool(0.5)).collect();
+            let trust: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..=1.0)).collect();
+            grid.rebuild_over(&positions, &members, 0.5 * local.reach(&params));
+            let mut visited = Vec::new();
+            grid.for_each_near([extent / 2.0; 2], 2.0 * extent, |j| visited.push(j as u32));
+            visited.sort_unstable();
+            assert_eq!(
+                visited, members,
+                "case {case}: every member once, nothing else"
+            );
+            for &p in &members {
+                let p = p as usize;
+                let others = members
+                    .iter()
+                    .map(|&j| j as usize)
+                    .filter(|&j| j != p)
+                    .map(|j| (positions[j], trust[j]));
+                let want = local_field_force(&params, &local, positions[p], others, None, None);
+                let got = local_field_force_near(
+                    &params, &local, &grid, p, &positions, &trust, None, None,
+                );
+                let ok = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs());
                 assert!(
                     ok(want[0], got[0]) && ok(want[1], got[1]),
                     "case {case}, node {p}: {want:?} vs {got:?}"

@@ -97,9 +97,7 @@ impl HopSearch {
         while let Some((i, h)) = queue.pop_front() {
             let [xi, yi] = positions[i];
             grid.for_each_near(positions[i], r_vis, |j| {
-                let [xj, yj] = positions[j];
-                let near = (xi - xj).hypot(yi - yj) < r_vis;
-                if seen[j] || !near {
+                if seen[j] || !visible(positions[j], [xi, yi], r_vis) {
                     return;
                 }
                 seen[j] = true;
@@ -109,6 +107,22 @@ impl HopSearch {
             });
         }
         &self.hops
+    }
+}
+
+/// Eq 177's strict test `‖a − b‖ < r`, as `hypot` decides it: the squared
+/// distance settles every pair but those within a few ulps of the edge, and
+/// only those pay for `hypot` (the search's cost).
+fn visible(a: [f64; 2], b: [f64; 2], r: f64) -> bool {
+    let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
+    let d_sq = dx * dx + dy * dy;
+    let r_sq = r * r;
+    if d_sq < r_sq * (1.0 - 1e-9) {
+        true
+    } else if d_sq > r_sq * (1.0 + 1e-9) || d_sq.is_nan() {
+        false
+    } else {
+        dx.hypot(dy) < r
     }
 }
 
@@ -172,6 +186,27 @@ mod tests {
             }
         }
         hops
+    }
+
+    /// The squared-distance test decides as `hypot` does, also within an
+    /// ulp or two of the edge, where the two could round differently.
+    #[test]
+    fn visibility_decides_as_hypot_at_the_edge() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(177);
+        for _ in 0..100_000 {
+            let r: f64 = rng.random_range(0.1..3.0);
+            let angle: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let ulps: i64 = rng.random_range(-4..=4);
+            let d = f64::from_bits((r.to_bits() as i64 + ulps) as u64);
+            let origin = [rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)];
+            let b = [origin[0] + d * angle.cos(), origin[1] + d * angle.sin()];
+            let by_hypot = (origin[0] - b[0]).hypot(origin[1] - b[1]) < r;
+            assert_eq!(visible(origin, b, r), by_hypot, "{origin:?} {b:?} {r}");
+        }
+        assert!(!visible([0.0, 0.0], [f64::NAN, 0.0], 1.0));
+        assert!(!visible([0.0, 0.0], [f64::INFINITY, 0.0], 1.0));
+        assert!(visible([0.0, 0.0], [0.5, 0.5], 1.0));
     }
 
     /// The grid search equals the all-pairs one on random layouts, sparse

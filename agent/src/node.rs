@@ -46,6 +46,10 @@ const SLIP_SPEED: f64 = 0.1;
 /// longer stall is covered by a longer first step.
 const MAX_PEER_STEPS: u64 = 40;
 
+/// A peer whose state was accepted within this many ticks (2 s) is
+/// predicted with the field wherever it is (see `select_predicted`).
+const PREDICT_HEARD_TICKS: u64 = 40;
+
 /// A sensed neighbour counts as cooperating in the safety layer (takes half
 /// of each pair's barrier) only if its state was accepted within this many
 /// ticks (1 s) and it is trusted above [`COOPERATION_TRUST`]; otherwise this
@@ -220,7 +224,7 @@ pub struct Agent {
     /// x̂_ip for every p (own entry: the EKF estimate).
     estimates: Vec<RobotState>,
     /// The trust row each peer last reported (own entry: own row).
-    reported_trust: Vec<Vec<f64>>,
+    reported_trust: peers::ReportedRows,
     trust: Vec<f64>,
     predictability: Vec<f64>,
     /// Last hop count each peer reported; own entry: h_i.
@@ -259,6 +263,12 @@ pub struct Agent {
     distances: Vec<f64>,
     neighbours: Vec<Neighbour>,
     grid: PeerGrid,
+    /// The peers predicted with the field this step ([`Self::select_predicted`]).
+    predicted: Vec<bool>,
+    /// Each peer's cruise (used while it is not predicted).
+    cruise: Vec<Cruise>,
+    /// The nodes the local field's grid holds this step.
+    members: Vec<u32>,
     hop_search: hops::HopSearch,
 }
 
@@ -287,7 +297,7 @@ impl Agent {
             validator,
             ekf: Ekf::new(config.starts[config.index], &config.ekf, config.robot),
             estimates: config.starts.clone(),
-            reported_trust: vec![vec![1.0; n]; n],
+            reported_trust: peers::ReportedRows::new(n),
             trust: vec![1.0; n],
             predictability: vec![0.0; n],
             hops: initial_hops,
@@ -313,6 +323,9 @@ impl Agent {
             distances: vec![0.0; n],
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::new(),
+            predicted: vec![true; n],
+            cruise: vec![Cruise::default(); n],
+            members: Vec::with_capacity(n),
             hop_search: hops::HopSearch::default(),
             config,
         }
@@ -386,7 +399,7 @@ impl Agent {
             tick,
             own: self.ekf.state(),
             estimates: self.estimates.clone(),
-            reported_trust: self.reported_trust.clone(),
+            reported_trust: self.reported_trust.to_dense(),
             trust: self.trust.clone(),
             predictability: self.predictability.clone(),
             hops: self.hops.clone(),
@@ -412,7 +425,7 @@ impl Agent {
                 ..cp.own
             });
             agent.estimates = cp.estimates.clone();
-            agent.reported_trust = cp.reported_trust.clone();
+            agent.reported_trust = peers::ReportedRows::from_dense(&cp.reported_trust);
             agent.trust = cp.trust.clone();
             agent.predictability = cp.predictability.clone();
             agent.hops = cp.hops.clone();
@@ -559,7 +572,7 @@ impl Agent {
         let distances = &self.distances;
         let heard_rows: Vec<(usize, &[f64])> = heard
             .iter()
-            .map(|&j| (j, self.reported_trust[j].as_slice()))
+            .map(|&j| (j, self.reported_trust.row(j)))
             .collect();
         // Trust is part of the control a forced robot ignores (see
         // `Misbehaviour::updates_trust`).
@@ -600,7 +613,7 @@ impl Agent {
             }
         }
         self.hops[me] = eq182.min(graph[me]);
-        self.reported_trust[me].copy_from_slice(&self.trust);
+        self.reported_trust.set(me, &self.trust);
 
         let command = if self.waiting_for_fix {
             Command::STOP
@@ -841,7 +854,7 @@ impl Agent {
                     self.errors[p] =
                         Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
                     self.estimates[p] = msg.state;
-                    self.reported_trust[p].copy_from_slice(&msg.trust);
+                    self.reported_trust.set(p, &msg.trust);
                     self.hops[p] = msg.hops;
                 }
             }
@@ -856,14 +869,57 @@ impl Agent {
             for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
                 *slot = [s.x, s.y];
             }
+            if remaining == steps {
+                self.select_predicted(tick);
+            }
             let leader_goal = self.tracked_leader_goal();
             self.predict_peer_controls(leader_goal);
             let p = &self.config.params;
             for q in 0..self.estimates.len() {
-                if q != me {
-                    self.estimates[q] =
-                        peers::propagate(&self.estimates[q], self.controls[q], p.peer_tau, span);
+                if q == me {
+                    continue;
                 }
+                self.estimates[q] = if self.predicted[q] {
+                    peers::propagate(&self.estimates[q], self.controls[q], p.peer_tau, span)
+                } else {
+                    self.cruise[q].advance(&self.estimates[q], span, p.peer_tau)
+                };
+            }
+        }
+    }
+
+    /// Which peers get eq 183's field prediction this step. The thesis
+    /// predicts everyone. The local field predicts the peers within
+    /// [`LocalField::prediction_radius`] of this robot and those heard from
+    /// within [`PREDICT_HEARD_TICKS`] (their next state is judged against
+    /// the prediction: predictability); the rest cruise (see [`Cruise`]),
+    /// so that a step costs what the neighbourhood holds, not what the
+    /// swarm does. The grid then holds only the nodes within reach of the
+    /// predicted ones.
+    fn select_predicted(&mut self, tick: u64) {
+        let me = self.config.index;
+        let FieldVariant::Local(local) = self.field_variant else {
+            self.predicted.iter_mut().for_each(|p| *p = true);
+            return;
+        };
+        let [x, y] = self.positions[me];
+        let distance_sq = |[xq, yq]: [f64; 2]| (xq - x) * (xq - x) + (yq - y) * (yq - y);
+        let near_sq = local.prediction_radius * local.prediction_radius;
+        let mut farthest_sq: f64 = 0.0;
+        for (q, &position) in self.positions.iter().enumerate() {
+            let d_sq = distance_sq(position);
+            let heard = self.last_heard[q].is_some_and(|t| tick - t <= PREDICT_HEARD_TICKS);
+            // A NaN estimate is predicted by no one (and filed nowhere).
+            self.predicted[q] = q != me && (d_sq < near_sq || (heard && d_sq.is_finite()));
+            if self.predicted[q] {
+                farthest_sq = farthest_sq.max(d_sq);
+            }
+        }
+        let within = farthest_sq.sqrt() + local.reach(&self.config.params);
+        self.members.clear();
+        for (q, &position) in self.positions.iter().enumerate() {
+            if distance_sq(position) <= within * within || q == me {
+                self.members.push(q as u32);
             }
         }
     }
@@ -947,18 +1003,23 @@ impl Agent {
     fn predict_peer_controls(&mut self, leader_goal: Option<[f64; 2]>) {
         let me = self.config.index;
         if let FieldVariant::Local(local) = self.field_variant {
-            self.grid
-                .rebuild(&self.positions, local.reach(&self.config.params));
+            // Cells of half the reach: a query visits 25 cells of a quarter
+            // the area, 30 % less ground than 9 cells of the whole reach.
+            self.grid.rebuild_over(
+                &self.positions,
+                &self.members,
+                0.5 * local.reach(&self.config.params),
+            );
         }
         for q in 0..self.estimates.len() {
-            if q == me {
+            if q == me || !self.predicted[q] {
                 continue;
             }
             let (goal, migration) = self.goal_terms(q, leader_goal);
             let p = &self.config.params;
             let force = match &self.field_variant {
                 FieldVariant::Thesis => {
-                    field::field_force(p, q, &self.positions, &self.reported_trust[q], goal)
+                    field::field_force(p, q, &self.positions, self.reported_trust.row(q), goal)
                 }
                 FieldVariant::Local(local) => field::local_field_force_near(
                     p,
@@ -966,7 +1027,7 @@ impl Agent {
                     &self.grid,
                     q,
                     &self.positions,
-                    &self.reported_trust[q],
+                    self.reported_trust.row(q),
                     goal,
                     migration,
                 ),
@@ -1110,6 +1171,50 @@ impl Agent {
             command,
             states,
             requests,
+        }
+    }
+}
+
+/// How a peer beyond the field prediction's reach is propagated: it coasts
+/// to a stop along its heading, its speed falling with the peer model's
+/// lag τ and its yaw rate dropped, as if commanded to stop. It matters to
+/// no control of this robot's until it comes near, and its next state
+/// replaces the guess; a guess that stops stays near where the peer was
+/// last known, so the map the hop bound searches does not fly apart. The
+/// heading's sine and cosine are kept while the heading holds.
+#[derive(Clone, Copy, Debug)]
+struct Cruise {
+    theta: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl Default for Cruise {
+    fn default() -> Self {
+        Self {
+            theta: 0.0,
+            cos: 1.0,
+            sin: 0.0,
+        }
+    }
+}
+
+impl Cruise {
+    fn advance(&mut self, peer: &RobotState, dt: f64, tau: f64) -> RobotState {
+        // Bit patterns: a NaN heading is recomputed (and stays NaN).
+        if self.theta.to_bits() != peer.theta.to_bits() {
+            (self.sin, self.cos) = peer.theta.sin_cos();
+            self.theta = peer.theta;
+        }
+        // v(t) = v·e^(−t/τ): over dt it covers v·τ·(1 − e^(−dt/τ)).
+        let decay = (-dt / tau).exp();
+        let covered = peer.v * tau * (1.0 - decay);
+        RobotState {
+            x: peer.x + covered * self.cos,
+            y: peer.y + covered * self.sin,
+            v: peer.v * decay,
+            omega: 0.0,
+            ..*peer
         }
     }
 }
@@ -1608,5 +1713,58 @@ mod tests {
             "eq 177 on the estimates: {:?}",
             out.requests
         );
+    }
+
+    /// Under the local field with a finite prediction radius a peer beyond
+    /// it coasts to a stop along its heading (yaw rate dropped) and one
+    /// within it is predicted with the field; the thesis predicts both with
+    /// the field, as the default (infinite) radius does.
+    #[test]
+    fn far_peers_cruise_and_near_peers_are_predicted_with_the_field() {
+        let s = Scenario::grid(50, 1).unwrap();
+        let (near, far) = (1, 49);
+        let moving = |i: usize| {
+            let start = s.robots[i].start;
+            RobotState {
+                v: 0.2,
+                omega: 1.0,
+                ..RobotState::at_rest(start[0], start[1], 0.3)
+            }
+        };
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 1).unwrap());
+        let radius = 0.8;
+        match &mut a.field_variant {
+            FieldVariant::Local(l) => l.prediction_radius = radius,
+            FieldVariant::Thesis => panic!("the local field is on by default"),
+        }
+        let own = s.robots[0].start;
+        let gap = |i: usize| (s.robots[i].start[0] - own[0]).hypot(s.robots[i].start[1] - own[1]);
+        assert!(gap(near) < radius && gap(far) > radius);
+        for i in [near, far] {
+            a.estimates[i] = moving(i);
+        }
+        step(&mut a, 1, &[], &[]);
+        let dt = s.dt;
+        let cruised = a.estimates[far];
+        let start = moving(far);
+        let tau = s.params.peer_tau;
+        let covered = 0.2 * tau * (1.0 - (-dt / tau).exp());
+        assert_eq!(cruised.x, start.x + covered * 0.3f64.cos());
+        assert_eq!(cruised.y, start.y + covered * 0.3f64.sin());
+        assert_eq!(cruised.theta, 0.3);
+        assert_eq!((cruised.v, cruised.omega), (0.2 * (-dt / tau).exp(), 0.0));
+        assert!(a.predicted[near] && !a.predicted[far]);
+        assert_ne!(
+            a.estimates[near].omega, 0.0,
+            "the peer model's lag, not a cruise"
+        );
+
+        let mut thesis = agent(&s, 1);
+        for i in [near, far] {
+            thesis.estimates[i] = moving(i);
+        }
+        step(&mut thesis, 1, &[], &[]);
+        assert!(thesis.predicted.iter().all(|&p| p));
+        assert_ne!(thesis.estimates[far].omega, 0.0);
     }
 }

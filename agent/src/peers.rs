@@ -30,6 +30,66 @@ pub fn propagate(state: &RobotState, u: Command, tau: f64, dt: f64) -> RobotStat
     s
 }
 
+/// The trust row each peer last reported, kept only for the peers heard
+/// from: a peer never heard from has the initial, all-trusting row. N rows
+/// of N entries per agent would be O(N³) memory for the swarm (8 GB at
+/// N = 1000); an agent hears from its neighbourhood only.
+#[derive(Clone, Debug)]
+pub struct ReportedRows {
+    /// Where peer q's row starts in `rows`, or `NEVER_HEARD`.
+    slot: Vec<u32>,
+    rows: Vec<f64>,
+    initial: Vec<f64>,
+}
+
+const NEVER_HEARD: u32 = u32::MAX;
+
+impl ReportedRows {
+    /// `n` peers, none heard from yet.
+    pub fn new(n: usize) -> Self {
+        Self {
+            slot: vec![NEVER_HEARD; n],
+            rows: Vec::new(),
+            initial: vec![1.0; n],
+        }
+    }
+
+    /// Peer q's last reported row (the initial one if never heard from).
+    pub fn row(&self, q: usize) -> &[f64] {
+        match self.slot[q] {
+            NEVER_HEARD => &self.initial,
+            start => &self.rows[start as usize..start as usize + self.initial.len()],
+        }
+    }
+
+    /// Peer q reported `row` (as long as the swarm: validated before).
+    pub fn set(&mut self, q: usize, row: &[f64]) {
+        let n = self.initial.len();
+        if self.slot[q] == NEVER_HEARD {
+            self.slot[q] = self.rows.len() as u32;
+            self.rows.resize(self.rows.len() + n, 1.0);
+        }
+        let start = self.slot[q] as usize;
+        self.rows[start..start + n].copy_from_slice(row);
+    }
+
+    /// Every row, dense (a checkpoint's form).
+    pub fn to_dense(&self) -> Vec<Vec<f64>> {
+        (0..self.slot.len()).map(|q| self.row(q).to_vec()).collect()
+    }
+
+    /// From dense rows; rows equal to the initial one take no room.
+    pub fn from_dense(dense: &[Vec<f64>]) -> Self {
+        let mut rows = Self::new(dense.len());
+        for (q, row) in dense.iter().enumerate() {
+            if row.as_slice() != rows.initial.as_slice() {
+                rows.set(q, row);
+            }
+        }
+        rows
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -90,5 +150,22 @@ mod tests {
             0.05,
         );
         assert!(s.theta > 0.0 && s.y > 0.0);
+    }
+
+    #[test]
+    fn rows_never_heard_are_the_initial_ones_and_a_set_row_is_kept() {
+        let mut rows = ReportedRows::new(3);
+        assert_eq!(rows.row(2), [1.0, 1.0, 1.0]);
+        rows.set(2, &[0.5, -1.0, 1.0]);
+        rows.set(0, &[0.1, 0.2, 0.3]);
+        rows.set(2, &[0.4, -0.5, 1.0]);
+        assert_eq!(rows.row(0), [0.1, 0.2, 0.3]);
+        assert_eq!(rows.row(1), [1.0, 1.0, 1.0]);
+        assert_eq!(rows.row(2), [0.4, -0.5, 1.0]);
+        assert_eq!(rows.rows.len(), 6, "room for the two peers heard only");
+        let dense = rows.to_dense();
+        let back = ReportedRows::from_dense(&dense);
+        assert_eq!(back.to_dense(), dense);
+        assert_eq!(back.rows.len(), 6);
     }
 }

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 
 /// The largest swarm a scenario may describe; fixed-size wire types hold
 /// one trust value per agent.
-pub const MAX_AGENTS: usize = 512;
+pub const MAX_AGENTS: usize = 1024;
 
 /// Longest run accepted, in ticks (a day of simulated time at the thesis's
 /// 20 Hz): a run, its recording and its report stay finite.

@@ -1,6 +1,6 @@
 //! `swarm sim`: the in-process reference run. All agents, the world and the
-//! localizer in one process, single-threaded, with exactly the message
-//! semantics of the multi-process system (DESIGN.md "Timing"):
+//! localizer in one process, with exactly the message semantics of the
+//! multi-process system (DESIGN.md "Timing"):
 //!
 //! 1. the world produces every robot's sensor packet for tick k and frame k
 //!    (LED of robot `k mod N` lit);
@@ -8,11 +8,17 @@
 //! 3. every agent steps with its sensors, the fix from frame k − 1 and the
 //!    messages sent to it at k − 1 (sorted by sender id);
 //! 4. the world applies the commands over [k, k + 1).
+//!
+//! The agents' steps of one tick read only what was sent before the tick,
+//! so they run on [`SimOptions::threads`] threads (with the camera frame and
+//! the localizer on one of them); what they send is then delivered, and
+//! their answers given to the world, in agent order, so the run does not
+//! depend on the thread count.
 
 use crate::summary::Summary;
 use agent::checkpoint::Checkpoint;
 use agent::node::{Agent, AgentConfig};
-use agent::runner::AgentRunner;
+use agent::runner::{AgentRunner, Stepped};
 use camera_localizer::Localizer;
 use swarm_common::camera::Camera;
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
@@ -29,7 +35,13 @@ pub struct SimOptions {
     pub trace: bool,
     /// Build a [`TickSnapshot`] every tick (recording, live view).
     pub snapshots: bool,
+    /// Threads for the agents' steps; 0: one per available core.
+    pub threads: usize,
 }
+
+/// Agents handed to a thread at a time: small enough to even out the
+/// threads' shares, large enough that taking one costs nothing.
+const AGENTS_PER_TAKE: usize = 8;
 
 /// Per-tick record of a run.
 #[derive(Clone, Debug, Default)]
@@ -63,8 +75,16 @@ pub struct Sim {
     runners: Vec<AgentRunner>,
     /// Each agent's last checkpoint (what its process would have written).
     checkpoints: Vec<Option<Checkpoint>>,
+    /// Whether the scenario restarts an agent: only then is a checkpoint
+    /// ever read, and taking them costs O(N²) per agent.
+    keeps_checkpoints: bool,
     trace: Option<Trace>,
     snapshot: Option<TickSnapshot>,
+    /// This tick's steps, by agent index (kept to reuse the slots).
+    stepped: Vec<Option<Stepped>>,
+    /// Who is alive this tick (a copy the agents' threads read).
+    alive: Vec<bool>,
+    threads: usize,
 }
 
 impl Sim {
@@ -80,6 +100,7 @@ impl Sim {
                 AgentRunner::new(Agent::new(config), &options.run_id)
             })
             .collect();
+        let runners_len = host.ids().len();
         Self {
             localizer: Localizer::new(camera),
             frame: vec![
@@ -87,10 +108,20 @@ impl Sim {
                 scenario.camera.width_px as usize * scenario.camera.height_px as usize
             ],
             checkpoints: vec![None; host.ids().len()],
+            keeps_checkpoints: scenario
+                .events
+                .iter()
+                .any(|e| e.kind == EventKind::Restart && matches!(e.id, Target::Agent(_))),
             runners,
             host,
             trace: options.trace.then(Trace::default),
             snapshot: None,
+            stepped: (0..runners_len).map(|_| None).collect(),
+            alive: Vec::new(),
+            threads: match options.threads {
+                0 => std::thread::available_parallelism().map_or(1, usize::from),
+                n => n,
+            },
             options,
             started: std::time::Instant::now(),
         }
@@ -127,6 +158,60 @@ impl Sim {
         }
     }
 
+    /// Renders and locates this tick's frame and steps every live agent
+    /// (into `self.stepped`), spread over the threads; returns the fix.
+    fn step_agents(&mut self, tick: u64, sensors: &[swarm_common::SensorPacket]) -> Option<Fix> {
+        self.alive.clear();
+        self.alive.extend_from_slice(self.host.alive());
+        let alive = &self.alive;
+        let (host, localizer, frame) = (&mut self.host, &self.localizer, &mut self.frame);
+        let mut locate = || {
+            let header = host.render_frame(frame);
+            // A restarted localizer sees this tick's frame; a killed one has
+            // already published the last frame's fix.
+            host.localizer_alive()
+                .then(|| localizer.locate(&header, frame))
+                .flatten()
+        };
+        let step = |(i, (runner, slot)): (usize, (&mut AgentRunner, &mut Option<Stepped>))| {
+            // A killed agent neither reads nor sends.
+            *slot = alive[i].then(|| runner.step(tick, sensors[i])).flatten();
+        };
+        let work = self
+            .runners
+            .iter_mut()
+            .zip(self.stepped.iter_mut())
+            .enumerate();
+        if self.threads <= 1 {
+            let fix = locate();
+            work.for_each(step);
+            return fix;
+        }
+        let chunks: Vec<_> = work.collect::<Vec<_>>();
+        let queue = std::sync::Mutex::new(chunks.into_iter());
+        let take = || {
+            let mut q = queue.lock().expect("no thread panics holding the queue");
+            q.by_ref().take(AGENTS_PER_TAKE).collect::<Vec<_>>()
+        };
+        let drain = || {
+            loop {
+                let batch = take();
+                if batch.is_empty() {
+                    break;
+                }
+                batch.into_iter().for_each(step);
+            }
+        };
+        std::thread::scope(|s| {
+            for _ in 1..self.threads {
+                s.spawn(drain);
+            }
+            let fix = locate();
+            drain();
+            fix
+        })
+    }
+
     /// Carries out this tick's scheduled faults, as the processes' supervisor would.
     fn faults(&mut self) {
         let tick = self.tick();
@@ -157,22 +242,14 @@ impl Sim {
         self.host.begin_tick();
         self.faults();
         let sensors = self.host.sensors();
-        let header = self.host.render_frame(&mut self.frame);
-        // A restarted localizer sees this tick's frame; a killed one has
-        // already published the last frame's fix.
-        let fix: Option<Fix> = self
-            .host
-            .localizer_alive()
-            .then(|| self.localizer.locate(&header, &self.frame))
-            .flatten();
-        for (i, &packet) in sensors.iter().enumerate() {
-            if !self.host.is_alive(i) {
-                continue; // a killed agent neither reads nor sends
-            }
-            let Some(stepped) = self.runners[i].step(tick, packet) else {
+        let fix = self.step_agents(tick, &sensors);
+        for i in 0..self.runners.len() {
+            let Some(stepped) = self.stepped[i].take() else {
                 continue;
             };
-            if let Some(cp) = self.runners[i].due_checkpoint() {
+            if self.keeps_checkpoints
+                && let Some(cp) = self.runners[i].due_checkpoint()
+            {
                 self.checkpoints[i] = Some(cp);
             }
             for m in stepped.output.states {
@@ -232,4 +309,53 @@ pub fn run(
         progress(sim.tick(), ticks);
     }
     sim.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The agents' steps on several threads give the run one thread gives,
+    /// bit for bit (states, trust and messages), with a kill and a restart.
+    #[test]
+    fn the_thread_count_does_not_change_the_run() {
+        let mut scenario = Scenario::grid(30, 3).expect("grid scenario");
+        for (kind, at) in [(EventKind::Kill, 0.5), (EventKind::Restart, 1.0)] {
+            scenario.events.push(swarm_common::scenario::Event {
+                kind,
+                at,
+                id: Target::Agent(7),
+            });
+        }
+        let run = |threads: usize| {
+            let mut sim = Sim::new(
+                &scenario,
+                SimOptions {
+                    threads,
+                    ..SimOptions::default()
+                },
+            );
+            for _ in 0..40 {
+                sim.step();
+            }
+            let states: Vec<[u64; 5]> = (sim.world().states().iter())
+                .map(|s| [s.x, s.y, s.theta, s.v, s.omega].map(f64::to_bits))
+                .collect();
+            let trust: Vec<Vec<u64>> = sim
+                .agents()
+                .map(|a| a.trust().iter().map(|t| t.to_bits()).collect())
+                .collect();
+            let sent: Vec<u64> = sim.agents().map(|a| a.stats().states_sent).collect();
+            (
+                states,
+                trust,
+                sent,
+                sim.finish().summary.ground_truth_sha256,
+            )
+        };
+        let one = run(1);
+        assert!(one.2.iter().sum::<u64>() > 0, "messages flowed");
+        assert_eq!(one, run(2));
+        assert_eq!(one, run(3));
+    }
 }
