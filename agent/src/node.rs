@@ -1271,9 +1271,13 @@ impl Agent {
             let view = &self.own_view;
             let near_voter =
                 |q: usize| (view[q][0] - voter_at[0]).hypot(view[q][1] - voter_at[1]) < near_miss;
-            if let Some(a) =
-                evidence::vote_agreement(self.reported_trust.row(p), &self.verdicts, p, me, near_voter)
-            {
+            if let Some(a) = evidence::vote_agreement(
+                self.reported_trust.row(p),
+                &self.verdicts,
+                p,
+                me,
+                near_voter,
+            ) {
                 self.agreement[p] += AGREEMENT_RATE * (a - self.agreement[p]);
             }
             self.evidence[p].vote_lie = self.agreement[p] < AGREEMENT_FLOOR;
