@@ -697,7 +697,7 @@ fn min_distance<DB: DrawingBackend>(
 
 fn links<DB: DrawingBackend>(root: &Area<DB>, s: &RunSeries, style: &Style) -> DrawResult<DB> {
     let (area, legend) = frame(root, "Communication links per tick", style)?;
-    let highest = [&s.in_links, &s.out_links]
+    let highest = [&s.in_links, &s.out_links, &s.faulted_links]
         .iter()
         .filter_map(|t| t.y_bounds())
         .map(|(_, high)| high)
@@ -709,10 +709,22 @@ fn links<DB: DrawingBackend>(root: &Area<DB>, s: &RunSeries, style: &Style) -> D
         Swatch::Heading,
         "thin: per tick; thick: 1 s mean",
     )];
-    for (track, colour, label) in [
+    let faulted = s
+        .faulted_links
+        .y_bounds()
+        .is_some_and(|(_, high)| high > 0.0);
+    let fault_colour = HIGHLIGHT;
+    let tracks = [
         (&s.in_links, in_colour, "in-links (Σ asked)"),
         (&s.out_links, out_colour, "out-links (Σ sent_to)"),
-    ] {
+        (
+            &s.faulted_links,
+            fault_colour,
+            "messages lost or cut (link faults)",
+        ),
+    ];
+    let shown = if faulted { 3 } else { 2 };
+    for &(track, colour, label) in &tracks[..shown] {
         draw_track(&mut chart, track, colour.mix(0.35).stroke_width(1))?;
         draw_track(
             &mut chart,

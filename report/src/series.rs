@@ -176,6 +176,9 @@ pub struct RunSeries {
     pub min_distance_honest_misbehaving: Track,
     pub in_links: Track,
     pub out_links: Track,
+    /// Messages the link faults lost or a partition cut since the tick
+    /// before, summed over the receivers (all zero on a perfect radio).
+    pub faulted_links: Track,
     /// Per robot: EKF position error (mm); only honest robots are filled.
     pub ekf_error_mm: Vec<Track>,
 }
@@ -235,10 +238,13 @@ impl RunSeries {
             min_distance_honest_misbehaving: Track::default(),
             in_links: Track::default(),
             out_links: Track::default(),
+            faulted_links: Track::default(),
             ekf_error_mm: vec![Track::default(); n],
             robots,
         };
 
+        // Each agent's cumulative lost + partitioned at its last report.
+        let mut faulted_before = vec![0u64; n];
         for snapshot in ticks {
             if snapshot.truth.len() != n {
                 return Err(ReportError::RobotCountMismatch {
@@ -293,6 +299,18 @@ impl RunSeries {
             let any_live = (!live.is_empty()).then_some(());
             series.in_links.push(t, any_live.map(|()| asked as f64));
             series.out_links.push(t, any_live.map(|()| sent as f64));
+            let mut faulted = 0;
+            for (i, before) in faulted_before.iter_mut().enumerate() {
+                if let Some(a) = agent(i) {
+                    let now = a.counters.lost + a.counters.partitioned;
+                    // A restarted process counts from 0 again.
+                    faulted += if now >= *before { now - *before } else { now };
+                    *before = now;
+                }
+            }
+            series
+                .faulted_links
+                .push(t, any_live.map(|()| faulted as f64));
 
             for &i in &honest {
                 let error = agent(i)

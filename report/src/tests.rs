@@ -253,6 +253,51 @@ fn a_dead_agent_leaves_gaps_not_zeros() {
     assert!((at(&series.min_distance_honest_misbehaving, 0) - expected).abs() < 1e-9);
 }
 
+/// Lost and cut messages per tick come from the receivers' cumulative
+/// counters; a restarted agent's counters start again at 0.
+#[test]
+fn link_faults_are_counted_per_tick_in_the_links_figure() {
+    let (info, mut ticks) = run(true);
+    let series = RunSeries::new(&info, &ticks).unwrap();
+    assert!(
+        series
+            .faulted_links
+            .segments
+            .iter()
+            .flatten()
+            .all(|&(_, y)| y == 0.0),
+        "a perfect radio loses nothing"
+    );
+    // Robot 2 loses 2 messages a tick; robot 3 one a tick and is restarted.
+    for (tick, t) in ticks.iter_mut().enumerate() {
+        let tick = tick as u64;
+        if let Some(a) = t.agents[1].as_mut() {
+            a.counters.lost = 2 * tick;
+        }
+        if let Some(a) = t.agents[2].as_mut() {
+            let since = if tick >= 30 { tick - 30 } else { tick };
+            a.counters.partitioned = since;
+        }
+    }
+    let series = RunSeries::new(&info, &ticks).unwrap();
+    let at = |tick: usize| series.faulted_links.segments[0][tick].1;
+    assert_eq!((at(5), at(25), at(30), at(35)), (3.0, 2.0, 2.0, 3.0));
+    let dir = temp_dir("faults");
+    write_report(&dir, &info, &ticks, &small()).unwrap();
+    let svg = std::fs::read_to_string(dir.join("links.svg")).unwrap();
+    assert!(
+        svg.contains("messages lost or cut"),
+        "shown when there are faults"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+    let (info, ticks) = run(true);
+    let dir = temp_dir("no-faults");
+    write_report(&dir, &info, &ticks, &small()).unwrap();
+    let svg = std::fs::read_to_string(dir.join("links.svg")).unwrap();
+    assert!(!svg.contains("messages lost or cut"), "and only then");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn no_ticks_is_an_error_and_creates_nothing() {
     let (info, _) = run(true);
