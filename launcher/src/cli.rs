@@ -62,6 +62,9 @@ pub struct QuadArgs {
     pub seed: Option<u64>,
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Replace the outputs of an earlier run in --out DIR (refused otherwise).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `swarm sweep`.
@@ -411,7 +414,7 @@ fn quad(args: &QuadArgs) -> Result<()> {
     flight.adapt &= !args.no_adapt;
     flight.duration = args.duration.unwrap_or(flight.duration);
     flight.seed = args.seed.unwrap_or(flight.seed);
-    let s = crate::quad::run(&flight, &args.out)?;
+    let s = crate::quad::run(&flight, &args.out, args.force)?;
     println!(
         "rms {:.3} m, max {:.3} m, stable {}, neurons +{} -{}: {}",
         s.rms_error,

@@ -150,12 +150,14 @@ pub struct QuadSummary {
     pub neurons_removed: usize,
 }
 
-/// Flies `flight` and writes its files into `out`.
-pub fn run(flight: &QuadFlight, out: &Path) -> Result<QuadSummary> {
+/// Flies `flight` and writes its files into `out` (claimed as `swarm sim`
+/// claims its --out: `scenario.toml` holds the flight's settings, and an
+/// earlier run's outputs are replaced only with `force`).
+pub fn run(flight: &QuadFlight, out: &Path, force: bool) -> Result<QuadSummary> {
     let trajectory = flight.validate()?;
     let config = flight.config(trajectory);
+    crate::out::prepare(out, force, &toml::to_string(flight)?)?;
     let s = fly(&config).context("the flight's trim failed")?;
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let summary = QuadSummary {
         flight: flight.clone(),
         rms_error: s.rms_error,
@@ -168,7 +170,8 @@ pub fn run(flight: &QuadFlight, out: &Path) -> Result<QuadSummary> {
         neurons_removed: s.neurons_removed,
     };
     let json = serde_json::to_string_pretty(&summary)?;
-    std::fs::write(out.join("summary.json"), json + "\n").context("cannot write summary.json")?;
+    swarm_common::results::write_atomically(&out.join("summary.json"), (json + "\n").as_bytes())
+        .context("cannot write summary.json")?;
     record(
         &s,
         &trajectory,

@@ -91,6 +91,37 @@ fn a_scenario_file_sets_the_flight_and_flags_override_it() {
     assert_eq!(s["flown"], 2.0);
     assert_eq!(s["flight"]["wind"], serde_json::json!([0.0, 2.0]));
     assert_eq!(s["flight"]["seed"], 5);
+
+    // The out directory is claimed as `swarm sim` claims it: its
+    // scenario.toml holds the settings flown, and a second flight there
+    // needs --force.
+    let written = out.join("scenario.toml");
+    let again = |extra: &[&str]| {
+        let mut args = vec!["quad", "--scenario", written.to_str().unwrap(), "--out"];
+        args.push(out.to_str().unwrap());
+        args.extend_from_slice(extra);
+        swarm(&args)
+    };
+    let refused = again(&[]);
+    assert!(!refused.status.success());
+    assert!(stderr(&refused).contains("--force"), "{}", stderr(&refused));
+    let settings = std::fs::read_to_string(&written).unwrap();
+    let copy = dir.join("flown.toml");
+    std::fs::write(&copy, settings).unwrap();
+    let replayed = swarm(&[
+        "quad",
+        "--scenario",
+        copy.to_str().unwrap(),
+        "--force",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(replayed.status.success(), "{}", stderr(&replayed));
+    assert_eq!(
+        read_summary(&out),
+        s,
+        "the recorded settings fly the same flight"
+    );
 }
 
 #[test]
