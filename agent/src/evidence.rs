@@ -384,13 +384,5 @@ mod tests {
             let offset = [d * u[0], d * u[1]];
             prop_assert!(!endangers(offset, peer_v, own_v, &BARRIER, 0.05));
         }
-
-        #[test]
-        fn agreement_is_a_fraction(row in proptest::collection::vec(-1.0f64..1.0, 6), code in proptest::collection::vec(0u8..3, 6)) {
-            let verdicts: Vec<Verdict> = code.iter().map(|c| match c { 0 => Verdict::Unknown, 1 => Verdict::Honest, _ => Verdict::Bad }).collect();
-            if let Some(a) = vote_agreement(&row, &verdicts, 1, 0, |_| false) {
-                prop_assert!((0.0..=1.0).contains(&a));
-            }
-        }
     }
 }

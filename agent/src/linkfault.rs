@@ -8,7 +8,8 @@
 //! Bursty loss follows a Gilbert–Elliott chain per directed link, evolved
 //! tick by tick from the same hash, so its state at a tick is a pure
 //! function of the seed and the link too (and of the parameters in force at
-//! each tick: a live override's start is the tick the agent learnt of it).
+//! each tick: a live override covers the messages sent from the tick the
+//! agent learnt of it to the tick it learnt of its end).
 //!
 //! The parameters of a message are the scenario's for its link and tick
 //! (top level, then its `[[links.override]]`s), then the live overrides
@@ -71,7 +72,9 @@ struct Cut {
 #[derive(Clone, Debug)]
 pub struct LinkModel {
     faults: LinkFaults,
-    /// `swarm ctl`'s overrides, applied after the scenario's.
+    /// `swarm ctl`'s overrides, applied after the scenario's, with the
+    /// windows they were in force (ended ones are kept for the ticks they
+    /// covered).
     live: Vec<LinkOverride>,
     cuts: Vec<Cut>,
     seed: u64,
@@ -116,9 +119,33 @@ impl LinkModel {
         &self.faults
     }
 
-    /// Replaces the live overrides (every message from now on meets them).
-    pub fn set_live(&mut self, live: &[LinkOverride]) {
-        live.clone_into(&mut self.live);
+    /// Puts `live` in force for the messages sent from `tick` on: the
+    /// overrides in force and not in `live` end at `tick`, those of `live`
+    /// not yet in force start there (so each is the scenario override with
+    /// `start` = `tick`·dt and `end` = the tick of its end ·dt).
+    pub fn set_live(&mut self, live: &[LinkOverride], tick: u64) {
+        let at = tick as f64 * self.dt;
+        let unwindowed = |o: &LinkOverride| LinkOverride {
+            start: 0.0,
+            end: None,
+            ..o.clone()
+        };
+        let same = |a: &LinkOverride, b: &LinkOverride| unwindowed(a) == unwindowed(b);
+        for o in self.live.iter_mut().filter(|o| o.end.is_none()) {
+            if !live.iter().any(|n| same(n, o)) {
+                o.end = Some(at);
+            }
+        }
+        for n in live {
+            if !self.live.iter().any(|o| o.end.is_none() && same(n, o)) {
+                self.live.push(LinkOverride {
+                    start: at,
+                    ..unwindowed(n)
+                });
+            }
+        }
+        // Ended at the tick it started: never in force.
+        self.live.retain(|o| o.end.is_none_or(|end| end > o.start));
     }
 
     pub fn live(&self) -> &[LinkOverride] {
@@ -532,24 +559,43 @@ mod tests {
         };
         assert_eq!(outside(&plain4), outside(&m4));
 
-        // Live: every link from 3 loses everything, on top of the scenario's.
+        // Live from tick 100 to 200: every link from 3 loses everything, on
+        // top of the scenario's; messages sent before and after are as before.
         let live = LinkOverride::parse_words(&["3->*", "loss=1"]).unwrap();
-        m.set_live(std::slice::from_ref(&live));
-        assert!((0..200).all(|t| m.fate(3, t, MessageKind::Request) == Fate::Lost));
+        m.set_live(std::slice::from_ref(&live), 100);
+        assert!((100..300).all(|t| m.fate(3, t, MessageKind::Request) == Fate::Lost));
         assert_eq!(
-            m.settings(2, 0).loss,
+            m.settings(2, 150).loss,
             1.0,
             "the scenario's override still holds"
         );
-        m.set_live(&[]);
+        m.set_live(&[], 200);
         let back: Vec<Fate> = (0..TICKS)
             .map(|t| m.fate(3, t, MessageKind::State))
             .collect();
-        assert_eq!(back, from3, "cleared: the scenario's fates again");
+        for (t, (b, f)) in back.iter().zip(&from3).enumerate() {
+            if (100..200).contains(&t) {
+                assert_eq!(*b, Fate::Lost, "tick {t}");
+            } else {
+                assert_eq!(b, f, "tick {t}: the scenario's fate");
+            }
+        }
+        // The same as the scenario override with that window.
+        let mut windowed = faults.clone();
+        windowed.overrides.push(LinkOverride {
+            start: 100.0 * DT,
+            end: Some(200.0 * DT),
+            ..live.clone()
+        });
+        let mut scenario_model = model(windowed, 1);
+        let same: Vec<Fate> = (0..TICKS)
+            .map(|t| scenario_model.fate(3, t, MessageKind::State))
+            .collect();
+        assert_eq!(same, back);
         // A perfect radio's model with a live override only.
         let mut perfect = LinkModel::always(&LinkFaults::default(), DT, 7, 1);
         assert_eq!(perfect.fate(2, 5, MessageKind::State), Fate::ON_TIME);
-        perfect.set_live(&[LinkOverride::parse_words(&["delay=2"]).unwrap()]);
+        perfect.set_live(&[LinkOverride::parse_words(&["delay=2"]).unwrap()], 5);
         assert_eq!(
             perfect.fate(2, 5, MessageKind::State),
             Fate::Delivered {

@@ -605,7 +605,9 @@ impl Agent {
             *slot = [s.x, s.y];
         }
         self.sense_neighbours(&input.sensors);
-        if self.config.robust_trust() {
+        // A restarted agent's own estimate is stale until its first fix, and
+        // every sensed position is placed from it: no evidence until then.
+        if self.config.robust_trust() && !self.waiting_for_fix {
             self.gather_evidence(tick, &input.sensors, &heard);
         }
 

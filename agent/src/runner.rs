@@ -94,14 +94,15 @@ impl AgentRunner {
         }
     }
 
-    /// Puts `swarm ctl`'s link overrides in force from the next step on
-    /// (an empty list: the scenario's links again).
-    pub fn set_live_links(&mut self, live: &[LinkOverride]) {
+    /// Puts `swarm ctl`'s link overrides in force for the messages sent from
+    /// `tick` on (an empty list: the scenario's links again), `tick` being
+    /// the one about to be stepped.
+    pub fn set_live_links(&mut self, live: &[LinkOverride], tick: u64) {
         let config = self.agent.config();
         let model = self.links.get_or_insert_with(|| {
             LinkModel::always(&config.links, config.dt, config.seed, self.me)
         });
-        model.set_live(live);
+        model.set_live(live, tick);
     }
 
     /// What the link faults did so far.
@@ -472,27 +473,32 @@ mod tests {
     }
 
     #[test]
-    fn live_link_overrides_take_effect_at_the_next_step_and_clear() {
+    fn live_link_overrides_cover_the_messages_sent_from_their_tick() {
         use swarm_common::linkfault::LinkOverride;
         let mut r = runner(&Scenario::grid(4, 1).unwrap(), 1);
+        let counts = |s: &Stepped| (s.report.counters.requests_received, s.report.counters.lost);
         r.step(0, sensors(0, 1)).unwrap();
-        r.set_live_links(&[LinkOverride::parse_words(&["2->1", "loss=1"]).unwrap()]);
-        r.deliver_request(request(2, 1, 0));
-        r.deliver_request(request(3, 1, 0));
-        let out = r.step(1, sensors(1, 1)).unwrap();
-        assert_eq!(
-            (
-                out.report.counters.requests_received,
-                out.report.counters.lost
-            ),
-            (1, 1),
-            "2 → 1 cut, 3 → 1 not"
+        r.set_live_links(
+            &[LinkOverride::parse_words(&["2->1", "loss=1"]).unwrap()],
+            1,
         );
-        r.set_live_links(&[]);
+        r.deliver_request(request(2, 1, 0));
+        let out = r.step(1, sensors(1, 1)).unwrap();
+        assert_eq!(counts(&out), (1, 0), "sent at 0, before the override");
         r.deliver_request(request(2, 1, 1));
+        r.deliver_request(request(3, 1, 1));
         let out = r.step(2, sensors(2, 1)).unwrap();
-        assert_eq!(out.report.counters.requests_received, 2);
-        assert_eq!(out.report.counters.lost, 1, "nothing more lost");
+        assert_eq!(counts(&out), (2, 1), "2 → 1 cut, 3 → 1 not");
+        r.set_live_links(&[], 3);
+        r.deliver_request(request(2, 1, 2));
+        r.step(3, sensors(3, 1)).unwrap();
+        r.deliver_request(request(2, 1, 3));
+        let out = r.step(4, sensors(4, 1)).unwrap();
+        assert_eq!(
+            counts(&out),
+            (3, 2),
+            "sent at 2: still cut; sent at 3: through"
+        );
     }
 
     #[test]

@@ -140,7 +140,7 @@ pub struct PeerEvidence {
     pub endangering: bool,
     /// Its reported trust row contradicts what this robot senses.
     pub vote_lie: bool,
-    /// Sensed inside the separation the safety filter keeps (D_s).
+    /// Sensed closer than 3·r_robot (a near miss, not honest crowding).
     pub crowding: bool,
 }
 
@@ -164,7 +164,7 @@ impl PeerEvidence {
 /// p ≠ `self_index`:
 ///
 /// ```text
-/// t_ip ← sat[ V_ip + λ1·g_ip − λ2·exp(−r_ip²/(2 r_min²))·[inside D_s or danger] − π_danger·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
+/// t_ip ← sat[ V_ip + λ1·g_ip − λ2·exp(−r_ip²/(2 r_min²))·[within 3·r_robot or danger] − π_danger·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
 /// ```
 ///
 /// * V_ip is the W-MSR vote over t_ip and the rows `heard`: the `cfg.f` highest of the votes above t_ip and the `f` lowest
@@ -178,7 +178,8 @@ impl PeerEvidence {
 ///   (g_ip = 1 then, else 0). Any other peer grows by λ1 every tick.
 ///
 /// The quiet ticks of a step over `ticks` ticks apply only the growth and
-/// the λ6 term, as in [`update_trust`]; evidence belongs to this tick.
+/// the λ6 term (unlike [`update_trust`], no proximity term: the proximity
+/// evidence belongs to this tick, as all evidence does).
 #[allow(clippy::too_many_arguments)]
 pub fn update_trust_robust(
     params: &Params,

@@ -255,8 +255,8 @@ impl LinkOverride {
 }
 
 /// The overrides `swarm ctl RUN links` added to a running swarm, newest
-/// last, at most [`MAX_LIVE_LINKS`]; they apply to every message an agent
-/// receives from the tick it learns of them, on top of the scenario's.
+/// last, at most [`MAX_LIVE_LINKS`]; they apply to the messages sent from the
+/// tick an agent learns of them, on top of the scenario's.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LiveLinks {
     pub overrides: Vec<LinkOverride>,
@@ -266,20 +266,19 @@ pub struct LiveLinks {
 pub const MAX_LIVE_LINKS: usize = 8;
 
 impl LiveLinks {
-    /// Adds `o`, replacing an earlier one for the same links; refuses more
-    /// than [`MAX_LIVE_LINKS`] and an override of more than one robot on a
-    /// side (the wire carries one id or any).
+    /// Adds `o` last (so it wins), dropping an earlier one for the same
+    /// links; refuses more than [`MAX_LIVE_LINKS`] and an override of more
+    /// than one robot on a side (the wire carries one id or any).
     pub fn add(&mut self, o: LinkOverride) -> Result<(), String> {
         if o.from.len() > 1 || o.to.len() > 1 {
             return Err("a live override names one robot or `*` on each side".into());
         }
-        if let Some(old) = self
+        if let Some(i) = self
             .overrides
-            .iter_mut()
-            .find(|old| old.from == o.from && old.to == o.to)
+            .iter()
+            .position(|old| old.from == o.from && old.to == o.to)
         {
-            *old = o;
-            return Ok(());
+            self.overrides.remove(i);
         }
         if self.overrides.len() == MAX_LIVE_LINKS {
             return Err(format!(
@@ -611,7 +610,12 @@ mod tests {
             2,
             "the second global one replaced the first"
         );
-        assert_eq!(live.overrides[0].loss, Some(0.4));
+        assert_eq!(
+            live.overrides[1].loss,
+            Some(0.4),
+            "and comes last, so it wins"
+        );
+        assert_eq!(live.overrides[0].from, vec![1]);
         for i in 0..MAX_LIVE_LINKS as u32 - 2 {
             live.add(o(&[&format!("{}->*", i + 10), "loss=1"])).unwrap();
         }

@@ -17,6 +17,7 @@ use swarm_report::quad::{Line, LinePlot, write_line_plot};
 
 /// A weight imbalance: `mass` kg at (`x`, `y`) m in body axes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Imbalance {
     pub mass: f64,
     pub x: f64,
@@ -204,7 +205,22 @@ fn record(s: &FlightSummary, trajectory: &Trajectory, duration: f64, path: &Path
     Ok(())
 }
 
+/// The plots `plots` may write, each as PNG and SVG.
+const PLOTS: [&str; 4] = ["trajectory", "pitch", "attitude-actor", "translation-actor"];
+
 fn plots(s: &FlightSummary, dir: &Path) -> Result<()> {
+    // A flight without actors writes no actor plots: an earlier flight's
+    // (replaced with --force) must not stay behind as if flown now.
+    for name in PLOTS {
+        for ext in ["png", "svg"] {
+            match std::fs::remove_file(dir.join(format!("{name}.{ext}"))) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(e).with_context(|| format!("cannot replace {name}.{ext}"));
+                }
+                _ => {}
+            }
+        }
+    }
     let options = ReportOptions::default();
     let line = |label: &str, points: Vec<(f64, f64)>, reference: bool| Line {
         label: label.into(),

@@ -147,7 +147,7 @@ pub fn run(args: &Args) -> Result<()> {
         if fresh && sample.links != live_links {
             live_links = sample.links;
             tracing::info!(agent = args.id, tick, links = ?live_links.overrides, "live link overrides changed by the world");
-            runner.set_live_links(&live_links.overrides);
+            runner.set_live_links(&live_links.overrides, tick);
         }
         if sample.mode != control && fresh {
             control = sample.mode;
