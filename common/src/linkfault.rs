@@ -484,8 +484,39 @@ impl LinkFaults {
                 format!("at most {MAX_PARTITIONS} partitions are allowed"),
             ));
         }
+        // Only worth saying when each override alone is within the bound.
+        let each_fine = (self.overrides.iter()).all(|o| o.problems(&self.base()).is_empty());
+        if !self.overrides.is_empty()
+            && each_fine
+            && let Some(message) = stacked_delay_problem(&self.longest_hold(&[]))
+        {
+            out.push(("override".into(), message));
+        }
         out
     }
+
+    /// The longest delay and jitter any message may meet: the top level's
+    /// and every override's (scenario and `live`), as if all stacked.
+    pub fn longest_hold(&self, live: &[LinkOverride]) -> LinkSettings {
+        let mut worst = self.base();
+        for o in self.overrides.iter().chain(live) {
+            worst.delay = worst.delay.max(o.delay.unwrap_or(0));
+            worst.jitter = worst.jitter.max(o.jitter.unwrap_or(0));
+        }
+        worst
+    }
+}
+
+/// Overlapping overrides (one setting the delay, another the jitter) can
+/// add up past the bound that each alone keeps.
+pub fn stacked_delay_problem(worst: &LinkSettings) -> Option<String> {
+    let most = u64::from(worst.delay) + u64::from(worst.jitter) + 1;
+    (most > u64::from(MAX_DELAY_TICKS)).then(|| {
+        format!(
+            "the largest delay ({}) and jitter ({}) of the top level and the overrides, together with reordering, may hold a message more than {MAX_DELAY_TICKS} ticks",
+            worst.delay, worst.jitter
+        )
+    })
 }
 
 impl LinkSettings {

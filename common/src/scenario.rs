@@ -1581,6 +1581,13 @@ mod tests {
             );
             assert!(e.message.contains(words), "{e}");
         }
+        // Each alone within the bound, together past it.
+        let e = parse(&format!(
+            "{two}[[links.override]]\nfrom = [1]\ndelay = 90\n[[links.override]]\nto = [1]\njitter = 20\n"
+        ))
+        .unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("links.override"), "{e}");
+        assert!(e.message.contains("together"), "{e}");
     }
 
     #[test]

@@ -322,6 +322,11 @@ fn ctl_links_change_the_radio_of_a_live_swarm() {
     l.ctl_ok(&["links", "reset"]);
     l.wait_event("links-reset", json!(1), 1, SHORT);
     std::thread::sleep(Duration::from_secs(1));
+    // Each within the delay bound alone, past it on top of each other.
+    l.ctl_ok(&["links", "delay=99"]);
+    let o = l.ctl(&["links", "2->*", "jitter=5"]);
+    assert!(!o.status.success(), "stacked past the bound");
+    assert!(text(&o.stderr).contains("together"), "{}", text(&o.stderr));
     let s = l.stop();
     assert_nothing_left(&run_id);
 
@@ -330,6 +335,7 @@ fn ctl_links_change_the_radio_of_a_live_swarm() {
         [
             ev("links", json!(2), Some("2->* loss=1")),
             ev("links-reset", json!(1), None),
+            ev("links", json!(1), Some("delay=99")),
         ],
         "{}",
         s["events"]

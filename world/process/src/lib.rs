@@ -581,7 +581,13 @@ impl Swarm<'_> {
                     host.index_of(*id)?;
                 }
                 let detail = o.describe();
-                self.live_links.add(o).map_err(anyhow::Error::msg)?;
+                let mut live = self.live_links.clone();
+                live.add(o).map_err(anyhow::Error::msg)?;
+                let worst = host.scenario().links.longest_hold(&live.overrides);
+                if let Some(problem) = swarm_common::linkfault::stacked_delay_problem(&worst) {
+                    anyhow::bail!("{problem}");
+                }
+                self.live_links = live;
                 host.record_links("links", &detail);
             }
             WorldCommand::LinksReset => {
