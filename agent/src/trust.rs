@@ -70,13 +70,12 @@ pub fn update_trust(
     let n = trust.len();
     debug_assert_eq!(distances.len(), n, "one distance per agent");
     debug_assert_eq!(predictability.len(), n, "one predictability per agent");
-    let two_r_min_sq = 2.0 * params.r_min * params.r_min;
     // The proximity and unpredictability penalties of entry p.
     let penalties = |p: usize| {
-        let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
-        let proximity = params.lambda2 * (-(r * r) / two_r_min_sq).exp();
-        let p_ip = predictability.get(p).copied().unwrap_or(0.0);
-        (proximity, params.lambda6 * (-p_ip).max(0.0))
+        (
+            proximity_penalty(params, distances, p),
+            unpredictability_penalty(params, predictability, p),
+        )
     };
     let quiet = ticks.saturating_sub(1) as f64;
     if quiet > 0.0 {
@@ -90,23 +89,10 @@ pub fn update_trust(
     }
 
     // Weights δ(t_ij)·t_ij from the OLD row, fixed before any entry changes.
-    let mut inline = [0.0; INLINE_VOTERS];
-    let mut spilled = Vec::new();
-    let weights: &mut [f64] = if heard.len() <= INLINE_VOTERS {
-        &mut inline[..heard.len()]
-    } else {
-        spilled.resize(heard.len(), 0.0);
-        &mut spilled
-    };
-    let mut weight_sum = 0.0;
-    for (w, &(j, row)) in weights.iter_mut().zip(heard) {
-        let votes = j != self_index && j < n && row.len() == n;
-        let t_ij = if votes { trust[j] } else { 0.0 };
-        // δ(t_ij): only positively trusted nodes vote.
-        *w = if t_ij > 0.0 { t_ij } else { 0.0 };
-        weight_sum += *w;
-    }
-    let norm = 1.0 / (1.0 + weight_sum);
+    let (mut inline, mut spilled) = ([0.0; INLINE_VOTERS], Vec::new());
+    let weights = scratch(&mut inline, &mut spilled, heard.len());
+    vote_weights(self_index, trust, heard, None, weights);
+    let norm = 1.0 / (1.0 + weights.iter().sum::<f64>());
 
     for p in 0..n {
         if p == self_index {
@@ -201,17 +187,12 @@ pub fn update_trust_robust(
     let n = trust.len();
     debug_assert_eq!(suspect.len(), n, "one suspect flag per agent");
     debug_assert_eq!(evidence.len(), n, "one evidence per agent");
-    let two_r_min_sq = 2.0 * params.r_min * params.r_min;
-    // Eq 179's proximity term, charged only inside the safety filter's
-    // separation or to a peer breaking the barrier: honest robots crowd up
-    // to that separation, and charging them there turned honest pairs
-    // against each other in packed grids.
-    let proximity = |p: usize| {
-        let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
-        params.lambda2 * (-(r * r) / two_r_min_sq).exp()
-    };
-    let unpredictable =
-        |p: usize| params.lambda6 * (-predictability.get(p).copied().unwrap_or(0.0)).max(0.0);
+    // Eq 179's proximity term is charged only on a near miss (3·r_robot)
+    // or to a peer breaking the barrier: honest robots crowd closer than
+    // r_min, and charging them there turned honest pairs against each
+    // other in packed grids.
+    let proximity = |p: usize| proximity_penalty(params, distances, p);
+    let unpredictable = |p: usize| unpredictability_penalty(params, predictability, p);
     let quiet = ticks.saturating_sub(1) as f64;
     if quiet > 0.0 {
         for p in (0..n).filter(|&p| p != self_index) {
@@ -221,28 +202,11 @@ pub fn update_trust_robust(
     }
 
     // Weights from the OLD row, fixed before any entry changes.
-    let mut inline = [0.0; INLINE_VOTERS];
-    let mut spilled = Vec::new();
-    let weights: &mut [f64] = if heard.len() <= INLINE_VOTERS {
-        &mut inline[..heard.len()]
-    } else {
-        spilled.resize(heard.len(), 0.0);
-        &mut spilled
-    };
-    for (w, &(j, row)) in weights.iter_mut().zip(heard) {
-        let votes = j != self_index && j < n && row.len() == n;
-        let t_ij = if votes { trust[j] } else { 0.0 };
-        let a_ij = agreement.get(j).copied().unwrap_or(1.0).clamp(0.0, 1.0);
-        *w = if t_ij > 0.0 { t_ij * a_ij } else { 0.0 };
-    }
-    let mut kept_inline = [false; INLINE_VOTERS];
-    let mut kept_spilled = Vec::new();
-    let kept: &mut [bool] = if heard.len() <= INLINE_VOTERS {
-        &mut kept_inline[..heard.len()]
-    } else {
-        kept_spilled.resize(heard.len(), false);
-        &mut kept_spilled
-    };
+    let (mut inline, mut spilled) = ([0.0; INLINE_VOTERS], Vec::new());
+    let weights = scratch(&mut inline, &mut spilled, heard.len());
+    vote_weights(self_index, trust, heard, Some(agreement), weights);
+    let (mut kept_inline, mut kept_spilled) = ([false; INLINE_VOTERS], Vec::new());
+    let kept = scratch(&mut kept_inline, &mut kept_spilled, heard.len());
 
     for p in 0..n {
         if p == self_index {
@@ -272,6 +236,51 @@ pub fn update_trust_robust(
             suspect[p] = false;
         }
     }
+}
+
+/// One slot per voter: on the stack up to [`INLINE_VOTERS`], else in `spilled`.
+fn scratch<'a, T: Copy + Default>(
+    inline: &'a mut [T; INLINE_VOTERS],
+    spilled: &'a mut Vec<T>,
+    voters: usize,
+) -> &'a mut [T] {
+    if voters <= INLINE_VOTERS {
+        &mut inline[..voters]
+    } else {
+        spilled.resize(voters, T::default());
+        spilled
+    }
+}
+
+/// The weight of each voter in `heard`: δ(t_ij)·t_ij from the old row
+/// (only positively trusted nodes vote), times its agreement a_ij in [0, 1]
+/// when given; 0 for an entry that cannot vote (itself, out of range, a row
+/// of the wrong length).
+fn vote_weights(
+    self_index: usize,
+    trust: &[f64],
+    heard: &[(usize, &[f64])],
+    agreement: Option<&[f64]>,
+    weights: &mut [f64],
+) {
+    let n = trust.len();
+    for (w, &(j, row)) in weights.iter_mut().zip(heard) {
+        let votes = j != self_index && j < n && row.len() == n;
+        let t_ij = if votes { trust[j] } else { 0.0 };
+        let a_ij = agreement.map_or(1.0, |a| a.get(j).copied().unwrap_or(1.0).clamp(0.0, 1.0));
+        *w = if t_ij > 0.0 { t_ij * a_ij } else { 0.0 };
+    }
+}
+
+/// Eq 179's proximity penalty for entry p: λ2·exp(−r_ip²/(2 r_min²)).
+fn proximity_penalty(params: &Params, distances: &[f64], p: usize) -> f64 {
+    let r = distances.get(p).copied().unwrap_or(f64::INFINITY);
+    params.lambda2 * (-(r * r) / (2.0 * params.r_min * params.r_min)).exp()
+}
+
+/// The unpredictability penalty for entry p: λ6·max(0, −p_ip).
+fn unpredictability_penalty(params: &Params, predictability: &[f64], p: usize) -> f64 {
+    params.lambda6 * (-predictability.get(p).copied().unwrap_or(0.0)).max(0.0)
 }
 
 /// W-MSR over entry p: of the votes `row[p]` (weights `weights`, zero

@@ -10,16 +10,15 @@
 //! about the x axis of the NED/FRD ones).
 
 use crate::error::RecordingError;
-use crate::writer::{rgba, timestamp};
+use crate::writer::{
+    McapWriter, create_mcap, encode_message, finish_mcap, rgba, timestamp, write_message,
+};
 use foxglove::Encode;
 use foxglove::messages::{
     Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose, Quaternion,
     SceneEntity, SceneUpdate, SpherePrimitive, Vector3, line_primitive,
 };
-use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 const WORLD_FRAME: &str = "world";
@@ -39,7 +38,7 @@ pub struct QuadSample {
 /// Writes a flight's recording.
 pub struct QuadRecorder {
     path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: McapWriter,
     tf: u16,
     scene: u16,
     sequence: u32,
@@ -91,22 +90,11 @@ impl QuadRecorder {
         reference_path: &[[f64; 3]],
         arm: f64,
     ) -> Result<Self, RecordingError> {
-        let file = File::create(path).map_err(|source| RecordingError::Io {
-            path: path.into(),
-            action: "create",
-            source,
-        })?;
         let write_err = |source| RecordingError::Write {
             path: path.into(),
             source,
         };
-        let mut writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .profile("")
-            .library(format!("swarm-recording {}", env!("CARGO_PKG_VERSION")))
-            .compression_threads(0)
-            .create(BufWriter::new(file))
-            .map_err(write_err)?;
+        let mut writer = create_mcap(path)?;
         let mut channel = |topic: &str, schema: foxglove::Schema| {
             let id = writer.add_schema(&schema.name, &schema.encoding, &schema.data)?;
             writer.add_channel(id, topic, "protobuf", &BTreeMap::new())
@@ -226,37 +214,22 @@ impl QuadRecorder {
         ns: u64,
         message: &T,
     ) -> Result<(), RecordingError> {
-        self.buf.clear();
-        message
-            .encode(&mut self.buf)
-            .map_err(|e| RecordingError::Encode {
-                path: self.path.clone(),
-                what: format!("message at {ns} ns"),
-                reason: e.to_string(),
-            })?;
-        let header = MessageHeader {
-            channel_id: channel,
-            sequence: self.sequence,
-            log_time: ns,
-            publish_time: ns,
-        };
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|source| RecordingError::Write {
-                path: self.path.clone(),
-                source,
-            })
+        encode_message(&mut self.buf, message, &self.path, || {
+            format!("message at {ns} ns")
+        })?;
+        write_message(
+            &mut self.writer,
+            &self.path,
+            channel,
+            self.sequence,
+            ns,
+            &self.buf,
+        )
     }
 
     /// Writes the summary and closes the file.
-    pub fn finish(mut self) -> Result<(), RecordingError> {
-        self.writer
-            .finish()
-            .map(|_summary| ())
-            .map_err(|source| RecordingError::Write {
-                path: self.path.clone(),
-                source,
-            })
+    pub fn finish(self) -> Result<(), RecordingError> {
+        finish_mcap(self.writer, &self.path)
     }
 }
 

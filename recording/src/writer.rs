@@ -89,31 +89,11 @@ impl Recorder {
         info: &RunInfo,
         options: RecordOptions,
     ) -> Result<Recorder, RecordingError> {
-        let file = File::create(path).map_err(|source| RecordingError::Io {
-            path: path.into(),
-            action: "create",
-            source,
-        })?;
         let write_err = |source| RecordingError::Write {
             path: path.into(),
             source,
         };
-        let write_options = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .profile("")
-            .library(format!("swarm-recording {}", env!("CARGO_PKG_VERSION")))
-            // Whole chunks are built in memory and written at once, so the
-            // file never holds a chunk header whose lengths are still to be
-            // patched: a crash leaves a clean prefix.
-            .disable_seeking(true)
-            // Compress on the calling thread: deterministic, and the machine
-            // running the swarm has no cores to spare. The level stays zstd's
-            // default (3): level 1 costs a third less on camera frames but
-            // makes them half as large again.
-            .compression_threads(0);
-        let mut writer = write_options
-            .create(BufWriter::new(file))
-            .map_err(write_err)?;
+        let mut writer = create_mcap(path)?;
         writer
             .write_metadata(&Metadata {
                 name: METADATA_NAME.into(),
@@ -288,21 +268,8 @@ impl Recorder {
 
     /// Writes the summary (schemas, channels, statistics, indexes) and
     /// closes the file.
-    pub fn finish(mut self) -> Result<(), RecordingError> {
-        self.writer
-            .finish()
-            .map_err(|source| RecordingError::Write {
-                path: self.path.clone(),
-                source,
-            })?;
-        self.writer
-            .into_inner()
-            .flush()
-            .map_err(|source| RecordingError::Io {
-                path: self.path.clone(),
-                action: "write",
-                source,
-            })
+    pub fn finish(self) -> Result<(), RecordingError> {
+        finish_mcap(self.writer, &self.path)
     }
 
     /// Robots as cylinders with a heading arrow and their id, coloured by
@@ -424,14 +391,9 @@ impl Recorder {
         time: u64,
         message: &T,
     ) -> Result<(), RecordingError> {
-        self.buf.clear();
-        message
-            .encode(&mut self.buf)
-            .map_err(|e| RecordingError::Encode {
-                path: self.path.clone(),
-                what: format!("message of tick {tick}"),
-                reason: e.to_string(),
-            })?;
+        encode_message(&mut self.buf, message, &self.path, || {
+            format!("message of tick {tick}")
+        })?;
         self.write_buf(channel, tick, time)
     }
 
@@ -452,21 +414,102 @@ impl Recorder {
     }
 
     fn write_buf(&mut self, channel: u16, tick: u64, time: u64) -> Result<(), RecordingError> {
-        let header = MessageHeader {
-            channel_id: channel,
-            // MCAP sequences are 32-bit; they only order messages of a
-            // channel, which log times already do.
-            sequence: tick as u32,
-            log_time: time,
-            publish_time: time,
-        };
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|source| RecordingError::Write {
-                path: self.path.clone(),
-                source,
-            })
+        // MCAP sequences are 32-bit; they only order messages of a
+        // channel, which log times already do.
+        let sequence = tick as u32;
+        write_message(
+            &mut self.writer,
+            &self.path,
+            channel,
+            sequence,
+            time,
+            &self.buf,
+        )
     }
+}
+
+pub(crate) type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Creates (truncates) `path` as an MCAP file the way every recording of
+/// this crate is written.
+pub(crate) fn create_mcap(path: &Path) -> Result<McapWriter, RecordingError> {
+    let file = File::create(path).map_err(|source| RecordingError::Io {
+        path: path.into(),
+        action: "create",
+        source,
+    })?;
+    mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("")
+        .library(format!("swarm-recording {}", env!("CARGO_PKG_VERSION")))
+        // Whole chunks are built in memory and written at once, so the
+        // file never holds a chunk header whose lengths are still to be
+        // patched: a crash leaves a clean prefix.
+        .disable_seeking(true)
+        // Compress on the calling thread: deterministic, and the machine
+        // running the swarm has no cores to spare. The level stays zstd's
+        // default (3): level 1 costs a third less on camera frames but
+        // makes them half as large again.
+        .compression_threads(0)
+        .create(BufWriter::new(file))
+        .map_err(|source| RecordingError::Write {
+            path: path.into(),
+            source,
+        })
+}
+
+/// Encodes `message` into `buf` (cleared first); `what` names it in an error.
+pub(crate) fn encode_message<T: Encode>(
+    buf: &mut Vec<u8>,
+    message: &T,
+    path: &Path,
+    what: impl FnOnce() -> String,
+) -> Result<(), RecordingError> {
+    buf.clear();
+    message.encode(buf).map_err(|e| RecordingError::Encode {
+        path: path.into(),
+        what: what(),
+        reason: e.to_string(),
+    })
+}
+
+/// Writes `payload` as one message on `channel` at `time` (ns).
+pub(crate) fn write_message(
+    writer: &mut McapWriter,
+    path: &Path,
+    channel: u16,
+    sequence: u32,
+    time: u64,
+    payload: &[u8],
+) -> Result<(), RecordingError> {
+    let header = MessageHeader {
+        channel_id: channel,
+        sequence,
+        log_time: time,
+        publish_time: time,
+    };
+    writer
+        .write_to_known_channel(&header, payload)
+        .map_err(|source| RecordingError::Write {
+            path: path.into(),
+            source,
+        })
+}
+
+/// Writes the summary and flushes the file.
+pub(crate) fn finish_mcap(mut writer: McapWriter, path: &Path) -> Result<(), RecordingError> {
+    writer.finish().map_err(|source| RecordingError::Write {
+        path: path.into(),
+        source,
+    })?;
+    writer
+        .into_inner()
+        .flush()
+        .map_err(|source| RecordingError::Io {
+            path: path.into(),
+            action: "write",
+            source,
+        })
 }
 
 const RED: Color = rgba(0.9, 0.15, 0.1, 1.0);

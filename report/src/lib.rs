@@ -162,12 +162,22 @@ pub fn write_spread_plot(
     plot: &SpreadPlot,
     options: &ReportOptions,
 ) -> Result<[PathBuf; 2], ReportError> {
+    write_figure(dir, name, &SweepFigure { plot, options }, options)
+}
+
+/// Draws `figure` into `dir/NAME.png` and `dir/NAME.svg`, creating `dir`.
+fn write_figure(
+    dir: &Path,
+    name: &str,
+    figure: &impl Draw,
+    options: &ReportOptions,
+) -> Result<[PathBuf; 2], ReportError> {
     register_font()?;
     std::fs::create_dir_all(dir).map_err(|source| ReportError::CreateDir {
         path: dir.to_path_buf(),
         source,
     })?;
-    render(dir, name, &SweepFigure { plot, options }, options)
+    render(dir, name, figure, options)
 }
 
 /// Something drawn the same way on the bitmap and the SVG backend.

@@ -3,7 +3,7 @@
 //! pitch angle over time, actor weights over their input. Drawn by the
 //! same renderer and font as the run figures.
 
-use crate::{Draw, ReportError, ReportOptions, register_font, render};
+use crate::{Draw, ReportError, ReportOptions, write_figure};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -41,12 +41,7 @@ pub fn write_line_plot(
     plot: &LinePlot,
     options: &ReportOptions,
 ) -> Result<[PathBuf; 2], ReportError> {
-    register_font()?;
-    std::fs::create_dir_all(dir).map_err(|source| ReportError::CreateDir {
-        path: dir.to_path_buf(),
-        source,
-    })?;
-    render(dir, name, &LineFigure { plot, options }, options)
+    write_figure(dir, name, &LineFigure { plot, options }, options)
 }
 
 struct LineFigure<'a> {

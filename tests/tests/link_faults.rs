@@ -72,6 +72,18 @@ fn lockstep(test: &str, extra: &[&str]) -> serde_json::Value {
     read_summary(dir.path())
 }
 
+/// `dir/NAME`: the default scenario's file with `extra` appended.
+fn default_scenario_with(dir: &Scratch, name: &str, extra: &str) -> std::path::PathBuf {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../scenarios/thesis-fig56.toml"
+    ))
+    .unwrap();
+    let file = dir.join(name);
+    std::fs::write(&file, format!("{base}\n{extra}")).unwrap();
+    file
+}
+
 fn count(s: &serde_json::Value, key: &str) -> u64 {
     s["messages"][key].as_u64().unwrap()
 }
@@ -144,17 +156,11 @@ fn fault_counters_are_plausible_and_the_partition_is_an_event() {
 #[test]
 fn a_scenario_links_section_reaches_the_agents_and_bad_flags_are_refused() {
     let dir = Scratch::new("faults-file");
-    let file = dir.join("lossy.toml");
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../scenarios/thesis-fig56.toml"
-    ))
-    .unwrap();
-    std::fs::write(
-        &file,
-        format!("{base}\n[links]\nloss = 0.3\njitter = 1\nduplicate = 0.1\n\n[[links.partitions]]\na = [1, 2]\nb = [3, 4, 5]\nfrom = 5.0\nuntil = 10.0\n"),
-    )
-    .unwrap();
+    let file = default_scenario_with(
+        &dir,
+        "lossy.toml",
+        "[links]\nloss = 0.3\njitter = 1\nduplicate = 0.1\n\n[[links.partitions]]\na = [1, 2]\nb = [3, 4, 5]\nfrom = 5.0\nuntil = 10.0\n",
+    );
     let from_file = ["--scenario", file.to_str().unwrap(), "--duration", "15"];
     let a = lockstep("faults-file-run", &from_file);
     let b = sim("faults-flags", &FAULTS);
@@ -186,19 +192,11 @@ fn a_scenario_links_section_reaches_the_agents_and_bad_flags_are_refused() {
 #[test]
 fn scenario_link_overrides_act_on_their_links_and_window_alike_in_sim_and_lockstep() {
     let dir = Scratch::new("faults-override");
-    let file = dir.join("override.toml");
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../scenarios/thesis-fig56.toml"
-    ))
-    .unwrap();
-    std::fs::write(
-        &file,
-        format!(
-            "{base}\n[[links.override]]\nfrom = [2]\nstart = 3.0\nend = 6.0\nloss = 1.0\n\n[[links.override]]\nstart = 4.0\ndelay = 1\n"
-        ),
-    )
-    .unwrap();
+    let file = default_scenario_with(
+        &dir,
+        "override.toml",
+        "[[links.override]]\nfrom = [2]\nstart = 3.0\nend = 6.0\nloss = 1.0\n\n[[links.override]]\nstart = 4.0\ndelay = 1\n",
+    );
     let args = ["--scenario", file.to_str().unwrap(), "--duration", "8"];
     let a = sim("faults-override-sim", &args);
     let b = lockstep("faults-override-run", &args);
