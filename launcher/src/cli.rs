@@ -211,7 +211,14 @@ pub struct RunArgs {
     /// Address of the live view.
     #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:0")]
     pub view_addr: std::net::SocketAddr,
+    /// Stream the recording's channels live to Foxglove or Lichtblick (Foxglove WebSocket protocol) on ADDR (default 127.0.0.1:8765; port 0 picks a free one; `swarm sim` then runs at real time).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = FOXGLOVE_ADDR)]
+    pub foxglove: Option<std::net::SocketAddr>,
 }
+
+/// Where `--foxglove` without an address listens: Foxglove's default port,
+/// this host only (the protocol has no authentication).
+const FOXGLOVE_ADDR: &str = "127.0.0.1:8765";
 
 impl RunArgs {
     /// The scenario these arguments select, with overrides applied and validated.
@@ -514,15 +521,14 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     let text = toml::to_string(&scenario).context("serialise the scenario")?;
     crate::out::prepare(&out, args.force, &text)?;
     let info = RunInfo::new(&run_id, "sim", &scenario);
-    let recording = out.join(swarm_recording::RECORDING_FILE);
-    let mut recorder = match args.no_record {
-        true => None,
-        false => Some(swarm_recording::Recorder::create(
-            &recording,
-            &info,
-            Default::default(),
-        )?),
+    let outputs = swarm_recording::Outputs {
+        file: (!args.no_record).then(|| out.join(swarm_recording::RECORDING_FILE)),
+        foxglove: args.foxglove,
     };
+    let mut recorder = swarm_recording::Recorder::open(&outputs, &info, Default::default())?;
+    if let Some(addr) = recorder.as_ref().and_then(|r| r.foxglove_addr()) {
+        eprintln!("foxglove: ws://{addr} (the run goes at real time)");
+    }
     let view = match args.view {
         true => {
             let view = swarm_view::ViewServer::start(args.view_addr, &info)
@@ -562,6 +568,8 @@ fn run_sim(args: &RunArgs) -> Result<()> {
         }
         if let Some(v) = &view {
             v.publish(sim.snapshot().expect("snapshots on"));
+        }
+        if view.is_some() || args.foxglove.is_some() {
             // A live view of a run that is over in a blink shows nothing.
             let due = started + std::time::Duration::from_secs_f64(sim.tick() as f64 * scenario.dt);
             std::thread::sleep(due.saturating_duration_since(std::time::Instant::now()));
@@ -576,6 +584,8 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     let path = write_summary(&out, &result.summary)?;
     if let Some(r) = recorder {
         r.finish()?;
+    }
+    if outputs.file.is_some() {
         report_after_run(&out);
     }
     if !args.quiet {
@@ -661,6 +671,7 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         progress: !args.run.quiet && std::io::stderr().is_terminal(),
         record: !args.run.no_record,
         view: args.run.view.then_some(args.run.view_addr),
+        foxglove: args.run.foxglove,
         ctl_socket: registry.socket_path(run_id_text),
     };
     let summary = crate::run::run(&scenario, &options, &interrupted)?;

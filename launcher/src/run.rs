@@ -69,6 +69,8 @@ pub struct RunOptions {
     pub record: bool,
     /// Have the world serve the live view on this address.
     pub view: Option<std::net::SocketAddr>,
+    /// Have the world serve the recording's channels to Foxglove here.
+    pub foxglove: Option<std::net::SocketAddr>,
     /// Where to listen for `swarm ctl` (in the checked registry directory;
     /// the caller has registered the run).
     pub ctl_socket: PathBuf,
@@ -467,6 +469,9 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     }
     if let Some(addr) = options.view {
         world_args.extend(["--view".into(), addr.to_string()]);
+    }
+    if let Some(addr) = options.foxglove {
+        world_args.extend(["--foxglove".into(), addr.to_string()]);
     }
     swarm.spawn("world".into(), None, &options.binaries.world, &world_args)?;
     swarm.spawn_target(Target::Process(ProcessKind::Localizer), None)?;

@@ -1,6 +1,8 @@
+use std::net::SocketAddr;
 use std::path::PathBuf;
 
-/// What went wrong with a recording; every message names the file.
+/// What went wrong with a recording; every message names the file (or the
+/// live server's address).
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
     // The source is not in the message: it is the error's source, which
@@ -52,4 +54,15 @@ pub enum RecordingError {
     },
     #[error("{}: {what}", path.display())]
     BadInput { path: PathBuf, what: String },
+    #[error("cannot serve the Foxglove WebSocket protocol on {addr}")]
+    Serve {
+        addr: SocketAddr,
+        source: foxglove::FoxgloveError,
+    },
+    #[error(
+        "cannot serve the Foxglove WebSocket protocol on {addr}: this swarm was built without its `foxglove` feature"
+    )]
+    LiveNotBuilt { addr: SocketAddr },
+    #[error("Foxglove WebSocket server on {addr}: {what}")]
+    Live { addr: SocketAddr, what: String },
 }

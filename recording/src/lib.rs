@@ -9,10 +9,15 @@
 //! [`TickSnapshot`](swarm_common::snapshot::TickSnapshot) bit for bit. Every channel,
 //! schema and metadata key is listed in `recording/README.md`.
 //!
+//! The same channels can be served live to Foxglove (its WebSocket
+//! protocol) by the same [`Recorder`], from the same bytes.
+//!
 //! Message log and publish times are simulated time, tick · dt in
 //! nanoseconds from 0, so viewers show the run on its own time line.
 
+mod encode;
 mod error;
+mod live;
 pub mod quad;
 mod reader;
 mod snapshot;
@@ -20,7 +25,7 @@ mod writer;
 
 pub use error::RecordingError;
 pub use reader::{Recording, read, read_info};
-pub use writer::{RecordOptions, Recorder};
+pub use writer::{Outputs, RecordOptions, Recorder};
 
 /// Name of the MCAP metadata record that holds the
 /// [`RunInfo`](swarm_common::snapshot::RunInfo).

@@ -9,10 +9,9 @@
 //! north-west-up and the body frame front-left-up (both a rotation by π
 //! about the x axis of the NED/FRD ones).
 
+use crate::encode::{rgba, timestamp};
 use crate::error::RecordingError;
-use crate::writer::{
-    McapWriter, create_mcap, encode_message, finish_mcap, rgba, timestamp, write_message,
-};
+use crate::writer::{McapWriter, create_mcap, encode_message, finish_mcap, write_message};
 use foxglove::Encode;
 use foxglove::messages::{
     Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose, Quaternion,

@@ -30,7 +30,7 @@ const F64_LE: u64 = 86;
 /// Floats per robot state in `peer_estimates`.
 const STATE_LEN: usize = 5;
 
-/// Encodes `snap` (format 2) into `out`, which is cleared first.
+/// Encodes `snap` (format 2) at the end of `out`.
 pub(crate) fn encode(snap: &TickSnapshot, out: &mut Vec<u8>) -> Result<(), String> {
     let TickSnapshot {
         tick,
@@ -51,7 +51,6 @@ pub(crate) fn encode(snap: &TickSnapshot, out: &mut Vec<u8>) -> Result<(), Strin
         events,
         contacts,
     };
-    out.clear();
     ciborium::into_writer(&wire, out).map_err(|e| e.to_string())
 }
 

@@ -6,6 +6,9 @@
 //!   as externally managed), reinstalled only when its requirements change;
 //! - Debian's chromium for the live view's browser test, when it is missing
 //!   (through sudo when not root);
+//! - the independent Foxglove client's npm packages (`npm ci` in
+//!   `tests/foxglove-client`, from its lockfile; again when it changes), and
+//!   Debian's Node.js and npm first when they are missing;
 //! - cargo-nextest, when it is missing.
 //!
 //! Each step says what it does; a step that cannot be done stops with the
@@ -16,6 +19,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
 
 const REQUIREMENTS: &str = "recording/tests/requirements.txt";
+const FOXGLOVE_CLIENT: &str = "tests/foxglove-client";
 const DEFAULT_CHROMIUM: &str = "/usr/bin/chromium";
 
 fn main() -> ExitCode {
@@ -49,6 +53,8 @@ fn main() -> ExitCode {
 struct Tools {
     python: PathBuf,
     chromium: PathBuf,
+    /// The directory of the Foxglove client script, its packages installed.
+    foxglove_client: PathBuf,
 }
 
 fn test(nextest_args: Vec<OsString>) -> Result<ExitCode, String> {
@@ -64,6 +70,7 @@ fn test(nextest_args: Vec<OsString>) -> Result<ExitCode, String> {
         .args(nextest_args)
         .env("SWARM_PYTHON", &tools.python)
         .env("SWARM_CHROMIUM", &tools.chromium)
+        .env("SWARM_FOXGLOVE_CLIENT", &tools.foxglove_client)
         .status()
         .map_err(|e| format!("cannot run cargo nextest: {e}"))?;
     Ok(match status.code() {
@@ -79,13 +86,22 @@ fn setup() -> Result<Tools, String> {
         .map_err(|e| format!("cannot enter {}: {e}", root.display()))?;
     let python = python_env(&root)?;
     let chromium = chromium()?;
+    let foxglove_client = foxglove_client(&root)?;
     nextest()?;
-    Ok(Tools { python, chromium })
+    Ok(Tools {
+        python,
+        chromium,
+        foxglove_client,
+    })
 }
 
-/// The workspace root: this crate's parent directory.
+/// The workspace root: this crate's parent directory. `cargo run` says
+/// where the crate is now; the path compiled in is only a fallback, since a
+/// target directory copied from another checkout keeps that checkout's.
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    let manifest_dir = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest_dir
         .parent()
         .expect("xtask lives in the workspace")
         .to_path_buf()
@@ -156,11 +172,53 @@ fn chromium() -> Result<PathBuf, String> {
         return Ok(path);
     }
     step("installing Debian's chromium (for the live view's browser test)");
+    apt_install(&["chromium"], ", or set SWARM_CHROMIUM")?;
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(format!(
+            "apt-get installed chromium but {DEFAULT_CHROMIUM} is not there"
+        ))
+    }
+}
+
+/// The Foxglove client's directory, its npm packages installed from its
+/// lockfile.
+fn foxglove_client(root: &Path) -> Result<PathBuf, String> {
+    let dir = root.join(FOXGLOVE_CLIENT);
+    let lock_path = dir.join("package-lock.json");
+    let lock = std::fs::read(&lock_path)
+        .map_err(|e| format!("cannot read {}: {e}", lock_path.display()))?;
+    // As for the Python packages: a changed lockfile reinstalls.
+    let stamp = dir.join("node_modules/.swarm-installed");
+    if std::fs::read(&stamp).is_ok_and(|s| s == lock) {
+        return Ok(dir);
+    }
+    if !on_path("node") || !on_path("npm") {
+        step("installing Debian's Node.js and npm (for the Foxglove client test)");
+        apt_install(&["nodejs", "npm"], "")?;
+    }
+    step(&format!(
+        "installing the Foxglove client's npm packages ({FOXGLOVE_CLIENT})"
+    ));
+    run(Command::new("npm")
+        .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"])
+        .current_dir(&dir))?;
+    std::fs::write(&stamp, &lock).map_err(|e| format!("cannot write {}: {e}", stamp.display()))?;
+    Ok(dir)
+}
+
+/// Installs Debian `packages`, through sudo when not root; `otherwise` is
+/// added to the error when this user cannot.
+fn apt_install(packages: &[&str], otherwise: &str) -> Result<(), String> {
     let root = is_root();
     if !root && !on_path("sudo") {
-        return Err("chromium is missing and this user cannot install it: \
-             run `apt-get install -y chromium` as root, or set SWARM_CHROMIUM"
-            .into());
+        return Err(format!(
+            "{} missing and this user cannot install it: run \
+             `apt-get install -y {}` as root{otherwise}",
+            packages.join(" and "),
+            packages.join(" ")
+        ));
     }
     let apt = |args: &[&str]| {
         let mut cmd = if root {
@@ -177,14 +235,7 @@ fn chromium() -> Result<PathBuf, String> {
         run(&mut cmd)
     };
     apt(&["update", "-qq"])?;
-    apt(&["install", "-y", "-qq", "chromium"])?;
-    if path.exists() {
-        Ok(path)
-    } else {
-        Err(format!(
-            "apt-get installed chromium but {DEFAULT_CHROMIUM} is not there"
-        ))
-    }
+    apt(&[&["install", "-y", "-qq"], packages].concat())
 }
 
 fn nextest() -> Result<(), String> {

@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use swarm_common::linkfault::LiveLinks;
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo};
-use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
+use swarm_recording::{Outputs, RECORDING_FILE, RecordOptions, Recorder};
 use transport::control::{ControlDir, ProcessRequest, WorldCommand};
 use transport::{CommandReport, LOCALIZER_DONE, ModeControl, RunId, WorldPorts};
 use world::host::SwarmHost;
@@ -66,6 +66,9 @@ pub struct Args {
     /// Serve the live view on this address (its URL goes to OUT/view-url).
     #[arg(long, value_name = "ADDR")]
     pub view: Option<std::net::SocketAddr>,
+    /// Serve the recording's channels live (Foxglove WebSocket) on this address.
+    #[arg(long, value_name = "ADDR")]
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// In lockstep, how long to wait for a missing agent before asking whether
@@ -100,14 +103,14 @@ pub fn run(args: &Args) -> Result<()> {
     );
     let hang_timeout = Duration::from_secs_f64(scenario.supervision.hang_timeout);
     let info = RunInfo::new(run_id.as_str(), args.mode.name(), &scenario);
-    let recorder = match args.record {
-        true => Some(Recorder::create(
-            &args.out.join(RECORDING_FILE),
-            &info,
-            RecordOptions::default(),
-        )?),
-        false => None,
+    let outputs = Outputs {
+        file: args.record.then(|| args.out.join(RECORDING_FILE)),
+        foxglove: args.foxglove,
     };
+    let recorder = Recorder::open(&outputs, &info, RecordOptions::default())?;
+    if let Some(addr) = recorder.as_ref().and_then(Recorder::foxglove_addr) {
+        tracing::info!("foxglove: ws://{addr}");
+    }
     let view = match args.view {
         Some(addr) => {
             let view = swarm_view::ViewServer::start(addr, &info)

@@ -1,0 +1,607 @@
+//! A run's ticks as the messages of its channels: the one conversion that
+//! both outputs of a [`Recorder`](crate::Recorder) consume, the MCAP file
+//! and the live Foxglove WebSocket server. The channels, schemas and
+//! encodings are listed in `recording/README.md`.
+
+use foxglove::Encode;
+use foxglove::messages::{
+    ArrowPrimitive, Color, CylinderPrimitive, FrameTransform, FrameTransforms, LinePrimitive, Log,
+    Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate,
+    TextPrimitive, Timestamp, Vector3, line_primitive, log,
+};
+use serde::Serialize;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::ops::Range;
+use swarm_common::results::AgentCounters;
+use swarm_common::snapshot::{AgentSnapshot, FrameView, RunInfo, TickSnapshot};
+use swarm_common::{AgentId, RobotState};
+
+use crate::{SNAPSHOT_ENCODING, SNAPSHOT_TOPIC, log_time_ns};
+
+/// Frame id of the arena (x right, y up, z out of the floor, metres).
+const WORLD_FRAME: &str = "world";
+/// Frame id of the overhead camera's images.
+const CAMERA_FRAME: &str = "camera";
+
+/// One channel as both outputs declare it.
+pub(crate) struct ChannelSpec {
+    pub topic: String,
+    pub message_encoding: &'static str,
+    /// None for the self-describing snapshot channel.
+    pub schema: Option<foxglove::Schema>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// Why a tick or frame could not be turned into messages; the output adds
+/// where it was going.
+#[derive(Debug)]
+pub(crate) enum EncodeError {
+    BadInput(String),
+    Encode { what: String, reason: String },
+}
+
+/// The messages of one tick (or one camera frame), all at the same time,
+/// each as (index into [`TickEncoder::channels`], payload).
+#[derive(Default)]
+pub(crate) struct Messages {
+    /// Log time: simulated time in ns.
+    pub time: u64,
+    /// The tick, which is every message's sequence number (MCAP sequences
+    /// are 32-bit; they only order messages of a channel, which log times
+    /// already do).
+    pub sequence: u32,
+    tick: u64,
+    spans: Vec<(usize, Range<usize>)>,
+    bytes: Vec<u8>,
+}
+
+impl Messages {
+    pub fn iter(&self) -> impl Iterator<Item = (usize, &[u8])> {
+        self.spans
+            .iter()
+            .map(|(channel, span)| (*channel, &self.bytes[span.clone()]))
+    }
+
+    fn start(&mut self, tick: u64, dt: f64) {
+        self.time = log_time_ns(tick, dt);
+        self.sequence = tick as u32;
+        self.tick = tick;
+        self.spans.clear();
+        self.bytes.clear();
+    }
+
+    fn push_proto<T: Encode>(&mut self, channel: usize, message: &T) -> Result<(), EncodeError> {
+        let start = self.bytes.len();
+        message
+            .encode(&mut self.bytes)
+            .map_err(|e| EncodeError::Encode {
+                what: format!("message of tick {}", self.tick),
+                reason: e.to_string(),
+            })?;
+        self.spans.push((channel, start..self.bytes.len()));
+        Ok(())
+    }
+
+    fn push_json<T: Serialize>(&mut self, channel: usize, value: &T) -> Result<(), EncodeError> {
+        let start = self.bytes.len();
+        serde_json::to_writer(&mut self.bytes, value).map_err(|e| EncodeError::Encode {
+            what: format!("JSON message of tick {}", self.tick),
+            reason: e.to_string(),
+        })?;
+        self.spans.push((channel, start..self.bytes.len()));
+        Ok(())
+    }
+}
+
+/// Turns snapshots and frames into [`Messages`]; holds the channel list in
+/// the order the file declares it, and reuses its buffers (a tick is a
+/// dozen messages, O(N²) bytes at N robots).
+pub(crate) struct TickEncoder {
+    ids: Vec<AgentId>,
+    leader: AgentId,
+    dt: f64,
+    r_robot: f64,
+    channels: Vec<ChannelSpec>,
+    messages: Messages,
+}
+
+// Channel indices; the per-agent channels follow CAMERA in `agent_ids`
+// order, estimates first, then statuses, then LINKS and SNAPSHOT.
+const TF: usize = 0;
+const TRUTH: usize = 1;
+const SCENE: usize = 2;
+const EVENTS: usize = 3;
+const CAMERA: usize = 4;
+const ESTIMATES: usize = 5;
+
+impl TickEncoder {
+    pub fn new(info: &RunInfo) -> Self {
+        let ids = info.scenario.agent_ids();
+        Self {
+            channels: channel_specs(&ids),
+            leader: info.scenario.leader_id(),
+            dt: info.scenario.dt,
+            r_robot: info.scenario.params.r_robot,
+            ids,
+            messages: Messages {
+                bytes: Vec::with_capacity(4096),
+                ..Default::default()
+            },
+        }
+    }
+
+    pub fn channels(&self) -> &[ChannelSpec] {
+        &self.channels
+    }
+
+    fn estimate(&self, i: usize) -> usize {
+        ESTIMATES + i
+    }
+
+    fn status(&self, i: usize) -> usize {
+        ESTIMATES + self.ids.len() + i
+    }
+
+    fn links(&self) -> usize {
+        ESTIMATES + 2 * self.ids.len()
+    }
+
+    fn snapshot(&self) -> usize {
+        self.links() + 1
+    }
+
+    /// The /camera message of `frame`.
+    pub fn frame(&mut self, frame: &FrameView) -> Result<&Messages, EncodeError> {
+        let expected = frame.width as usize * frame.height as usize;
+        if frame.pixels.len() != expected {
+            return Err(EncodeError::BadInput(format!(
+                "camera frame of tick {} is {}x{} mono8 ({expected} bytes) but has {} bytes",
+                frame.tick,
+                frame.width,
+                frame.height,
+                frame.pixels.len()
+            )));
+        }
+        self.messages.start(frame.tick, self.dt);
+        let image = RawImage {
+            timestamp: Some(timestamp(self.messages.time)),
+            frame_id: CAMERA_FRAME.into(),
+            width: frame.width,
+            height: frame.height,
+            encoding: "mono8".into(),
+            step: frame.width,
+            data: frame.pixels.to_vec().into(),
+        };
+        self.messages.push_proto(CAMERA, &image)?;
+        Ok(&self.messages)
+    }
+
+    /// Every channel's message of one tick, the lossless snapshot last.
+    pub fn tick(&mut self, snap: &TickSnapshot) -> Result<&Messages, EncodeError> {
+        let n = self.ids.len();
+        if snap.truth.len() != n || snap.agents.len() != n {
+            return Err(EncodeError::BadInput(format!(
+                "snapshot of tick {} has {} truths and {} agents, the scenario has {n} robots",
+                snap.tick,
+                snap.truth.len(),
+                snap.agents.len()
+            )));
+        }
+        self.messages.start(snap.tick, self.dt);
+        let stamp = Some(timestamp(self.messages.time));
+
+        let transforms = FrameTransforms {
+            transforms: self
+                .ids
+                .iter()
+                .zip(&snap.truth)
+                .map(|(id, s)| FrameTransform {
+                    timestamp: stamp,
+                    parent_frame_id: WORLD_FRAME.into(),
+                    child_frame_id: robot_frame(*id),
+                    translation: Some(Vector3 {
+                        x: s.x,
+                        y: s.y,
+                        z: 0.0,
+                    }),
+                    rotation: Some(yaw(s.theta)),
+                })
+                .collect(),
+        };
+        self.messages.push_proto(TF, &transforms)?;
+
+        let truth = PosesInFrame {
+            timestamp: stamp,
+            frame_id: WORLD_FRAME.into(),
+            poses: snap.truth.iter().map(pose).collect(),
+        };
+        self.messages.push_proto(TRUTH, &truth)?;
+
+        for i in 0..n {
+            let Some(agent) = &snap.agents[i] else {
+                continue;
+            };
+            let estimate = PoseInFrame {
+                timestamp: stamp,
+                frame_id: WORLD_FRAME.into(),
+                pose: Some(pose(&agent.estimate)),
+            };
+            let (estimate_channel, status_channel) = (self.estimate(i), self.status(i));
+            self.messages.push_proto(estimate_channel, &estimate)?;
+            let status = Status::new(snap.tick, agent, &snap.truth[i]);
+            self.messages.push_json(status_channel, &status)?;
+        }
+
+        let scene = self.scene(snap, stamp);
+        self.messages.push_proto(SCENE, &scene)?;
+
+        let links = links_json(&self.ids, snap);
+        let links_channel = self.links();
+        self.messages.push_json(links_channel, &links)?;
+
+        for event in &snap.events {
+            let level = match event.kind.as_str() {
+                "failed" | "lost" => log::Level::Error,
+                "kill" | "hung" | "misbehave" => log::Level::Warning,
+                _ => log::Level::Info,
+            };
+            let detail = match &event.detail {
+                Some(d) => format!(" ({d})"),
+                None => String::new(),
+            };
+            let entry = Log {
+                timestamp: stamp,
+                level: level as i32,
+                message: format!("{} {}{detail}", event.kind, event.id),
+                name: event.id.to_string(),
+                file: String::new(),
+                line: 0,
+            };
+            self.messages.push_proto(EVENTS, &entry)?;
+        }
+
+        let snapshot_channel = self.snapshot();
+        let start = self.messages.bytes.len();
+        crate::snapshot::encode(snap, &mut self.messages.bytes).map_err(|reason| {
+            EncodeError::Encode {
+                what: format!("snapshot of tick {}", snap.tick),
+                reason,
+            }
+        })?;
+        let end = self.messages.bytes.len();
+        self.messages.spans.push((snapshot_channel, start..end));
+        Ok(&self.messages)
+    }
+
+    /// Robots as cylinders with a heading arrow and their id, coloured by
+    /// role (see README.md), plus a line per out-link (state sent).
+    fn scene(&self, snap: &TickSnapshot, stamp: Option<Timestamp>) -> SceneUpdate {
+        let r = self.r_robot;
+        let mut entities: Vec<SceneEntity> = self
+            .ids
+            .iter()
+            .enumerate()
+            .map(|(i, &id)| {
+                let s = &snap.truth[i];
+                let color = match &snap.agents[i] {
+                    None => GREY,
+                    Some(a) if a.mode.is_some() => RED,
+                    Some(_) if id == self.leader => GREEN,
+                    Some(_) => BLUE,
+                };
+                let body = Pose {
+                    position: Some(Vector3 {
+                        x: s.x,
+                        y: s.y,
+                        z: r / 2.0,
+                    }),
+                    orientation: Some(yaw(s.theta)),
+                };
+                SceneEntity {
+                    timestamp: stamp,
+                    frame_id: WORLD_FRAME.into(),
+                    id: robot_frame(id),
+                    cylinders: vec![CylinderPrimitive {
+                        pose: Some(body),
+                        size: Some(Vector3 {
+                            x: 2.0 * r,
+                            y: 2.0 * r,
+                            z: r,
+                        }),
+                        bottom_scale: 1.0,
+                        top_scale: 1.0,
+                        color: Some(color),
+                    }],
+                    arrows: vec![ArrowPrimitive {
+                        pose: Some(Pose {
+                            position: Some(Vector3 {
+                                x: s.x,
+                                y: s.y,
+                                z: r * 1.1,
+                            }),
+                            orientation: Some(yaw(s.theta)),
+                        }),
+                        shaft_length: 1.2 * r,
+                        shaft_diameter: 0.15 * r,
+                        head_length: 0.5 * r,
+                        head_diameter: 0.4 * r,
+                        color: Some(WHITE),
+                    }],
+                    texts: vec![TextPrimitive {
+                        pose: Some(Pose {
+                            position: Some(Vector3 {
+                                x: s.x,
+                                y: s.y,
+                                z: 2.5 * r,
+                            }),
+                            orientation: Some(yaw(0.0)),
+                        }),
+                        billboard: true,
+                        font_size: 14.0,
+                        scale_invariant: true,
+                        color: Some(WHITE),
+                        text: id.to_string(),
+                    }],
+                    ..Default::default()
+                }
+            })
+            .collect();
+        let mut points = Vec::new();
+        for (i, agent) in snap.agents.iter().enumerate() {
+            let Some(agent) = agent else { continue };
+            for to in &agent.sent_to {
+                if let Some(j) = self.ids.iter().position(|id| id == to) {
+                    for s in [&snap.truth[i], &snap.truth[j]] {
+                        points.push(Point3 {
+                            x: s.x,
+                            y: s.y,
+                            z: r,
+                        });
+                    }
+                }
+            }
+        }
+        entities.push(SceneEntity {
+            timestamp: stamp,
+            frame_id: WORLD_FRAME.into(),
+            id: "links".into(),
+            lines: vec![LinePrimitive {
+                r#type: line_primitive::Type::LineList as i32,
+                pose: Some(Pose {
+                    position: Some(Vector3::default()),
+                    orientation: Some(yaw(0.0)),
+                }),
+                thickness: 2.0,
+                scale_invariant: true,
+                points,
+                color: Some(YELLOW),
+                ..Default::default()
+            }],
+            ..Default::default()
+        });
+        SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        }
+    }
+}
+
+/// Every channel in the order of the indices above, which is the order the
+/// file has always declared them in (so its bytes are unchanged).
+fn channel_specs(ids: &[AgentId]) -> Vec<ChannelSpec> {
+    fn proto<T: Encode>(topic: impl Into<String>) -> ChannelSpec {
+        ChannelSpec {
+            topic: topic.into(),
+            message_encoding: "protobuf",
+            schema: Some(T::get_schema().expect("foxglove well-known types have schemas")),
+            metadata: BTreeMap::new(),
+        }
+    }
+    let json = |topic: String, name: &str, schema: &str| ChannelSpec {
+        topic,
+        message_encoding: "json",
+        schema: Some(foxglove::Schema::new(
+            name,
+            "jsonschema",
+            schema.as_bytes().to_vec(),
+        )),
+        metadata: BTreeMap::new(),
+    };
+    let mut specs = vec![
+        proto::<FrameTransforms>("/tf"),
+        proto::<PosesInFrame>("/truth"),
+        proto::<SceneUpdate>("/scene"),
+        proto::<Log>("/events"),
+        proto::<RawImage>("/camera"),
+    ];
+    specs.extend(
+        ids.iter()
+            .map(|id| proto::<PoseInFrame>(format!("/agent/{id}/estimate"))),
+    );
+    let status_schema = status_schema().to_string();
+    specs.extend(ids.iter().map(|id| {
+        json(
+            format!("/agent/{id}/status"),
+            "swarm.AgentStatus",
+            &status_schema,
+        )
+    }));
+    specs.push(json(
+        "/links".into(),
+        "swarm.Links",
+        &links_schema().to_string(),
+    ));
+    specs.push(ChannelSpec {
+        topic: SNAPSHOT_TOPIC.into(),
+        message_encoding: SNAPSHOT_ENCODING,
+        schema: None,
+        metadata: BTreeMap::from([(
+            "type".to_string(),
+            "swarm_common::snapshot::TickSnapshot".to_string(),
+        )]),
+    });
+    specs
+}
+
+const RED: Color = rgba(0.9, 0.15, 0.1, 1.0);
+const GREEN: Color = rgba(0.1, 0.75, 0.25, 1.0);
+const BLUE: Color = rgba(0.15, 0.4, 0.9, 1.0);
+const GREY: Color = rgba(0.5, 0.5, 0.5, 0.6);
+const WHITE: Color = rgba(1.0, 1.0, 1.0, 1.0);
+const YELLOW: Color = rgba(1.0, 0.85, 0.1, 0.9);
+
+pub(crate) const fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
+    Color { r, g, b, a }
+}
+
+fn robot_frame(id: AgentId) -> String {
+    format!("robot_{id}")
+}
+
+pub(crate) fn timestamp(ns: u64) -> Timestamp {
+    Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+/// Rotation by `theta` about +z.
+fn yaw(theta: f64) -> Quaternion {
+    let (s, c) = (theta / 2.0).sin_cos();
+    Quaternion {
+        x: 0.0,
+        y: 0.0,
+        z: s,
+        w: c,
+    }
+}
+
+fn pose(s: &RobotState) -> Pose {
+    Pose {
+        position: Some(Vector3 {
+            x: s.x,
+            y: s.y,
+            z: 0.0,
+        }),
+        orientation: Some(yaw(s.theta)),
+    }
+}
+
+/// A `/agent/ID/status` message, serialised straight from the snapshot: at
+/// 50 robots a `serde_json::Value` tree of its two N-long rows cost more than
+/// writing the JSON. Fields are in the alphabetical order the `Value` maps
+/// produced (`counters` in its declaration order; JSON readers ignore order).
+#[derive(Serialize)]
+struct Status<'a> {
+    asked: &'a [AgentId],
+    counters: &'a AgentCounters,
+    estimate: StateJson,
+    hops: u32,
+    mode: &'a Option<String>,
+    position_error_m: f64,
+    predictability: &'a [f64],
+    sent_to: &'a [AgentId],
+    tick: u64,
+    trust: &'a [f64],
+}
+
+impl<'a> Status<'a> {
+    fn new(tick: u64, a: &'a AgentSnapshot, truth: &RobotState) -> Self {
+        let s = &a.estimate;
+        Status {
+            asked: &a.asked,
+            counters: &a.counters,
+            estimate: StateJson {
+                omega: s.omega,
+                theta: s.theta,
+                v: s.v,
+                x: s.x,
+                y: s.y,
+            },
+            hops: a.hops,
+            mode: &a.mode,
+            position_error_m: s.distance_to(truth),
+            predictability: &a.predictability,
+            sent_to: &a.sent_to,
+            tick,
+            trust: &a.trust,
+        }
+    }
+}
+
+/// A state in the status message (alphabetical, as above).
+#[derive(Serialize)]
+struct StateJson {
+    omega: f64,
+    theta: f64,
+    v: f64,
+    x: f64,
+    y: f64,
+}
+
+fn links_json(ids: &[AgentId], snap: &TickSnapshot) -> serde_json::Value {
+    let mut states = Vec::new();
+    let mut requests = Vec::new();
+    for (id, agent) in ids.iter().zip(&snap.agents) {
+        let Some(agent) = agent else { continue };
+        states.extend(agent.sent_to.iter().map(|to| [*id, *to]));
+        requests.extend(agent.asked.iter().map(|to| [*id, *to]));
+    }
+    json!({
+        "tick": snap.tick,
+        "states": states,
+        "requests": requests,
+        "contacts": snap.contacts,
+    })
+}
+
+fn state_schema() -> serde_json::Value {
+    let number = json!({"type": "number"});
+    json!({
+        "type": "object",
+        "properties": {"x": number, "y": number, "theta": number, "v": number, "omega": number},
+    })
+}
+
+fn status_schema() -> serde_json::Value {
+    let numbers = json!({"type": "array", "items": {"type": "number"}});
+    let ids = json!({"type": "array", "items": {"type": "integer"}});
+    let counter = json!({"type": "integer"});
+    let counters: serde_json::Map<String, serde_json::Value> = AgentCounters::NAMES
+        .iter()
+        .map(|k| (k.to_string(), counter.clone()))
+        .collect();
+    json!({
+        "title": "swarm.AgentStatus",
+        "description": "One agent's state after its step; arrays indexed in agent_ids order (metadata \"swarm\")",
+        "type": "object",
+        "properties": {
+            "tick": {"type": "integer"},
+            "mode": {"type": ["string", "null"], "description": "misbehaviour mode, null when honest"},
+            "hops": {"type": "integer", "description": "hop count to the leader"},
+            "estimate": state_schema(),
+            "position_error_m": {"type": "number", "description": "distance of the EKF estimate from the true position"},
+            "trust": numbers.clone(),
+            "predictability": numbers,
+            "asked": ids.clone(),
+            "sent_to": ids,
+            "counters": {"type": "object", "properties": counters},
+        },
+    })
+}
+
+fn links_schema() -> serde_json::Value {
+    let pairs = json!({
+        "type": "array",
+        "items": {"type": "array", "items": {"type": "integer"}, "minItems": 2, "maxItems": 2},
+    });
+    json!({
+        "title": "swarm.Links",
+        "description": "The link graph of a tick as [from, to] robot-id pairs",
+        "type": "object",
+        "properties": {
+            "tick": {"type": "integer"},
+            "states": pairs.clone(),
+            "requests": pairs.clone(),
+            "contacts": pairs,
+        },
+    })
+}
