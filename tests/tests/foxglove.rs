@@ -1,4 +1,4 @@
-//! `swarm sim --foxglove`: a Foxglove client from outside the project
+//! `swarm sim --foxglove` and `swarm run --foxglove`: a Foxglove client from outside the project
 //! (Foxglove's `@foxglove/ws-protocol` on Node, with protobufjs decoding the
 //! messages with the schemas the server advertises; `tests/foxglove-client`)
 //! watches a real-time run live. It must see every channel of
@@ -17,16 +17,31 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use swarm_common::results::AgentCounters;
-use swarm_tests::{Scratch, binary};
+use swarm_tests::{Scratch, assert_nothing_left, binary, unique_run_id, wait_for};
 
-/// Ends the run by pid if the test fails before it exits.
-struct Run(Child);
+/// A process of the test, ended by pid if the test fails before it exits.
+struct Run(Option<Child>);
+
+impl Run {
+    fn spawn(command: &mut Command) -> Self {
+        Self(Some(command.spawn().expect("start the process")))
+    }
+
+    fn child(&mut self) -> &mut Child {
+        self.0.as_mut().expect("not waited for yet")
+    }
+
+    fn wait_with_output(mut self) -> std::process::Output {
+        self.0.take().unwrap().wait_with_output().unwrap()
+    }
+}
 
 impl Drop for Run {
     fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_none() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
+        let Some(child) = &mut self.0 else { return };
+        if child.try_wait().ok().flatten().is_none() {
+            let _ = child.kill();
+            let _ = child.wait();
         }
     }
 }
@@ -62,17 +77,17 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
     let out = dir.join("run");
     // A misbehaving agent from 3 s and a kill at 3.5 s: after the client
     // has connected.
-    let mut run = Run(Command::new(binary("swarm"))
-        .args(["sim", "--agents", "4", "--duration", "5"])
-        .args(["--misbehave", "2=liar@3", "--kill", "4@3.5"])
-        .args(["--foxglove", "127.0.0.1:0", "--quiet", "--out"])
-        .arg(&out)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap());
+    let mut run = Run::spawn(
+        Command::new(binary("swarm"))
+            .args(["sim", "--agents", "4", "--duration", "5"])
+            .args(["--misbehave", "2=liar@3", "--kill", "4@3.5"])
+            .args(["--foxglove", "127.0.0.1:0", "--quiet", "--out"])
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
+    );
     let (tx, rx) = std::sync::mpsc::channel();
-    let stderr = run.0.stderr.take().unwrap();
+    let stderr = run.child().stderr.take().unwrap();
     // Keeps reading (a full pipe would block the run) after the address.
     let reader = std::thread::spawn(move || {
         let mut text = String::new();
@@ -94,21 +109,95 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
     assert!(!url.ends_with(":0"), "the bound port is printed: {url}");
 
     // Subscribes to everything, stops reading, and is gone after 4 s.
-    let mut stalled = Run(Command::new("node")
-        .arg(client.join("client.js"))
-        .args([url.as_str(), "4", "--stall"])
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("run node (Node.js is needed; `cargo xtask setup` installs it)"));
+    let mut stalled = Run::spawn(
+        Command::new("node")
+            .arg(client.join("client.js"))
+            .args([url.as_str(), "4", "--stall"])
+            .stdout(Stdio::null()),
+    );
     let report = Command::new("node")
         .arg(client.join("client.js"))
         .args([url.as_str(), "60"])
         .output()
-        .expect("run node");
-    let status = run.0.wait().unwrap();
-    assert!(stalled.0.wait().unwrap().success(), "the stalled client");
+        .expect("run node (Node.js is needed; `cargo xtask setup` installs it)");
+    let status = run.child().wait().unwrap();
+    assert!(
+        stalled.child().wait().unwrap().success(),
+        "the stalled client"
+    );
     let stderr = reader.join().unwrap();
     assert!(status.success(), "swarm sim failed:\n{stderr}");
+    let live = check_live(&report, &out);
+    assert!(
+        live.modes.contains("liar"),
+        "agent 2's status shows it misbehaving after 3 s"
+    );
+    assert!(live.dead_seen.contains(&4), "the client saw agent 4 dead");
+    assert!(
+        live.events.iter().any(|e| e.2 == "kill agent 4"),
+        "{:?}",
+        live.events
+    );
+}
+
+#[test]
+fn the_world_of_a_realtime_swarm_run_streams_to_a_foxglove_client() {
+    let client = client_dir();
+    let dir = Scratch::new("foxglove-run");
+    let out = dir.join("run");
+    let run_id = unique_run_id("foxglove");
+    let run = Run::spawn(
+        Command::new(binary("swarm"))
+            .args(["run", "--mode", "realtime", "--agents", "3"])
+            .args(["--duration", "5", "--foxglove", "127.0.0.1:0"])
+            .args(["--quiet", "--run-id", &run_id, "--out"])
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped()),
+    );
+    // The world serves it and logs where.
+    let log = out.join("logs/world.log");
+    let url = wait_for(
+        "the world's foxglove address",
+        Duration::from_secs(120),
+        || {
+            let text = std::fs::read_to_string(&log).ok()?;
+            let at = text.find("foxglove: ws://")? + "foxglove: ".len();
+            let url = text[at..].split_whitespace().next()?.to_string();
+            Some(url)
+        },
+    );
+    assert!(!url.ends_with(":0"), "the bound port is logged: {url}");
+    let report = Command::new("node")
+        .arg(client.join("client.js"))
+        .args([url.as_str(), "60"])
+        .output()
+        .expect("run node (Node.js is needed; `cargo xtask setup` installs it)");
+    let output = run.wait_with_output();
+    assert!(
+        output.status.success(),
+        "swarm run failed:\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    check_live(&report, &out);
+    assert_nothing_left(&run_id);
+}
+
+/// What a client saw beyond what [`check_live`] checks.
+struct Live {
+    /// The misbehaviour modes in the statuses.
+    modes: BTreeSet<String>,
+    /// Agents seen dead (not reporting) on some tick.
+    dead_seen: BTreeSet<u32>,
+    /// (tick, level, message, name) of the /events messages.
+    events: Vec<(u64, String, String, String)>,
+}
+
+/// Checks the client's report of a run against the run's own file in
+/// `out`: the channels and schemas, every robot at ≥ 10 Hz, no tick
+/// missing, and every message of the ticks all channels were subscribed
+/// for equal to the file's.
+fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
     assert!(
         report.status.success(),
         "the Foxglove client failed:\n{}{}",
@@ -181,7 +270,7 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
     // Every robot's pose, on the wall clock, at ≥ 10 Hz (the run goes at
     // 20 Hz), and no tick missing between the first and the last seen.
     let tf = messages("/tf");
-    assert!(tf.len() >= 40, "{} /tf messages in a 5 s run", tf.len());
+    assert!(tf.len() >= 40, "{} /tf messages", tf.len());
     for id in &ids {
         let frame = format!("robot_{id}");
         let seen: Vec<f64> = tf
@@ -247,11 +336,15 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
 
     // Each agent's estimate and status exactly on the ticks it reported
     // (agent 4 is dead from 3.5 s), with its trust rows and counters.
-    let mut saw_liar = false;
+    let mut modes = BTreeSet::new();
+    let mut dead_seen = BTreeSet::new();
     for (i, id) in ids.iter().enumerate() {
         let reported: BTreeSet<u64> = (first..=last)
             .filter(|t| file[t].agents[i].is_some())
             .collect();
+        if reported.len() < (first..=last).count() {
+            dead_seen.insert(*id);
+        }
         let estimates = window(&format!("/agent/{id}/estimate"));
         assert_eq!(
             estimates.keys().copied().collect::<BTreeSet<_>>(),
@@ -278,14 +371,11 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
                 assert!(status["counters"][name].is_u64(), "counter {name}");
             }
             assert_eq!(status["mode"].as_str(), agent.mode.as_deref());
-            saw_liar |= status["mode"] == "liar";
+            if let Some(mode) = status["mode"].as_str() {
+                modes.insert(mode.to_string());
+            }
         }
     }
-    assert!(saw_liar, "agent 2's status shows it misbehaving after 3 s");
-    assert!(
-        (first..=last).any(|t| file[&t].agents[3].is_none()),
-        "the client saw agent 4 dead"
-    );
 
     // The events of the file's ticks in the window, as Log messages.
     let events: Vec<(u64, String, String, String)> = messages("/events")
@@ -323,7 +413,6 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
         })
         .collect();
     assert_eq!(events, expected_events);
-    assert!(events.iter().any(|e| e.2 == "kill agent 4"), "{events:?}");
 
     // Camera frames at 1 Hz, whole.
     let cam = &recording.info.scenario.camera;
@@ -353,4 +442,9 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
         times.contains(&swarm_recording::log_time_ns(last, dt)),
         "a time broadcast for tick {last}"
     );
+    Live {
+        modes,
+        dead_seen,
+        events,
+    }
 }
