@@ -9,8 +9,8 @@ use foxglove::messages::{
     Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate,
     TextPrimitive, Timestamp, Vector3, line_primitive, log,
 };
+use schemars::{JsonSchema, Schema, SchemaGenerator, json_schema};
 use serde::Serialize;
-use serde_json::json;
 use std::collections::BTreeMap;
 use std::ops::Range;
 use swarm_common::results::AgentCounters;
@@ -419,7 +419,7 @@ fn channel_specs(ids: &[AgentId]) -> Vec<ChannelSpec> {
         ids.iter()
             .map(|id| proto::<PoseInFrame>(format!("/agent/{id}/estimate"))),
     );
-    let status_schema = status_schema().to_string();
+    let status_schema = json_schema_of::<Status>();
     specs.extend(ids.iter().map(|id| {
         json(
             format!("/agent/{id}/status"),
@@ -430,7 +430,7 @@ fn channel_specs(ids: &[AgentId]) -> Vec<ChannelSpec> {
     specs.push(json(
         "/links".into(),
         "swarm.Links",
-        &links_schema().to_string(),
+        &json_schema_of::<Links>(),
     ));
     specs.push(ChannelSpec {
         topic: SNAPSHOT_TOPIC.into(),
@@ -485,22 +485,58 @@ fn pose(s: &RobotState) -> Pose {
     }
 }
 
-/// A `/agent/ID/status` message, serialised straight from the snapshot: at
-/// 50 robots a `serde_json::Value` tree of its two N-long rows cost more than
-/// writing the JSON. Fields are in the alphabetical order the `Value` maps
-/// produced (`counters` in its declaration order; JSON readers ignore order).
-#[derive(Serialize)]
+/// The JSON Schema of a JSON channel's message type, derived from the type
+/// (its doc comments are the descriptions).
+fn json_schema_of<T: JsonSchema>() -> String {
+    schemars::schema_for!(T).to_value().to_string()
+}
+
+// Serialised straight from the snapshot: at 50 robots a `serde_json::Value`
+// tree of its two N-long rows cost more than writing the JSON. Fields are in
+// alphabetical order, as the first files' `Value` maps wrote them (`counters`
+// in its declaration order; JSON readers ignore order). The doc comments are
+// the schema's descriptions.
+/// One agent's state after its step; arrays indexed in agent_ids order
+/// (metadata "swarm").
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "swarm.AgentStatus")]
 struct Status<'a> {
+    /// Robots this agent asked for their state (its in-links).
     asked: &'a [AgentId],
+    /// Cumulative since the agent (re)started.
+    #[schemars(schema_with = "counters_schema")]
     counters: &'a AgentCounters,
     estimate: StateJson,
+    /// Hop count to the leader.
     hops: u32,
+    /// Misbehaviour mode, null when honest.
     mode: &'a Option<String>,
+    /// Distance of the EKF estimate from the true position.
     position_error_m: f64,
     predictability: &'a [f64],
+    /// Robots this agent sent its state to (its out-links).
     sent_to: &'a [AgentId],
     tick: u64,
     trust: &'a [f64],
+}
+
+/// The counters are declared by a macro in swarm-common, which knows their
+/// names but does not derive schemas: an object of those integers.
+fn counters_schema(_: &mut SchemaGenerator) -> Schema {
+    let properties: serde_json::Map<String, serde_json::Value> = AgentCounters::NAMES
+        .iter()
+        .map(|name| {
+            (
+                name.to_string(),
+                json_schema!({"type": "integer", "minimum": 0}).into(),
+            )
+        })
+        .collect();
+    json_schema!({
+        "type": "object",
+        "properties": properties,
+        "required": AgentCounters::NAMES,
+    })
 }
 
 impl<'a> Status<'a> {
@@ -527,8 +563,10 @@ impl<'a> Status<'a> {
     }
 }
 
-/// A state in the status message (alphabetical, as above).
-#[derive(Serialize)]
+// Alphabetical, as above; inlined, as the hand-written schemas had it.
+/// The agent's EKF estimate.
+#[derive(Serialize, JsonSchema)]
+#[schemars(inline)]
 struct StateJson {
     omega: f64,
     theta: f64,
@@ -537,7 +575,21 @@ struct StateJson {
     y: f64,
 }
 
-fn links_json(ids: &[AgentId], snap: &TickSnapshot) -> serde_json::Value {
+// Fields in alphabetical order, as the first files' `Value` maps wrote them.
+/// The link graph of a tick as [from, to] robot-id pairs.
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "swarm.Links")]
+struct Links<'a> {
+    /// Pairs that touched in this tick's world step.
+    contacts: &'a [(AgentId, AgentId)],
+    /// Requests for a state sent.
+    requests: Vec<[AgentId; 2]>,
+    /// States sent.
+    states: Vec<[AgentId; 2]>,
+    tick: u64,
+}
+
+fn links_json<'a>(ids: &[AgentId], snap: &'a TickSnapshot) -> Links<'a> {
     let mut states = Vec::new();
     let mut requests = Vec::new();
     for (id, agent) in ids.iter().zip(&snap.agents) {
@@ -545,63 +597,10 @@ fn links_json(ids: &[AgentId], snap: &TickSnapshot) -> serde_json::Value {
         states.extend(agent.sent_to.iter().map(|to| [*id, *to]));
         requests.extend(agent.asked.iter().map(|to| [*id, *to]));
     }
-    json!({
-        "tick": snap.tick,
-        "states": states,
-        "requests": requests,
-        "contacts": snap.contacts,
-    })
-}
-
-fn state_schema() -> serde_json::Value {
-    let number = json!({"type": "number"});
-    json!({
-        "type": "object",
-        "properties": {"x": number, "y": number, "theta": number, "v": number, "omega": number},
-    })
-}
-
-fn status_schema() -> serde_json::Value {
-    let numbers = json!({"type": "array", "items": {"type": "number"}});
-    let ids = json!({"type": "array", "items": {"type": "integer"}});
-    let counter = json!({"type": "integer"});
-    let counters: serde_json::Map<String, serde_json::Value> = AgentCounters::NAMES
-        .iter()
-        .map(|k| (k.to_string(), counter.clone()))
-        .collect();
-    json!({
-        "title": "swarm.AgentStatus",
-        "description": "One agent's state after its step; arrays indexed in agent_ids order (metadata \"swarm\")",
-        "type": "object",
-        "properties": {
-            "tick": {"type": "integer"},
-            "mode": {"type": ["string", "null"], "description": "misbehaviour mode, null when honest"},
-            "hops": {"type": "integer", "description": "hop count to the leader"},
-            "estimate": state_schema(),
-            "position_error_m": {"type": "number", "description": "distance of the EKF estimate from the true position"},
-            "trust": numbers.clone(),
-            "predictability": numbers,
-            "asked": ids.clone(),
-            "sent_to": ids,
-            "counters": {"type": "object", "properties": counters},
-        },
-    })
-}
-
-fn links_schema() -> serde_json::Value {
-    let pairs = json!({
-        "type": "array",
-        "items": {"type": "array", "items": {"type": "integer"}, "minItems": 2, "maxItems": 2},
-    });
-    json!({
-        "title": "swarm.Links",
-        "description": "The link graph of a tick as [from, to] robot-id pairs",
-        "type": "object",
-        "properties": {
-            "tick": {"type": "integer"},
-            "states": pairs.clone(),
-            "requests": pairs.clone(),
-            "contacts": pairs,
-        },
-    })
+    Links {
+        contacts: &snap.contacts,
+        requests,
+        states,
+        tick: snap.tick,
+    }
 }

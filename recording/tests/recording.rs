@@ -367,3 +367,108 @@ fn damage_inside_a_complete_file_is_an_error() {
         "{err}"
     );
 }
+
+/// Whether `value` fits `schema`, in the subset of JSON Schema the JSON
+/// channels' derived schemas use; an object may hold only the properties
+/// its schema lists (so every field is described). The reason if not.
+fn check_schema(
+    value: &serde_json::Value,
+    schema: &serde_json::Value,
+    at: &str,
+) -> Result<(), String> {
+    use serde_json::Value;
+    let types: Vec<&str> = match &schema["type"] {
+        Value::String(t) => vec![t.as_str()],
+        Value::Array(ts) => ts.iter().filter_map(Value::as_str).collect(),
+        _ => return Err(format!("{at}: the schema gives no type")),
+    };
+    let fits = |t: &str| match t {
+        "object" => value.is_object(),
+        "array" => value.is_array(),
+        "integer" => value.is_u64() || value.is_i64(),
+        "number" => value.is_number(),
+        "string" => value.is_string(),
+        "null" => value.is_null(),
+        _ => false,
+    };
+    if !types.iter().any(|t| fits(t)) {
+        return Err(format!("{at}: {value} is not {types:?}"));
+    }
+    if let Some(min) = schema["minimum"].as_f64() {
+        if value.as_f64().is_some_and(|v| v < min) {
+            return Err(format!("{at}: {value} < {min}"));
+        }
+    }
+    if let Value::Object(fields) = value {
+        let properties = schema["properties"]
+            .as_object()
+            .cloned()
+            .unwrap_or_default();
+        for required in schema["required"].as_array().into_iter().flatten() {
+            let name = required.as_str().unwrap();
+            if !fields.contains_key(name) {
+                return Err(format!("{at}: {name} is required but missing"));
+            }
+        }
+        for (name, field) in fields {
+            let Some(sub) = properties.get(name) else {
+                return Err(format!("{at}: {name} is not in the schema"));
+            };
+            check_schema(field, sub, &format!("{at}.{name}"))?;
+        }
+    }
+    if let Value::Array(items) = value {
+        if let Some(n) = schema["minItems"].as_u64() {
+            if (items.len() as u64) < n {
+                return Err(format!("{at}: fewer than {n} items"));
+            }
+        }
+        if let Some(n) = schema["maxItems"].as_u64() {
+            if items.len() as u64 > n {
+                return Err(format!("{at}: more than {n} items"));
+            }
+        }
+        for (i, item) in items.iter().enumerate() {
+            let sub = match schema["prefixItems"].get(i) {
+                Some(sub) => sub,
+                None => &schema["items"],
+            };
+            check_schema(item, sub, &format!("{at}[{i}]"))?;
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn every_json_message_fits_the_schema_its_channel_declares() {
+    let info = common::info(4);
+    let path = tmp("schemas.mcap");
+    let (rec, _) = write_ticks(&path, &info, options(4), 0..TICKS, None);
+    rec.finish().unwrap();
+    let bytes = std::fs::read(&*path).unwrap();
+    let mut checked = BTreeMap::<String, usize>::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        if message.channel.message_encoding != "json" {
+            continue;
+        }
+        let schema = message
+            .channel
+            .schema
+            .as_ref()
+            .expect("a JSON channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        let schema: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+        let value: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+        let topic = &message.channel.topic;
+        if let Err(why) = check_schema(&value, &schema, topic) {
+            panic!("tick {}: {why}", message.sequence);
+        }
+        *checked.entry(topic.clone()).or_default() += 1;
+    }
+    // Every JSON channel, the dead agent's status on fewer ticks.
+    assert_eq!(checked["/links"], TICKS as usize);
+    for id in info.scenario.agent_ids() {
+        assert!(checked[&format!("/agent/{id}/status")] >= TICKS as usize - 3);
+    }
+}
