@@ -202,6 +202,32 @@ pub fn choose_out(params: &Params, askers: &[(usize, u32)]) -> Vec<usize> {
     choose(&scored, params.c_out, params.d_max_out).0
 }
 
+/// The OUT choice with turns (robust trust): as many askers as
+/// [`choose_out`] answers, the same ones, except that an asker this node
+/// has left waiting `patience` ticks or more since it first asked
+/// (`waited`) goes first, the longest waiting first. Eq 192 alone declines the same asker
+/// tick after tick when more ask than it serves (equal in-degrees tie to
+/// the smaller index), so a live peer looked silent to it; with turns no
+/// asker waits much beyond `patience` + ⌈A / d_max_out⌉ ticks (A askers
+/// waiting as long). Returns the indices ascending.
+pub fn choose_out_in_turn(
+    params: &Params,
+    askers: &[(usize, u32)],
+    waited: &[u64],
+    patience: u64,
+) -> Vec<usize> {
+    let degree = choose_out(params, askers).len();
+    let mut ranked: Vec<(usize, u64, f64)> = askers
+        .iter()
+        .zip(waited)
+        .map(|(&(j, d), &w)| (j, if w >= patience { w } else { 0 }, out_score(params, d)))
+        .collect();
+    ranked.sort_unstable_by(|a, b| b.1.cmp(&a.1).then(b.2.total_cmp(&a.2)).then(a.0.cmp(&b.0)));
+    let mut chosen: Vec<usize> = ranked.iter().take(degree).map(|&(j, _, _)| j).collect();
+    chosen.sort_unstable();
+    chosen
+}
+
 /// eq 177: the indices j ≠ i with ‖x_i − x_j‖ < r_vis, ascending. Nodes with
 /// a non-finite position are never visible.
 pub fn visible(positions: &[[f64; 2]], i: usize, r_vis: f64) -> Vec<usize> {
@@ -225,6 +251,51 @@ mod tests {
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() < 1e-12
+    }
+
+    #[test]
+    fn an_asker_declined_too_long_is_answered_first() {
+        let p = Params::default();
+        // Four askers with equal in-degrees: eq 192 alone answers the two
+        // smallest indices, every tick.
+        let askers = [(1, 2), (3, 2), (5, 2), (7, 2)];
+        let degree = choose_out(&p, &askers).len();
+        assert!(degree >= 1 && degree < askers.len(), "{degree}");
+        // Nobody kept waiting: eq 192's choice.
+        assert_eq!(
+            choose_out_in_turn(&p, &askers, &[0, 3, 9, 9], 10),
+            choose_out(&p, &askers)
+        );
+        // With turns, each asker is answered within patience + ⌈4 / degree⌉ ticks.
+        let patience = 10;
+        let mut waited = [0u64; 4];
+        let mut last_answered = [0u64; 4];
+        for tick in 1..60u64 {
+            let chosen = choose_out_in_turn(&p, &askers, &waited, patience);
+            assert_eq!(chosen.len(), degree);
+            for (k, &(j, _)) in askers.iter().enumerate() {
+                if chosen.contains(&j) {
+                    assert!(
+                        tick - last_answered[k] <= patience + 4u64.div_ceil(degree as u64),
+                        "{j} waited since {}",
+                        last_answered[k]
+                    );
+                    last_answered[k] = tick;
+                    waited[k] = 0;
+                } else {
+                    waited[k] += 1;
+                }
+            }
+        }
+        assert!(last_answered.iter().all(|&t| t > 40), "{last_answered:?}");
+        // Among askers not kept waiting, eq 196 decides: in-degree 3 last.
+        let mixed = [(1, 3), (2, 0), (4, 1), (6, 2)];
+        assert_eq!(
+            choose_out_in_turn(&p, &mixed, &[5; 4], 10),
+            choose_out(&p, &mixed)
+        );
+        assert!(!choose_out(&p, &mixed).contains(&1));
+        assert!(choose_out_in_turn(&p, &mixed, &[12, 0, 0, 0], 10).contains(&1));
     }
 
     #[test]

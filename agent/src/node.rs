@@ -75,12 +75,45 @@ const AGREEMENT_RATE: f64 = 0.2;
 /// excused for breaking the barrier with another (it may be fleeing).
 const FLEEING_RANGE: f64 = 2.0;
 
-/// Requests a peer must have left unanswered, besides the time, before it
-/// counts as unresponsive: one or two asks over a long gap prove nothing.
-const UNRESPONSIVE_ASKS: u32 = 10;
+/// An unresponsive peer is left out of the IN choice, but asked once every
+/// this many ticks (0.5 s) since its first unanswered request: an answer
+/// makes it responsive again at once.
+const UNRESPONSIVE_PROBE_TICKS: u64 = 10;
+
+/// Robust trust: an asker left waiting this many ticks (0.5 s) is
+/// answered before the others ([`links::choose_out_in_turn`]), well within
+/// the `trust.unresponsive_s` after which it would take this robot for
+/// silent.
+const OUT_PATIENCE_TICKS: u64 = 10;
+
+/// Robust trust: added to eq 193's score of a peer the board senses whose
+/// claims were not checked within [`COOPERATION_TICKS`] (above α = 1.1, the
+/// most a trusted peer scores): a liar is asked while it can be caught.
+/// With the turns of the OUT choice, 29 of 34 robots that sensed a liar on
+/// 20-robot grids distrusted it at the end without it, 44 of 45 with it.
+const EVIDENCE_ASK_BONUS: f64 = 1.5;
 
 /// Agreement below which a voter's rows count as forged (robust trust).
 const AGREEMENT_FLOOR: f64 = 0.5;
+
+/// Requests to one peer not answered since its last answer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Unanswered {
+    /// Ticks of the first and the last of them.
+    since: u64,
+    last: u64,
+    asks: u32,
+}
+
+impl Unanswered {
+    fn at(tick: u64) -> Self {
+        Self {
+            since: tick,
+            last: tick,
+            asks: 0,
+        }
+    }
+}
 
 /// Why a message's tick rules it out.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -263,9 +296,12 @@ pub struct Agent {
     last_check: Vec<Option<(u64, Check)>>,
     /// Robust trust: each peer's motion as the board follows it.
     tracks: Vec<Option<evidence::Track>>,
-    /// Per peer: the tick of the first request not answered since its last
-    /// answer, and the requests sent since (the unresponsive state).
-    unanswered: Vec<Option<(u64, u32)>>,
+    /// Per peer: the requests not answered since its last answer (the
+    /// unresponsive state).
+    unanswered: Vec<Option<Unanswered>>,
+    /// Per peer: the first tick it asked this robot since this robot last
+    /// answered it (the OUT choice's turns, robust trust).
+    declined_since: Vec<Option<u64>>,
     /// Last hop count each peer reported; own entry: h_i.
     hops: Vec<u32>,
     /// Nodes asked at k − 1 (`[0]`) and k − 2 (`[1]`).
@@ -349,6 +385,7 @@ impl Agent {
             last_check: vec![None; n],
             tracks: vec![None; n],
             unanswered: vec![None; n],
+            declined_since: vec![None; n],
             hops: initial_hops,
             asked: [Vec::new(), Vec::new()],
             sent_to: Vec::new(),
@@ -667,6 +704,16 @@ impl Agent {
                 elapsed,
             );
         }
+        // An unresponsive peer is held at neutral trust: not counted on, no
+        // vote weight, and not distrusted (silence may be a fault, not
+        // intent). It regrows at λ1 per tick once it answers again.
+        if self.config.robust_trust() && !taken_over {
+            for j in (0..self.trust.len()).filter(|&j| j != me) {
+                if self.is_unresponsive(j, tick) {
+                    self.trust[j] = self.trust[j].min(0.0);
+                }
+            }
+        }
         let heard_hops: Vec<u32> = heard.iter().map(|&j| self.hops[j]).collect();
         let eq182 = hops::update_hops(
             me == self.config.leader,
@@ -725,8 +772,12 @@ impl Agent {
             Some(MisbehaviourMode::Silent) => (Vec::new(), Vec::new()),
             Some(MisbehaviourMode::Flood) => (visible.clone(), visible),
             _ => {
+                let robust = self.config.robust_trust();
+                // Robust trust: an unresponsive peer is not a source; it
+                // is only probed (below).
                 let candidates: Vec<(usize, f64)> = visible
                     .iter()
+                    .filter(|&&j| !(robust && self.is_unresponsive(j, tick)))
                     .map(|&j| {
                         let (distance, closing) = self.approach(j);
                         (
@@ -739,19 +790,45 @@ impl Agent {
                                 self.hops[j],
                                 distance,
                                 closing,
-                            ),
+                            ) + self.evidence_bonus(j, tick),
                         )
                     })
                     .collect();
-                (
-                    links::choose_in(p, &candidates),
-                    links::choose_out(p, &askers),
-                )
+                let mut ask = links::choose_in(p, &candidates);
+                if robust {
+                    self.probe_unresponsive(tick, &visible, &candidates, &mut ask);
+                }
+                let answer = if robust {
+                    let waited: Vec<u64> = askers
+                        .iter()
+                        .map(|&(j, _)| self.declined_since[j].map_or(0, |t| tick.saturating_sub(t)))
+                        .collect();
+                    links::choose_out_in_turn(p, &askers, &waited, OUT_PATIENCE_TICKS)
+                } else {
+                    links::choose_out(p, &askers)
+                };
+                (ask, answer)
             }
         };
+        // An asker waits until it is answered, also over the ticks it asks
+        // someone else (as its own count of unanswered requests does).
+        for &(j, _) in &askers {
+            self.declined_since[j].get_or_insert(tick);
+        }
+        for &j in &answer {
+            self.declined_since[j] = None;
+        }
+        let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
         for &j in &ask {
-            let (_, asks) = self.unanswered[j].get_or_insert((tick, 0));
-            *asks += 1;
+            let held = self.is_unresponsive(j, tick);
+            let run = self.unanswered[j].get_or_insert(Unanswered::at(tick));
+            // Asked again after a long gap: the need lapsed in between, and
+            // a peer serving its askers in turn had no request to answer.
+            if tick - run.last > gap && !held {
+                *run = Unanswered::at(tick);
+            }
+            run.last = tick;
+            run.asks += 1;
         }
         let in_degree = ask.len() as u32;
         let output = self.messages(tick, mode, &ask, &answer, in_degree, command);
@@ -1130,20 +1207,83 @@ impl Agent {
     }
 
     /// Whether peer j is unresponsive (robust trust): asked at least
-    /// [`UNRESPONSIVE_ASKS`] times over `trust.unresponsive_s` without a
-    /// single answer. A peer behind a lossy radio answers some of them and
-    /// is not. This is no distrust; nothing acts on it yet (the game asking
-    /// someone else instead was tried: a peer that answers others, out of
-    /// its d_max_out, is unresponsive to this robot too, and the changed
-    /// links cost an honest pair in distrust in one liar run).
+    /// [`TrustConfig::UNRESPONSIVE_ASKS`] times over `trust.unresponsive_s`
+    /// (never [`TrustConfig::UNRESPONSIVE_GAP_S`] apart, the last no longer
+    /// ago than that) without a single answer. A peer behind a lossy radio answers some of
+    /// them and is not; a live honest peer answers every asker in turn
+    /// ([`links::choose_out_in_turn`]), so only a silent, dead or cut-off
+    /// one is. It is held at trust ≤ 0, left out of the IN choice and only
+    /// probed ([`Self::probe_unresponsive`]); one answer clears it.
     fn is_unresponsive(&self, j: usize, tick: u64) -> bool {
         if !self.config.robust_trust() {
             return false;
         }
         let span = (self.config.trust.unresponsive_s / self.config.dt).round() as u64;
-        self.unanswered[j].is_some_and(|(since, asks)| {
-            asks >= UNRESPONSIVE_ASKS && tick.saturating_sub(since) >= span
+        let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
+        self.unanswered[j].is_some_and(|run| {
+            run.asks >= TrustConfig::UNRESPONSIVE_ASKS
+                && tick.saturating_sub(run.since) >= span
+                && tick.saturating_sub(run.last) <= gap
         })
+    }
+
+    /// Asks the unresponsive peers in reach once every
+    /// [`UNRESPONSIVE_PROBE_TICKS`] since their first unanswered request, in
+    /// a free slot of `ask` or in place of its lowest-scored choice, so that
+    /// one that answers again is heard at once.
+    fn probe_unresponsive(
+        &self,
+        tick: u64,
+        visible: &[usize],
+        candidates: &[(usize, f64)],
+        ask: &mut Vec<usize>,
+    ) {
+        let d_max = self.config.params.d_max_in as usize;
+        for &j in visible {
+            let due = self.unanswered[j].is_some_and(|Unanswered { since, .. }| {
+                tick.saturating_sub(since) % UNRESPONSIVE_PROBE_TICKS == 0
+            });
+            if !due || !self.is_unresponsive(j, tick) || ask.contains(&j) || d_max == 0 {
+                continue;
+            }
+            if ask.len() >= d_max {
+                let score = |k: usize| {
+                    candidates
+                        .iter()
+                        .find(|(c, _)| *c == k)
+                        .map_or(f64::INFINITY, |(_, s)| *s)
+                };
+                let lowest = (0..ask.len()).min_by(|&a, &b| {
+                    score(ask[a])
+                        .total_cmp(&score(ask[b]))
+                        .then(ask[b].cmp(&ask[a]))
+                });
+                match lowest {
+                    Some(at) if !self.is_unresponsive(ask[at], tick) => {
+                        ask.remove(at);
+                    }
+                    _ => continue,
+                }
+            }
+            ask.push(j);
+            ask.sort_unstable();
+        }
+    }
+
+    /// Robust trust: an IN bonus for a peer the board senses whose claims
+    /// this robot has not checked lately, so that what it claims is heard
+    /// while it can be checked.
+    fn evidence_bonus(&self, j: usize, tick: u64) -> f64 {
+        if !self.config.robust_trust() {
+            return 0.0;
+        }
+        let sensed = self.sensed.iter().any(|(k, _)| *k == j);
+        let checked = self.last_check[j].is_some_and(|(t, _)| tick - t <= COOPERATION_TICKS);
+        if sensed && !checked {
+            EVIDENCE_ASK_BONUS
+        } else {
+            0.0
+        }
     }
 
     /// Every peer's unresponsive state at `tick` (see [`Self::is_unresponsive`]).
@@ -1996,14 +2136,29 @@ mod tests {
         let three = 2;
         let first = *asked.first().unwrap();
         assert!(a.unresponsive(100)[three]);
-        // Noticed within 2 s (40 ticks) of the first request, not before 1.5 s.
-        let (b, _) = asked_robot_3(first + 40, |_| false);
-        assert!(b.unresponsive(first + 40)[three]);
-        let (c, _) = asked_robot_3(first + 30, |_| false);
-        assert!(!c.unresponsive(first + 30)[three]);
-        // One answer clears it.
-        let (d, _) = asked_robot_3(100, |t| t == 99);
-        assert!(!d.unresponsive(100)[three]);
+        // Noticed 1.5 s (30 ticks) after the first request, not before.
+        let (b, _) = asked_robot_3(first + 30, |_| false);
+        assert!(b.unresponsive(first + 30)[three]);
+        let (c, _) = asked_robot_3(first + 29, |_| false);
+        assert!(!c.unresponsive(first + 29)[three]);
+        // Held at neutral trust, no longer a source: asked only as a probe,
+        // every 0.5 s since the first request.
+        assert!(a.trust()[three] <= 0.0, "{}", a.trust()[three]);
+        assert!(c.trust()[three] > 0.9, "{}", c.trust()[three]);
+        let probes: Vec<u64> = asked.iter().copied().filter(|&t| t > first + 30).collect();
+        assert!(!probes.is_empty());
+        assert!(
+            probes.iter().all(|t| (t - first) % 10 == 0),
+            "{probes:?} (first request {first})"
+        );
+        // The first answer, to a probe, makes it responsive again at once.
+        let back = first + 50;
+        let (_, asked_d) = asked_robot_3(back + 12, |t| t > back);
+        let answered = asked_d.iter().find(|&&t| t + 2 > back).unwrap() + 2;
+        let (e, _) = asked_robot_3(answered, |t| t > back);
+        assert!(!e.unresponsive(answered)[three], "answered at {answered}");
+        let (f, _) = asked_robot_3(answered - 1, |t| t > back);
+        assert!(f.unresponsive(answered - 1)[three]);
     }
 
     #[test]

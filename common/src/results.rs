@@ -7,10 +7,11 @@
 //! tick-major, robots in `agent_ids` order, each state as x, y, θ, V, ω, each
 //! an f64 as its 8 little-endian IEEE-754 bytes.
 
-use crate::scenario::{Scenario, Target};
+use crate::scenario::{Scenario, Target, TrustConfig};
 use crate::{AgentId, RobotState};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+use std::collections::{BTreeSet, HashMap};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -52,6 +53,13 @@ pub struct Summary {
     pub detection: Vec<Detection>,
     /// Ordered honest–honest pairs (observer, target) whose final trust is negative.
     pub false_positive_pairs: u64,
+    /// Ordered honest–honest pairs (asker, asked) in which the asker asked
+    /// at least [`TrustConfig::UNRESPONSIVE_ASKS`] times over
+    /// `trust.unresponsive_s` without an answer in between while the asked
+    /// robot's agent was alive: a live robot that looked unresponsive to
+    /// another (should be 0).
+    #[serde(default)]
+    pub unanswered_honest_pairs: u64,
     pub max_in_degree: u32,
     pub max_out_degree: u32,
     /// (agent, tick) pairs in which an agent sent more states than its chosen
@@ -199,6 +207,39 @@ pub struct Detection {
     /// Contact events between it and any robot.
     #[serde(default)]
     pub contacts: u64,
+    /// Honest observers that needed it and went without: asked it at least
+    /// [`TrustConfig::UNRESPONSIVE_ASKS`] times over at least
+    /// [`NOTICE_BAR_S`], never more than [`TrustConfig::UNRESPONSIVE_GAP_S`]
+    /// apart, with no answer from it in between (it is silent, dead or cut
+    /// off), after it started.
+    #[serde(default)]
+    pub needed_by: u32,
+    /// Of those, the ones that noticed, every time they went without: their
+    /// trust in it was at most 0 at some tick while they did (robust trust
+    /// holds an unresponsive peer there).
+    #[serde(default)]
+    pub noticed_by: u32,
+    /// Worst, over the noticing observers, of the time from the first
+    /// unanswered request to the notice (s); null if nobody noticed.
+    #[serde(default)]
+    pub time_to_notice_s: Option<f64>,
+}
+
+/// How long an observer must have gone without answers from a robot to
+/// count as needing it (issue 11: noticed within 2 s).
+pub const NOTICE_BAR_S: f64 = 2.0;
+
+/// An asker's run of requests to one robot without an answer in between.
+#[derive(Clone, Copy, Debug)]
+struct Unanswered {
+    /// Ticks of the first and the last unanswered request.
+    first: u64,
+    last: u64,
+    asks: u32,
+    /// First tick in the run at which the asker's trust in it was ≤ 0.
+    noticed: Option<u64>,
+    /// The asked robot's agent did not report at some tick of the run (dead).
+    down: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -373,6 +414,24 @@ pub struct Collector {
     first_near_miss: Vec<Vec<Option<u64>>>,
     /// Contacts of watched w with any robot.
     watched_contacts: Vec<u64>,
+    index_of: HashMap<AgentId, usize>,
+    /// Whom each agent asked at the previous tick and at this one, and whom
+    /// it sent its state to at this one (answers to the previous asks).
+    asked_before: Vec<Vec<usize>>,
+    asked_now: Vec<Vec<usize>>,
+    sent_now: Vec<Vec<usize>>,
+    reported_now: Vec<bool>,
+    /// Open runs of unanswered requests, by (asker, asked).
+    unanswered: HashMap<(usize, usize), Unanswered>,
+    unanswered_honest: BTreeSet<(usize, usize)>,
+    unresponsive_ticks: u64,
+    gap_ticks: u64,
+    /// `needed[w][i]`, `missed[w][i]` (a needing run without a notice) and
+    /// the worst notice delay (ticks) of observer i for watched w.
+    needed: Vec<Vec<bool>>,
+    missed: Vec<Vec<bool>>,
+    notice_delay: Vec<Vec<Option<u64>>>,
+    notice_bar_ticks: u64,
     r_vis: f64,
     r_sense: f64,
     ticks: u64,
@@ -424,6 +483,24 @@ impl Collector {
             sensed: vec![vec![false; n]; scenario.misbehaving.len()],
             first_near_miss: vec![vec![None; n]; scenario.misbehaving.len()],
             watched_contacts: vec![0; scenario.misbehaving.len()],
+            index_of: scenario
+                .agent_ids()
+                .into_iter()
+                .enumerate()
+                .map(|(i, id)| (id, i))
+                .collect(),
+            asked_before: vec![Vec::new(); n],
+            asked_now: vec![Vec::new(); n],
+            sent_now: vec![Vec::new(); n],
+            reported_now: vec![false; n],
+            unanswered: HashMap::new(),
+            unanswered_honest: BTreeSet::new(),
+            unresponsive_ticks: (scenario.trust.unresponsive_s / scenario.dt).round() as u64,
+            gap_ticks: (TrustConfig::UNRESPONSIVE_GAP_S / scenario.dt).round() as u64,
+            needed: vec![vec![false; n]; scenario.misbehaving.len()],
+            missed: vec![vec![false; n]; scenario.misbehaving.len()],
+            notice_delay: vec![vec![None; n]; scenario.misbehaving.len()],
+            notice_bar_ticks: (NOTICE_BAR_S / scenario.dt).round() as u64,
             r_vis: scenario.params.r_vis,
             r_sense: scenario.scaling.r_sense,
             ticks: 0,
@@ -452,6 +529,7 @@ impl Collector {
         honest_min_distance: f64,
         states: &[RobotState],
     ) {
+        self.settle_requests();
         for (w, (target, _, from_tick)) in self.watched.iter().enumerate() {
             for (i, s) in states.iter().enumerate() {
                 if i == *target {
@@ -509,6 +587,12 @@ impl Collector {
             if trust[*target] < 0.0 && self.first_negative[w][index].is_none() {
                 self.first_negative[w][index] = Some(self.ticks);
             }
+            if let Some(run) = self.unanswered.get_mut(&(index, *target))
+                && run.noticed.is_none()
+                && trust[*target] <= 0.0
+            {
+                run.noticed = Some(self.ticks);
+            }
         }
         if self.honest[index] {
             self.ekf_sq_sum += (estimate.x - truth.x).powi(2) + (estimate.y - truth.y).powi(2);
@@ -516,6 +600,104 @@ impl Collector {
         }
         self.max_in = self.max_in.max(in_degree as u32);
         self.max_out = self.max_out.max(out_degree as u32);
+    }
+
+    /// Whom an agent asked for data and whom it sent its state to at this
+    /// tick (its report's `asked` and `sent_to`). An agent that does not
+    /// report (dead) asks and answers nobody.
+    pub fn record_links(&mut self, index: usize, asked: &[AgentId], sent_to: &[AgentId]) {
+        let to_index = |ids: &[AgentId]| -> Vec<usize> {
+            ids.iter()
+                .filter_map(|id| self.index_of.get(id).copied())
+                .collect()
+        };
+        let (asked, sent) = (to_index(asked), to_index(sent_to));
+        self.asked_now[index] = asked;
+        self.sent_now[index] = sent;
+        self.reported_now[index] = true;
+    }
+
+    /// Matches the requests of the previous tick with this tick's answers
+    /// (a request sent at k is answered at k + 1) and moves the runs of
+    /// unanswered requests on.
+    fn settle_requests(&mut self) {
+        let now = self.ticks;
+        for i in 0..self.asked_before.len() {
+            for k in 0..self.asked_before[i].len() {
+                let j = self.asked_before[i][k];
+                if self.sent_now[j].contains(&i) {
+                    self.close_run(i, j);
+                } else {
+                    let asked_at = now.saturating_sub(1);
+                    let fresh = Unanswered {
+                        first: asked_at,
+                        last: asked_at,
+                        asks: 0,
+                        noticed: None,
+                        down: false,
+                    };
+                    // After a long gap the need lapsed: a new run (as the
+                    // agents count it).
+                    if self
+                        .unanswered
+                        .get(&(i, j))
+                        .is_some_and(|run| asked_at - run.last > self.gap_ticks)
+                    {
+                        self.close_run(i, j);
+                    }
+                    let run = self.unanswered.entry((i, j)).or_insert(fresh);
+                    run.last = asked_at;
+                    run.asks += 1;
+                    run.down |= !self.reported_now[j];
+                }
+            }
+        }
+        // A state sent unasked (a flood) is an answer too.
+        for j in 0..self.sent_now.len() {
+            for k in 0..self.sent_now[j].len() {
+                let i = self.sent_now[j][k];
+                self.close_run(i, j);
+            }
+        }
+        std::mem::swap(&mut self.asked_before, &mut self.asked_now);
+        self.asked_now.iter_mut().for_each(Vec::clear);
+        self.sent_now.iter_mut().for_each(Vec::clear);
+        self.reported_now.fill(false);
+    }
+
+    /// Ends the run of unanswered requests from i to j, if any, and counts it.
+    fn close_run(&mut self, i: usize, j: usize) {
+        let Some(run) = self.unanswered.remove(&(i, j)) else {
+            return;
+        };
+        let asks_enough = run.asks >= TrustConfig::UNRESPONSIVE_ASKS;
+        let span = run.last - run.first;
+        // A dead robot is silent: its askers rightly find it unresponsive.
+        let live = !run.down;
+        if asks_enough
+            && span >= self.unresponsive_ticks
+            && live
+            && self.honest[i]
+            && self.honest[j]
+        {
+            self.unanswered_honest.insert((i, j));
+        }
+        for (w, (target, _, from_tick)) in self.watched.iter().enumerate() {
+            if *target != j || !self.honest[i] || run.first < *from_tick {
+                continue;
+            }
+            if asks_enough && span >= self.notice_bar_ticks {
+                self.needed[w][i] = true;
+                match run.noticed {
+                    Some(at) => {
+                        let delay = at.saturating_sub(run.first);
+                        let worst = &mut self.notice_delay[w][i];
+                        *worst = Some(worst.map_or(delay, |d| d.max(delay)));
+                    }
+                    None => self.missed[w][i] = true,
+                }
+            }
+        }
     }
 
     /// An agent's estimates of its peers after its step at a tick (eqs
@@ -556,6 +738,22 @@ impl Collector {
     }
 
     pub fn finish(
+        mut self,
+        run_id: String,
+        mode: &str,
+        scenario: &Scenario,
+        messages: Messages,
+        wall_time_s: f64,
+    ) -> Summary {
+        // Runs still open at the end count as they stand.
+        let open: Vec<(usize, usize)> = self.unanswered.keys().copied().collect();
+        for (i, j) in open {
+            self.close_run(i, j);
+        }
+        self.figures(run_id, mode, scenario, messages, wall_time_s)
+    }
+
+    fn figures(
         self,
         run_id: String,
         mode: &str,
@@ -642,6 +840,14 @@ impl Collector {
                         })
                         .collect(),
                     contacts: self.watched_contacts[w],
+                    needed_by: count(&|i| self.needed[w][i]),
+                    noticed_by: count(&|i| self.needed[w][i] && !self.missed[w][i]),
+                    time_to_notice_s: honest
+                        .iter()
+                        .filter(|&&i| self.needed[w][i] && !self.missed[w][i])
+                        .filter_map(|&i| self.notice_delay[w][i])
+                        .max()
+                        .map(|t| t as f64 * scenario.dt),
                 }
             })
             .collect();
@@ -685,6 +891,7 @@ impl Collector {
                 .collect(),
             detection,
             false_positive_pairs,
+            unanswered_honest_pairs: self.unanswered_honest.len() as u64,
             max_in_degree: self.max_in,
             max_out_degree: self.max_out,
             link_violations: self.link_violations,

@@ -215,12 +215,22 @@ impl Default for TrustConfig {
             danger_penalty: 0.0,
             danger_margin: 0.05,
             vote_penalty: 0.2,
-            unresponsive_s: 1.9,
+            unresponsive_s: 1.5,
         }
     }
 }
 
 impl TrustConfig {
+    /// Requests a peer must have left unanswered, besides `unresponsive_s`,
+    /// before it counts as unresponsive (and, in `summary.json`, before an
+    /// observer counts as needing it): one or two asks prove nothing.
+    pub const UNRESPONSIVE_ASKS: u32 = 10;
+
+    /// A request after a longer gap than this (s) without one starts the
+    /// count afresh: the need lapsed in between (unresponsive peers are
+    /// probed twice as often).
+    pub const UNRESPONSIVE_GAP_S: f64 = 1.0;
+
     /// The thesis's update, the robust settings kept for a switch back.
     pub fn thesis() -> Self {
         Self {

@@ -761,9 +761,25 @@ fn print_summary(s: &Summary, path: &Path) {
             d.sensed_distrusted_at_end,
             d.contacts,
         );
+        if d.needed_by > 0 || d.noticed_by > 0 {
+            println!(
+                "    needed by {} (asked it, no answer for ≥ 2 s)   noticed by {}{}",
+                d.needed_by,
+                d.noticed_by,
+                d.time_to_notice_s.map_or(String::new(), |t| format!(
+                    " (at worst {t:.2} s after the first unanswered request)"
+                )),
+            );
+        }
     }
     if !s.misbehaving.is_empty() {
         println!("  false-positive honest pairs {}", s.false_positive_pairs);
+    }
+    if s.unanswered_honest_pairs > 0 {
+        println!(
+            "  honest pairs left unanswered long enough to look unresponsive {}",
+            s.unanswered_honest_pairs
+        );
     }
     let count = |kind: &str| s.events.iter().filter(|e| e.kind == kind).count();
     if !s.events.is_empty() || !s.supervision.is_empty() {

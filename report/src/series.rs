@@ -141,16 +141,22 @@ pub struct TrustCurve {
 impl TrustCurve {
     /// What the curve says in the summary's terms: when the observer first
     /// distrusted the target (caught, even if forgiven later) and whether
-    /// it still did at the end.
+    /// it still did at the end; or, never below 0, when it first held the
+    /// target at 0 (robust trust's unresponsive state: a silent or dead
+    /// robot is held there, not distrusted).
     pub fn verdict(&self) -> String {
         let caught = self.track.points().find(|&(_, t)| t < 0.0).map(|(x, _)| x);
+        let held = self.track.points().find(|&(_, t)| t <= 0.0).map(|(x, _)| x);
         let end = self.track.points().last().map(|(_, t)| t);
         match (caught, end) {
             (Some(at), Some(end)) if end < 0.0 => {
                 format!("at {at:.1} s, kept")
             }
             (Some(at), _) => format!("at {at:.1} s, forgiven"),
-            (None, _) => "not caught".to_string(),
+            (None, _) => match held {
+                Some(at) => format!("not caught, held at 0 from {at:.1} s"),
+                None => "not caught".to_string(),
+            },
         }
     }
 }

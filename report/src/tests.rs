@@ -374,4 +374,8 @@ fn a_trust_curve_says_when_it_caught_and_whether_it_forgave() {
     );
     assert_eq!(curve(&[1.0, -0.5, -1.0]).verdict(), "at 0.5 s, kept");
     assert_eq!(curve(&[1.0, 0.1, 0.9]).verdict(), "not caught");
+    assert_eq!(
+        curve(&[1.0, 1.0, 0.0, 0.0]).verdict(),
+        "not caught, held at 0 from 1.0 s"
+    );
 }

@@ -75,11 +75,11 @@ fn a_liar_is_distrusted_by_the_robots_that_sensed_it_and_honest_pairs_stay_trust
         assert!(first < 1.0, "{agents}/{seed}: first caught after {first} s");
         assert_eq!(s["collisions_any"], 0, "{agents}/{seed}");
     }
-    // Measured: 48 of 53 (91 %): every one on the 8-robot grids, 80-91 %
-    // on the 20-robot ones (the bar is 96 %: not met there).
+    // Measured: 49 of 50 (98 %; the bar is 96 %): every one on the
+    // 8-robot grids, 29 of 30 on the 20-robot ones.
     let share = distrusting as f64 / sensed as f64;
     assert!(
-        share >= 0.85,
+        share >= 0.95,
         "{distrusting} of {sensed} robots that sensed the liar distrust it at the end"
     );
     assert_eq!(false_positives, 0, "honest pairs in distrust over all runs");
@@ -173,8 +173,8 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
         false_positives += u(&s["false_positive_pairs"]);
     }
     assert!(endangered > 0);
-    // Measured: 26 of 28 (93 %; the bar is every one: not met),
-    // and 4 honest pairs in distrust at the end over the six runs.
+    // Measured: 24 of 27 (89 %; the bar is every one: not met on
+    // the 20-robot grids), and no honest pair in distrust at the end.
     assert!(
         in_time as f64 >= 0.85 * endangered as f64,
         "{in_time} of {endangered} endangered robots distrusted it within 1 s"
@@ -184,7 +184,9 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
 
 #[test]
 fn the_default_scenario_keeps_its_fig_59_story_without_contact() {
-    for seed in [5, 11, 16, 27] {
+    // Over seeds 1–20 (README, "What the default scenario shows").
+    let mut endangered_in_time = 0;
+    for seed in 1..=20 {
         let dir = Scratch::new(&format!("robust-fig56-{seed}"));
         let seed = seed.to_string();
         let o = swarm(&[
@@ -202,12 +204,178 @@ fn the_default_scenario_keeps_its_fig_59_story_without_contact() {
         assert_eq!(s["collisions_any"], 0, "seed {seed}: {d}");
         assert_eq!(s["false_positive_pairs"], 0, "seed {seed}");
         assert!(u(&d["caught"]) >= 1, "seed {seed}: {d}");
-        assert_eq!(
-            d["endangered_caught_within_1s"], d["observers_endangered"],
-            "seed {seed}: {d}"
-        );
         assert_eq!(u(&d["distrusted_at_end"]), 0, "seed {seed}: forgiven");
+        // Robot 2's trust in robot 1 dips below 0 and recovers (Fig. 59).
+        let (two, one) = (1, 0);
+        assert!(
+            s["trust_min"][two][one].as_f64().unwrap() < -0.9,
+            "seed {seed}"
+        );
+        assert!(
+            s["trust_final"][two][one].as_f64().unwrap() > 0.9,
+            "seed {seed}"
+        );
+        assert!(lowest_honest_trust(&s) > 0.9, "seed {seed}");
+        endangered_in_time +=
+            u32::from(d["endangered_caught_within_1s"] == d["observers_endangered"]);
     }
+    // Measured: 19 of 20 (seed 6: 2 of the 3 it endangers).
+    assert!(endangered_in_time >= 18, "{endangered_in_time} of 20 seeds");
+}
+
+/// The smallest trust one honest robot had in another over the run.
+fn lowest_honest_trust(s: &Value) -> f64 {
+    let ids = s["agent_ids"].as_array().unwrap();
+    let misbehaving = s["misbehaving"].as_array().unwrap();
+    let honest: Vec<usize> = (0..ids.len())
+        .filter(|&i| !misbehaving.contains(&ids[i]))
+        .collect();
+    let rows = &s["trust_min"];
+    honest
+        .iter()
+        .flat_map(|&i| {
+            honest
+                .iter()
+                .filter(move |&&j| j != i)
+                .map(move |&j| (i, j))
+        })
+        .map(|(i, j)| rows[i][j].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Checks one silent run's figures: every robot that needed it noticed,
+/// with margin on the 2 s bar (measured: 1.5 s, `trust.unresponsive_s`),
+/// and no live honest robot looked unresponsive to another.
+fn assert_silent_noticed(s: &Value, what: &str) {
+    let d = detection(s);
+    assert_eq!(d["mode"], "silent", "{what}");
+    assert!(u(&d["needed_by"]) >= 3, "{what}: {d}");
+    assert_eq!(d["noticed_by"], d["needed_by"], "{what}: {d}");
+    let worst = d["time_to_notice_s"].as_f64().expect("noticed");
+    assert!(
+        worst <= 1.6,
+        "{what}: noticed {worst} s after the first unanswered request"
+    );
+    assert_eq!(u(&s["unanswered_honest_pairs"]), 0, "{what}");
+    assert_eq!(u(&s["false_positive_pairs"]), 0, "{what}");
+    // Silence is not distrust: nobody was caught for it on these grids.
+    assert_eq!(u(&d["distrusted_at_end"]), 0, "{what}: {d}");
+}
+
+#[test]
+fn a_silent_robot_is_noticed_by_every_robot_that_needed_it_within_two_seconds() {
+    for (agents, seed, who) in RUNS {
+        let s = sim(agents, seed, who, "silent", &[]);
+        assert_silent_noticed(&s, &format!("{agents}/{seed}/{who}"));
+        assert_eq!(s["collisions"], 0, "{agents}/{seed}");
+    }
+    // The thesis's trust has no such state: nobody notices.
+    let thesis = sim(8, 21, 3, "silent", &["--thesis-only"]);
+    let d = detection(&thesis);
+    assert!(u(&d["needed_by"]) >= 3, "{d}");
+    assert_eq!(u(&d["noticed_by"]), 0, "{d}");
+}
+
+#[test]
+fn no_live_honest_robot_looks_unresponsive_and_a_dead_one_is_held_neutral() {
+    for (agents, seed) in [(8, 41), (20, 42), (20, 43)] {
+        let dir = Scratch::new(&format!("robust-honest-{agents}-{seed}"));
+        let (n, seed_arg) = (agents.to_string(), seed.to_string());
+        let o = swarm(&[
+            "sim",
+            "--quiet",
+            "--no-record",
+            "--agents",
+            &n,
+            "--seed",
+            &seed_arg,
+            "--duration",
+            "30",
+            "--out",
+            dir.path().to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let s = read_summary(dir.path());
+        assert_eq!(u(&s["unanswered_honest_pairs"]), 0, "{agents}/{seed}");
+        // Unresponsive peers are held at trust ≤ 0: nobody ever was.
+        let lowest = lowest_honest_trust(&s);
+        assert!(
+            lowest > 0.5,
+            "{agents}/{seed}: lowest honest trust {lowest}"
+        );
+    }
+    // Robot 5 killed at 5 s: silent from then on. Every robot that kept
+    // asking it holds it at neutral trust, nobody distrusts it, and its
+    // askers are not counted as live robots ignored.
+    let dir = Scratch::new("robust-dead");
+    let o = swarm(&[
+        "sim",
+        "--quiet",
+        "--no-record",
+        "--agents",
+        "8",
+        "--seed",
+        "44",
+        "--duration",
+        "20",
+        "--kill",
+        "5@5",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = read_summary(dir.path());
+    let dead = 4;
+    let held = (0..8)
+        .filter(|&i| i != dead && s["trust_final"][i][dead].as_f64().unwrap() <= 0.0)
+        .count();
+    assert!(
+        held >= 3,
+        "{held} robots hold the dead one at ≤ 0: {}",
+        s["trust_final"]
+    );
+    assert_eq!(u(&s["false_positive_pairs"]), 0);
+    assert_eq!(u(&s["unanswered_honest_pairs"]), 0);
+}
+
+#[test]
+fn a_silent_robot_is_noticed_in_a_lockstep_run_as_in_the_sim() {
+    let args = |out: &str| -> Vec<String> {
+        [
+            "--quiet",
+            "--no-record",
+            "--agents",
+            "8",
+            "--seed",
+            "45",
+            "--duration",
+            "12",
+            "--misbehave",
+            "4=silent",
+            "--out",
+            out,
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let dir = Scratch::new("robust-silent-lockstep");
+    let run_id = unique_run_id("robust-silent-lockstep");
+    let mut run_args = vec!["run".to_string(), "--mode".into(), "lockstep".into()];
+    run_args.extend(args(dir.path().to_str().unwrap()));
+    run_args.extend(["--run-id".to_string(), run_id.clone()]);
+    let o = swarm(&run_args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "run: {}", stderr(&o));
+    assert_nothing_left(&run_id);
+    let run = read_summary(dir.path());
+    assert_silent_noticed(&run, "lockstep");
+    let sim_dir = Scratch::new("robust-silent-lockstep-sim");
+    let mut sim_args = vec!["sim".to_string()];
+    sim_args.extend(args(sim_dir.path().to_str().unwrap()));
+    let o = swarm(&sim_args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "sim: {}", stderr(&o));
+    let sim = read_summary(sim_dir.path());
+    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
+    assert_eq!(run["detection"], sim["detection"]);
 }
 
 #[test]

@@ -364,6 +364,7 @@ impl SwarmHost {
                 self.collector
                     .record_peer_estimates(i, &r.peer_estimates, &self.truth_now);
                 self.collector.record_traffic(i, &r.counters, d_in, d_out);
+                self.collector.record_links(i, &r.asked, &r.sent_to);
             }
         }
         crate::apply_command_watchdog(tick, &self.last_command_tick, &mut self.commands);
