@@ -127,11 +127,8 @@ pub struct FrameView<'a> {
     pub pixels: &'a [u8],
 }
 
-/// Where the world of a `swarm run` writes its [`LiveStatus`] (a few times
-/// a second), in the run directory.
-pub const LIVE_STATUS_FILE: &str = "live.json";
-
-/// The world's view of a running swarm, for `swarm ctl status`.
+/// The world's view of a running swarm, sent to the launcher a few times a
+/// second (for `swarm ctl status`, the progress line and the stall watch).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LiveStatus {
     pub tick: u64,
@@ -141,6 +138,12 @@ pub struct LiveStatus {
     /// What each live agent last reported.
     pub agents: Vec<Option<AgentSnapshot>>,
     pub events: Vec<EventRecord>,
+    /// Scenario time over wall time so far, the world's waits for kills and
+    /// restarts not counted.
+    #[serde(default)]
+    pub speed_x_realtime: f64,
+    #[serde(default)]
+    pub deadline_misses: u64,
 }
 
 #[cfg(test)]

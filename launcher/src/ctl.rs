@@ -15,6 +15,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 use swarm_common::AgentId;
+use swarm_common::results::{AgentCounters, EventRecord};
 use transport::control::WorldCommand;
 
 /// The answer to one request.
@@ -52,8 +53,14 @@ pub struct Status {
     /// The world's last tick (None before it ticks).
     pub tick: Option<u64>,
     pub ticks: u64,
+    /// The live view's URL, when the world serves one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub view: Option<String>,
     pub processes: Vec<ProcessStatus>,
     pub agents: Vec<AgentStatus>,
+    /// The faults the world has recorded so far.
+    #[serde(default)]
+    pub events: Vec<EventRecord>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -81,6 +88,9 @@ pub struct AgentStatus {
     pub sent_to: Vec<AgentId>,
     /// Its trust in every agent (scenario order).
     pub trust: Vec<f64>,
+    /// Its process's counters at its last report (reset by a restart).
+    #[serde(default)]
+    pub counters: Option<AgentCounters>,
 }
 
 /// A `swarm ctl` request, parsed from its line of text.
@@ -129,56 +139,58 @@ pub struct Responder(mpsc::Sender<Reply>);
 /// The launcher's end. Each connection is read and answered by a thread of
 /// its own, under [`REQUEST_DEADLINE`], [`MAX_REQUEST_BYTES`] and
 /// [`ANSWER_DEADLINE`]; the launcher's loop only ever takes complete,
-/// parsed requests from a channel, so no client can stall it, the accept
-/// loop or shutdown.
+/// parsed requests from its event queue, so no client can stall it, the
+/// accept loop or shutdown.
 pub struct Server {
-    requests: mpsc::Receiver<(CtlRequest, Responder)>,
     stop: Arc<AtomicBool>,
     acceptor: Option<std::thread::JoinHandle<()>>,
     path: PathBuf,
 }
 
 impl Server {
-    /// Listens on `path` (in a registry directory the caller has checked).
-    pub fn bind(path: &Path) -> Result<Self> {
+    /// Listens on `path` (in a registry directory the caller has checked)
+    /// and hands each complete request to `deliver`, as `wrap` makes it.
+    pub fn bind<E: Send + 'static>(
+        path: &Path,
+        deliver: mpsc::Sender<E>,
+        wrap: fn(CtlRequest, Responder) -> E,
+    ) -> Result<Self> {
         // A socket file left by a SIGKILLed launcher of the same run id: the
         // run id is registered to this launcher now.
         let _ = std::fs::remove_file(path);
         let listener =
             UnixListener::bind(path).with_context(|| format!("listen on {}", path.display()))?;
-        listener.set_nonblocking(true)?;
-        let (tx, requests) = mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
         let acceptor = {
             let stop = Arc::clone(&stop);
             std::thread::Builder::new()
                 .name("ctl-accept".into())
-                .spawn(move || accept_loop(&listener, &tx, &stop))?
+                .spawn(move || accept_loop(&listener, &deliver, wrap, &stop))?
         };
         Ok(Self {
-            requests,
             stop,
             acceptor: Some(acceptor),
             path: path.to_path_buf(),
         })
     }
-
-    /// The next complete request, if any (never blocks).
-    pub fn accept(&self) -> Option<(CtlRequest, Responder)> {
-        self.requests.try_recv().ok()
-    }
 }
 
-fn accept_loop(
+/// Accepts (blocking) until `stop`; [`Server`]'s drop wakes it with a
+/// connection of its own.
+fn accept_loop<E: Send + 'static>(
     listener: &UnixListener,
-    tx: &mpsc::Sender<(CtlRequest, Responder)>,
+    deliver: &mpsc::Sender<E>,
+    wrap: fn(CtlRequest, Responder) -> E,
     stop: &AtomicBool,
 ) {
     let open = Arc::new(AtomicUsize::new(0));
-    while !stop.load(Ordering::Relaxed) {
-        let Ok((stream, _)) = listener.accept() else {
-            std::thread::sleep(Duration::from_millis(10));
-            continue;
+    loop {
+        let accepted = listener.accept();
+        if stop.load(Ordering::Relaxed) {
+            return;
+        }
+        let Ok((stream, _)) = accepted else {
+            continue; // EINTR, or a client that hung up before accept
         };
         if open.fetch_add(1, Ordering::SeqCst) >= MAX_CONNECTIONS {
             open.fetch_sub(1, Ordering::SeqCst);
@@ -187,11 +199,11 @@ fn accept_loop(
             send_reply(&stream, &Reply::error("busy: too many ctl connections"));
             continue;
         }
-        let (tx, conn_open) = (tx.clone(), Arc::clone(&open));
+        let (deliver, conn_open) = (deliver.clone(), Arc::clone(&open));
         let spawned = std::thread::Builder::new()
             .name("ctl-conn".into())
             .spawn(move || {
-                serve(stream, &tx);
+                serve(stream, &deliver, wrap);
                 conn_open.fetch_sub(1, Ordering::SeqCst);
             });
         if spawned.is_err() {
@@ -201,7 +213,7 @@ fn accept_loop(
 }
 
 /// One connection: read its line, hand it over, write the answer.
-fn serve(stream: UnixStream, tx: &mpsc::Sender<(CtlRequest, Responder)>) {
+fn serve<E>(stream: UnixStream, deliver: &mpsc::Sender<E>, wrap: fn(CtlRequest, Responder) -> E) {
     if stream.set_nonblocking(false).is_err() {
         return;
     }
@@ -214,7 +226,7 @@ fn serve(stream: UnixStream, tx: &mpsc::Sender<(CtlRequest, Responder)>) {
         Err(e) => return send_reply(&stream, &Reply::error(e)),
     };
     let (reply_tx, reply_rx) = mpsc::channel();
-    if tx.send((request, Responder(reply_tx))).is_err() {
+    if deliver.send(wrap(request, Responder(reply_tx))).is_err() {
         return send_reply(&stream, &Reply::error("the run ended"));
     }
     // The launcher answers within its own deadline (see run.rs), or drops
@@ -282,7 +294,9 @@ fn send_reply(mut stream: &UnixStream, reply: &Reply) {
 impl Drop for Server {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
-        if let Some(a) = self.acceptor.take() {
+        // The accept loop blocks in accept(2): a connection wakes it. If
+        // none can be made the thread is left blocked; the process ends.
+        if let (Some(a), Ok(_wake)) = (self.acceptor.take(), UnixStream::connect(&self.path)) {
             let _ = a.join();
         }
         let _ = std::fs::remove_file(&self.path);
@@ -404,27 +418,23 @@ mod tests {
             let _ = std::fs::remove_dir_all(&self.0);
         }
     }
-    fn server(name: &str) -> (Scratch, Server) {
+    type Requests = mpsc::Receiver<(CtlRequest, Responder)>;
+
+    fn server(name: &str) -> (Scratch, Server, Requests) {
         let nanos = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
         let d =
             std::env::temp_dir().join(format!("swarm-ctl-{name}-{}-{nanos}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
-        let server = Server::bind(&d.join("r.sock")).unwrap();
-        (Scratch(d), server)
+        let (tx, rx) = mpsc::channel();
+        let server = Server::bind(&d.join("r.sock"), tx, |r, s| (r, s)).unwrap();
+        (Scratch(d), server, rx)
     }
 
     /// The launcher loop's view: the next request within `within`.
-    fn next(server: &Server, within: Duration) -> Option<(CtlRequest, Responder)> {
-        let until = Instant::now() + within;
-        while Instant::now() < until {
-            if let Some(r) = server.accept() {
-                return Some(r);
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        None
+    fn next(requests: &Requests, within: Duration) -> Option<(CtlRequest, Responder)> {
+        requests.recv_timeout(within).ok()
     }
 
     fn reply_of(stream: &UnixStream) -> Reply {
@@ -447,7 +457,7 @@ mod tests {
 
     #[test]
     fn a_trickling_client_never_holds_up_the_others() {
-        let (_s, server) = server("trickle");
+        let (_s, server, requests) = server("trickle");
         let path = server.path.clone();
         let trickler = std::thread::spawn(move || {
             let mut s = UnixStream::connect(&path).unwrap();
@@ -464,7 +474,7 @@ mod tests {
         let t0 = Instant::now();
         let mut honest = UnixStream::connect(&server.path).unwrap();
         honest.write_all(b"status\n").unwrap();
-        let (req, responder) = next(&server, Duration::from_secs(1)).expect("honest request");
+        let (req, responder) = next(&requests, Duration::from_secs(1)).expect("honest request");
         assert!(
             t0.elapsed() < Duration::from_millis(500),
             "{:?}",
@@ -480,14 +490,14 @@ mod tests {
             "{reply:?}"
         );
         assert!(
-            server.accept().is_none(),
+            requests.try_recv().is_err(),
             "the trickle never became a request"
         );
     }
 
     #[test]
     fn an_endless_line_is_cut_off_at_the_size_limit() {
-        let (_s, server) = server("endless");
+        let (_s, server, requests) = server("endless");
         let mut s = UnixStream::connect(&server.path).unwrap();
         s.set_write_timeout(Some(Duration::from_secs(5))).unwrap();
         let chunk = vec![b'x'; 4096];
@@ -503,12 +513,12 @@ mod tests {
             !reply.ok && reply.message.contains("longer than"),
             "{reply:?}"
         );
-        assert!(server.accept().is_none());
+        assert!(requests.try_recv().is_err());
     }
 
     #[test]
     fn too_many_connections_are_turned_away_not_queued() {
-        let (_s, server) = server("many");
+        let (_s, server, _requests) = server("many");
         let idle: Vec<UnixStream> = (0..MAX_CONNECTIONS)
             .map(|_| UnixStream::connect(&server.path).unwrap())
             .collect();
@@ -521,11 +531,11 @@ mod tests {
 
     #[test]
     fn dropping_the_server_ends_at_once_with_clients_pending() {
-        let (_s, server) = server("drop");
+        let (_s, server, requests) = server("drop");
         let _idle = UnixStream::connect(&server.path).unwrap();
         let mut asked = UnixStream::connect(&server.path).unwrap();
         asked.write_all(b"stop\n").unwrap();
-        let pending = next(&server, Duration::from_secs(1)).expect("request");
+        let pending = next(&requests, Duration::from_secs(1)).expect("request");
         let t0 = Instant::now();
         drop(server);
         drop(pending);

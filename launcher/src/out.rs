@@ -2,25 +2,23 @@
 //! writes only files of its own names there and never deletes what it did
 //! not create. A directory that already holds a run's outputs (another run's
 //! results, or a run still going) is refused unless `--force`; with
-//! `--force` those outputs are replaced, but `checkpoints/` and `control/`
-//! are cleared only if they hold nothing but what a run writes there.
+//! `--force` those outputs are replaced, but `checkpoints/` is cleared only
+//! if it holds nothing but what a run writes there.
 
 use std::io::Write;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 
 /// What a run writes in its output directory.
-pub const RUN_OUTPUTS: [&str; 11] = [
+pub const RUN_OUTPUTS: [&str; 8] = [
     "scenario.toml",
     "summary.json",
     "recording.mcap",
     "report",
     "logs",
     "checkpoints",
-    "control",
     "world-summary.json",
-    "world-ready",
-    "live.json",
+    // `swarm sim --view`'s (`swarm run` tells `swarm ctl status`).
     "view-url",
 ];
 
@@ -78,7 +76,6 @@ pub fn prepare(dir: &Path, force: bool, scenario_text: &str) -> Result<(), OutEr
             });
         }
         clear_checked(&dir.join("checkpoints"), &is_checkpoint_file)?;
-        clear_checked(&dir.join("control"), &|_| true)?;
         let scenario = dir.join(SCENARIO_FILE);
         match std::fs::remove_file(&scenario) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(io(&scenario)(e)),
@@ -207,7 +204,7 @@ mod tests {
     }
 
     #[test]
-    fn user_files_in_checkpoints_or_control_are_never_deleted() {
+    fn user_files_in_checkpoints_are_never_deleted() {
         let s = Scratch::new("user");
         std::fs::create_dir_all(s.0.join("checkpoints")).unwrap();
         std::fs::write(s.0.join("checkpoints/thesis.tex"), "years of work").unwrap();

@@ -9,16 +9,18 @@ use crate::summary::{self, Summary};
 use crate::supervise::{Decision, Supervisor};
 use anyhow::{Context, Result, bail};
 use std::fs::File;
+use std::os::fd::{AsRawFd, RawFd};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_common::AgentId;
 use swarm_common::scenario::{ProcessKind, Scenario, Target};
-use swarm_common::snapshot::{LIVE_STATUS_FILE, LiveStatus};
+use swarm_common::snapshot::LiveStatus;
 use transport::RunId;
-use transport::control::{ControlDir, ProcessRequest, WorldCommand};
+use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
 
 /// The three binaries a swarm is made of.
 #[derive(Clone, Debug)]
@@ -88,9 +90,19 @@ struct Proc {
     hung: bool,
     /// Its end has been looked at by the supervisor.
     handled: bool,
-    /// The world has been told it ended (see `ControlDir::report_gone`).
+    /// The world has been told it ended ([`ToWorld::Gone`]).
     gone_reported: bool,
     exited_at: Option<Instant>,
+}
+
+/// What the launcher's loop waits for, all on one queue.
+enum Event {
+    /// A message from the world, or the end of its channel.
+    World(Result<FromWorld, ChannelError>),
+    /// A child exited (not reaped yet: [`Swarm::reap`] does).
+    Exited,
+    /// A `swarm ctl` request.
+    Ctl(CtlRequest, crate::ctl::Responder),
 }
 
 /// Everything the run started; dropping it ends what is still running and
@@ -98,6 +110,9 @@ struct Proc {
 struct Swarm {
     run_id: RunId,
     procs: Vec<Proc>,
+    /// The loop's queue; a thread per child sends its exit here.
+    events: mpsc::Receiver<Event>,
+    events_tx: mpsc::Sender<Event>,
     /// How to start an agent or the localizer again: its program, the
     /// arguments all share, and where logs go.
     agent_program: PathBuf,
@@ -108,14 +123,16 @@ struct Swarm {
 }
 
 impl Swarm {
-    /// Starts a process; a process started again under the same name keeps
-    /// its earlier logs (`NAME.restart-K.log`).
+    /// Starts a process (keeping `inherit` open across its exec); a process
+    /// started again under the same name keeps its earlier logs
+    /// (`NAME.restart-K.log`).
     fn spawn(
         &mut self,
         name: String,
         target: Option<Target>,
         program: &Path,
         args: &[String],
+        inherit: Option<RawFd>,
     ) -> Result<()> {
         let starts = self.procs.iter().filter(|p| p.name == name).count();
         let log_name = match starts {
@@ -136,16 +153,20 @@ impl Swarm {
         // SAFETY: prctl is async-signal-safe; it only asks the kernel to
         // SIGKILL the child when the launcher dies, so nothing outlives it.
         unsafe {
-            cmd.pre_exec(|| {
+            cmd.pre_exec(move || {
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
                     return Err(std::io::Error::last_os_error());
                 }
-                Ok(())
+                match inherit {
+                    Some(fd) => transport::control::inheritable(fd),
+                    None => Ok(()),
+                }
             });
         }
         let child = cmd
             .spawn()
             .with_context(|| format!("start {name} ({})", program.display()))?;
+        watch_exit(child.id(), self.events_tx.clone())?;
         self.procs.push(Proc {
             name,
             target,
@@ -170,11 +191,11 @@ impl Swarm {
                     args.extend(["--restart-tick".into(), tick.to_string()]);
                 }
                 let program = self.agent_program.clone();
-                self.spawn(format!("agent-{id}"), Some(t), &program, &args)
+                self.spawn(format!("agent-{id}"), Some(t), &program, &args, None)
             }
             Target::Process(ProcessKind::Localizer) => {
                 let (program, args) = (self.localizer_program.clone(), self.localizer_args.clone());
-                self.spawn("camera-localizer".into(), Some(t), &program, &args)
+                self.spawn("camera-localizer".into(), Some(t), &program, &args, None)
             }
         }
     }
@@ -199,12 +220,21 @@ impl Swarm {
             // SAFETY: kill(2) on the pid of a child we started and have not reaped.
             unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGTERM) };
         }
-        let until = Instant::now() + grace;
-        while Instant::now() < until && self.reap() < self.procs.len() {
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        self.wait_exits(Instant::now() + grace);
         for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
             Self::kill(p);
+        }
+    }
+
+    /// Waits until every child has exited, or `until`. What else arrives
+    /// meanwhile is dropped: only the end of a run waits like this.
+    fn wait_exits(&mut self, until: Instant) {
+        while self.reap() < self.procs.len() {
+            let left = until.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return;
+            }
+            let _ = self.events.recv_timeout(left);
         }
     }
 
@@ -227,45 +257,73 @@ impl Drop for Swarm {
     }
 }
 
-/// Carries out the world's requests (see [`transport::control`]): kill
+/// Carries out one of the world's requests ([`ProcessRequest`]): kill
 /// (SIGKILL by pid, reap), hung (the same, as a failure), restart (start it
-/// again, joining at a tick). Removing the request tells the world it is
-/// done; for a kill that is as soon as the process is reaped. Cleaning up
-/// the dead node (it reads every node of the run and every service the dead
-/// one used: seconds at 60 agents on a loaded machine, and the world, which
-/// waits between two ticks, used to wait for it too) is left to
-/// `cleaner`'s thread.
-fn carry_out_requests(swarm: &mut Swarm, ctl: &ControlDir, cleaner: &mut Cleaner) -> Result<()> {
-    for (request, path) in ctl
-        .pending_requests()
-        .context("read the world's requests")?
-    {
-        let started = Instant::now();
-        match request {
-            ProcessRequest::Kill(t) | ProcessRequest::Hung(t) => {
-                let pid = swarm.live(t).map(|p| {
-                    p.killed_on_request = matches!(request, ProcessRequest::Kill(_));
-                    p.hung = matches!(request, ProcessRequest::Hung(_));
-                    Swarm::kill(p);
-                    p.child.id()
-                });
-                tracing::info!(
-                    "{request}: pid {pid:?} killed in {:.0} ms",
-                    started.elapsed().as_secs_f64() * 1e3
-                );
-                cleaner.start();
-            }
-            ProcessRequest::Restart(t, tick) => {
-                // `gone/X` speaks of the newest process of X only.
-                ctl.clear_gone(t)?;
-                // A new node cleans dead nodes as it is created (iceoryx2's
-                // default), so the restart need not wait for `cleaner`.
-                swarm.spawn_target(t, Some(tick))?;
-            }
+/// again, joining at a tick). The answer tells the world it is done; for a
+/// kill that is as soon as the process is reaped. Cleaning up the dead node
+/// (it reads every node of the run and every service the dead one used:
+/// seconds at 60 agents on a loaded machine, and the world, which waits
+/// between two ticks, used to wait for it too) is left to `cleaner`'s
+/// thread.
+fn carry_out(
+    swarm: &mut Swarm,
+    request: ProcessRequest,
+    cleaner: &mut Cleaner,
+) -> Result<(), String> {
+    let started = Instant::now();
+    match request {
+        ProcessRequest::Kill(t) | ProcessRequest::Hung(t) => {
+            let pid = swarm.live(t).map(|p| {
+                p.killed_on_request = matches!(request, ProcessRequest::Kill(_));
+                p.hung = matches!(request, ProcessRequest::Hung(_));
+                Swarm::kill(p);
+                p.child.id()
+            });
+            tracing::info!(
+                "{request}: pid {pid:?} killed in {:.0} ms",
+                started.elapsed().as_secs_f64() * 1e3
+            );
+            cleaner.start();
+            Ok(())
         }
-        std::fs::remove_file(&path).with_context(|| format!("remove {}", path.display()))?;
+        // A new node cleans dead nodes as it is created (iceoryx2's
+        // default), so the restart need not wait for `cleaner`.
+        ProcessRequest::Restart(t, tick) => swarm
+            .spawn_target(t, Some(tick))
+            .map_err(|e| format!("{e:#}")),
     }
-    cleaner.poll();
+}
+
+/// Sends [`Event::Exited`] when child process `pid` exits. It
+/// waits with `WNOWAIT`, so the child stays a zombie until the loop reaps
+/// it through its [`Child`]: its pid is not reused while the launcher may
+/// still signal it.
+fn watch_exit(pid: u32, events: mpsc::Sender<Event>) -> Result<()> {
+    std::thread::Builder::new()
+        .name("exit-watch".into())
+        .stack_size(64 << 10)
+        .spawn(move || {
+            loop {
+                // SAFETY: waitid(2) into a zeroed siginfo; it only reads
+                // the child's state (WNOWAIT leaves it to be reaped).
+                let mut info: libc::siginfo_t = unsafe { std::mem::zeroed() };
+                let r = unsafe {
+                    libc::waitid(
+                        libc::P_PID,
+                        pid as libc::id_t,
+                        &mut info,
+                        libc::WEXITED | libc::WNOWAIT,
+                    )
+                };
+                if r == 0
+                    || std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted
+                {
+                    break; // exited, or already reaped by the loop
+                }
+            }
+            let _ = events.send(Event::Exited);
+        })
+        .context("start a thread watching a child")?;
     Ok(())
 }
 
@@ -359,39 +417,46 @@ impl Drop for Cleaner {
 /// the agent hung, then up to 20 s for the kill (world/process).
 const WORLD_STALL_GRACE: Duration = Duration::from_secs(30);
 
-/// The world's progress as the launcher sees it: the world rewrites
-/// `live.json` after its ticks (5 times a second), so a file that stops
-/// changing for longer than any wait of the world's is a world that stopped
-/// (stopped by a signal, deadlocked, starved). Only the file's modification
-/// time is read, never its contents.
-struct WorldWatch {
-    path: PathBuf,
-    modified: Option<std::time::SystemTime>,
-    since: Instant,
-    limit: Duration,
+/// What the launcher knows of the world, from its channel.
+struct WorldSeen {
+    /// Every process is up and the world ticks ([`FromWorld::Ready`]).
+    ticking: bool,
+    /// Its last [`FromWorld::Status`].
+    status: Option<LiveStatus>,
+    /// When it last showed progress (ready, or a status after a tick): the
+    /// world sends its status 5 times a second, so a world silent for
+    /// longer than any wait of its own has stopped (stopped by a signal,
+    /// deadlocked, starved).
+    progressed_at: Instant,
+    stall_limit: Duration,
+    view_url: Option<String>,
+    /// Its channel has ended (the world exited or died).
+    closed: bool,
 }
 
-impl WorldWatch {
-    fn new(out: &Path, scenario: &Scenario) -> Self {
+impl WorldSeen {
+    fn new(scenario: &Scenario) -> Self {
         Self {
-            path: out.join(LIVE_STATUS_FILE),
-            modified: None,
-            since: Instant::now(),
-            limit: WORLD_STALL_GRACE
+            ticking: false,
+            status: None,
+            progressed_at: Instant::now(),
+            stall_limit: WORLD_STALL_GRACE
                 + Duration::from_secs_f64(2.0 * scenario.supervision.hang_timeout),
+            view_url: None,
+            closed: false,
         }
     }
 
-    /// True once the world has made no progress for longer than `limit`.
-    fn stalled(&mut self, now: Instant) -> bool {
-        let modified = std::fs::metadata(&self.path)
-            .and_then(|m| m.modified())
-            .ok();
-        if modified != self.modified {
-            self.modified = modified;
-            self.since = now;
-        }
-        now.duration_since(self.since) > self.limit
+    /// True once a ticking world has made no progress for `stall_limit`.
+    fn stalled(&self, now: Instant) -> bool {
+        self.ticking && now.duration_since(self.progressed_at) > self.stall_limit
+    }
+
+    /// "after tick K", or `otherwise` before its first status.
+    fn last_tick(&self, otherwise: &str) -> String {
+        self.status
+            .as_ref()
+            .map_or(otherwise.to_string(), |l| format!("after tick {}", l.tick))
     }
 }
 
@@ -408,12 +473,136 @@ struct PendingCtl {
     deadline: Instant,
 }
 
+/// What the launcher has asked the world and waits to hear about.
+#[derive(Default)]
+struct Asked {
+    ctl: Vec<PendingCtl>,
+    /// The supervisor's restarts, by command seq.
+    restarts: Vec<(u64, Target)>,
+    next_seq: u64,
+}
+
+impl Asked {
+    fn send(
+        &mut self,
+        to_world: &Outbox<ToWorld>,
+        command: WorldCommand,
+    ) -> Result<u64, ChannelError> {
+        self.next_seq += 1;
+        let seq = self.next_seq;
+        to_world.send(ToWorld::Command { seq, command })?;
+        Ok(seq)
+    }
+
+    /// The world's answer to command `seq`.
+    fn answered(&mut self, seq: u64, result: Result<String, String>) {
+        if let Some(k) = self.ctl.iter().position(|p| p.seq == seq) {
+            let p = self.ctl.swap_remove(k);
+            let reply = match result {
+                Ok(m) => Reply::ok(m),
+                Err(m) => Reply::error(m),
+            };
+            crate::ctl::answer(p.stream, &reply);
+        } else if let Some(k) = self.restarts.iter().position(|(s, _)| *s == seq) {
+            let (_, t) = self.restarts.swap_remove(k);
+            if let Err(e) = result {
+                tracing::warn!("supervised restart of {t} failed: {e}");
+            }
+        }
+    }
+
+    /// Answers the `swarm ctl` requests the world did not answer in time.
+    fn expire(&mut self, now: Instant) {
+        let (late, waiting) = std::mem::take(&mut self.ctl)
+            .into_iter()
+            .partition(|p| now > p.deadline);
+        self.ctl = waiting;
+        for p in late {
+            crate::ctl::answer(p.stream, &Reply::error("the world did not answer in time"));
+        }
+    }
+}
+
 /// How long the world may take to answer a forwarded `swarm ctl` request.
 const CTL_TIMEOUT: Duration = Duration::from_secs(45);
 
 /// A clean exit this long before the world's end is the end of the run,
 /// not a process quitting early.
 const CLEAN_EXIT_GRACE: Duration = Duration::from_secs(2);
+
+/// Longest wait of the loop for an event: the timers (restarts due, ctl
+/// deadlines, the stall watch, the clean-exit grace) and Ctrl-C are
+/// looked at at least this often.
+const LOOP_WAKE: Duration = Duration::from_millis(100);
+
+/// Everything the world's messages act on.
+struct Launcher<'a> {
+    scenario: &'a Scenario,
+    options: &'a RunOptions,
+    to_world: Outbox<ToWorld>,
+    world: WorldSeen,
+    asked: Asked,
+    progress: crate::progress::Progress,
+}
+
+impl Launcher<'_> {
+    fn on_world(
+        &mut self,
+        message: Result<FromWorld, ChannelError>,
+        swarm: &mut Swarm,
+        cleaner: &mut Cleaner,
+    ) {
+        let now = Instant::now();
+        match message {
+            Ok(FromWorld::Ready) => {
+                self.world.ticking = true;
+                self.world.progressed_at = now;
+            }
+            Ok(FromWorld::ViewUrl(url)) => {
+                if let Some(addr) = self.options.view {
+                    eprintln!("live view: {}", crate::cli::view_announcement(&url, addr));
+                }
+                self.world.view_url = Some(url);
+            }
+            Ok(FromWorld::Status(live)) => {
+                if self.options.mode == "lockstep" {
+                    self.progress
+                        .update(live.tick + 1, live.ticks, self.scenario.dt);
+                }
+                self.world.status = Some(*live);
+                self.world.progressed_at = now;
+            }
+            Ok(FromWorld::Process { seq, request }) => {
+                let result = carry_out(swarm, request, cleaner);
+                if let Err(e) = &result {
+                    tracing::warn!("{request} failed: {e}");
+                }
+                // A world that is gone needs no answer.
+                let _ = self.to_world.send(ToWorld::Carried { seq, result });
+            }
+            Ok(FromWorld::Done { seq, result }) => self.asked.answered(seq, result),
+            Err(e) if !e.is_fatal() => tracing::warn!("from the world: {e}"),
+            Err(e) => {
+                tracing::debug!("the world's channel ended: {e}");
+                self.world.closed = true;
+            }
+        }
+    }
+
+    /// The realtime status line, once a second, from the world's status.
+    fn show_status_line(&self) {
+        if let Some(l) = &self.world.status {
+            eprint!(
+                "\r\x1b[2K  tick {}/{} ({:.1}x real time), deadline misses {}",
+                l.tick + 1,
+                l.ticks,
+                l.speed_x_realtime,
+                l.deadline_misses
+            );
+            transport::logging::PROGRESS_LINE_SHOWN.store(true, Ordering::Relaxed);
+        }
+    }
+}
 
 /// Runs `scenario` as separate processes and returns its summary.
 pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) -> Result<Summary> {
@@ -426,11 +615,6 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         .with_context(|| format!("write {}", scenario_path.display()))?;
     let world_summary = options.out.join("world-summary.json");
     let _ = std::fs::remove_file(&world_summary);
-    let _ = std::fs::remove_file(options.out.join("world-ready"));
-    let _ = std::fs::remove_file(options.out.join(LIVE_STATUS_FILE));
-    let ctl = ControlDir::new(&options.out);
-    ctl.reset()
-        .with_context(|| format!("create {}", ctl.path().display()))?;
 
     let run_id = options.run_id.as_str().to_string();
     let scenario_arg = scenario_path.display().to_string();
@@ -440,7 +624,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         "--scenario".to_string(),
         scenario_arg,
     ];
-    let server = crate::ctl::Server::bind(&options.ctl_socket)?;
+    let (events_tx, events) = mpsc::channel();
+    let server = crate::ctl::Server::bind(&options.ctl_socket, events_tx.clone(), Event::Ctl)?;
     // `crate::out::prepare` has made sure it holds only what a run writes.
     let checkpoints = options.out.join("checkpoints");
     let _ = std::fs::remove_dir_all(&checkpoints);
@@ -449,18 +634,32 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut swarm = Swarm {
         run_id: options.run_id.clone(),
         procs: Vec::new(),
+        events,
+        events_tx: events_tx.clone(),
         agent_program: options.binaries.agent.clone(),
         agent_args,
         localizer_program: options.binaries.localizer.clone(),
         localizer_args: common.to_vec(),
         logs: logs.clone(),
     };
+    let (launcher_end, world_end) =
+        transport::control::pair().context("make the world's control channel")?;
+    transport::control::spawn_reader(
+        launcher_end
+            .try_clone()
+            .context("clone the control channel")?,
+        events_tx,
+        Event::World,
+    )
+    .context("start the control channel's reader")?;
     let mut world_args = common.to_vec();
     world_args.extend([
         "--mode".into(),
         options.mode.into(),
         "--out".into(),
         options.out.display().to_string(),
+        "--control-fd".into(),
+        world_end.as_raw_fd().to_string(),
     ]);
     if options.record {
         world_args.push("--record".into());
@@ -468,52 +667,75 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     if let Some(addr) = options.view {
         world_args.extend(["--view".into(), addr.to_string()]);
     }
-    swarm.spawn("world".into(), None, &options.binaries.world, &world_args)?;
+    let world_fd = Some(world_end.as_raw_fd());
+    swarm.spawn(
+        "world".into(),
+        None,
+        &options.binaries.world,
+        &world_args,
+        world_fd,
+    )?;
+    // Only the world holds its end now, so its exit ends the channel.
+    drop(world_end);
     swarm.spawn_target(Target::Process(ProcessKind::Localizer), None)?;
     for id in scenario.agent_ids() {
         swarm.spawn_target(Target::Agent(id), None)?;
     }
 
-    let ready_marker = options.out.join("world-ready");
-    let world_log = swarm.procs[0].log.clone();
-    let mut last_status = Instant::now();
-    let mut progress = crate::progress::Progress::new(options.progress);
-    let mut view_url: Option<String> = None;
+    let mut l = Launcher {
+        scenario,
+        options,
+        to_world: Outbox::new(launcher_end).context("start the control channel's writer")?,
+        world: WorldSeen::new(scenario),
+        asked: Asked::default(),
+        progress: crate::progress::Progress::new(options.progress),
+    };
+    let mut last_line = Instant::now();
     let mut agent_failures: Vec<String> = Vec::new();
     let mut supervisor = Supervisor::new(&scenario.supervision);
     let mut restart_queue: Vec<(Target, Instant)> = Vec::new();
-    let mut pending_ctl: Vec<PendingCtl> = Vec::new();
-    // (request seq, target) of the supervisor's restarts the world has not answered.
-    let mut supervised_restarts: Vec<(u64, Target)> = Vec::new();
-    let mut next_seq = 1u64;
     let mut cleaner = Cleaner::new(&options.run_id);
-    let mut world_watch = WorldWatch::new(&options.out, scenario);
 
     loop {
         if interrupted.load(Ordering::Relaxed) {
             swarm.terminate(Duration::from_secs(3));
             bail!("interrupted; every process of run {run_id} was stopped");
         }
+        match swarm.events.recv_timeout(LOOP_WAKE) {
+            Ok(Event::World(message)) => l.on_world(message, &mut swarm, &mut cleaner),
+            Ok(Event::Ctl(request, stream)) => {
+                match handle_ctl(&request, &l, &mut swarm, &supervisor) {
+                    CtlAction::Reply(reply) => crate::ctl::answer(stream, &reply),
+                    CtlAction::Forward(command) => match l.asked.send(&l.to_world, command) {
+                        Ok(seq) => l.asked.ctl.push(PendingCtl {
+                            stream,
+                            seq,
+                            deadline: Instant::now() + CTL_TIMEOUT,
+                        }),
+                        Err(_) => {
+                            crate::ctl::answer(stream, &Reply::error("the world is not running"))
+                        }
+                    },
+                }
+            }
+            // Exits are reaped below; a timeout only lets the timers run.
+            Ok(Event::Exited) | Err(_) => {}
+        }
+        cleaner.poll();
         swarm.reap();
-        let world_ticking = ready_marker.exists();
-        carry_out_requests(&mut swarm, &ctl, &mut cleaner)?;
 
         let world_done = swarm.procs[0].status;
         if let Some(status) = world_done.filter(|s| !s.success()) {
-            return Err(world_died(&mut swarm, status, &options.out));
+            return Err(world_died(&mut swarm, status, &l.world));
         }
         let now = Instant::now();
-        if !world_ticking {
-            world_watch.since = now;
-        } else if world_done.is_none() && world_watch.stalled(now) {
-            let tick = summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
-                .map(|l| format!("after tick {}", l.tick))
-                .unwrap_or_else(|_| "before its first tick".into());
+        if world_done.is_none() && l.world.stalled(now) {
+            let tick = l.world.last_tick("before its first tick");
             let log = swarm.procs[0].log.clone();
             swarm.terminate(Duration::from_secs(3));
             bail!(
                 "the world made no progress for {:.0} s ({tick}): it and every other process of run {run_id} were stopped; no summary was written. The world's log ({}) ends with:\n{}",
-                world_watch.limit.as_secs_f64(),
+                l.world.stall_limit.as_secs_f64(),
                 log.display(),
                 tail(&log, 5)
             );
@@ -534,11 +756,11 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
                 && let Some(t) = p.target
             {
                 // A world waiting for this process to be ready stops waiting.
-                ctl.report_gone(t)?;
+                let _ = l.to_world.send(ToWorld::Gone(t));
                 swarm.procs[k].gone_reported = true;
             }
             let p = &swarm.procs[k];
-            if !world_ticking {
+            if !l.world.ticking {
                 let (name, log) = (p.name.clone(), p.log.clone());
                 swarm.terminate(Duration::from_secs(3));
                 bail!(
@@ -597,101 +819,46 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             restart_queue.drain(..).partition(|(_, at)| *at <= now);
         restart_queue = later;
         for (t, _) in due {
-            ctl.send_command(next_seq, WorldCommand::Restart(t))?;
-            supervised_restarts.push((next_seq, t));
-            next_seq += 1;
-        }
-        supervised_restarts.retain(|&(seq, t)| match ctl.take_reply(seq) {
-            Ok(None) => true,
-            Ok(Some(Ok(_))) => false,
-            Ok(Some(Err(e))) => {
-                tracing::warn!("supervised restart of {t} failed: {e}");
-                false
-            }
-            Err(e) => {
-                tracing::warn!("supervised restart of {t}: cannot read the answer: {e}");
-                false
-            }
-        });
-        while let Some((request, stream)) = server.accept() {
-            match handle_ctl(&request, scenario, options, &mut swarm, &supervisor) {
-                CtlAction::Reply(reply) => crate::ctl::answer(stream, &reply),
-                CtlAction::Forward(command) => {
-                    ctl.send_command(next_seq, command)?;
-                    pending_ctl.push(PendingCtl {
-                        stream,
-                        seq: next_seq,
-                        deadline: Instant::now() + CTL_TIMEOUT,
-                    });
-                    next_seq += 1;
-                }
+            match l.asked.send(&l.to_world, WorldCommand::Restart(t)) {
+                Ok(seq) => l.asked.restarts.push((seq, t)),
+                Err(e) => tracing::warn!("supervised restart of {t}: {e}"),
             }
         }
-        let mut still_pending = Vec::new();
-        for p in pending_ctl.drain(..) {
-            match ctl.take_reply(p.seq)? {
-                Some(Ok(m)) => crate::ctl::answer(p.stream, &Reply::ok(m)),
-                Some(Err(m)) => crate::ctl::answer(p.stream, &Reply::error(m)),
-                None if Instant::now() > p.deadline => {
-                    crate::ctl::answer(p.stream, &Reply::error("the world did not answer in time"))
-                }
-                None => still_pending.push(p),
-            }
+        l.asked.expire(now);
+        if options.progress
+            && options.mode != "lockstep"
+            && last_line.elapsed() >= Duration::from_secs(1)
+        {
+            last_line = Instant::now();
+            l.show_status_line();
         }
-        pending_ctl = still_pending;
-        if view_url.is_none() && options.view.is_some() {
-            view_url = std::fs::read_to_string(options.out.join("view-url")).ok();
-            if let (Some(url), Some(addr)) = (&view_url, options.view) {
-                eprintln!("live view: {}", crate::cli::view_announcement(url, addr));
-            }
-        }
-        if options.progress && options.mode == "lockstep" {
-            // A bar from the world's live status, read as often as the world
-            // writes it (5 times a second), not on every pass of this loop.
-            if last_status.elapsed() >= Duration::from_millis(200) {
-                last_status = Instant::now();
-                if let Ok(live) =
-                    summary::read_json::<LiveStatus>(&options.out.join(LIVE_STATUS_FILE))
-                {
-                    progress.update(live.tick + 1, live.ticks, scenario.dt);
-                }
-            }
-        } else if options.progress && last_status.elapsed() >= Duration::from_secs(1) {
-            last_status = Instant::now();
-            // Realtime: the world logs its tick once a second; echo the newest line.
-            let log = std::fs::read_to_string(&world_log).unwrap_or_default();
-            if let Some(line) = log.lines().rev().find(|l| l.contains(" tick ")) {
-                let status = line.split_once(" tick ").map_or(line, |(_, rest)| rest);
-                eprint!("\r\x1b[2K  tick {status}");
-                transport::logging::PROGRESS_LINE_SHOWN.store(true, Ordering::Relaxed);
-            }
-        }
-        std::thread::sleep(Duration::from_millis(20));
     }
-    progress.clear();
+    l.progress.clear();
     if options.progress && transport::logging::PROGRESS_LINE_SHOWN.swap(false, Ordering::Relaxed) {
         eprint!("\r\x1b[2K");
     }
-    for p in pending_ctl {
-        // `stop` is answered just before the world exits.
-        let reply = match ctl.take_reply(p.seq).ok().flatten() {
-            Some(Ok(m)) => Reply::ok(m),
-            Some(Err(m)) => Reply::error(m),
-            None => Reply::error("the run ended"),
-        };
-        crate::ctl::answer(p.stream, &reply);
-    }
+    // The world's last answers (`stop`'s) are in its channel before its
+    // end: read up to the end.
     let until = Instant::now() + Duration::from_secs(5);
-    while swarm.reap() < swarm.procs.len() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(20));
+    while !l.world.closed {
+        let left = until.saturating_duration_since(Instant::now());
+        match swarm.events.recv_timeout(left) {
+            Ok(Event::World(message)) => l.on_world(message, &mut swarm, &mut cleaner),
+            Ok(Event::Ctl(_, stream)) => {
+                crate::ctl::answer(stream, &Reply::error("the run is ending"))
+            }
+            Ok(Event::Exited) => {}
+            Err(_) => break,
+        }
     }
+    for p in l.asked.ctl.drain(..) {
+        crate::ctl::answer(p.stream, &Reply::error("the run ended"));
+    }
+    drop(server);
+    swarm.wait_exits(Instant::now() + Duration::from_secs(5));
     // Before the run's files go: it may be removing some of them.
     cleaner.cancel();
     drop(swarm);
-    // What only the running swarm needed.
-    let _ = std::fs::remove_dir_all(ctl.path());
-    let _ = std::fs::remove_file(&ready_marker);
-    let _ = std::fs::remove_file(options.out.join(LIVE_STATUS_FILE));
 
     let mut summary: Summary = summary::read_json(&world_summary)
         .with_context(|| format!("read the world's results {}", world_summary.display()))?;
@@ -712,15 +879,15 @@ enum CtlAction {
 
 fn handle_ctl(
     request: &CtlRequest,
-    scenario: &Scenario,
-    options: &RunOptions,
+    l: &Launcher,
     swarm: &mut Swarm,
     supervisor: &Supervisor,
 ) -> CtlAction {
+    let scenario = l.scenario;
     let command = match request {
         CtlRequest::Status => {
             let mut reply = Reply::ok("status");
-            reply.status = Some(status(scenario, options, swarm, supervisor));
+            reply.status = Some(status(l, swarm, supervisor));
             return CtlAction::Reply(reply);
         }
         CtlRequest::KillWorld => {
@@ -749,19 +916,15 @@ fn handle_ctl(
             scenario.agent_ids()
         )));
     }
-    if !options.out.join("world-ready").exists() {
+    if !l.world.ticking {
         return CtlAction::Reply(Reply::error("the swarm is still starting; try again"));
     }
     CtlAction::Forward(command)
 }
 
-fn status(
-    scenario: &Scenario,
-    options: &RunOptions,
-    swarm: &Swarm,
-    supervisor: &Supervisor,
-) -> Status {
-    let live: Option<LiveStatus> = summary::read_json(&options.out.join(LIVE_STATUS_FILE)).ok();
+fn status(l: &Launcher, swarm: &Swarm, supervisor: &Supervisor) -> Status {
+    let (scenario, options) = (l.scenario, l.options);
+    let live = l.world.status.as_ref();
     let starts = |name: &str| swarm.procs.iter().filter(|p| p.name == name).count() as u32;
     let running = |name: &str| {
         swarm
@@ -790,9 +953,7 @@ fn status(
         .enumerate()
         .map(|(i, id)| {
             let name = format!("agent-{id}");
-            let report = live
-                .as_ref()
-                .and_then(|l| l.agents.get(i).cloned().flatten());
+            let report = live.and_then(|l| l.agents.get(i).cloned().flatten());
             AgentStatus {
                 id,
                 alive: running(&name).is_some(),
@@ -807,6 +968,7 @@ fn status(
                     .as_ref()
                     .map(|r| r.sent_to.clone())
                     .unwrap_or_default(),
+                counters: report.as_ref().map(|r| r.counters),
                 trust: report.map(|r| r.trust).unwrap_or_default(),
             }
         })
@@ -814,24 +976,22 @@ fn status(
     Status {
         run_id: options.run_id.as_str().to_string(),
         mode: options.mode.to_string(),
-        tick: live.as_ref().map(|l| l.tick),
+        tick: live.map(|l| l.tick),
         ticks: scenario.ticks(),
+        view: l.world.view_url.clone(),
         processes,
         agents,
+        events: live.map(|l| l.events.clone()).unwrap_or_default(),
     }
 }
 
-/// The world ended abnormally: give the others a moment to notice and stop
-/// on their own (they must), then say what happened.
-fn world_died(swarm: &mut Swarm, status: ExitStatus, out: &Path) -> anyhow::Error {
-    let tick = summary::read_json::<LiveStatus>(&out.join(LIVE_STATUS_FILE))
-        .map(|l| format!("after tick {}", l.tick))
-        .unwrap_or_else(|_| "before it ticked".into());
+/// The world ended abnormally (noticed at once: its exit and the end of
+/// its channel): give the others a moment to notice and stop on their own
+/// (they must), then say what happened.
+fn world_died(swarm: &mut Swarm, status: ExitStatus, world: &WorldSeen) -> anyhow::Error {
+    let tick = world.last_tick("before it ticked");
     let asked = swarm.procs[0].killed_on_request;
-    let until = Instant::now() + Duration::from_secs(5);
-    while swarm.reap() < swarm.procs.len() && Instant::now() < until {
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    swarm.wait_exits(Instant::now() + Duration::from_secs(5));
     let others: Vec<&Proc> = swarm.procs[1..].iter().filter(|p| !p.handled).collect();
     let stopped = others
         .iter()

@@ -43,6 +43,18 @@ fn agent_pid(run_id: &str, id: u32) -> u32 {
         .unwrap_or_else(|| panic!("agent {id} of {run_id} is running"))
 }
 
+/// `swarm ctl RUN status --json`'s status against the registry in `runs`,
+/// or None while the swarm cannot answer.
+fn status(runs: &Path, run_id: &str) -> Option<serde_json::Value> {
+    let o = Command::new(binary("swarm"))
+        .args(["ctl", run_id, "status", "--json"])
+        .env("SWARM_RUNS_DIR", runs)
+        .output()
+        .expect("start swarm ctl");
+    let reply: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+    Some(reply["status"].clone())
+}
+
 fn signal(pid: u32, sig: libc::c_int) {
     // SAFETY: a signal to a process of the test's own run, by pid.
     assert_eq!(
@@ -106,9 +118,7 @@ fn a_kill_the_launcher_does_not_carry_out_is_given_up_and_the_run_ends_with_its_
             .expect("start swarm run"),
     };
     wait_for("the swarm to tick", Duration::from_secs(60), || {
-        let live = std::fs::read_to_string(out.join("live.json")).ok()?;
-        (serde_json::from_str::<serde_json::Value>(&live).ok()?["tick"].as_u64()? >= 20)
-            .then_some(())
+        (status(&dir.join("r"), &run_id)?["tick"].as_u64()? >= 20).then_some(())
     });
     let agent = agent_pid(&run_id, 2);
     signal(launcher.child.id(), libc::SIGSTOP);

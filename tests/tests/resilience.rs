@@ -116,16 +116,11 @@ impl Launcher {
         })
     }
 
-    /// The world's live view (`DIR/live.json`, written atomically).
-    fn live(&self) -> Option<Value> {
-        let t = std::fs::read_to_string(self.out.join("live.json")).ok()?;
-        serde_json::from_str(&t).ok()
-    }
-
-    /// The events the world has recorded so far.
+    /// The events the world has recorded so far (`status`'s, from the
+    /// world's latest status).
     fn live_events(&self) -> Vec<Value> {
-        self.live()
-            .and_then(|l| l["events"].as_array().cloned())
+        self.try_status()
+            .and_then(|s| s["events"].as_array().cloned())
             .unwrap_or_default()
     }
 
@@ -409,7 +404,7 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
         text(&o.stderr)
     );
 
-    // Modes: the agent's own report shows the change (live.json ~5 Hz).
+    // Modes: the agent's own report shows the change (the world's status ~5 Hz).
     l.ctl_ok(&["misbehave", "2", "liar"]);
     wait_for("agent 2 to report liar", SHORT, || {
         (agent(&l.status(), 2)["mode"] == "liar").then_some(())
@@ -748,7 +743,7 @@ fn a_hung_agent_is_killed_and_restarted() {
     let new = a["pid"].as_u64().unwrap();
     assert_ne!(new, pid);
     assert!(pid_exists(new));
-    // 1 s of silence, judged every 0.5 s, and live.json every 0.2 s.
+    // 1 s of silence, judged every 0.5 s, and the world's status every 0.2 s.
     assert!(
         noticed >= Duration::from_millis(900) && noticed < Duration::from_secs(5),
         "hung noticed after {noticed:?}"
@@ -843,11 +838,11 @@ fn a_scheduled_localizer_outage_is_deterministic_and_costs_fixes() {
     );
 }
 
-/// Sum of the fixes the live agents have fused (from live.json).
+/// Sum of the fixes the live agents have fused (from `status`).
 fn fixes_fused(l: &Launcher) -> Option<u64> {
-    let live = l.live()?;
+    let status = l.try_status()?;
     Some(
-        live["agents"]
+        status["agents"]
             .as_array()?
             .iter()
             .filter_map(|a| a["counters"]["fixes_fused"].as_u64())

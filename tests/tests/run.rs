@@ -180,14 +180,14 @@ fn ctrl_c_stops_every_process_of_the_run_and_ps_lists_it_while_it_runs() {
 }
 
 /// Fixture: an `agent` wrapper that runs the real agent, except that agent 3
-/// is SIGKILLed 0.3 s after the world starts ticking (the world writes
-/// `OUT/world-ready` then). Used by `a_killed_agent_does_not_stall_lockstep`.
+/// is SIGKILLed 0.3 s after the world starts ticking (the world logs
+/// "swarm ready, ticking" then). Used by `a_killed_agent_does_not_stall_lockstep`.
 fn agent_killed_once_ticking(bins: &std::path::Path, out: &std::path::Path) {
     let real = binary("agent");
-    let ready = out.join("world-ready");
+    let world_log = out.join("logs/world.log");
     let script = format!(
-        "#!/bin/sh\ncase \"$*\" in\n  *'--id 3'*) (while [ ! -e '{ready}' ]; do sleep 0.02; done; sleep 0.3; kill -9 $$) &\nesac\nexec '{real}' \"$@\"\n",
-        ready = ready.display(),
+        "#!/bin/sh\ncase \"$*\" in\n  *'--id 3'*) (until grep -qs 'swarm ready, ticking' '{log}'; do sleep 0.02; done; sleep 0.3; kill -9 $$) &\nesac\nexec '{real}' \"$@\"\n",
+        log = world_log.display(),
         real = real.display()
     );
     std::fs::write(bins.join("agent"), script).unwrap();

@@ -49,8 +49,11 @@ fn a_running_swarm_streams_its_ticks_to_the_live_view() {
             .spawn()
             .unwrap(),
     );
+    // The launcher learns the URL from the world and reports it in `status`.
     let url = wait_for("the view's URL", Duration::from_secs(60), || {
-        std::fs::read_to_string(dir.join("view-url")).ok()
+        let o = swarm(&["ctl", &run_id, "status", "--json"]);
+        let reply: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+        reply["status"]["view"].as_str().map(String::from)
     });
     let addr = url
         .trim()

@@ -1,34 +1,53 @@
-//! The control channel between the launcher and the world of one run: small
-//! files in `OUT/control/`, each written to a temporary name and renamed, so
-//! the reader sees a whole file or none.
+//! The control channel between the launcher and the world of one run: one
+//! Unix socket pair, made by the launcher before it starts the world, whose
+//! world end the world inherits (its fd number is the world's
+//! `--control-fd`). Each side writes typed messages, [`ToWorld`] and
+//! [`FromWorld`], one JSON object per line.
 //!
-//! Why files: both sides already share the run directory, a request must
-//! survive the moment between two polls, and the world only looks between
-//! two ticks, so faults land exactly on a tick boundary (deterministic in
-//! lockstep). The traffic is a few messages per run, polled at the tick rate.
+//! Why a socket pair: it exists only between these two processes (no
+//! names, nothing left in `/dev/shm` or the run directory), the kernel keeps
+//! messages in order, and when either process dies the other reads EOF at
+//! once, so a dead world is noticed on its end, not after a timeout. Why
+//! JSON lines: the traffic is a few messages per second, and the scenario
+//! types in them use serde features (untagged ids, skipped fields) that a
+//! compact binary format does not carry.
 //!
-//! - `inbox/SEQ` (launcher → world): a [`WorldCommand`] from `swarm ctl` or
-//!   the supervisor; the world carries it out before its next tick and
-//!   answers in `outbox/SEQ` ("ok: ..." or "error: ...").
-//! - `kill-X`, `hung-X`, `restart-X` (world → launcher, X a robot id or
-//!   `localizer`): process work only the launcher can do. `restart-X` holds
-//!   the tick the new process joins at. The launcher removes the file when
-//!   done.
-//! - `gone/X` (launcher → world): a process of X ended unasked, so a world
-//!   waiting for a restarted X to be ready stops waiting.
+//! Each side reads on a thread of its own ([`spawn_reader`]) that hands
+//! whole messages to an `std::sync::mpsc` queue: the world looks at it
+//! between two ticks with `try_recv` (so what it is asked lands on a tick
+//! boundary, deterministic in lockstep), the launcher waits on it with
+//! `recv_timeout` together with its other events. Writing goes through an
+//! [`Outbox`], a thread of its own too, so a stopped peer can hold up
+//! neither side's loop (status updates are dropped while it is behind).
+//!
+//! The conversation:
+//!
+//! - launcher → world: [`ToWorld::Command`] (from `swarm ctl` or the
+//!   supervisor), answered by [`FromWorld::Done`] with a typed result once
+//!   carried out between two ticks; [`ToWorld::Gone`] when a process of X
+//!   ended unasked, so a world waiting for a restarted X stops waiting.
+//! - world → launcher: [`FromWorld::Ready`] once every process is up,
+//!   [`FromWorld::ViewUrl`], [`FromWorld::Status`] a few times a second,
+//!   and [`FromWorld::Process`]: "X must be killed / restarted, at tick k",
+//!   process work only the launcher can do, answered by
+//!   [`ToWorld::Carried`]. The launcher owns the supervision decisions; the
+//!   world only carries out what lands at a tick.
 
 use std::fmt;
-use std::io;
-use std::path::{Path, PathBuf};
+use std::io::{self, BufRead, BufReader, Read, Write};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
+use std::os::unix::net::UnixStream;
 use std::str::FromStr;
+use std::sync::mpsc;
 
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
 use swarm_common::AgentId;
 use swarm_common::linkfault::LinkOverride;
-use swarm_common::results::write_atomically;
 use swarm_common::scenario::{MisbehaviourMode, ProcessKind, Target};
+use swarm_common::snapshot::LiveStatus;
 
 /// What the world is asked to do before its next tick.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum WorldCommand {
     Kill(Target),
     Restart(Target),
@@ -42,6 +61,7 @@ pub enum WorldCommand {
     Stop,
 }
 
+/// How `swarm ctl` spells commands (parsed by [`FromStr`]).
 impl fmt::Display for WorldCommand {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -78,7 +98,7 @@ impl FromStr for WorldCommand {
     }
 }
 
-/// A robot id, or `localizer`: how targets are spelt in file names.
+/// A robot id, or `localizer`: how `swarm ctl` spells targets.
 pub fn target_key(t: Target) -> String {
     match t {
         Target::Agent(id) => id.to_string(),
@@ -87,7 +107,7 @@ pub fn target_key(t: Target) -> String {
 }
 
 /// Process work the world asks of the launcher.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ProcessRequest {
     /// SIGKILL it (a scheduled or asked-for fault, not a failure).
     Kill(Target),
@@ -107,176 +127,249 @@ impl fmt::Display for ProcessRequest {
     }
 }
 
-impl ProcessRequest {
-    fn file_name(self) -> String {
-        match self {
-            ProcessRequest::Kill(t) => format!("kill-{}", target_key(t)),
-            ProcessRequest::Hung(t) => format!("hung-{}", target_key(t)),
-            ProcessRequest::Restart(t, _) => format!("restart-{}", target_key(t)),
-        }
+/// Launcher → world.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ToWorld {
+    /// Carry this out before the next tick; answered by [`FromWorld::Done`]
+    /// with the same `seq`.
+    Command { seq: u64, command: WorldCommand },
+    /// The launcher's answer to [`FromWorld::Process`] `seq`: done, or why not.
+    Carried {
+        seq: u64,
+        result: Result<(), String>,
+    },
+    /// A process of this target ended without being asked to.
+    Gone(Target),
+}
+
+/// World → launcher.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum FromWorld {
+    /// Every process is up; the world ticks from now on, so an agent's
+    /// death is something the swarm survives, not a failed start.
+    Ready,
+    /// The live view serves on this URL.
+    ViewUrl(String),
+    /// The world's view of the swarm, sent a few times a second after a tick.
+    Status(Box<LiveStatus>),
+    /// Work only the launcher can do; answered by [`ToWorld::Carried`].
+    Process { seq: u64, request: ProcessRequest },
+    /// The answer to [`ToWorld::Command`] `seq`: what was done, or why not.
+    Done {
+        seq: u64,
+        result: Result<String, String>,
+    },
+}
+
+/// Longest message accepted: a status of 512 agents (their trust tables)
+/// is a few MB.
+pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+
+/// What reading the channel can end in, besides a message.
+#[derive(Debug, thiserror::Error)]
+pub enum ChannelError {
+    /// The peer closed its end (it exited, or died).
+    #[error("the channel's peer closed it")]
+    Closed,
+    /// A line that is not a message of the expected type; it was skipped.
+    #[error("refused a malformed control message ({0})")]
+    Malformed(String),
+    #[error("control channel: {0}")]
+    Io(#[from] io::Error),
+}
+
+impl ChannelError {
+    /// Whether reading may go on after this (a malformed line is skipped).
+    pub fn is_fatal(&self) -> bool {
+        !matches!(self, ChannelError::Malformed(_))
     }
 }
 
-/// `OUT/control/` of one run.
-#[derive(Clone, Debug)]
-pub struct ControlDir {
-    root: PathBuf,
+/// Writes `message` as one line.
+pub fn write_message<T: Serialize>(w: &mut impl Write, message: &T) -> io::Result<()> {
+    let mut line = serde_json::to_vec(message).map_err(io::Error::other)?;
+    line.push(b'\n');
+    w.write_all(&line)?;
+    w.flush()
 }
 
-impl ControlDir {
-    pub fn new(out: &Path) -> Self {
-        Self {
-            root: out.join("control"),
+/// Reads the next message. A line that does not parse, or is longer than
+/// [`MAX_MESSAGE_BYTES`], is refused with what was wrong; the next call
+/// reads the line after it.
+pub fn read_message<T: DeserializeOwned>(r: &mut impl BufRead) -> Result<T, ChannelError> {
+    let mut line = Vec::new();
+    let read = r
+        .by_ref()
+        .take(MAX_MESSAGE_BYTES as u64 + 1)
+        .read_until(b'\n', &mut line)?;
+    if read == 0 {
+        return Err(ChannelError::Closed);
+    }
+    if line.last() != Some(&b'\n') {
+        if line.len() <= MAX_MESSAGE_BYTES {
+            return Err(ChannelError::Closed); // cut off by the peer's end
         }
-    }
-
-    pub fn path(&self) -> &Path {
-        &self.root
-    }
-
-    /// Removes what an earlier run in the same directory left.
-    pub fn reset(&self) -> io::Result<()> {
-        match std::fs::remove_dir_all(&self.root) {
-            Err(e) if e.kind() != io::ErrorKind::NotFound => return Err(e),
-            _ => {}
-        }
-        std::fs::create_dir_all(self.root.join("inbox"))?;
-        std::fs::create_dir_all(self.root.join("outbox"))
-    }
-
-    /// Launcher: a process of `t` ended without being asked to.
-    pub fn report_gone(&self, t: Target) -> io::Result<()> {
-        write_atomically(&self.root.join("gone").join(target_key(t)), b"")
-    }
-
-    /// World: whether a process of `t` ended unasked since the last
-    /// [`Self::clear_gone`].
-    pub fn is_gone(&self, t: Target) -> bool {
-        self.root.join("gone").join(target_key(t)).exists()
-    }
-
-    /// World: forgets earlier ends of `t` (before starting it again).
-    pub fn clear_gone(&self, t: Target) -> io::Result<()> {
-        match std::fs::remove_file(self.root.join("gone").join(target_key(t))) {
-            Err(e) if e.kind() != io::ErrorKind::NotFound => Err(e),
-            _ => Ok(()),
-        }
-    }
-
-    /// Launcher: queues command `seq` for the world.
-    pub fn send_command(&self, seq: u64, command: WorldCommand) -> io::Result<()> {
-        write_atomically(
-            &self.root.join("inbox").join(seq.to_string()),
-            command.to_string().as_bytes(),
-        )
-    }
-
-    /// World: takes every queued command, oldest first. A command that does
-    /// not parse comes back as its error, so it can be answered.
-    pub fn take_commands(&self) -> io::Result<Vec<(u64, Result<WorldCommand, String>)>> {
-        let mut out = Vec::new();
-        let dir = self.root.join("inbox");
-        let entries = match std::fs::read_dir(&dir) {
-            Ok(e) => e,
-            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(out),
-            Err(e) => return Err(e),
-        };
-        for entry in entries {
-            let entry = entry?;
-            let Some(seq) = entry
-                .file_name()
-                .to_str()
-                .and_then(|n| n.parse::<u64>().ok())
-            else {
-                continue; // a temporary file being written
-            };
-            let text = std::fs::read_to_string(entry.path())?;
-            std::fs::remove_file(entry.path())?;
-            out.push((seq, text.trim().parse()));
-        }
-        out.sort_by_key(|(seq, _)| *seq);
-        Ok(out)
-    }
-
-    /// World: answers command `seq`.
-    pub fn reply(&self, seq: u64, result: &Result<String, String>) -> io::Result<()> {
-        let text = match result {
-            Ok(m) => format!("ok: {m}"),
-            Err(m) => format!("error: {m}"),
-        };
-        write_atomically(
-            &self.root.join("outbox").join(seq.to_string()),
-            text.as_bytes(),
-        )
-    }
-
-    /// Launcher: the world's answer to command `seq`, once it is there.
-    pub fn take_reply(&self, seq: u64) -> io::Result<Option<Result<String, String>>> {
-        let path = self.root.join("outbox").join(seq.to_string());
-        match std::fs::read_to_string(&path) {
-            Ok(text) => {
-                std::fs::remove_file(&path)?;
-                Ok(Some(match text.strip_prefix("error: ") {
-                    Some(e) => Err(e.to_string()),
-                    None => Ok(text.strip_prefix("ok: ").unwrap_or(&text).to_string()),
-                }))
+        // Skip the rest of the oversized line, so reading resumes after it.
+        let mut rest = Vec::new();
+        loop {
+            rest.clear();
+            let k = r.by_ref().take(1 << 20).read_until(b'\n', &mut rest)?;
+            if k == 0 || rest.last() == Some(&b'\n') {
+                break;
             }
-            Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(e),
         }
+        return Err(ChannelError::Malformed(format!(
+            "longer than {MAX_MESSAGE_BYTES} bytes"
+        )));
     }
+    serde_json::from_slice(&line).map_err(|e| {
+        let shown = String::from_utf8_lossy(&line[..line.len().min(80)]).into_owned();
+        ChannelError::Malformed(format!("{e}: `{}`", shown.trim_end()))
+    })
+}
 
-    /// World: asks the launcher for `request`; returns the file whose
-    /// disappearance means it is done.
-    pub fn request(&self, request: ProcessRequest) -> io::Result<PathBuf> {
-        let path = self.root.join(request.file_name());
-        let body = match request {
-            ProcessRequest::Restart(_, tick) => tick.to_string(),
-            _ => String::new(),
-        };
-        write_atomically(&path, body.as_bytes())?;
-        Ok(path)
-    }
+/// Reads messages from `stream` on a thread of its own and hands each to
+/// `deliver` (with `wrap`), until the peer closes, reading fails, or
+/// `deliver`'s receiver is gone. The last thing delivered is the
+/// [`ChannelError`] that ended it; malformed lines are delivered and
+/// skipped.
+pub fn spawn_reader<T, E>(
+    stream: UnixStream,
+    deliver: mpsc::Sender<E>,
+    wrap: fn(Result<T, ChannelError>) -> E,
+) -> io::Result<std::thread::JoinHandle<()>>
+where
+    T: DeserializeOwned + Send + 'static,
+    E: Send + 'static,
+{
+    std::thread::Builder::new()
+        .name("control-read".into())
+        .spawn(move || {
+            let mut reader = BufReader::new(stream);
+            loop {
+                let got = read_message::<T>(&mut reader);
+                let fatal = got.as_ref().is_err_and(ChannelError::is_fatal);
+                if deliver.send(wrap(got)).is_err() || fatal {
+                    return;
+                }
+            }
+        })
+}
 
-    /// Launcher: the world's pending requests, with the file to remove when
-    /// each is done.
-    pub fn pending_requests(&self) -> io::Result<Vec<(ProcessRequest, PathBuf)>> {
-        let mut out = Vec::new();
-        let entries = match std::fs::read_dir(&self.root) {
-            Ok(e) => e,
-            Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(out),
-            Err(e) => return Err(e),
-        };
-        for entry in entries {
-            let entry = entry?;
-            let name = entry.file_name().to_string_lossy().into_owned();
-            let Some((verb, key)) = name.split_once('-') else {
-                continue;
-            };
-            let Ok(target) = key.parse::<Target>() else {
-                continue;
-            };
-            let request = match verb {
-                "kill" => ProcessRequest::Kill(target),
-                "hung" => ProcessRequest::Hung(target),
-                "restart" => {
-                    let tick = std::fs::read_to_string(entry.path())?;
-                    match tick.trim().parse() {
-                        Ok(tick) => ProcessRequest::Restart(target, tick),
-                        Err(_) => continue,
+/// The writing half of one end: messages go out in order on a thread of
+/// its own, so a peer that stopped reading holds up only that thread.
+pub struct Outbox<T> {
+    queue: Option<mpsc::SyncSender<T>>,
+    /// Disconnected once the writer has ended.
+    written: mpsc::Receiver<()>,
+}
+
+/// How many messages may wait for a peer that is behind.
+const OUTBOX_DEPTH: usize = 256;
+
+impl<T: Serialize + Send + 'static> Outbox<T> {
+    pub fn new(stream: UnixStream) -> io::Result<Self> {
+        let (queue, rx) = mpsc::sync_channel::<T>(OUTBOX_DEPTH);
+        let (ended, written) = mpsc::channel::<()>();
+        std::thread::Builder::new()
+            .name("control-write".into())
+            .spawn(move || {
+                let _ended = ended;
+                let mut stream = stream;
+                for message in rx {
+                    // A write fails once the peer closed its end; its
+                    // reader reports that.
+                    if write_message(&mut stream, &message).is_err() {
+                        return;
                     }
                 }
-                _ => continue,
-            };
-            out.push((request, entry.path()));
-        }
-        Ok(out)
+            })?;
+        Ok(Self {
+            queue: Some(queue),
+            written,
+        })
     }
+
+    /// Sends `message`, waiting while the outbox is full. An error means the
+    /// writer ended (the peer closed its end).
+    pub fn send(&self, message: T) -> Result<(), ChannelError> {
+        let queue = self.queue.as_ref().expect("taken only by drop");
+        queue.send(message).map_err(|_| ChannelError::Closed)
+    }
+
+    /// Sends `message` unless the outbox is full (a peer that is behind, or
+    /// stopped): for messages the next one supersedes. Returns whether it
+    /// was queued.
+    pub fn offer(&self, message: T) -> bool {
+        let queue = self.queue.as_ref().expect("taken only by drop");
+        queue.try_send(message).is_ok()
+    }
+}
+
+/// How long dropping an [`Outbox`] waits for what is queued to be written.
+const FLUSH_DEADLINE: std::time::Duration = std::time::Duration::from_secs(5);
+
+impl<T> Drop for Outbox<T> {
+    /// Writes what is queued (a process's last answer goes out before it
+    /// exits), for at most [`FLUSH_DEADLINE`]: a stopped peer must not keep
+    /// the process from ending.
+    fn drop(&mut self) {
+        drop(self.queue.take());
+        let _ = self.written.recv_timeout(FLUSH_DEADLINE);
+    }
+}
+
+/// Makes a socket pair for the channel: (the launcher's end, the world's
+/// end). Both are close-on-exec; see [`inheritable`] for the world's.
+pub fn pair() -> io::Result<(UnixStream, UnixStream)> {
+    UnixStream::pair()
+}
+
+/// In a child between fork and exec (`CommandExt::pre_exec`): lets `fd`
+/// survive the exec. Only async-signal-safe calls.
+pub fn inheritable(fd: RawFd) -> io::Result<()> {
+    // SAFETY: fcntl(2) on an fd of this process; async-signal-safe.
+    if unsafe { libc::fcntl(fd, libc::F_SETFD, 0) } == -1 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// The world's end, from the fd number it was given. Refuses an fd that is
+/// not open or not a Unix stream socket, so a wrong number cannot make the
+/// world take over some other file.
+pub fn inherited(fd: RawFd) -> io::Result<UnixStream> {
+    // SAFETY: fstat(2) into a zeroed stat buffer, on any fd number.
+    let mut stat: libc::stat = unsafe { std::mem::zeroed() };
+    if unsafe { libc::fstat(fd, &mut stat) } == -1 {
+        return Err(io::Error::new(
+            io::ErrorKind::NotFound,
+            format!(
+                "control fd {fd}: {} (the world is started by `swarm run`)",
+                io::Error::last_os_error()
+            ),
+        ));
+    }
+    if stat.st_mode & libc::S_IFMT != libc::S_IFSOCK {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("control fd {fd} is not a socket"),
+        ));
+    }
+    // SAFETY: the fd is open (fstat succeeded), it was inherited for this
+    // end alone, and nothing else in this process owns it.
+    let owned = unsafe { OwnedFd::from_raw_fd(fd) };
+    // Not inherited further by anything the world might start.
+    // SAFETY: fcntl(2) on the fd just taken.
+    unsafe { libc::fcntl(owned.as_raw_fd(), libc::F_SETFD, libc::FD_CLOEXEC) };
+    Ok(UnixStream::from(owned))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
+    use swarm_common::results::EventRecord;
 
     #[test]
     fn commands_round_trip_through_their_text() {
@@ -302,42 +395,172 @@ mod tests {
         assert!("jump".parse::<WorldCommand>().is_err());
     }
 
+    fn status() -> LiveStatus {
+        LiveStatus {
+            tick: 41,
+            ticks: 100,
+            localizer_alive: false,
+            alive: vec![true, false],
+            agents: vec![None, None],
+            events: vec![EventRecord::new(
+                40,
+                "kill",
+                Target::Process(ProcessKind::Localizer),
+            )],
+            speed_x_realtime: 1.5,
+            deadline_misses: 3,
+        }
+    }
+
     #[test]
-    fn commands_and_replies_pass_in_order_and_requests_are_listed() {
-        let dir = std::env::temp_dir().join(format!("swarm-control-{}", std::process::id()));
-        let c = ControlDir::new(&dir);
-        c.reset().unwrap();
-        c.send_command(2, WorldCommand::Honest(1)).unwrap();
-        c.send_command(1, WorldCommand::Stop).unwrap();
-        let got = c.take_commands().unwrap();
-        assert_eq!(
-            got,
-            vec![
-                (1, Ok(WorldCommand::Stop)),
-                (2, Ok(WorldCommand::Honest(1)))
-            ]
+    fn every_message_passes_a_socket_pair_whole_and_in_order() {
+        let (launcher, world) = pair().unwrap();
+        let to_world = vec![
+            ToWorld::Command {
+                seq: 1,
+                command: WorldCommand::Links(
+                    LinkOverride::parse_words(&["1->2", "loss=0.25"]).unwrap(),
+                ),
+            },
+            ToWorld::Carried {
+                seq: 7,
+                result: Err("no such process".into()),
+            },
+            ToWorld::Carried {
+                seq: 8,
+                result: Ok(()),
+            },
+            ToWorld::Gone(Target::Agent(4)),
+        ];
+        let from_world = vec![
+            FromWorld::Ready,
+            FromWorld::ViewUrl("http://127.0.0.1:8080/".into()),
+            FromWorld::Status(Box::new(status())),
+            FromWorld::Process {
+                seq: 7,
+                request: ProcessRequest::Restart(Target::Agent(2), 80),
+            },
+            FromWorld::Done {
+                seq: 1,
+                result: Ok("links 1->2 loss=0.25: done at tick 9".into()),
+            },
+        ];
+        let (to_l, at_launcher) = mpsc::channel();
+        let (to_w, at_world) = mpsc::channel();
+        spawn_reader::<FromWorld, _>(launcher.try_clone().unwrap(), to_l, |m| m).unwrap();
+        spawn_reader::<ToWorld, _>(world.try_clone().unwrap(), to_w, |m| m).unwrap();
+        let launcher_out = Outbox::new(launcher).unwrap();
+        let world_out = Outbox::new(world).unwrap();
+        for m in &to_world {
+            launcher_out.send(m.clone()).unwrap();
+        }
+        for m in &from_world {
+            world_out.send(m.clone()).unwrap();
+        }
+        let wait = Duration::from_secs(10);
+        for m in to_world {
+            assert_eq!(at_world.recv_timeout(wait).unwrap().unwrap(), m);
+        }
+        for m in from_world {
+            assert_eq!(at_launcher.recv_timeout(wait).unwrap().unwrap(), m);
+        }
+    }
+
+    #[test]
+    fn a_peer_that_closes_its_end_is_reported_as_closed() {
+        let (launcher, world) = pair().unwrap();
+        let (tx, rx) = mpsc::channel();
+        spawn_reader::<FromWorld, _>(launcher, tx, |m| m).unwrap();
+        let out = Outbox::new(world).unwrap();
+        out.send(FromWorld::Ready).unwrap();
+        drop(out); // the writer thread ends and closes the world's end
+        let wait = Duration::from_secs(10);
+        assert_eq!(rx.recv_timeout(wait).unwrap().unwrap(), FromWorld::Ready);
+        let end = rx.recv_timeout(wait).unwrap();
+        assert!(matches!(end, Err(ChannelError::Closed)), "{end:?}");
+        // The reader is done: nothing after the end.
+        assert!(rx.recv_timeout(wait).is_err());
+    }
+
+    #[test]
+    fn a_dying_peer_process_is_reported_as_closed() {
+        // The world's end, inherited by a child that is then SIGKILLed, as
+        // a dying world would be.
+        let (launcher, world) = pair().unwrap();
+        let fd = world.as_raw_fd();
+        let mut cmd = std::process::Command::new("sleep");
+        cmd.arg("600");
+        // SAFETY: only fcntl(2) between fork and exec.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || inheritable(fd));
+        }
+        let mut child = cmd.spawn().unwrap();
+        drop(world);
+        let (tx, rx) = mpsc::channel();
+        spawn_reader::<FromWorld, _>(launcher, tx, |m| m).unwrap();
+        assert!(
+            rx.recv_timeout(Duration::from_millis(300)).is_err(),
+            "open while the child lives"
         );
-        assert!(c.take_commands().unwrap().is_empty(), "taken once");
-        assert_eq!(c.take_reply(1).unwrap(), None);
-        c.reply(1, &Err("no such robot".into())).unwrap();
-        assert_eq!(c.take_reply(1).unwrap(), Some(Err("no such robot".into())));
-        let r = ProcessRequest::Restart(Target::Process(ProcessKind::Localizer), 40);
-        let path = c.request(r).unwrap();
-        c.request(ProcessRequest::Hung(Target::Agent(4))).unwrap();
-        let mut pending = c.pending_requests().unwrap();
-        pending.sort_by_key(|(r, _)| format!("{r:?}"));
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let end = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+        assert!(matches!(end, Err(ChannelError::Closed)), "{end:?}");
+    }
+
+    #[test]
+    fn a_malformed_line_is_refused_with_a_message_and_reading_goes_on() {
+        let (launcher, mut world) = pair().unwrap();
+        let (tx, rx) = mpsc::channel();
+        spawn_reader::<ToWorld, _>(launcher, tx, |m| m).unwrap();
+        world.write_all(b"{\"Command\":{\"seq\":1}}\n").unwrap();
+        world.write_all(b"not json at all\n").unwrap();
+        write_message(&mut world, &ToWorld::Gone(Target::Agent(1))).unwrap();
+        let wait = Duration::from_secs(10);
+        for expected in ["missing field `command`", "`not json at all`"] {
+            match rx.recv_timeout(wait).unwrap() {
+                Err(ChannelError::Malformed(why)) => {
+                    assert!(why.contains(expected), "{why}")
+                }
+                other => panic!("expected a refusal, got {other:?}"),
+            }
+        }
         assert_eq!(
-            pending.iter().map(|(r, _)| *r).collect::<Vec<_>>(),
-            vec![ProcessRequest::Hung(Target::Agent(4)), r]
+            rx.recv_timeout(wait).unwrap().unwrap(),
+            ToWorld::Gone(Target::Agent(1)),
+            "the next message after the refused ones"
         );
-        assert!(pending.iter().any(|(_, p)| *p == path));
-        let loc = Target::Process(ProcessKind::Localizer);
-        assert!(!c.is_gone(loc));
-        c.report_gone(loc).unwrap();
-        assert!(c.is_gone(loc) && !c.is_gone(Target::Agent(4)));
-        assert_eq!(c.pending_requests().unwrap().len(), 2, "not a request");
-        c.clear_gone(loc).unwrap();
-        assert!(!c.is_gone(loc));
-        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn an_oversized_line_is_refused_and_skipped() {
+        let mut input = vec![b'x'; MAX_MESSAGE_BYTES + 10];
+        input.push(b'\n');
+        input.extend_from_slice(b"\"Ready\"\n");
+        let mut r = BufReader::new(&input[..]);
+        let e = read_message::<FromWorld>(&mut r).unwrap_err();
+        assert!(e.to_string().contains("longer than"), "{e}");
+        assert_eq!(read_message::<FromWorld>(&mut r).unwrap(), FromWorld::Ready);
+        assert!(matches!(
+            read_message::<FromWorld>(&mut r),
+            Err(ChannelError::Closed)
+        ));
+    }
+
+    #[test]
+    fn a_line_cut_off_by_the_peers_end_is_the_end() {
+        let mut r = BufReader::new(&b"\"Rea"[..]);
+        assert!(matches!(
+            read_message::<FromWorld>(&mut r),
+            Err(ChannelError::Closed)
+        ));
+    }
+
+    #[test]
+    fn an_fd_that_is_not_a_socket_is_refused() {
+        let file = std::fs::File::open("/proc/self/status").unwrap();
+        let e = inherited(file.as_raw_fd()).unwrap_err();
+        assert!(e.to_string().contains("not a socket"), "{e}");
+        assert!(inherited(987_654).is_err(), "not open");
     }
 }

@@ -16,14 +16,16 @@
 //! the summary to `DIR/world-summary.json` for the launcher.
 
 use anyhow::{Context, Result, bail};
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_common::linkfault::LiveLinks;
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo};
 use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
-use transport::control::{ControlDir, ProcessRequest, WorldCommand};
+use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
 use transport::{CommandReport, LOCALIZER_DONE, ModeControl, RunId, WorldPorts};
 use world::host::SwarmHost;
 
@@ -63,9 +65,13 @@ pub struct Args {
     /// Write OUT/recording.mcap.
     #[arg(long)]
     pub record: bool,
-    /// Serve the live view on this address (its URL goes to OUT/view-url).
+    /// Serve the live view on this address (its URL goes to the launcher).
     #[arg(long, value_name = "ADDR")]
     pub view: Option<std::net::SocketAddr>,
+    /// The inherited fd of the world's end of the launcher's control
+    /// channel (`transport::control`).
+    #[arg(long, value_name = "FD")]
+    pub control_fd: std::os::fd::RawFd,
 }
 
 /// In lockstep, how long to wait for a missing agent before asking whether
@@ -78,6 +84,7 @@ pub fn run(args: &Args) -> Result<()> {
     let run_id = RunId::new(&args.run_id)?;
     let ids = scenario.agent_ids();
     let n = ids.len();
+    let channel = Channel::open(args.control_fd)?;
     let cam = &scenario.camera;
     let ports = WorldPorts::create(&run_id, &ids, cam.width_px, cam.height_px)?;
     wait_until_ready(
@@ -86,11 +93,9 @@ pub fn run(args: &Args) -> Result<()> {
         Duration::from_secs_f64(args.startup_timeout),
         &stop,
     )?;
-    // Tells the launcher the swarm is up: from now on an agent's death is
-    // something the swarm survives, not a failed start.
-    let ready_marker = args.out.join("world-ready");
-    std::fs::write(&ready_marker, b"")
-        .with_context(|| format!("write {}", ready_marker.display()))?;
+    // From now on an agent's death is something the swarm survives, not a
+    // failed start.
+    channel.send(FromWorld::Ready)?;
 
     tracing::info!(
         run = run_id.as_str(),
@@ -112,9 +117,7 @@ pub fn run(args: &Args) -> Result<()> {
         Some(addr) => {
             let view = swarm_view::ViewServer::start(addr, &info)
                 .with_context(|| format!("serve the live view on {addr}"))?;
-            let url_file = args.out.join("view-url");
-            std::fs::write(&url_file, view.url())
-                .with_context(|| format!("write {}", url_file.display()))?;
+            channel.send(FromWorld::ViewUrl(view.url()))?;
             tracing::info!("live view at {}", view.url());
             Some(view)
         }
@@ -127,7 +130,7 @@ pub fn run(args: &Args) -> Result<()> {
         ports,
         host: SwarmHost::new(&scenario),
         s: Swarm {
-            ctl: ControlDir::new(&args.out),
+            channel,
             run: run_id.clone(),
             stop: &stop,
             controls: vec![ModeControl::Scenario; n],
@@ -144,7 +147,6 @@ pub fn run(args: &Args) -> Result<()> {
         started: now,
         last_status: now,
         last_live: now,
-        last_inbox_read: now,
         last_answer: vec![now; n],
         answered_since_publish: vec![false; n],
         last_check: now,
@@ -184,8 +186,6 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 const LIVE_EVERY: Duration = Duration::from_millis(200);
-/// How often the world looks for `swarm ctl` and supervisor commands.
-const INBOX_EVERY: Duration = Duration::from_millis(10);
 
 /// Whether the run goes on after a tick.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -207,7 +207,6 @@ struct Driver<'a> {
     started: Instant,
     last_status: Instant,
     last_live: Instant,
-    last_inbox_read: Instant,
     /// Per agent: since when the world has been waiting for its answer
     /// (realtime judges silence by it, across ticks).
     last_answer: Vec<Instant>,
@@ -287,31 +286,21 @@ impl Driver<'_> {
         }
     }
 
-    /// Carries out what `swarm ctl` and the supervisor asked for.
+    /// Carries out what `swarm ctl` and the supervisor asked for (taken
+    /// between two ticks, so it lands on a tick boundary).
     fn asked_commands(&mut self) -> Result<Flow> {
-        // Asked-for commands are not scheduled, so looking for them a
-        // hundred times a second is as good as every tick, and keeps a
-        // directory read off the lockstep hot path.
-        if self.last_inbox_read.elapsed() < INBOX_EVERY {
-            return Ok(Flow::Continue);
-        }
-        self.last_inbox_read = Instant::now();
         let tick = self.host.tick();
-        let asked = self
-            .s
-            .ctl
-            .take_commands()
-            .context("read control commands")?;
-        for (seq, command) in asked {
+        while let Some((seq, command)) = self.s.channel.next_command()? {
             let result = match command {
-                Ok(WorldCommand::Stop) => {
-                    self.s
-                        .ctl
-                        .reply(seq, &Ok(format!("stopping at tick {tick}")))?;
+                WorldCommand::Stop => {
+                    self.s.channel.send(FromWorld::Done {
+                        seq,
+                        result: Ok(format!("stopping at tick {tick}")),
+                    })?;
                     tracing::info!(tick, "stop (asked)");
                     return Ok(Flow::Stop);
                 }
-                Ok(c) => {
+                c => {
                     tracing::info!(tick, "{c} (asked)");
                     let done = format!("{c}: done at tick {tick}");
                     self.s
@@ -319,9 +308,8 @@ impl Driver<'_> {
                         .map(|()| done)
                         .map_err(|e| format!("{e:#}"))
                 }
-                Err(e) => Err(e),
             };
-            self.s.ctl.reply(seq, &result)?;
+            self.s.channel.send(FromWorld::Done { seq, result })?;
         }
         Ok(Flow::Continue)
     }
@@ -459,21 +447,27 @@ impl Driver<'_> {
         Ok(())
     }
 
-    /// The status line once a second and `live.json` for the launcher.
+    /// Scenario time over wall time after `tick`, the waits for the
+    /// launcher not counted.
+    fn speed(&self, tick: u64) -> f64 {
+        let elapsed = self
+            .started
+            .elapsed()
+            .saturating_sub(self.s.blocked)
+            .as_secs_f64();
+        (tick + 1) as f64 * self.host.scenario().dt / elapsed.max(1e-9)
+    }
+
+    /// The status line once a second, and the live status for the launcher.
     fn status(&mut self, tick: u64) -> Result<()> {
         let ticks = self.host.scenario().ticks();
         if self.last_status.elapsed() >= Duration::from_secs(1) {
             self.last_status = Instant::now();
-            let elapsed = self
-                .started
-                .elapsed()
-                .saturating_sub(self.s.blocked)
-                .as_secs_f64();
             tracing::info!(
                 "tick {}/{} ({:.1}x real time), deadline misses {}",
                 tick + 1,
                 ticks,
-                (tick + 1) as f64 * self.host.scenario().dt / elapsed.max(1e-9),
+                self.speed(tick),
                 self.deadline_misses
             );
         }
@@ -495,11 +489,11 @@ impl Driver<'_> {
                     })
                     .collect(),
                 events: h.events().to_vec(),
+                speed_x_realtime: self.speed(tick),
+                deadline_misses: self.deadline_misses,
             };
-            swarm_common::results::write_json(
-                &self.args.out.join(swarm_common::snapshot::LIVE_STATUS_FILE),
-                &live,
-            )?;
+            // Superseded by the next one: dropped while the launcher is behind.
+            self.s.channel.offer(FromWorld::Status(Box::new(live)));
         }
         Ok(())
     }
@@ -516,7 +510,7 @@ struct Timeouts {
 /// What the world does about the swarm's processes (through the launcher);
 /// what it believes about them is the host's.
 struct Swarm<'a> {
-    ctl: ControlDir,
+    channel: Channel,
     run: RunId,
     stop: &'a AtomicBool,
     controls: Vec<ModeControl>,
@@ -691,36 +685,28 @@ impl Swarm<'_> {
         Ok(())
     }
 
-    fn kill(&self, request: ProcessRequest) -> Result<()> {
+    fn kill(&mut self, request: ProcessRequest) -> Result<()> {
         self.kill_all(&[request])
             .pop()
             .expect("one answer per request")
     }
 
     /// Asks the launcher to SIGKILL processes and waits until it says it is
-    /// done with each, so the kills land exactly between two ticks. The
-    /// launcher removes a request once it has killed and reaped the process
-    /// (or found it already gone), so the request's file is all there is to
-    /// watch: a stat every few ms. (Listing the run's nodes, as before,
-    /// costs a file read per node and at 60 agents took the CPU the launcher
-    /// needed to carry the kill out: 7 s per kill, minutes at 200.) Gives up
-    /// on what is not done after [`KILL_TIMEOUT`].
-    fn kill_all(&self, requests: &[ProcessRequest]) -> Vec<Result<()>> {
-        let mut waiting: Vec<(usize, PathBuf)> = Vec::new();
+    /// done with each (it answers once it has killed and reaped the process,
+    /// or found it already gone), so the kills land exactly between two
+    /// ticks. Gives up on what is not done after [`KILL_TIMEOUT`].
+    fn kill_all(&mut self, requests: &[ProcessRequest]) -> Vec<Result<()>> {
+        let mut waiting: Vec<(usize, u64)> = Vec::new();
         let mut results: Vec<Result<()>> = requests.iter().map(|_| Ok(())).collect();
         for (i, &request) in requests.iter().enumerate() {
-            match self.ctl.request(request) {
-                Ok(path) => waiting.push((i, path)),
-                Err(e) => results[i] = Err(anyhow::Error::new(e).context("write a kill request")),
+            match self.channel.ask(request) {
+                Ok(seq) => waiting.push((i, seq)),
+                Err(e) => results[i] = Err(e.context("ask the launcher for a kill")),
             }
         }
         let started = Instant::now();
         let mut warned_at = KILL_WARN_EVERY;
-        loop {
-            waiting.retain(|(_, path)| path.exists());
-            if waiting.is_empty() {
-                break;
-            }
+        while !waiting.is_empty() {
             let stopped = self.stop.load(Ordering::Relaxed);
             if stopped || started.elapsed() > KILL_TIMEOUT {
                 for (i, _) in waiting.drain(..) {
@@ -748,30 +734,58 @@ impl Swarm<'_> {
                 }
                 warned_at += KILL_WARN_EVERY;
             }
-            std::thread::sleep(Duration::from_millis(5));
+            match self.channel.wait(STOP_CHECK) {
+                Ok(Some(ToWorld::Carried { seq, result })) => {
+                    if let Some(k) = waiting.iter().position(|(_, s)| *s == seq) {
+                        let (i, _) = waiting.swap_remove(k);
+                        results[i] = result.map_err(|e| anyhow::anyhow!("{}: {e}", requests[i]));
+                    }
+                }
+                Ok(_) => {} // a `gone` is of no use to a kill
+                Err(e) => {
+                    for (i, _) in waiting.drain(..) {
+                        results[i] = Err(anyhow::anyhow!("{}: {e:#}", requests[i]));
+                    }
+                }
+            }
         }
         results
     }
 
     /// Asks the launcher to start a process again and waits for its ready
     /// (`done` id `done_id`), so it joins exactly at `tick`.
-    fn restart(&self, ports: &WorldPorts, t: Target, done_id: usize, tick: u64) -> Result<()> {
+    fn restart(&mut self, ports: &WorldPorts, t: Target, done_id: usize, tick: u64) -> Result<()> {
         // A `done` the old process sent for the last tick may still be
         // queued; taken for the new process's ready, it would let the world
         // tick before the new process listens.
         while !ports.wait_done(Duration::ZERO)?.is_empty() {}
-        self.ctl
-            .clear_gone(t)
-            .context("clear the control directory")?;
-        self.ctl
-            .request(ProcessRequest::Restart(t, tick))
-            .context("write a restart request")?;
+        let request = ProcessRequest::Restart(t, tick);
+        let seq = self.channel.ask(request)?;
         let started = Instant::now();
+        // The launcher's answer first: a `gone` of `t` before it is of the
+        // old process (the channel keeps the order).
+        loop {
+            if self.stop.load(Ordering::Relaxed) {
+                bail!("stopped while waiting for the launcher to restart {t}");
+            }
+            if started.elapsed() > RESTART_TIMEOUT {
+                bail!(
+                    "the launcher did not carry out {request} within {} s",
+                    RESTART_TIMEOUT.as_secs()
+                );
+            }
+            if let Some(ToWorld::Carried { seq: s, result }) = self.channel.wait(STOP_CHECK)?
+                && s == seq
+            {
+                result.map_err(|e| anyhow::anyhow!("{request}: {e}"))?;
+                break;
+            }
+        }
         loop {
             if self.stop.load(Ordering::Relaxed) {
                 bail!("stopped while waiting for {t} to restart");
             }
-            if self.ctl.is_gone(t) {
+            if self.channel.gone_since_last_look(t)? {
                 bail!("{t} exited before it was ready");
             }
             if started.elapsed() > RESTART_TIMEOUT {
@@ -785,6 +799,118 @@ impl Swarm<'_> {
                 .contains(&done_id)
             {
                 return Ok(());
+            }
+        }
+    }
+}
+
+/// The world's end of the control channel (`transport::control`): commands
+/// that arrive while the world waits for the launcher keep their order for
+/// the next tick.
+struct Channel {
+    outbox: Outbox<FromWorld>,
+    inbox: mpsc::Receiver<Result<ToWorld, ChannelError>>,
+    /// Commands that came while the world waited for something else.
+    deferred: VecDeque<(u64, WorldCommand)>,
+    next_seq: u64,
+}
+
+/// How often a wait for the launcher looks at the stop flag.
+const STOP_CHECK: Duration = Duration::from_millis(100);
+
+impl Channel {
+    fn open(fd: std::os::fd::RawFd) -> Result<Self> {
+        let stream = transport::control::inherited(fd).context("open the control channel")?;
+        let (tx, inbox) = mpsc::channel();
+        transport::control::spawn_reader(stream.try_clone()?, tx, |m| m)
+            .context("start the control channel's reader")?;
+        Ok(Self {
+            outbox: Outbox::new(stream).context("start the control channel's writer")?,
+            inbox,
+            deferred: VecDeque::new(),
+            next_seq: 1,
+        })
+    }
+
+    fn send(&self, message: FromWorld) -> Result<()> {
+        self.outbox
+            .send(message)
+            .context("the launcher's control channel is closed")
+    }
+
+    fn offer(&self, message: FromWorld) {
+        self.outbox.offer(message);
+    }
+
+    /// Sends `request`; returns the `seq` of its answer.
+    fn ask(&mut self, request: ProcessRequest) -> Result<u64> {
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        self.send(FromWorld::Process { seq, request })?;
+        Ok(seq)
+    }
+
+    /// The next message that is not a command (commands are kept for
+    /// [`Self::next_command`]), waiting up to `timeout`. The launcher gone
+    /// is an error: nobody could carry out what the world waits for.
+    fn wait(&mut self, timeout: Duration) -> Result<Option<ToWorld>> {
+        match self.inbox.recv_timeout(timeout) {
+            Ok(m) => self.take(m),
+            Err(mpsc::RecvTimeoutError::Timeout) => Ok(None),
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                bail!("the launcher's control channel is closed")
+            }
+        }
+    }
+
+    fn take(&mut self, message: Result<ToWorld, ChannelError>) -> Result<Option<ToWorld>> {
+        match message {
+            Ok(ToWorld::Command { seq, command }) => {
+                self.deferred.push_back((seq, command));
+                Ok(None)
+            }
+            Ok(m) => Ok(Some(m)),
+            Err(e) if !e.is_fatal() => {
+                tracing::warn!("{e}");
+                Ok(None)
+            }
+            Err(e) => Err(anyhow::Error::new(e).context("the launcher's control channel")),
+        }
+    }
+
+    /// The next command asked for, oldest first, without waiting. Answers
+    /// to requests the world gave up on, and `gone`s nobody waits for, are
+    /// passed over.
+    fn next_command(&mut self) -> Result<Option<(u64, WorldCommand)>> {
+        loop {
+            if let Some(c) = self.deferred.pop_front() {
+                return Ok(Some(c));
+            }
+            match self.inbox.try_recv() {
+                Ok(m) => {
+                    if let Some(late) = self.take(m)? {
+                        tracing::debug!("passed over {late:?}");
+                    }
+                }
+                Err(mpsc::TryRecvError::Empty) => return Ok(None),
+                Err(mpsc::TryRecvError::Disconnected) => {
+                    bail!("the launcher's control channel is closed")
+                }
+            }
+        }
+    }
+
+    /// Whether the launcher has said, since the last look, that the process
+    /// of `t` ended (without waiting).
+    fn gone_since_last_look(&mut self, t: Target) -> Result<bool> {
+        let mut gone = false;
+        loop {
+            match self.inbox.try_recv() {
+                Ok(m) => gone |= self.take(m)? == Some(ToWorld::Gone(t)),
+                Err(mpsc::TryRecvError::Empty) => return Ok(gone),
+                Err(mpsc::TryRecvError::Disconnected) => {
+                    bail!("the launcher's control channel is closed")
+                }
             }
         }
     }
