@@ -511,6 +511,13 @@ impl Asked {
         }
     }
 
+    /// Answers every `swarm ctl` request still waiting with `why`.
+    fn fail_all(&mut self, why: &str) {
+        for p in self.ctl.drain(..) {
+            crate::ctl::answer(p.stream, &Reply::error(why));
+        }
+    }
+
     /// Answers the `swarm ctl` requests the world did not answer in time.
     fn expire(&mut self, now: Instant) {
         let (late, waiting) = std::mem::take(&mut self.ctl)
@@ -726,6 +733,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
 
         let world_done = swarm.procs[0].status;
         if let Some(status) = world_done.filter(|s| !s.success()) {
+            l.asked.fail_all("the world ended before it answered");
             return Err(world_died(&mut swarm, status, &l.world));
         }
         let now = Instant::now();
@@ -851,9 +859,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             Err(_) => break,
         }
     }
-    for p in l.asked.ctl.drain(..) {
-        crate::ctl::answer(p.stream, &Reply::error("the run ended"));
-    }
+    l.asked.fail_all("the run ended");
     drop(server);
     swarm.wait_exits(Instant::now() + Duration::from_secs(5));
     // Before the run's files go: it may be removing some of them.

@@ -942,6 +942,58 @@ fn ctl_kill_world_ends_the_run_as_killed_on_request() {
     assert!(err.contains("the world was killed on request"), "{err}");
 }
 
+/// The launcher learns of the world's death from its exit and the end of
+/// their channel, not from a timeout: a world stopped (so it answers
+/// nothing and sends no status) and then killed is reported long before
+/// the stall watch (31 s) or the `swarm ctl` deadline (45 s) would, and a
+/// request waiting for the world's answer is answered with why.
+#[test]
+fn a_world_dying_while_the_launcher_waits_on_it_is_reported_at_once() {
+    let dir = Scratch::new("wdies");
+    let run_id = unique_run_id("wdies");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "lockstep", "--agents", "3", "--duration", "36000"],
+    );
+    let s = l.wait_ticking();
+    let world = process(&s, "world")["pid"].as_u64().unwrap();
+    let stopped = Stopped::new(world, &run_id);
+    let (runs, id) = (l.runs.clone(), run_id.clone());
+    let asked = std::thread::spawn(move || {
+        let o = Command::new(binary("swarm"))
+            .args(["ctl", &id, "misbehave", "2", "liar"])
+            .env("SWARM_RUNS_DIR", &runs)
+            .output()
+            .expect("start swarm ctl");
+        (o, Instant::now())
+    });
+    // The request reaches the launcher and waits for the stopped world.
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(!asked.is_finished(), "the stopped world cannot answer");
+    let killed_at = Instant::now();
+    sigkill(world);
+    drop(stopped);
+    let (status, err) = l.wait_exit(Duration::from_secs(60));
+    let took = killed_at.elapsed();
+    let (o, answered_at) = asked.join().unwrap();
+    eprintln!("launcher exited {took:?} after the world's death");
+    assert!(!status.success(), "a run without its world fails: {err}");
+    assert!(
+        err.contains("the world died (signal: 9 (SIGKILL))"),
+        "{err}"
+    );
+    assert!(took < Duration::from_secs(20), "reported after {took:?}");
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("the world ended before it answered"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(answered_at.duration_since(killed_at) < Duration::from_secs(20));
+    assert_nothing_left(&run_id);
+}
+
 #[test]
 fn live_restarts_of_a_live_agent_never_stall_lockstep() {
     // Regression: the replaced process's last `done` was taken for the new
