@@ -124,11 +124,7 @@ pub struct ProcessRecord {
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EventRecord {
     pub tick: u64,
-    /// "kill", "restart", "rejoin" (a restarted agent's first fix), "hung"
-    /// (killed for silence), "failed" (past its restart intensity),
-    /// "misbehave" / "honest" (live mode changes, `detail` the mode), "lost"
-    /// (a process died unasked).
-    pub kind: String,
+    pub kind: EventKind,
     /// A robot id, or "localizer".
     pub id: Target,
     /// Extra words, e.g. the misbehaviour mode.
@@ -137,13 +133,112 @@ pub struct EventRecord {
 }
 
 impl EventRecord {
-    pub fn new(tick: u64, kind: &str, id: Target) -> Self {
+    pub fn new(tick: u64, kind: EventKind, id: Target) -> Self {
         Self {
             tick,
-            kind: kind.into(),
+            kind,
             id,
             detail: None,
         }
+    }
+}
+
+/// What an [`EventRecord`] records; written as its kebab-case name in the
+/// summary, the recording and the live view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EventKind {
+    /// Killed as asked (scheduled or `swarm ctl`).
+    Kill,
+    /// Started again (scheduled, `swarm ctl` or the supervisor).
+    Restart,
+    /// A restarted agent's first fused fix.
+    Rejoin,
+    /// Killed for silence.
+    Hung,
+    /// A fault that could not be carried out, or past its restart intensity.
+    Failed,
+    /// A live misbehaviour switched on (`detail` the mode).
+    Misbehave,
+    /// Back to honest.
+    Honest,
+    /// A process died unasked.
+    Lost,
+    /// A link override comes into force (`detail` as `swarm ctl` writes it).
+    Links,
+    /// A scenario link override's window ends.
+    LinksEnd,
+    /// The live link overrides were dropped.
+    LinksReset,
+    /// A scenario partition starts (`detail` its groups).
+    Partition,
+    /// A scenario partition ends.
+    Heal,
+}
+
+impl EventKind {
+    /// The name it is written as.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EventKind::Kill => "kill",
+            EventKind::Restart => "restart",
+            EventKind::Rejoin => "rejoin",
+            EventKind::Hung => "hung",
+            EventKind::Failed => "failed",
+            EventKind::Misbehave => "misbehave",
+            EventKind::Honest => "honest",
+            EventKind::Lost => "lost",
+            EventKind::Links => "links",
+            EventKind::LinksEnd => "links-end",
+            EventKind::LinksReset => "links-reset",
+            EventKind::Partition => "partition",
+            EventKind::Heal => "heal",
+        }
+    }
+}
+
+impl std::fmt::Display for EventKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A scheduled fault is recorded as what it does.
+impl From<crate::scenario::EventKind> for EventKind {
+    fn from(k: crate::scenario::EventKind) -> Self {
+        match k {
+            crate::scenario::EventKind::Kill => EventKind::Kill,
+            crate::scenario::EventKind::Restart => EventKind::Restart,
+        }
+    }
+}
+
+#[cfg(test)]
+mod event_kind_tests {
+    use super::*;
+
+    #[test]
+    fn event_kinds_are_written_as_their_names() {
+        for k in [
+            EventKind::Kill,
+            EventKind::Restart,
+            EventKind::Rejoin,
+            EventKind::Hung,
+            EventKind::Failed,
+            EventKind::Misbehave,
+            EventKind::Honest,
+            EventKind::Lost,
+            EventKind::Links,
+            EventKind::LinksEnd,
+            EventKind::LinksReset,
+            EventKind::Partition,
+            EventKind::Heal,
+        ] {
+            let json = serde_json::to_string(&k).unwrap();
+            assert_eq!(json, format!("\"{k}\""));
+            assert_eq!(serde_json::from_str::<EventKind>(&json).unwrap(), k);
+        }
+        assert!(serde_json::from_str::<EventKind>("\"kil\"").is_err());
     }
 }
 

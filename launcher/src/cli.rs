@@ -765,7 +765,8 @@ fn print_summary(s: &Summary, path: &Path) {
     if !s.misbehaving.is_empty() {
         println!("  false-positive honest pairs {}", s.false_positive_pairs);
     }
-    let count = |kind: &str| s.events.iter().filter(|e| e.kind == kind).count();
+    use swarm_common::results::EventKind as Recorded;
+    let count = |kind: Recorded| s.events.iter().filter(|e| e.kind == kind).count();
     if !s.events.is_empty() || !s.supervision.is_empty() {
         let failed: Vec<String> = s
             .supervision
@@ -775,12 +776,12 @@ fn print_summary(s: &Summary, path: &Path) {
             .collect();
         println!(
             "  kills {}  restarts {} (by the supervisor {})  rejoins {}  lost {}  hung {}  failed: {}",
-            count("kill"),
-            count("restart"),
+            count(Recorded::Kill),
+            count(Recorded::Restart),
             s.supervision.iter().map(|r| r.restarts).sum::<u32>(),
-            count("rejoin"),
-            count("lost"),
-            count("hung"),
+            count(Recorded::Rejoin),
+            count(Recorded::Lost),
+            count(Recorded::Hung),
             if failed.is_empty() {
                 "none".into()
             } else {

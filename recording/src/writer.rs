@@ -16,7 +16,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use swarm_common::results::AgentCounters;
+use swarm_common::results::{AgentCounters, EventKind};
 use swarm_common::snapshot::{AgentSnapshot, FrameView, RunInfo, TickSnapshot};
 use swarm_common::{AgentId, RobotState};
 
@@ -221,9 +221,9 @@ impl Recorder {
         self.write_json(self.channels.links, tick, time, &links)?;
 
         for event in &snap.events {
-            let level = match event.kind.as_str() {
-                "failed" | "lost" => log::Level::Error,
-                "kill" | "hung" | "misbehave" => log::Level::Warning,
+            let level = match event.kind {
+                EventKind::Failed | EventKind::Lost => log::Level::Error,
+                EventKind::Kill | EventKind::Hung | EventKind::Misbehave => log::Level::Warning,
                 _ => log::Level::Info,
             };
             let detail = match &event.detail {

@@ -5,7 +5,7 @@ use super::*;
 use crate::figures::HIGHLIGHT;
 use std::collections::HashSet;
 use swarm_common::RobotState;
-use swarm_common::results::{AgentCounters, EventRecord};
+use swarm_common::results::{AgentCounters, EventKind, EventRecord};
 use swarm_common::robot_type::RobotKind;
 use swarm_common::scenario::{Misbehaviour, MisbehaviourMode, RobotSpec, Scenario, Target};
 use swarm_common::snapshot::AgentSnapshot;
@@ -86,8 +86,8 @@ fn ticks(scenario: &Scenario) -> Vec<TickSnapshot> {
                 })
                 .collect();
             let events = match tick {
-                20 => vec![EventRecord::new(tick, "kill", Target::Agent(3))],
-                30 => vec![EventRecord::new(tick, "restart", Target::Agent(3))],
+                20 => vec![EventRecord::new(tick, EventKind::Kill, Target::Agent(3))],
+                30 => vec![EventRecord::new(tick, EventKind::Restart, Target::Agent(3))],
                 _ => Vec::new(),
             };
             TickSnapshot {

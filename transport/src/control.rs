@@ -369,7 +369,7 @@ pub fn inherited(fd: RawFd) -> io::Result<UnixStream> {
 mod tests {
     use super::*;
     use std::time::Duration;
-    use swarm_common::results::EventRecord;
+    use swarm_common::results::{EventKind, EventRecord};
 
     #[test]
     fn commands_round_trip_through_their_text() {
@@ -404,7 +404,7 @@ mod tests {
             agents: vec![None, None],
             events: vec![EventRecord::new(
                 40,
-                "kill",
+                EventKind::Kill,
                 Target::Process(ProcessKind::Localizer),
             )],
             speed_x_realtime: 1.5,

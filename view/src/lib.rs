@@ -174,7 +174,7 @@ impl ViewServer {
             latest.push_log(LogEntry {
                 seq: 0,
                 tick: event.tick,
-                kind: event.kind.clone(),
+                kind: event.kind.to_string(),
                 id: event.id,
                 other: None,
                 detail: event.detail.clone(),

@@ -22,9 +22,9 @@ use crate::World;
 use crate::render::FrameRenderer;
 use swarm_common::camera::Camera;
 use swarm_common::results::{
-    AgentCounters, Collector, EventRecord, Messages, RetiredCounters, Summary,
+    AgentCounters, Collector, EventKind, EventRecord, Messages, RetiredCounters, Summary,
 };
-use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
+use swarm_common::scenario::{EventKind as ScheduledKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{AgentSnapshot, TickSnapshot};
 use swarm_common::{AgentId, Command, FrameHeader, RobotState, SensorPacket};
 
@@ -189,11 +189,11 @@ impl SwarmHost {
         // Partitions act in the agents' link models; their edges are events
         // here, named by the first robot cut off.
         let dt = self.scenario.dt;
-        let edges: Vec<(&str, Target, String)> = (self.scenario.links.partitions.iter())
+        let edges: Vec<(EventKind, Target, String)> = (self.scenario.links.partitions.iter())
             .flat_map(|p| {
                 let (from, until) = p.ticks(dt);
                 let id = Target::Agent(p.a[0]);
-                [(from, "partition"), (until, "heal")]
+                [(from, EventKind::Partition), (until, EventKind::Heal)]
                     .into_iter()
                     .filter(|(t, _)| *t == self.tick)
                     .map(move |(_, kind)| (kind, id, p.describe()))
@@ -203,11 +203,11 @@ impl SwarmHost {
             self.record(kind, id, Some(detail));
         }
         // Overrides that start or end during the run, likewise.
-        let changes: Vec<(&str, String)> = (self.scenario.links.overrides.iter())
+        let changes: Vec<(EventKind, String)> = (self.scenario.links.overrides.iter())
             .flat_map(|o| {
                 let tick_of = |t: f64| (t / dt).round() as u64;
-                let start = (o.start > 0.0).then(|| (tick_of(o.start), "links"));
-                let end = o.end.map(|e| (tick_of(e), "links-end"));
+                let start = (o.start > 0.0).then(|| (tick_of(o.start), EventKind::Links));
+                let end = o.end.map(|e| (tick_of(e), EventKind::LinksEnd));
                 start
                     .into_iter()
                     .chain(end)
@@ -221,7 +221,7 @@ impl SwarmHost {
     }
 
     /// The faults the scenario schedules for this tick, in scenario order.
-    pub fn scheduled(&self) -> Vec<(EventKind, Target)> {
+    pub fn scheduled(&self) -> Vec<(ScheduledKind, Target)> {
         let dt = self.scenario.dt;
         self.scenario
             .events
@@ -232,7 +232,7 @@ impl SwarmHost {
     }
 
     /// Records an event of this tick.
-    pub fn record(&mut self, kind: &str, target: Target, detail: Option<String>) {
+    pub fn record(&mut self, kind: EventKind, target: Target, detail: Option<String>) {
         self.events.push(EventRecord {
             detail,
             ..EventRecord::new(self.tick, kind, target)
@@ -241,7 +241,7 @@ impl SwarmHost {
 
     /// Records a change of the links (`detail` as `swarm ctl` writes it),
     /// named by the first robot it names, else the swarm's first robot.
-    pub fn record_links(&mut self, kind: &str, detail: &str) {
+    pub fn record_links(&mut self, kind: EventKind, detail: &str) {
         let named = detail
             .split_whitespace()
             .next()
@@ -266,7 +266,7 @@ impl SwarmHost {
     /// `t` was killed as asked (a scheduled fault or `swarm ctl kill`).
     pub fn kill(&mut self, t: Target) -> Result<(), UnknownRobot> {
         self.set_alive(t, false)?;
-        self.record("kill", t, None);
+        self.record(EventKind::Kill, t, None);
         Ok(())
     }
 
@@ -279,14 +279,14 @@ impl SwarmHost {
     /// `t` died unasked (noticed by its driver).
     pub fn lost(&mut self, t: Target) -> Result<(), UnknownRobot> {
         self.set_alive(t, false)?;
-        self.record("lost", t, None);
+        self.record(EventKind::Lost, t, None);
         Ok(())
     }
 
     /// `t` was alive but silent and has been killed.
     pub fn hung(&mut self, t: Target) -> Result<(), UnknownRobot> {
         self.set_alive(t, false)?;
-        self.record("hung", t, None);
+        self.record(EventKind::Hung, t, None);
         Ok(())
     }
 
@@ -300,7 +300,7 @@ impl SwarmHost {
             self.rejoining[i] = Some(self.tick);
         }
         self.set_alive(t, true)?;
-        self.record("restart", t, None);
+        self.record(EventKind::Restart, t, None);
         Ok(())
     }
 
@@ -338,7 +338,7 @@ impl SwarmHost {
             // Its first fix: it moves again.
             self.rejoining[i] = None;
             self.rejoin_ticks.push(self.tick - since);
-            self.record("rejoin", Target::Agent(self.ids[i]), None);
+            self.record(EventKind::Rejoin, Target::Agent(self.ids[i]), None);
         }
         self.commands[i] = command;
         self.last_command_tick[i] = Some(self.tick);

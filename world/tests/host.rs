@@ -69,7 +69,7 @@ fn everyone_answered_waits_only_for_the_living() {
     let snap = host.end_tick(true).unwrap();
     assert!(snap.agents[0].is_some() && snap.agents[1].is_none());
     assert_eq!(snap.events.len(), 1, "the kill is this tick's event");
-    assert_eq!(snap.events[0].kind, "kill");
+    assert_eq!(snap.events[0].kind, swarm_common::results::EventKind::Kill);
     assert_eq!(
         host.kill(Target::Agent(99)),
         Err(UnknownRobot(99)),

@@ -4,7 +4,7 @@
 
 #![allow(dead_code)]
 
-use swarm_common::results::{AgentCounters, EventRecord};
+use swarm_common::results::{AgentCounters, EventKind, EventRecord};
 use swarm_common::scenario::{ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{AgentSnapshot, RunInfo, TickSnapshot};
 use swarm_common::{AgentId, RobotState};
@@ -72,18 +72,30 @@ pub fn snapshot(info: &RunInfo, tick: u64) -> TickSnapshot {
     let mut events = Vec::new();
     match tick {
         3 => {
-            events.push(EventRecord::new(tick, "misbehave", Target::Agent(ids[0])));
+            events.push(EventRecord::new(
+                tick,
+                EventKind::Misbehave,
+                Target::Agent(ids[0]),
+            ));
             events[0].detail = Some("forced-path".into());
         }
         5 => {
-            events.push(EventRecord::new(tick, "kill", Target::Agent(ids[1])));
             events.push(EventRecord::new(
                 tick,
-                "kill",
+                EventKind::Kill,
+                Target::Agent(ids[1]),
+            ));
+            events.push(EventRecord::new(
+                tick,
+                EventKind::Kill,
                 Target::Process(ProcessKind::Localizer),
             ));
         }
-        8 => events.push(EventRecord::new(tick, "restart", Target::Agent(ids[1]))),
+        8 => events.push(EventRecord::new(
+            tick,
+            EventKind::Restart,
+            Target::Agent(ids[1]),
+        )),
         _ => {}
     }
     TickSnapshot {

@@ -11,7 +11,7 @@ use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
 use swarm_common::RobotState;
-use swarm_common::results::{AgentCounters, EventRecord};
+use swarm_common::results::{AgentCounters, EventKind, EventRecord};
 use swarm_common::robot_type::RobotKind;
 use swarm_common::scenario::{Misbehaviour, MisbehaviourMode, RobotSpec, Scenario, Target};
 use swarm_common::snapshot::{AgentSnapshot, RunInfo, TickSnapshot};
@@ -100,8 +100,16 @@ pub fn snapshot(tick: u64) -> TickSnapshot {
         })
         .collect();
     let events = match tick {
-        KILL_TICK => vec![EventRecord::new(tick, "kill", Target::Agent(KILLED))],
-        RESTART_TICK => vec![EventRecord::new(tick, "restart", Target::Agent(KILLED))],
+        KILL_TICK => vec![EventRecord::new(
+            tick,
+            EventKind::Kill,
+            Target::Agent(KILLED),
+        )],
+        RESTART_TICK => vec![EventRecord::new(
+            tick,
+            EventKind::Restart,
+            Target::Agent(KILLED),
+        )],
         _ => vec![],
     };
     TickSnapshot {

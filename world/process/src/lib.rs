@@ -22,7 +22,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_common::linkfault::LiveLinks;
-use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
+use swarm_common::results::EventKind;
+use swarm_common::scenario::{EventKind as ScheduledKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo};
 use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
 use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
@@ -272,15 +273,16 @@ impl Driver<'_> {
         let tick = self.host.tick();
         for (kind, target) in self.host.scheduled() {
             let what = match kind {
-                EventKind::Kill => WorldCommand::Kill(target),
-                EventKind::Restart => WorldCommand::Restart(target),
+                ScheduledKind::Kill => WorldCommand::Kill(target),
+                ScheduledKind::Restart => WorldCommand::Restart(target),
             };
             match self.s.execute(&mut self.host, &self.ports, what.clone()) {
                 Ok(()) => tracing::info!(tick, "{what} (scheduled)"),
                 // The swarm goes on without it, as after any failure.
                 Err(err) => {
                     tracing::error!(tick, "{what} (scheduled) failed: {err:#}");
-                    self.host.record("failed", target, Some(format!("{err:#}")));
+                    self.host
+                        .record(EventKind::Failed, target, Some(format!("{err:#}")));
                 }
             }
         }
@@ -563,12 +565,16 @@ impl Swarm<'_> {
             WorldCommand::Misbehave(id, mode) => {
                 let i = host.index_of(id)?;
                 self.controls[i] = ModeControl::Misbehave(mode);
-                host.record("misbehave", Target::Agent(id), Some(mode.to_string()));
+                host.record(
+                    EventKind::Misbehave,
+                    Target::Agent(id),
+                    Some(mode.to_string()),
+                );
             }
             WorldCommand::Honest(id) => {
                 let i = host.index_of(id)?;
                 self.controls[i] = ModeControl::Honest;
-                host.record("honest", Target::Agent(id), None);
+                host.record(EventKind::Honest, Target::Agent(id), None);
             }
             WorldCommand::Links(o) => {
                 for id in o.from.iter().chain(&o.to) {
@@ -582,11 +588,11 @@ impl Swarm<'_> {
                     anyhow::bail!("{problem}");
                 }
                 self.live_links = live;
-                host.record_links("links", &detail);
+                host.record_links(EventKind::Links, &detail);
             }
             WorldCommand::LinksReset => {
                 self.live_links = LiveLinks::default();
-                host.record_links("links-reset", "");
+                host.record_links(EventKind::LinksReset, "");
             }
             WorldCommand::Stop => {}
         }
@@ -679,7 +685,7 @@ impl Swarm<'_> {
                     tick = host.tick(),
                     "{e:#}; {t} is no longer waited for, the swarm goes on"
                 );
-                host.record("failed", t, Some(format!("{e:#}")));
+                host.record(EventKind::Failed, t, Some(format!("{e:#}")));
             }
         }
         Ok(())
