@@ -203,16 +203,6 @@ impl std::fmt::Display for EventKind {
     }
 }
 
-/// A scheduled fault is recorded as what it does.
-impl From<crate::scenario::EventKind> for EventKind {
-    fn from(k: crate::scenario::EventKind) -> Self {
-        match k {
-            crate::scenario::EventKind::Kill => EventKind::Kill,
-            crate::scenario::EventKind::Restart => EventKind::Restart,
-        }
-    }
-}
-
 #[cfg(test)]
 mod event_kind_tests {
     use super::*;

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use swarm_common::{AgentId, PeerState, RobotState};
 use transport::wire::InboxHeader;
-use transport::{AgentPorts, RunId, Wake, WorldPorts, iceoryx_config, remove_run_files};
+use transport::{AgentPorts, Done, RunId, Wake, WorldPorts, iceoryx_config, remove_run_files};
 
 const PEER: &str = "LATENCY_PEER";
 const RUN: &str = "LATENCY_RUN";
@@ -121,9 +121,13 @@ fn transport_ping(messages: usize) -> Vec<f64> {
     let world = WorldPorts::create(&run, &ids, 8, 8).expect("world");
     let mut a = AgentPorts::create(&run, 1, &ids).expect("agent 1");
     let peer = Peer::spawn("transport", &run, &[]);
-    // the peer's "ready": agent 2 has index 1, done id 2
+    // the peer's "ready": agent 2 has index 1
     let deadline = Instant::now() + TIMEOUT;
-    while !world.wait_done(TIMEOUT).expect("wait_done").contains(&2) {
+    while !world
+        .wait_done(TIMEOUT)
+        .expect("wait_done")
+        .contains(&Done::Agent(1))
+    {
         assert!(Instant::now() < deadline, "peer did not start");
     }
     let (mut states, mut requests) = (Vec::new(), Vec::new());
@@ -131,7 +135,7 @@ fn transport_ping(messages: usize) -> Vec<f64> {
         a.send_state(&state(1, 2, tick)).expect("send_state");
         world.notify_tick(tick).expect("notify_tick");
         let done = world.wait_done(TIMEOUT).expect("wait_done");
-        assert!(done.contains(&2), "no answer for tick {tick}");
+        assert!(done.contains(&Done::Agent(1)), "no answer for tick {tick}");
         states.clear();
         a.inbox(&mut states, &mut requests).expect("inbox");
         assert!(states.iter().any(|s| s.tick == tick), "tick {tick} lost");

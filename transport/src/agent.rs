@@ -22,7 +22,7 @@ use crate::answers::Answerer;
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
-use crate::messages::{SensorSample, Telemetry, Wake};
+use crate::messages::{Done, SensorSample, Telemetry, Wake};
 use crate::names;
 use crate::services::{Ctx, InboxService, Ipc, Provenance};
 use crate::tick::TickWaiter;
@@ -70,7 +70,7 @@ impl AgentPorts {
         let index = ctx
             .index_of(me)
             .ok_or_else(|| ctx.invalid(format!("agent {me} is not in the agent list {ids:?}")))?;
-        let tick = TickWaiter::new(&ctx, index + 1, Answerer::Agent)?;
+        let tick = TickWaiter::new(&ctx, Done::Agent(index), Answerer::Agent)?;
         let sensors = ctx
             .sensors()?
             .subscriber_builder()

@@ -85,8 +85,8 @@ pub use health::{
 pub use localizer::LocalizerPorts;
 pub use logging::{init_logging, init_terminal_logging};
 pub use messages::{
-    CommandReport, HELLO_EVENT, LOCALIZER_DONE, ModeControl, STOP_EVENT, SensorSample, TICK_EVENT,
-    Telemetry, Wake,
+    CommandReport, Done, HELLO_EVENT, ModeControl, STOP_EVENT, SensorSample, TICK_EVENT, Telemetry,
+    Wake,
 };
 pub use run::{RunId, RunIdError, iceoryx_config, init_iceoryx_logging};
 pub use signals::stop_on_signals;

@@ -13,7 +13,7 @@ use crate::answers::Answerer;
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
-use crate::messages::{LOCALIZER_DONE, Wake};
+use crate::messages::{Done, Wake};
 use crate::names;
 use crate::services::{Ctx, Ipc};
 use crate::tick::TickWaiter;
@@ -46,7 +46,7 @@ impl LocalizerPorts {
                 "frame size {frame_width}x{frame_height} has no pixels"
             )));
         }
-        let tick = TickWaiter::new(&ctx, LOCALIZER_DONE, Answerer::Localizer)?;
+        let tick = TickWaiter::new(&ctx, Done::Localizer, Answerer::Localizer)?;
         let frame = ctx
             .frame()?
             .subscriber_builder()

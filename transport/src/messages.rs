@@ -95,6 +95,28 @@ pub const STOP_EVENT: usize = 1;
 /// exists: every process waiting for ticks answers with its `done` again, so
 /// "ready" is never lost whatever the start order.
 pub const HELLO_EVENT: usize = 2;
-/// `done` event id of the camera-localizer; agent at scenario index `i`
-/// uses `i + 1`.
-pub const LOCALIZER_DONE: usize = 0;
+/// Who sent a `done` notification (its ready, or the answer that completed
+/// a tick).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Done {
+    Localizer,
+    /// The agent at this index of the scenario's agent list.
+    Agent(usize),
+}
+
+impl Done {
+    /// Its iceoryx2 event id: 0 for the localizer, index + 1 for an agent.
+    pub fn event_id(self) -> usize {
+        match self {
+            Done::Localizer => 0,
+            Done::Agent(index) => index + 1,
+        }
+    }
+
+    pub fn from_event_id(id: usize) -> Self {
+        match id {
+            0 => Done::Localizer,
+            i => Done::Agent(i - 1),
+        }
+    }
+}

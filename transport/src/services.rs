@@ -165,7 +165,7 @@ fn done_settings(n: usize) -> Event {
         notifiers: n + 1 + SPARE,
         listeners: 1 + SPARE,
         nodes: n + 2 + SPARE,
-        // agents use index + 1 (1..=n), the localizer LOCALIZER_DONE = 0
+        // `Done::event_id`: agents index + 1 (1..=n), the localizer 0
         max_event_id: n,
     }
 }

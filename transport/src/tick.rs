@@ -34,7 +34,7 @@ use crate::answers::{AnswerCount, Answerer, Counted};
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
-use crate::messages::{HELLO_EVENT, STOP_EVENT, Wake};
+use crate::messages::{Done, HELLO_EVENT, STOP_EVENT, Wake};
 use crate::names;
 use crate::run::RunId;
 use crate::services::{Ctx, Ipc};
@@ -47,7 +47,7 @@ pub(crate) struct TickWaiter {
     listener: Listener<Ipc>,
     clock: Subscriber<Ipc, WireClock, ()>,
     done: Notifier<Ipc>,
-    done_id: usize,
+    done_id: Done,
     answerer: Answerer,
     run: RunId,
     /// Opened on the first answer: the world creates it, and processes
@@ -64,7 +64,7 @@ pub(crate) struct TickWaiter {
 impl TickWaiter {
     /// Creates the tick listener *before* the done notifier, which the
     /// hello handshake above relies on.
-    pub fn new(ctx: &Ctx, done_id: usize, answerer: Answerer) -> Result<Self, CreateError> {
+    pub fn new(ctx: &Ctx, done_id: Done, answerer: Answerer) -> Result<Self, CreateError> {
         let tick_name = names::tick(&ctx.run);
         let clock_name = names::clock(&ctx.run);
         let done_name = names::done(&ctx.run);
@@ -115,7 +115,7 @@ impl TickWaiter {
 
     fn notify_ready(&self) -> Result<(), SendError> {
         self.done
-            .notify_with_custom_event_id(EventId::new(self.done_id))
+            .notify_with_custom_event_id(EventId::new(self.done_id.event_id()))
             .map_err(|e| SendError {
                 node: self.node_name.clone(),
                 service: self.done_name.clone(),

@@ -17,7 +17,7 @@ use crate::answers::AnswerCount;
 use crate::error::{
     CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind, SendError, SendErrorKind,
 };
-use crate::messages::{CommandReport, HELLO_EVENT, ModeControl, STOP_EVENT, TICK_EVENT};
+use crate::messages::{CommandReport, Done, HELLO_EVENT, ModeControl, STOP_EVENT, TICK_EVENT};
 use crate::names;
 use crate::services::{CommandService, Ctx, Ipc, Provenance, sensors_preallocation};
 use crate::wire::{
@@ -280,16 +280,20 @@ impl WorldPorts {
     }
 
     /// Blocks until at least one `done` notification arrives or `timeout`
-    /// passes; returns the ids seen, sorted and without repeats (agent
-    /// index plus 1, or 0 for the localizer). Empty on timeout, and when a
+    /// passes; returns who sent them, sorted and without repeats. Empty on
+    /// timeout, and when a
     /// signal interrupts the wait. A `done` carries no tick: it is a
     /// wake-up, the command sample says which tick an agent answered.
-    pub fn wait_done(&self, timeout: Duration) -> Result<Vec<usize>, ReceiveError> {
+    pub fn wait_done(&self, timeout: Duration) -> Result<Vec<Done>, ReceiveError> {
         let deadline = Instant::now() + timeout;
         let mut ids = Vec::new();
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match crate::tick::wait_at_most(&self.done, |e| ids.push(e.id.as_value()), left) {
+            match crate::tick::wait_at_most(
+                &self.done,
+                |e| ids.push(Done::from_event_id(e.id.as_value())),
+                left,
+            ) {
                 Ok(_) if !ids.is_empty() => {
                     self.wakeups.fetch_add(1, Ordering::Relaxed);
                 }

@@ -7,7 +7,7 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use common::{DEADLINE, IDS, TestRun};
-use transport::{AgentPorts, LocalizerPorts, Wake, WorldPorts};
+use transport::{AgentPorts, Done, LocalizerPorts, Wake, WorldPorts};
 
 const W: u32 = 8;
 const H: u32 = 6;
@@ -22,7 +22,9 @@ fn started(t: &TestRun) -> (WorldPorts, Vec<AgentPorts>, LocalizerPorts) {
     let loc = LocalizerPorts::create(&t.run, &IDS, W, H).unwrap();
     agents.iter().for_each(|a| a.notify_done().unwrap());
     loc.notify_done().unwrap();
-    let want: BTreeSet<usize> = (0..=IDS.len()).collect();
+    let want: BTreeSet<Done> = std::iter::once(Done::Localizer)
+        .chain((0..IDS.len()).map(Done::Agent))
+        .collect();
     let mut seen = BTreeSet::new();
     let start = Instant::now();
     while !want.is_subset(&seen) {
@@ -46,14 +48,17 @@ fn only_the_last_answer_of_a_tick_wakes_the_world() {
         for (i, agent) in agents.iter().enumerate() {
             assert_eq!(
                 world.wait_done(Duration::ZERO).unwrap(),
-                Vec::<usize>::new(),
+                Vec::<Done>::new(),
                 "tick {tick}: woken before agent #{i} answered"
             );
             assert_eq!(agent.wait_tick(DEADLINE).unwrap(), Wake::Tick(tick));
             agent.notify_done().unwrap();
         }
-        // The last answerer (agent index 2, done id 3) woke it, once.
-        assert_eq!(world.wait_done(DEADLINE).unwrap(), vec![IDS.len()]);
+        // The last answerer woke it, once.
+        assert_eq!(
+            world.wait_done(DEADLINE).unwrap(),
+            vec![Done::Agent(IDS.len() - 1)]
+        );
         assert!(world.wait_done(Duration::ZERO).unwrap().is_empty());
     }
     assert_eq!(world.wakeups() - woken_before, 3, "one wake-up per tick");
@@ -67,10 +72,10 @@ fn a_late_answer_does_not_wake_the_world_and_a_surplus_one_does() {
     assert_eq!(agents[0].wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
     assert_eq!(agents[1].wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
     agents[0].notify_done().unwrap();
-    assert_eq!(world.wait_done(DEADLINE).unwrap(), vec![1]);
+    assert_eq!(world.wait_done(DEADLINE).unwrap(), vec![Done::Agent(0)]);
     // Not expected (one agent was), but the world may be waiting: it wakes.
     agents[1].notify_done().unwrap();
-    assert_eq!(world.wait_done(DEADLINE).unwrap(), vec![2]);
+    assert_eq!(world.wait_done(DEADLINE).unwrap(), vec![Done::Agent(1)]);
 
     // Agent 3 answers tick 1 after the world moved on to tick 2.
     assert_eq!(agents[2].wait_tick(DEADLINE).unwrap(), Wake::Tick(1));

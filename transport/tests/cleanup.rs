@@ -15,7 +15,7 @@ use common::{DEADLINE, IDS, TestRun, eventually};
 use swarm_common::{Command, PeerState, RobotState};
 use transport::messages::Telemetry;
 use transport::{
-    AgentPorts, NodeStatus, RunId, WorldPorts, cleanup_dead_nodes, list_nodes, names,
+    AgentPorts, Done, NodeStatus, RunId, WorldPorts, cleanup_dead_nodes, list_nodes, names,
     remove_run_files, run_file_count,
 };
 
@@ -68,12 +68,12 @@ fn a_killed_agent_is_detected_cleaned_and_can_restart() {
     }
     let pid = child.id() as i32;
 
-    // The child's "ready" (agent index 1 → done id 2).
+    // The child's "ready" (agent index 1).
     eventually("the child's ready", || {
         world
             .wait_done(Duration::from_millis(100))
             .unwrap()
-            .contains(&2)
+            .contains(&Done::Agent(1))
             .then_some(())
     });
     // A's publisher into the child's inbox connects to a live subscriber.

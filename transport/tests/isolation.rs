@@ -7,7 +7,7 @@ use std::time::Duration;
 use common::{DEADLINE, IDS, TestRun};
 use swarm_common::{Command, PeerState, RobotState, SensorPacket};
 use transport::messages::Telemetry;
-use transport::{AgentPorts, ModeControl, Wake, WorldPorts};
+use transport::{AgentPorts, Done, ModeControl, Wake, WorldPorts};
 
 #[test]
 fn two_runs_with_the_same_ids_do_not_see_each_other() {
@@ -73,7 +73,7 @@ fn two_runs_with_the_same_ids_do_not_see_each_other() {
     world1.receive_commands(&mut c1).unwrap();
     world2.receive_commands(&mut c2).unwrap();
     assert_eq!((c1.len(), c2.len()), (1, 0));
-    assert_eq!(world1.wait_done(DEADLINE).unwrap(), vec![1]);
+    assert_eq!(world1.wait_done(DEADLINE).unwrap(), vec![Done::Agent(0)]);
     assert!(
         world2
             .wait_done(Duration::from_millis(50))

@@ -12,9 +12,7 @@ use common::{DEADLINE, IDS, TestRun};
 use swarm_common::results::AgentCounters;
 use swarm_common::{AgentId, Command, Fix, PeerState, Request, RobotState, SensorPacket};
 use transport::messages::Telemetry;
-use transport::{
-    AgentPorts, LOCALIZER_DONE, LocalizerPorts, ModeControl, SensorSample, Wake, WorldPorts,
-};
+use transport::{AgentPorts, Done, LocalizerPorts, ModeControl, SensorSample, Wake, WorldPorts};
 
 const W: u32 = 64;
 const H: u32 = 48;
@@ -70,7 +68,7 @@ fn telemetry(agent: AgentId) -> Telemetry {
 }
 
 /// Waits until `wait_done` has reported every id in `want`.
-fn wait_all_done(world: &WorldPorts, want: &BTreeSet<usize>) {
+fn wait_all_done(world: &WorldPorts, want: &BTreeSet<Done>) {
     let start = Instant::now();
     let mut seen = BTreeSet::new();
     while !want.is_subset(&seen) {
@@ -82,8 +80,10 @@ fn wait_all_done(world: &WorldPorts, want: &BTreeSet<usize>) {
     }
 }
 
-fn everyone() -> BTreeSet<usize> {
-    (0..=IDS.len()).collect()
+fn everyone() -> BTreeSet<Done> {
+    std::iter::once(Done::Localizer)
+        .chain((0..IDS.len()).map(Done::Agent))
+        .collect()
 }
 
 #[test]
@@ -233,7 +233,15 @@ fn every_service_delivers_to_the_right_receiver() {
             .unwrap()
             .is_empty()
     );
-    assert_eq!(LOCALIZER_DONE, 0);
+    assert_eq!(
+        Done::from_event_id(Done::Localizer.event_id()),
+        Done::Localizer
+    );
+    assert_eq!(
+        Done::from_event_id(Done::Agent(4).event_id()),
+        Done::Agent(4)
+    );
+    assert_ne!(Done::Localizer.event_id(), Done::Agent(0).event_id());
 }
 
 /// "Ready" sent before the world exists is lost by iceoryx2; the world's
@@ -388,7 +396,10 @@ fn waits_with_no_time_left_return_at_once() {
     assert!(world.wait_done(Duration::ZERO).unwrap().is_empty());
     assert!(agent.wait_tick(Duration::ZERO).unwrap() == Wake::Timeout);
     agent.notify_done().unwrap();
-    assert_eq!(world.wait_done(Duration::ZERO).unwrap(), vec![1]);
+    assert_eq!(
+        world.wait_done(Duration::ZERO).unwrap(),
+        vec![Done::Agent(0)]
+    );
     assert!(
         world.wait_done(Duration::ZERO).unwrap().is_empty(),
         "drained"

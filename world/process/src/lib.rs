@@ -21,13 +21,14 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+use swarm_common::AgentId;
 use swarm_common::linkfault::LiveLinks;
 use swarm_common::results::EventKind;
 use swarm_common::scenario::{EventKind as ScheduledKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo};
 use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
 use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
-use transport::{CommandReport, LOCALIZER_DONE, ModeControl, RunId, WorldPorts};
+use transport::{CommandReport, Done, ModeControl, RunId, WorldPorts};
 use world::host::SwarmHost;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -90,7 +91,7 @@ pub fn run(args: &Args) -> Result<()> {
     let ports = WorldPorts::create(&run_id, &ids, cam.width_px, cam.height_px)?;
     wait_until_ready(
         &ports,
-        n,
+        &ids,
         Duration::from_secs_f64(args.startup_timeout),
         &stop,
     )?;
@@ -374,7 +375,7 @@ impl Driver<'_> {
             // Its answer notifies only if it completes the tick: also read
             // the count, or a tick stalled by an agent would blame it.
             localizer_done |=
-                done.contains(&LOCALIZER_DONE) || self.ports.localizer_answered(self.host.tick());
+                done.contains(&Done::Localizer) || self.ports.localizer_answered(self.host.tick());
             self.take_answers()?;
             if lockstep && self.host.everyone_answered() && localizer_done {
                 break;
@@ -541,9 +542,9 @@ impl Swarm<'_> {
                 host.kill(t)?;
             }
             WorldCommand::Restart(t) => {
-                let done_id = match t {
-                    Target::Agent(id) => host.index_of(id)? + 1,
-                    Target::Process(ProcessKind::Localizer) => LOCALIZER_DONE,
+                let done = match t {
+                    Target::Agent(id) => Done::Agent(host.index_of(id)?),
+                    Target::Process(ProcessKind::Localizer) => Done::Localizer,
                 };
                 let node = node_of(t);
                 if host.target_alive(t)? {
@@ -556,9 +557,9 @@ impl Swarm<'_> {
                         host.lost(t)?;
                     }
                 }
-                self.restart(ports, t, done_id, host.tick())?;
-                if let Target::Agent(_) = t {
-                    self.answered_once[done_id - 1] = false;
+                self.restart(ports, t, done, host.tick())?;
+                if let Done::Agent(i) = done {
+                    self.answered_once[i] = false;
                 }
                 host.restart(t)?;
             }
@@ -759,8 +760,8 @@ impl Swarm<'_> {
     }
 
     /// Asks the launcher to start a process again and waits for its ready
-    /// (`done` id `done_id`), so it joins exactly at `tick`.
-    fn restart(&mut self, ports: &WorldPorts, t: Target, done_id: usize, tick: u64) -> Result<()> {
+    /// (its `done`), so it joins exactly at `tick`.
+    fn restart(&mut self, ports: &WorldPorts, t: Target, done: Done, tick: u64) -> Result<()> {
         // A `done` the old process sent for the last tick may still be
         // queued; taken for the new process's ready, it would let the world
         // tick before the new process listens.
@@ -800,10 +801,7 @@ impl Swarm<'_> {
                     RESTART_TIMEOUT.as_secs()
                 );
             }
-            if ports
-                .wait_done(Duration::from_millis(50))?
-                .contains(&done_id)
-            {
+            if ports.wait_done(Duration::from_millis(50))?.contains(&done) {
                 return Ok(());
             }
         }
@@ -930,31 +928,28 @@ fn node_of(t: Target) -> String {
     }
 }
 
-/// Waits for the localizer (done id 0) and every agent (done id index + 1)
-/// to announce that their ports exist.
+/// Waits for the localizer and every agent (of `ids`) to announce that
+/// their ports exist.
 fn wait_until_ready(
     ports: &WorldPorts,
-    n: usize,
+    ids: &[AgentId],
     timeout: Duration,
     stop: &AtomicBool,
 ) -> Result<()> {
     let started = Instant::now();
-    let mut ready = vec![false; n + 1];
-    while !ready.iter().all(|r| *r) {
+    let mut waiting: Vec<Done> = std::iter::once(Done::Localizer)
+        .chain((0..ids.len()).map(Done::Agent))
+        .collect();
+    while !waiting.is_empty() {
         if stop.load(Ordering::Relaxed) {
             bail!("stopped while waiting for the swarm to start");
         }
         if started.elapsed() > timeout {
-            let missing: Vec<String> = ready
+            let missing: Vec<String> = waiting
                 .iter()
-                .enumerate()
-                .filter(|(_, r)| !**r)
-                .map(|(i, _)| {
-                    if i == 0 {
-                        "camera-localizer".to_string()
-                    } else {
-                        format!("agent #{i}")
-                    }
+                .map(|d| match d {
+                    Done::Localizer => "camera-localizer".to_string(),
+                    Done::Agent(i) => format!("agent {}", ids[*i]),
                 })
                 .collect();
             bail!(
@@ -963,11 +958,8 @@ fn wait_until_ready(
                 missing.join(", ")
             );
         }
-        for id in ports.wait_done(Duration::from_millis(100))? {
-            if let Some(r) = ready.get_mut(id) {
-                *r = true;
-            }
-        }
+        let done = ports.wait_done(Duration::from_millis(100))?;
+        waiting.retain(|d| !done.contains(d));
     }
     Ok(())
 }
