@@ -7,12 +7,49 @@ use crate::scenario::Scenario;
 use crate::{AgentId, RobotState};
 use serde::{Deserialize, Serialize};
 
+/// How a run was made; written as its lowercase name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunMode {
+    /// `swarm sim`: one process.
+    Sim,
+    /// `swarm run`, a tick when every live process has answered.
+    Lockstep,
+    /// `swarm run` on the wall clock.
+    Realtime,
+}
+
+impl RunMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunMode::Sim => "sim",
+            RunMode::Lockstep => "lockstep",
+            RunMode::Realtime => "realtime",
+        }
+    }
+}
+
+impl std::fmt::Display for RunMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for RunMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [RunMode::Sim, RunMode::Lockstep, RunMode::Realtime]
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| format!("`{s}` is not a run mode (sim, lockstep or realtime)"))
+    }
+}
+
 /// Facts about a run that do not change tick by tick.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunInfo {
     pub run_id: String,
-    /// "sim", "lockstep" or "realtime".
-    pub mode: String,
+    pub mode: RunMode,
     /// The resolved scenario (every command-line override folded in): enough
     /// to reproduce the run.
     pub scenario: Scenario,
@@ -21,10 +58,10 @@ pub struct RunInfo {
 }
 
 impl RunInfo {
-    pub fn new(run_id: &str, mode: &str, scenario: &Scenario) -> Self {
+    pub fn new(run_id: &str, mode: RunMode, scenario: &Scenario) -> Self {
         Self {
             run_id: run_id.into(),
-            mode: mode.into(),
+            mode,
             scenario: scenario.clone(),
             version: env!("CARGO_PKG_VERSION").into(),
         }
@@ -144,6 +181,20 @@ pub struct LiveStatus {
     pub speed_x_realtime: f64,
     #[serde(default)]
     pub deadline_misses: u64,
+}
+
+#[cfg(test)]
+mod run_mode_tests {
+    use super::*;
+
+    #[test]
+    fn run_modes_are_written_and_parsed_as_their_names() {
+        for m in [RunMode::Sim, RunMode::Lockstep, RunMode::Realtime] {
+            assert_eq!(serde_json::to_string(&m).unwrap(), format!("\"{m}\""));
+            assert_eq!(m.as_str().parse::<RunMode>(), Ok(m));
+        }
+        assert!("Lockstep".parse::<RunMode>().is_err());
+    }
 }
 
 #[cfg(test)]

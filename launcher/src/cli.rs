@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use swarm_common::linkfault::{Burst, LinkOverride, Partition};
 use swarm_common::scenario::{Event, EventKind, Misbehaviour, Scenario};
-use swarm_common::snapshot::RunInfo;
+use swarm_common::snapshot::{RunInfo, RunMode};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -513,7 +513,7 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     // Fail before the run, not after it, if results cannot be written.
     let text = toml::to_string(&scenario).context("serialise the scenario")?;
     crate::out::prepare(&out, args.force, &text)?;
-    let info = RunInfo::new(&run_id, "sim", &scenario);
+    let info = RunInfo::new(&run_id, RunMode::Sim, &scenario);
     let recording = out.join(swarm_recording::RECORDING_FILE);
     let mut recorder = match args.no_record {
         true => None,
@@ -624,15 +624,15 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| Path::new("runs").join(run_id.as_str()));
     let mode = match args.mode {
-        Mode::Lockstep => "lockstep",
-        Mode::Realtime => "realtime",
+        Mode::Lockstep => RunMode::Lockstep,
+        Mode::Realtime => RunMode::Realtime,
     };
     // Claimed before anything is written, so a run id in use is refused
     // without touching that run's files.
     let registry = crate::registry::Registry::open_default()?;
     let _registration = registry.register(&crate::registry::entry_for_this_process(
         run_id.as_str(),
-        mode,
+        mode.as_str(),
         scenario.robots.len(),
         &out,
     ))?;

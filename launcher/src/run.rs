@@ -18,7 +18,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use swarm_common::AgentId;
 use swarm_common::scenario::{ProcessKind, Scenario, Target};
-use swarm_common::snapshot::LiveStatus;
+use swarm_common::snapshot::{LiveStatus, RunMode};
 use transport::RunId;
 use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
 
@@ -62,7 +62,7 @@ impl Binaries {
 #[derive(Clone, Debug)]
 pub struct RunOptions {
     pub run_id: RunId,
-    pub mode: &'static str,
+    pub mode: RunMode,
     pub out: PathBuf,
     pub binaries: Binaries,
     /// Echo the world's once-a-second status line on the terminal.
@@ -572,7 +572,7 @@ impl Launcher<'_> {
                 self.world.view_url = Some(url);
             }
             Ok(FromWorld::Status(live)) => {
-                if self.options.mode == "lockstep" {
+                if self.options.mode == RunMode::Lockstep {
                     self.progress
                         .update(live.tick + 1, live.ticks, self.scenario.dt);
                 }
@@ -662,7 +662,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut world_args = common.to_vec();
     world_args.extend([
         "--mode".into(),
-        options.mode.into(),
+        options.mode.as_str().into(),
         "--out".into(),
         options.out.display().to_string(),
         "--control-fd".into(),
@@ -834,7 +834,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         }
         l.asked.expire(now);
         if options.progress
-            && options.mode != "lockstep"
+            && options.mode != RunMode::Lockstep
             && last_line.elapsed() >= Duration::from_secs(1)
         {
             last_line = Instant::now();

@@ -635,7 +635,7 @@ fn metadata(path: &Path, info: &RunInfo) -> Result<BTreeMap<String, String>, Rec
     Ok(BTreeMap::from([
         ("format".into(), FORMAT_VERSION.into()),
         ("run_id".into(), info.run_id.clone()),
-        ("mode".into(), info.mode.clone()),
+        ("mode".into(), info.mode.to_string()),
         ("version".into(), info.version.clone()),
         ("scenario_name".into(), info.scenario.name.clone()),
         ("seed".into(), info.scenario.seed.to_string()),

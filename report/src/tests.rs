@@ -105,7 +105,10 @@ fn ticks(scenario: &Scenario) -> Vec<TickSnapshot> {
 fn run(misbehaving: bool) -> (RunInfo, Vec<TickSnapshot>) {
     let scenario = scenario(misbehaving);
     let ticks = ticks(&scenario);
-    (RunInfo::new("test-run", "sim", &scenario), ticks)
+    (
+        RunInfo::new("test-run", swarm_common::snapshot::RunMode::Sim, &scenario),
+        ticks,
+    )
 }
 
 fn small() -> ReportOptions {

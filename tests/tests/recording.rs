@@ -325,7 +325,7 @@ fn a_lockstep_recording_equals_the_sim_recording_tick_for_tick() {
     let sim = swarm_recording::read(&sim_dir.join("recording.mcap")).unwrap();
     let run = swarm_recording::read(&run_dir.join("recording.mcap")).unwrap();
     assert!(sim.complete && run.complete);
-    assert_eq!(run.info.mode, "lockstep");
+    assert_eq!(run.info.mode, swarm_common::snapshot::RunMode::Lockstep);
     assert_eq!(run.info.scenario, sim.info.scenario);
     assert_eq!(run.ticks.len(), sim.ticks.len());
     for (r, s) in run.ticks.iter().zip(&sim.ticks) {

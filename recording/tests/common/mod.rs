@@ -11,7 +11,7 @@ use swarm_common::{AgentId, RobotState};
 
 pub fn info(agents: usize) -> RunInfo {
     let scenario = Scenario::grid(agents, 42).expect("grid scenario");
-    RunInfo::new("test-run", "sim", &scenario)
+    RunInfo::new("test-run", swarm_common::snapshot::RunMode::Sim, &scenario)
 }
 
 fn state(tick: u64, i: usize, salt: f64) -> RobotState {

@@ -42,7 +42,11 @@ pub fn info() -> RunInfo {
         )],
         ..Scenario::default()
     };
-    RunInfo::new("view-test-run", "sim", &scenario)
+    RunInfo::new(
+        "view-test-run",
+        swarm_common::snapshot::RunMode::Sim,
+        &scenario,
+    )
 }
 
 fn pose(robot: usize, tick: u64) -> RobotState {

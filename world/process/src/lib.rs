@@ -25,24 +25,19 @@ use swarm_common::AgentId;
 use swarm_common::linkfault::LiveLinks;
 use swarm_common::results::EventKind;
 use swarm_common::scenario::{EventKind as ScheduledKind, ProcessKind, Scenario, Target};
-use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo};
+use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo, RunMode};
 use swarm_recording::{RECORDING_FILE, RecordOptions, Recorder};
 use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
 use transport::{CommandReport, Done, ModeControl, RunId, WorldPorts};
 use world::host::SwarmHost;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    Lockstep,
-    Realtime,
-}
-
-impl Mode {
-    pub fn name(self) -> &'static str {
-        match self {
-            Mode::Lockstep => "lockstep",
-            Mode::Realtime => "realtime",
+/// `--mode`: lockstep or realtime (a world never runs as `sim`).
+fn parse_mode(text: &str) -> Result<RunMode, String> {
+    match text.parse()? {
+        RunMode::Sim => {
+            Err("the world runs lockstep or realtime; `swarm sim` is one process".into())
         }
+        m => Ok(m),
     }
 }
 
@@ -56,8 +51,8 @@ pub struct Args {
     pub run_id: String,
     #[arg(long)]
     pub scenario: PathBuf,
-    #[arg(long, value_enum, default_value = "lockstep")]
-    pub mode: Mode,
+    #[arg(long, value_parser = parse_mode, default_value = "lockstep")]
+    pub mode: RunMode,
     /// Where world-summary.json goes.
     #[arg(long)]
     pub out: PathBuf,
@@ -101,12 +96,12 @@ pub fn run(args: &Args) -> Result<()> {
 
     tracing::info!(
         run = run_id.as_str(),
-        mode = args.mode.name(),
+        mode = args.mode.as_str(),
         agents = n,
         "swarm ready, ticking"
     );
     let hang_timeout = Duration::from_secs_f64(scenario.supervision.hang_timeout);
-    let info = RunInfo::new(run_id.as_str(), args.mode.name(), &scenario);
+    let info = RunInfo::new(run_id.as_str(), args.mode, &scenario);
     let recorder = match args.record {
         true => Some(Recorder::create(
             &args.out.join(RECORDING_FILE),
@@ -169,7 +164,7 @@ pub fn run(args: &Args) -> Result<()> {
     tracing::info!(ticks = d.host.tick(), deadline_misses, forged, "done");
     let mut summary = d.host.finish(
         run_id.as_str().to_string(),
-        args.mode.name(),
+        args.mode.as_str(),
         d.started.elapsed().as_secs_f64(),
     );
     summary.deadline_misses = deadline_misses;
@@ -247,7 +242,7 @@ impl Driver<'_> {
             self.started + self.s.blocked + Duration::from_secs_f64((tick + 1) as f64 * dt);
         self.publish()?;
         self.collect_answers(deadline)?;
-        if self.args.mode == Mode::Realtime {
+        if self.args.mode == RunMode::Realtime {
             self.deadline_misses += self.host.unanswered() as u64;
             // Realtime agents are judged by how long since their last
             // answer, across ticks.
@@ -363,7 +358,7 @@ impl Driver<'_> {
     /// Takes the agents' answers until everyone alive has answered
     /// (lockstep) or the tick's deadline passed (realtime).
     fn collect_answers(&mut self, deadline: Instant) -> Result<()> {
-        let lockstep = self.args.mode == Mode::Lockstep;
+        let lockstep = self.args.mode == RunMode::Lockstep;
         let mut localizer_done = !self.host.localizer_alive();
         let tick_started = Instant::now();
         loop {
