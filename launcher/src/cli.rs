@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use swarm_common::linkfault::{Burst, LinkOverride, Partition};
 use swarm_common::scenario::{Event, EventKind, Misbehaviour, Scenario};
-use swarm_common::snapshot::RunInfo;
+use swarm_common::snapshot::{RunInfo, RunMode};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -520,7 +520,7 @@ fn run_sim(args: &RunArgs) -> Result<()> {
     // Fail before the run, not after it, if results cannot be written.
     let text = toml::to_string(&scenario).context("serialise the scenario")?;
     crate::out::prepare(&out, args.force, &text)?;
-    let info = RunInfo::new(&run_id, "sim", &scenario);
+    let info = RunInfo::new(&run_id, RunMode::Sim, &scenario);
     let outputs = swarm_recording::Outputs {
         file: (!args.no_record).then(|| out.join(swarm_recording::RECORDING_FILE)),
         foxglove: args.foxglove,
@@ -634,15 +634,15 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| Path::new("runs").join(run_id.as_str()));
     let mode = match args.mode {
-        Mode::Lockstep => "lockstep",
-        Mode::Realtime => "realtime",
+        Mode::Lockstep => RunMode::Lockstep,
+        Mode::Realtime => RunMode::Realtime,
     };
     // Claimed before anything is written, so a run id in use is refused
     // without touching that run's files.
     let registry = crate::registry::Registry::open_default()?;
     let _registration = registry.register(&crate::registry::entry_for_this_process(
         run_id.as_str(),
-        mode,
+        mode.as_str(),
         scenario.robots.len(),
         &out,
     ))?;
@@ -792,7 +792,8 @@ fn print_summary(s: &Summary, path: &Path) {
             s.unanswered_honest_pairs
         );
     }
-    let count = |kind: &str| s.events.iter().filter(|e| e.kind == kind).count();
+    use swarm_common::results::EventKind as Recorded;
+    let count = |kind: Recorded| s.events.iter().filter(|e| e.kind == kind).count();
     if !s.events.is_empty() || !s.supervision.is_empty() {
         let failed: Vec<String> = s
             .supervision
@@ -802,12 +803,12 @@ fn print_summary(s: &Summary, path: &Path) {
             .collect();
         println!(
             "  kills {}  restarts {} (by the supervisor {})  rejoins {}  lost {}  hung {}  failed: {}",
-            count("kill"),
-            count("restart"),
+            count(Recorded::Kill),
+            count(Recorded::Restart),
             s.supervision.iter().map(|r| r.restarts).sum::<u32>(),
-            count("rejoin"),
-            count("lost"),
-            count("hung"),
+            count(Recorded::Rejoin),
+            count(Recorded::Lost),
+            count(Recorded::Hung),
             if failed.is_empty() {
                 "none".into()
             } else {

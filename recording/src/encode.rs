@@ -13,7 +13,7 @@ use schemars::{JsonSchema, Schema, SchemaGenerator, json_schema};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::ops::Range;
-use swarm_common::results::AgentCounters;
+use swarm_common::results::{AgentCounters, EventKind};
 use swarm_common::snapshot::{AgentSnapshot, FrameView, RunInfo, TickSnapshot};
 use swarm_common::{AgentId, RobotState};
 
@@ -241,9 +241,9 @@ impl TickEncoder {
         self.messages.push_json(links_channel, &links)?;
 
         for event in &snap.events {
-            let level = match event.kind.as_str() {
-                "failed" | "lost" => log::Level::Error,
-                "kill" | "hung" | "misbehave" => log::Level::Warning,
+            let level = match event.kind {
+                EventKind::Failed | EventKind::Lost => log::Level::Error,
+                EventKind::Kill | EventKind::Hung | EventKind::Misbehave => log::Level::Warning,
                 _ => log::Level::Info,
             };
             let detail = match &event.detail {

@@ -116,16 +116,11 @@ impl Launcher {
         })
     }
 
-    /// The world's live view (`DIR/live.json`, written atomically).
-    fn live(&self) -> Option<Value> {
-        let t = std::fs::read_to_string(self.out.join("live.json")).ok()?;
-        serde_json::from_str(&t).ok()
-    }
-
-    /// The events the world has recorded so far.
+    /// The events the world has recorded so far (`status`'s, from the
+    /// world's latest status).
     fn live_events(&self) -> Vec<Value> {
-        self.live()
-            .and_then(|l| l["events"].as_array().cloned())
+        self.try_status()
+            .and_then(|s| s["events"].as_array().cloned())
             .unwrap_or_default()
     }
 
@@ -409,7 +404,7 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
         text(&o.stderr)
     );
 
-    // Modes: the agent's own report shows the change (live.json ~5 Hz).
+    // Modes: the agent's own report shows the change (the world's status ~5 Hz).
     l.ctl_ok(&["misbehave", "2", "liar"]);
     wait_for("agent 2 to report liar", SHORT, || {
         (agent(&l.status(), 2)["mode"] == "liar").then_some(())
@@ -748,7 +743,7 @@ fn a_hung_agent_is_killed_and_restarted() {
     let new = a["pid"].as_u64().unwrap();
     assert_ne!(new, pid);
     assert!(pid_exists(new));
-    // 1 s of silence, judged every 0.5 s, and live.json every 0.2 s.
+    // 1 s of silence, judged every 0.5 s, and the world's status every 0.2 s.
     assert!(
         noticed >= Duration::from_millis(900) && noticed < Duration::from_secs(5),
         "hung noticed after {noticed:?}"
@@ -843,11 +838,11 @@ fn a_scheduled_localizer_outage_is_deterministic_and_costs_fixes() {
     );
 }
 
-/// Sum of the fixes the live agents have fused (from live.json).
+/// Sum of the fixes the live agents have fused (from `status`).
 fn fixes_fused(l: &Launcher) -> Option<u64> {
-    let live = l.live()?;
+    let status = l.try_status()?;
     Some(
-        live["agents"]
+        status["agents"]
             .as_array()?
             .iter()
             .filter_map(|a| a["counters"]["fixes_fused"].as_u64())
@@ -945,6 +940,58 @@ fn ctl_kill_world_ends_the_run_as_killed_on_request() {
         assert!(answer.contains("world killed"), "{answer}");
     });
     assert!(err.contains("the world was killed on request"), "{err}");
+}
+
+/// The launcher learns of the world's death from its exit and the end of
+/// their channel, not from a timeout: a world stopped (so it answers
+/// nothing and sends no status) and then killed is reported long before
+/// the stall watch (31 s) or the `swarm ctl` deadline (45 s) would, and a
+/// request waiting for the world's answer is answered with why.
+#[test]
+fn a_world_dying_while_the_launcher_waits_on_it_is_reported_at_once() {
+    let dir = Scratch::new("wdies");
+    let run_id = unique_run_id("wdies");
+    let mut l = Launcher::start(
+        &dir,
+        &run_id,
+        &["--mode", "lockstep", "--agents", "3", "--duration", "36000"],
+    );
+    let s = l.wait_ticking();
+    let world = process(&s, "world")["pid"].as_u64().unwrap();
+    let stopped = Stopped::new(world, &run_id);
+    let (runs, id) = (l.runs.clone(), run_id.clone());
+    let asked = std::thread::spawn(move || {
+        let o = Command::new(binary("swarm"))
+            .args(["ctl", &id, "misbehave", "2", "liar"])
+            .env("SWARM_RUNS_DIR", &runs)
+            .output()
+            .expect("start swarm ctl");
+        (o, Instant::now())
+    });
+    // The request reaches the launcher and waits for the stopped world.
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(!asked.is_finished(), "the stopped world cannot answer");
+    let killed_at = Instant::now();
+    sigkill(world);
+    drop(stopped);
+    let (status, err) = l.wait_exit(Duration::from_secs(60));
+    let took = killed_at.elapsed();
+    let (o, answered_at) = asked.join().unwrap();
+    eprintln!("launcher exited {took:?} after the world's death");
+    assert!(!status.success(), "a run without its world fails: {err}");
+    assert!(
+        err.contains("the world died (signal: 9 (SIGKILL))"),
+        "{err}"
+    );
+    assert!(took < Duration::from_secs(20), "reported after {took:?}");
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("the world ended before it answered"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(answered_at.duration_since(killed_at) < Duration::from_secs(20));
+    assert_nothing_left(&run_id);
 }
 
 #[test]

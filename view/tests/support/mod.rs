@@ -11,7 +11,7 @@ use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
 
 use swarm_common::RobotState;
-use swarm_common::results::{AgentCounters, EventRecord};
+use swarm_common::results::{AgentCounters, EventKind, EventRecord};
 use swarm_common::robot_type::RobotKind;
 use swarm_common::scenario::{Misbehaviour, MisbehaviourMode, RobotSpec, Scenario, Target};
 use swarm_common::snapshot::{AgentSnapshot, RunInfo, TickSnapshot};
@@ -42,7 +42,11 @@ pub fn info() -> RunInfo {
         )],
         ..Scenario::default()
     };
-    RunInfo::new("view-test-run", "sim", &scenario)
+    RunInfo::new(
+        "view-test-run",
+        swarm_common::snapshot::RunMode::Sim,
+        &scenario,
+    )
 }
 
 fn pose(robot: usize, tick: u64) -> RobotState {
@@ -100,8 +104,16 @@ pub fn snapshot(tick: u64) -> TickSnapshot {
         })
         .collect();
     let events = match tick {
-        KILL_TICK => vec![EventRecord::new(tick, "kill", Target::Agent(KILLED))],
-        RESTART_TICK => vec![EventRecord::new(tick, "restart", Target::Agent(KILLED))],
+        KILL_TICK => vec![EventRecord::new(
+            tick,
+            EventKind::Kill,
+            Target::Agent(KILLED),
+        )],
+        RESTART_TICK => vec![EventRecord::new(
+            tick,
+            EventKind::Restart,
+            Target::Agent(KILLED),
+        )],
         _ => vec![],
     };
     TickSnapshot {
