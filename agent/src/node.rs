@@ -75,22 +75,28 @@ const AGREEMENT_RATE: f64 = 0.2;
 /// excused for breaking the barrier with another (it may be fleeing).
 const FLEEING_RANGE: f64 = 2.0;
 
-/// An unresponsive peer is left out of the IN choice, but asked once every
-/// this many ticks (0.5 s) since its first unanswered request: an answer
-/// makes it responsive again at once.
-const UNRESPONSIVE_PROBE_TICKS: u64 = 10;
+/// An unresponsive peer is left out of the IN choice, but asked again this
+/// long (s) after the last request to it: an answer makes it responsive
+/// again at once. Shorter than [`TrustConfig::UNRESPONSIVE_GAP_S`], so the
+/// state does not lapse between probes.
+const UNRESPONSIVE_PROBE_S: f64 = 0.5;
 
-/// Robust trust: an asker left waiting this many ticks (0.5 s) is
-/// answered before the others ([`links::choose_out_in_turn`]), well within
-/// the `trust.unresponsive_s` after which it would take this robot for
-/// silent.
-const OUT_PATIENCE_TICKS: u64 = 10;
+/// Robust trust: an asker left waiting this long (s) is answered before
+/// the others ([`links::choose_out_in_turn`]), well within the
+/// `trust.unresponsive_s` after which it would take this robot for silent.
+const OUT_PATIENCE_S: f64 = 0.5;
+
+/// A duration in seconds as a whole number of ticks, at least one.
+fn ticks_of(seconds: f64, dt: f64) -> u64 {
+    ((seconds / dt).round() as u64).max(1)
+}
 
 /// Robust trust: added to eq 193's score of a peer the board senses whose
 /// claims were not checked within [`COOPERATION_TICKS`] (above α = 1.1, the
 /// most a trusted peer scores): a liar is asked while it can be caught.
-/// With the turns of the OUT choice, 29 of 34 robots that sensed a liar on
-/// 20-robot grids distrusted it at the end without it, 44 of 45 with it.
+/// With the turns of the OUT choice, on the 20-robot grids of
+/// docs/model.md, 29 of 34 robots that sensed a liar distrusted it at the
+/// end without it, 40 of 40 with it.
 const EVIDENCE_ASK_BONUS: f64 = 1.5;
 
 /// Agreement below which a voter's rows count as forged (robust trust).
@@ -803,7 +809,8 @@ impl Agent {
                         .iter()
                         .map(|&(j, _)| self.declined_since[j].map_or(0, |t| tick.saturating_sub(t)))
                         .collect();
-                    links::choose_out_in_turn(p, &askers, &waited, OUT_PATIENCE_TICKS)
+                    let patience = ticks_of(OUT_PATIENCE_S, self.config.dt);
+                    links::choose_out_in_turn(p, &askers, &waited, patience)
                 } else {
                     links::choose_out(p, &askers)
                 };
@@ -820,11 +827,10 @@ impl Agent {
         }
         let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
         for &j in &ask {
-            let held = self.is_unresponsive(j, tick);
             let run = self.unanswered[j].get_or_insert(Unanswered::at(tick));
             // Asked again after a long gap: the need lapsed in between, and
             // a peer serving its askers in turn had no request to answer.
-            if tick - run.last > gap && !held {
+            if tick - run.last > gap {
                 *run = Unanswered::at(tick);
             }
             run.last = tick;
@@ -1227,8 +1233,8 @@ impl Agent {
         })
     }
 
-    /// Asks the unresponsive peers in reach once every
-    /// [`UNRESPONSIVE_PROBE_TICKS`] since their first unanswered request, in
+    /// Asks the unresponsive peers in reach [`UNRESPONSIVE_PROBE_S`] after
+    /// the last request to them, in
     /// a free slot of `ask` or in place of its lowest-scored choice, so that
     /// one that answers again is heard at once.
     fn probe_unresponsive(
@@ -1240,9 +1246,9 @@ impl Agent {
     ) {
         let d_max = self.config.params.d_max_in as usize;
         for &j in visible {
-            let due = self.unanswered[j].is_some_and(|Unanswered { since, .. }| {
-                tick.saturating_sub(since) % UNRESPONSIVE_PROBE_TICKS == 0
-            });
+            let probe = ticks_of(UNRESPONSIVE_PROBE_S, self.config.dt);
+            let due = self.unanswered[j]
+                .is_some_and(|Unanswered { last, .. }| tick.saturating_sub(last) >= probe);
             if !due || !self.is_unresponsive(j, tick) || ask.contains(&j) || d_max == 0 {
                 continue;
             }
@@ -2142,14 +2148,14 @@ mod tests {
         let (c, _) = asked_robot_3(first + 29, |_| false);
         assert!(!c.unresponsive(first + 29)[three]);
         // Held at neutral trust, no longer a source: asked only as a probe,
-        // every 0.5 s since the first request.
+        // 0.5 s after the request before.
         assert!(a.trust()[three] <= 0.0, "{}", a.trust()[three]);
         assert!(c.trust()[three] > 0.9, "{}", c.trust()[three]);
-        let probes: Vec<u64> = asked.iter().copied().filter(|&t| t > first + 30).collect();
-        assert!(!probes.is_empty());
+        let later: Vec<u64> = asked.iter().copied().filter(|&t| t >= first + 30).collect();
+        assert!(later.len() >= 3, "{later:?}");
         assert!(
-            probes.iter().all(|t| (t - first) % 10 == 0),
-            "{probes:?} (first request {first})"
+            later.windows(2).all(|w| w[1] - w[0] == 10),
+            "{later:?} (first request {first})"
         );
         // The first answer, to a probe, makes it responsive again at once.
         let back = first + 50;

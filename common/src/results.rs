@@ -11,7 +11,7 @@ use crate::scenario::{Scenario, Target, TrustConfig};
 use crate::{AgentId, RobotState};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -507,7 +507,7 @@ pub struct Collector {
     sent_now: Vec<Vec<usize>>,
     reported_now: Vec<bool>,
     /// Open runs of unanswered requests, by (asker, asked).
-    unanswered: HashMap<(usize, usize), Unanswered>,
+    unanswered: BTreeMap<(usize, usize), Unanswered>,
     unanswered_honest: BTreeSet<(usize, usize)>,
     unresponsive_ticks: u64,
     gap_ticks: u64,
@@ -578,7 +578,7 @@ impl Collector {
             asked_now: vec![Vec::new(); n],
             sent_now: vec![Vec::new(); n],
             reported_now: vec![false; n],
-            unanswered: HashMap::new(),
+            unanswered: BTreeMap::new(),
             unanswered_honest: BTreeSet::new(),
             unresponsive_ticks: (scenario.trust.unresponsive_s / scenario.dt).round() as u64,
             gap_ticks: (TrustConfig::UNRESPONSIVE_GAP_S / scenario.dt).round() as u64,
@@ -768,14 +768,19 @@ impl Collector {
             self.unanswered_honest.insert((i, j));
         }
         for (w, (target, _, from_tick)) in self.watched.iter().enumerate() {
-            if *target != j || !self.honest[i] || run.first < *from_tick {
+            // The requests of the tick before the misbehaviour began went
+            // unanswered by it too; a run that began earlier counts from
+            // there (the observer may have been waiting its turn).
+            let began = from_tick.saturating_sub(1);
+            if *target != j || !self.honest[i] || run.last < began {
                 continue;
             }
-            if asks_enough && span >= self.notice_bar_ticks {
+            let first = run.first.max(began);
+            if asks_enough && run.last - first >= self.notice_bar_ticks {
                 self.needed[w][i] = true;
                 match run.noticed {
                     Some(at) => {
-                        let delay = at.saturating_sub(run.first);
+                        let delay = at.saturating_sub(first);
                         let worst = &mut self.notice_delay[w][i];
                         *worst = Some(worst.map_or(delay, |d| d.max(delay)));
                     }

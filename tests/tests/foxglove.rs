@@ -75,12 +75,13 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
     let client = client_dir();
     let dir = Scratch::new("foxglove-sim");
     let out = dir.join("run");
-    // A misbehaving agent from 3 s and a kill at 3.5 s: after the client
-    // has connected.
+    // A misbehaving agent from 7 s and a kill at 7.5 s: after the client
+    // has connected, also on a loaded machine where Node takes seconds to
+    // start.
     let mut run = Run::spawn(
         Command::new(binary("swarm"))
-            .args(["sim", "--agents", "4", "--duration", "5"])
-            .args(["--misbehave", "2=liar@3", "--kill", "4@3.5"])
+            .args(["sim", "--agents", "4", "--duration", "12"])
+            .args(["--misbehave", "2=liar@7", "--kill", "4@7.5"])
             .args(["--foxglove", "127.0.0.1:0", "--quiet", "--out"])
             .arg(&out)
             .stdout(Stdio::null())
@@ -130,7 +131,7 @@ fn a_foxglove_client_sees_the_recording_live_at_the_tick_rate() {
     let live = check_live(&report, &out);
     assert!(
         live.modes.contains("liar"),
-        "agent 2's status shows it misbehaving after 3 s"
+        "agent 2's status shows it misbehaving after 7 s"
     );
     assert!(live.dead_seen.contains(&4), "the client saw agent 4 dead");
     assert!(
@@ -149,7 +150,7 @@ fn the_world_of_a_realtime_swarm_run_streams_to_a_foxglove_client() {
     let run = Run::spawn(
         Command::new(binary("swarm"))
             .args(["run", "--mode", "realtime", "--agents", "3"])
-            .args(["--duration", "5", "--foxglove", "127.0.0.1:0"])
+            .args(["--duration", "12", "--foxglove", "127.0.0.1:0"])
             .args(["--quiet", "--run-id", &run_id, "--out"])
             .arg(&out)
             .stdout(Stdio::null())

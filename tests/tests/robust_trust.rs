@@ -75,11 +75,11 @@ fn a_liar_is_distrusted_by_the_robots_that_sensed_it_and_honest_pairs_stay_trust
         assert!(first < 1.0, "{agents}/{seed}: first caught after {first} s");
         assert_eq!(s["collisions_any"], 0, "{agents}/{seed}");
     }
-    // Measured: 49 of 50 (98 %; the bar is 96 %): every one on the
+    // Measured: 49 of 50 (98 %; the bar, of Gil et al., is 96 %): every one on the
     // 8-robot grids, 29 of 30 on the 20-robot ones.
     let share = distrusting as f64 / sensed as f64;
     assert!(
-        share >= 0.95,
+        share >= 0.96,
         "{distrusting} of {sensed} robots that sensed the liar distrust it at the end"
     );
     assert_eq!(false_positives, 0, "honest pairs in distrust over all runs");
@@ -244,8 +244,10 @@ fn lowest_honest_trust(s: &Value) -> f64 {
 }
 
 /// Checks one silent run's figures: every robot that needed it noticed,
-/// with margin on the 2 s bar (measured: 1.5 s, `trust.unresponsive_s`),
-/// and no live honest robot looked unresponsive to another.
+/// with margin on the 2 s bar (measured: 1.5 s, `trust.unresponsive_s`, for
+/// a robot silent from the start; 1.65 s for one silent from 5 s, whose
+/// askers needed a few ticks more for the ten requests), and no live honest
+/// robot looked unresponsive to another.
 fn assert_silent_noticed(s: &Value, what: &str) {
     let d = detection(s);
     assert_eq!(d["mode"], "silent", "{what}");
@@ -253,7 +255,7 @@ fn assert_silent_noticed(s: &Value, what: &str) {
     assert_eq!(d["noticed_by"], d["needed_by"], "{what}: {d}");
     let worst = d["time_to_notice_s"].as_f64().expect("noticed");
     assert!(
-        worst <= 1.6,
+        worst <= 1.8,
         "{what}: noticed {worst} s after the first unanswered request"
     );
     assert_eq!(u(&s["unanswered_honest_pairs"]), 0, "{what}");
@@ -269,6 +271,10 @@ fn a_silent_robot_is_noticed_by_every_robot_that_needed_it_within_two_seconds() 
         assert_silent_noticed(&s, &format!("{agents}/{seed}/{who}"));
         assert_eq!(s["collisions"], 0, "{agents}/{seed}");
     }
+    // Silent from 5 s on: the robots asking it when it fell silent count
+    // from then, not from their first request.
+    let late = sim(8, 24, 4, "silent@5", &[]);
+    assert_silent_noticed(&late, "8/24/4 silent from 5 s");
     // The thesis's trust has no such state: nobody notices.
     let thesis = sim(8, 21, 3, "silent", &["--thesis-only"]);
     let d = detection(&thesis);

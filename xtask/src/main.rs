@@ -191,12 +191,15 @@ fn foxglove_client(root: &Path) -> Result<PathBuf, String> {
         .map_err(|e| format!("cannot read {}: {e}", lock_path.display()))?;
     // As for the Python packages: a changed lockfile reinstalls.
     let stamp = dir.join("node_modules/.swarm-installed");
-    if std::fs::read(&stamp).is_ok_and(|s| s == lock) {
-        return Ok(dir);
-    }
-    if !on_path("node") || !on_path("npm") {
+    let installed = std::fs::read(&stamp).is_ok_and(|s| s == lock);
+    // The test runs `node` even when the packages are in place (a copied
+    // tree); npm is needed only to install them.
+    if !on_path("node") || (!installed && !on_path("npm")) {
         step("installing Debian's Node.js and npm (for the Foxglove client test)");
         apt_install(&["nodejs", "npm"], "")?;
+    }
+    if installed {
+        return Ok(dir);
     }
     step(&format!(
         "installing the Foxglove client's npm packages ({FOXGLOVE_CLIENT})"
