@@ -1,0 +1,439 @@
+//! `swarm run`: the swarm as separate OS processes over iceoryx2. Starts the
+//! world, the camera-localizer and one agent per robot, supervises them,
+//! collects the summary and, whatever happens (success, Ctrl-C, a child's
+//! failure), ends every child it started, by pid, and removes the run's
+//! shared-memory files.
+//!
+//! `procs` starts, kills, reaps and watches the children; `world` is what
+//! the launcher knows of the world and how it acts on its messages;
+//! `ctl_bridge` answers `swarm ctl` or forwards a request to the world.
+
+use crate::ctl::{AgentStatus, CtlRequest, ProcessStatus, Reply, Status};
+use crate::summary::{self, Summary};
+use crate::supervise::{Decision, Supervisor};
+use anyhow::{Context, Result, bail};
+use std::fs::File;
+use std::os::fd::{AsRawFd, RawFd};
+use std::os::unix::net::UnixStream;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use swarm_common::AgentId;
+use swarm_common::scenario::{ProcessKind, Scenario, Target};
+use swarm_common::snapshot::{LiveStatus, RunMode};
+use transport::RunId;
+use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
+
+mod ctl_bridge;
+mod procs;
+mod world;
+
+use ctl_bridge::{CtlAction, handle_ctl};
+use procs::{Cleaner, Swarm, carry_out, tail, world_died};
+use world::{Asked, Launcher, PendingCtl, WorldSeen};
+
+/// The three binaries a swarm is made of.
+#[derive(Clone, Debug)]
+pub struct Binaries {
+    pub world: PathBuf,
+    pub localizer: PathBuf,
+    pub agent: PathBuf,
+}
+
+impl Binaries {
+    /// The binaries in `dir`, or next to the running `swarm` executable.
+    pub fn find(dir: Option<&Path>) -> Result<Self> {
+        let dir = match dir {
+            Some(d) => d.to_path_buf(),
+            None => std::env::current_exe()
+                .context("locate the swarm executable")?
+                .parent()
+                .context("the swarm executable has no directory")?
+                .to_path_buf(),
+        };
+        let found = Self {
+            world: dir.join("world"),
+            localizer: dir.join("camera-localizer"),
+            agent: dir.join("agent"),
+        };
+        for path in [&found.world, &found.localizer, &found.agent] {
+            if !path.is_file() {
+                bail!(
+                    "{} not found (build the workspace: `cargo build --release --workspace`, or point --bin-dir at the binaries)",
+                    path.display()
+                );
+            }
+        }
+        Ok(found)
+    }
+}
+
+/// What to run and how.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub run_id: RunId,
+    pub mode: RunMode,
+    pub out: PathBuf,
+    pub binaries: Binaries,
+    /// Echo the world's once-a-second status line on the terminal.
+    pub progress: bool,
+    /// Have the world write `OUT/recording.mcap`.
+    pub record: bool,
+    /// Have the world serve the live view on this address.
+    pub view: Option<std::net::SocketAddr>,
+    /// Have the world serve the recording's channels to Foxglove here.
+    pub foxglove: Option<std::net::SocketAddr>,
+    /// Where to listen for `swarm ctl` (in the checked registry directory;
+    /// the caller has registered the run).
+    pub ctl_socket: PathBuf,
+}
+
+/// What the launcher's loop waits for, all on one queue.
+enum Event {
+    /// A message from the world, or the end of its channel.
+    World(Result<FromWorld, ChannelError>),
+    /// A child exited (not reaped yet: [`Swarm::reap`] does).
+    Exited,
+    /// A `swarm ctl` request.
+    Ctl(CtlRequest, crate::ctl::Responder),
+}
+
+/// How long the world may take to answer a forwarded `swarm ctl` request.
+const CTL_TIMEOUT: Duration = Duration::from_secs(45);
+
+/// A clean exit this long before the world's end is the end of the run,
+/// not a process quitting early.
+const CLEAN_EXIT_GRACE: Duration = Duration::from_secs(2);
+
+/// The world's results, in the run directory, read when it has ended.
+const WORLD_SUMMARY: &str = "world-summary.json";
+
+/// Longest wait of the loop for an event: the timers (restarts due, ctl
+/// deadlines, the stall watch, the clean-exit grace) and Ctrl-C are
+/// looked at at least this often.
+const LOOP_WAKE: Duration = Duration::from_millis(100);
+
+/// Writes the run's scenario, starts the world (with its end of the
+/// control channel), the localizer and every agent; returns them and the
+/// launcher's end of the channel.
+fn start(
+    scenario: &Scenario,
+    options: &RunOptions,
+    events: mpsc::Receiver<Event>,
+    events_tx: mpsc::Sender<Event>,
+) -> Result<(Swarm, UnixStream)> {
+    let logs = options.out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("create {}", logs.display()))?;
+    let scenario_path = options.out.join("scenario.toml");
+    let text = toml::to_string(scenario).context("serialise the scenario")?;
+    std::fs::write(&scenario_path, text)
+        .with_context(|| format!("write {}", scenario_path.display()))?;
+    let _ = std::fs::remove_file(options.out.join(WORLD_SUMMARY));
+
+    let run_id = options.run_id.as_str().to_string();
+    let scenario_arg = scenario_path.display().to_string();
+    let common = [
+        "--run-id".to_string(),
+        run_id.clone(),
+        "--scenario".to_string(),
+        scenario_arg,
+    ];
+    // `crate::out::prepare` has made sure it holds only what a run writes.
+    let checkpoints = options.out.join("checkpoints");
+    let _ = std::fs::remove_dir_all(&checkpoints);
+    let mut agent_args = common.to_vec();
+    agent_args.extend(["--checkpoint-dir".into(), checkpoints.display().to_string()]);
+    let mut swarm = Swarm {
+        run_id: options.run_id.clone(),
+        procs: Vec::new(),
+        events,
+        events_tx: events_tx.clone(),
+        agent_program: options.binaries.agent.clone(),
+        agent_args,
+        localizer_program: options.binaries.localizer.clone(),
+        localizer_args: common.to_vec(),
+        logs: logs.clone(),
+    };
+    let (launcher_end, world_end) =
+        transport::control::pair().context("make the world's control channel")?;
+    transport::control::spawn_reader(
+        launcher_end
+            .try_clone()
+            .context("clone the control channel")?,
+        events_tx,
+        Event::World,
+    )
+    .context("start the control channel's reader")?;
+    let mut world_args = common.to_vec();
+    world_args.extend([
+        "--mode".into(),
+        options.mode.as_str().into(),
+        "--out".into(),
+        options.out.display().to_string(),
+        "--control-fd".into(),
+        world_end.as_raw_fd().to_string(),
+    ]);
+    if options.record {
+        world_args.push("--record".into());
+    }
+    if let Some(addr) = options.view {
+        world_args.extend(["--view".into(), addr.to_string()]);
+    }
+    if let Some(addr) = options.foxglove {
+        world_args.extend(["--foxglove".into(), addr.to_string()]);
+    }
+    let world_fd = Some(world_end.as_raw_fd());
+    swarm.spawn(
+        "world".into(),
+        None,
+        &options.binaries.world,
+        &world_args,
+        world_fd,
+    )?;
+    // Only the world holds its end now, so its exit ends the channel.
+    drop(world_end);
+    swarm.spawn_target(Target::Process(ProcessKind::Localizer), None)?;
+    for id in scenario.agent_ids() {
+        swarm.spawn_target(Target::Agent(id), None)?;
+    }
+    Ok((swarm, launcher_end))
+}
+
+/// What the supervision of ended processes keeps between two looks.
+struct Ends {
+    supervisor: Supervisor,
+    /// Supervised restarts and when they are due.
+    restart_queue: Vec<(Target, Instant)>,
+    agent_failures: Vec<String>,
+    started: Instant,
+}
+
+/// Looks at every child that has ended since the last look: a kill that
+/// was asked for is no failure, a world waiting for it is told it is gone,
+/// and the supervisor decides whether it comes back. A process failing
+/// before the swarm ticks ends the run.
+fn judge_ended(
+    l: &Launcher,
+    swarm: &mut Swarm,
+    ends: &mut Ends,
+    now: Instant,
+    world_done: bool,
+) -> Result<()> {
+    for k in 1..swarm.procs.len() {
+        let p = &swarm.procs[k];
+        let Some(status) = p.status.filter(|_| !p.handled) else {
+            continue;
+        };
+        if p.killed_on_request {
+            swarm.procs[k].handled = true;
+            continue;
+        }
+        // A process that a restart has already replaced.
+        let superseded = swarm.procs[k + 1..].iter().any(|q| q.target == p.target);
+        if !p.gone_reported
+            && !superseded
+            && let Some(t) = p.target
+        {
+            // A world waiting for this process to be ready stops waiting.
+            let _ = l.to_world.send(ToWorld::Gone(t));
+            swarm.procs[k].gone_reported = true;
+        }
+        let p = &swarm.procs[k];
+        if !l.world.ticking {
+            let (name, log) = (p.name.clone(), p.log.clone());
+            swarm.terminate(Duration::from_secs(3));
+            bail!(
+                "{name} failed ({status}); its log ({}) ends with:\n{}",
+                log.display(),
+                tail(&log, 10)
+            );
+        }
+        let failure = p.hung || !status.success();
+        // Every process exits cleanly when the run ends, a little before
+        // the world does: a clean exit is judged after a grace period.
+        if !failure && p.exited_at.is_some_and(|at| now - at < CLEAN_EXIT_GRACE) {
+            continue;
+        }
+        let how = if p.hung {
+            "hung: killed for silence".to_string()
+        } else {
+            status.to_string()
+        };
+        let failure_note = format!(
+            "{} ({how}) at {:.1} s",
+            p.name,
+            ends.started.elapsed().as_secs_f64()
+        );
+        let target = p.target.expect("only the world has no target");
+        swarm.procs[k].handled = true;
+        if world_done {
+            continue;
+        }
+        if failure && !ends.agent_failures.contains(&failure_note) {
+            ends.agent_failures.push(failure_note.clone());
+        }
+        if superseded {
+            tracing::warn!("{failure_note}; already replaced by a restart");
+            continue;
+        }
+        let at = ends.started.elapsed().as_secs_f64();
+        match ends.supervisor.ended(target, at, failure) {
+            Decision::RestartAt(when) => {
+                tracing::warn!("{failure_note}; restarting it in {:.2} s", when - at);
+                ends.restart_queue
+                    .push((target, ends.started + Duration::from_secs_f64(when)));
+            }
+            Decision::GiveUp => tracing::warn!(
+                "{failure_note}; past its restart intensity ({} in {} s): left down as failed",
+                l.scenario.supervision.max_restarts,
+                l.scenario.supervision.window
+            ),
+            Decision::LeaveDown => tracing::warn!("{failure_note}; left down"),
+        }
+    }
+    Ok(())
+}
+
+/// After the world's end: reads what it still said, answers the `swarm
+/// ctl` requests still waiting, and waits for the other processes to exit
+/// before their files go.
+fn wind_down(
+    mut l: Launcher,
+    mut swarm: Swarm,
+    mut cleaner: Cleaner,
+    ctl_server: crate::ctl::Server,
+    options: &RunOptions,
+) {
+    l.progress.clear();
+    if options.progress && transport::logging::PROGRESS_LINE_SHOWN.swap(false, Ordering::Relaxed) {
+        eprint!("\r\x1b[2K");
+    }
+    // The world's last answers (`stop`'s) are in its channel before its
+    // end: read up to the end.
+    let until = Instant::now() + Duration::from_secs(5);
+    while !l.world.closed {
+        let left = until.saturating_duration_since(Instant::now());
+        match swarm.events.recv_timeout(left) {
+            Ok(Event::World(message)) => l.on_world(message, &mut swarm, &mut cleaner),
+            Ok(Event::Ctl(_, stream)) => {
+                crate::ctl::answer(stream, &Reply::error("the run is ending"))
+            }
+            Ok(Event::Exited) => {}
+            Err(_) => break,
+        }
+    }
+    l.asked.fail_all("the run ended");
+    drop(ctl_server);
+    swarm.wait_exits(Instant::now() + Duration::from_secs(5));
+    // Before the run's files go: it may be removing some of them.
+    cleaner.cancel();
+    drop(swarm);
+}
+
+/// Runs `scenario` as separate processes and returns its summary.
+pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) -> Result<Summary> {
+    let started = Instant::now();
+    let (events_tx, events) = mpsc::channel();
+    let server = crate::ctl::Server::bind(&options.ctl_socket, events_tx.clone(), Event::Ctl)?;
+    let (mut swarm, launcher_end) = start(scenario, options, events, events_tx)?;
+    let world_summary = options.out.join(WORLD_SUMMARY);
+    let run_id = options.run_id.as_str();
+    let mut l = Launcher {
+        scenario,
+        options,
+        to_world: Outbox::new(launcher_end).context("start the control channel's writer")?,
+        world: WorldSeen::new(scenario),
+        asked: Asked::default(),
+        progress: crate::progress::Progress::new(options.progress),
+    };
+    let mut last_line = Instant::now();
+    let mut ends = Ends {
+        supervisor: Supervisor::new(&scenario.supervision),
+        restart_queue: Vec::new(),
+        agent_failures: Vec::new(),
+        started,
+    };
+    let mut cleaner = Cleaner::new(&options.run_id);
+
+    loop {
+        if interrupted.load(Ordering::Relaxed) {
+            swarm.terminate(Duration::from_secs(3));
+            bail!("interrupted; every process of run {run_id} was stopped");
+        }
+        match swarm.events.recv_timeout(LOOP_WAKE) {
+            Ok(Event::World(message)) => l.on_world(message, &mut swarm, &mut cleaner),
+            Ok(Event::Ctl(request, stream)) => {
+                match handle_ctl(&request, &l, &mut swarm, &ends.supervisor) {
+                    CtlAction::Reply(reply) => crate::ctl::answer(stream, &reply),
+                    CtlAction::Forward(command) => match l.asked.send(&l.to_world, command) {
+                        Ok(seq) => l.asked.ctl.push(PendingCtl {
+                            stream,
+                            seq,
+                            deadline: Instant::now() + CTL_TIMEOUT,
+                        }),
+                        Err(_) => {
+                            crate::ctl::answer(stream, &Reply::error("the world is not running"))
+                        }
+                    },
+                }
+            }
+            // Exits are reaped below; a timeout only lets the timers run.
+            Ok(Event::Exited) | Err(_) => {}
+        }
+        cleaner.poll();
+        swarm.reap();
+
+        let world_done = swarm.procs[0].status;
+        if let Some(status) = world_done.filter(|s| !s.success()) {
+            l.asked.fail_all("the world ended before it answered");
+            return Err(world_died(&mut swarm, status, &l.world));
+        }
+        let now = Instant::now();
+        if world_done.is_none() && l.world.stalled(now) {
+            let tick = l.world.last_tick("before its first tick");
+            let log = swarm.procs[0].log.clone();
+            swarm.terminate(Duration::from_secs(3));
+            bail!(
+                "the world made no progress for {:.0} s ({tick}): it and every other process of run {run_id} were stopped; no summary was written. The world's log ({}) ends with:\n{}",
+                l.world.stall_limit.as_secs_f64(),
+                log.display(),
+                tail(&log, 5)
+            );
+        }
+        judge_ended(&l, &mut swarm, &mut ends, now, world_done.is_some())?;
+        if world_done.is_some() {
+            break; // the world finished; the others stop on its stop event
+        }
+        // Due restarts go through the world, which joins them between ticks.
+        let (due, later): (Vec<_>, Vec<_>) =
+            ends.restart_queue.drain(..).partition(|(_, at)| *at <= now);
+        ends.restart_queue = later;
+        for (t, _) in due {
+            match l.asked.send(&l.to_world, WorldCommand::Restart(t)) {
+                Ok(seq) => l.asked.restarts.push((seq, t)),
+                Err(e) => tracing::warn!("supervised restart of {t}: {e}"),
+            }
+        }
+        l.asked.expire(now);
+        if options.progress
+            && options.mode != RunMode::Lockstep
+            && last_line.elapsed() >= Duration::from_secs(1)
+        {
+            last_line = Instant::now();
+            l.show_status_line();
+        }
+    }
+    wind_down(l, swarm, cleaner, server, options);
+
+    let mut summary: Summary = summary::read_json(&world_summary)
+        .with_context(|| format!("read the world's results {}", world_summary.display()))?;
+    summary.agent_failures = ends.agent_failures;
+    summary.supervision = ends.supervisor.records().to_vec();
+
+    summary.wall_time_s = started.elapsed().as_secs_f64();
+    summary.speed_x_realtime = summary.ticks as f64 * summary.dt / summary.wall_time_s.max(1e-9);
+    Ok(summary)
+}
