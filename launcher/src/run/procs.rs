@@ -203,11 +203,29 @@ pub(super) fn carry_out(
             cleaner.start();
             Ok(())
         }
-        // A new node cleans dead nodes as it is created (iceoryx2's
-        // default), so the restart need not wait for `cleaner`.
-        ProcessRequest::Restart(t, tick) => swarm
-            .spawn_target(t, Some(tick))
-            .map_err(|e| format!("{e:#}")),
+        ProcessRequest::Restart(t, tick) => {
+            // A restart replaces: never two processes of one robot. The
+            // world kills a live process first, but judges "live" from the
+            // node list, which can miss a node for a moment (while another
+            // node is being cleaned up); the second process would then fail
+            // to claim the robot's single-writer command service.
+            if let Some(p) = swarm.live(t) {
+                tracing::warn!(
+                    "{request}: pid {} still running, killed first",
+                    p.child.id()
+                );
+                p.killed_on_request = true;
+                Swarm::kill(p);
+            }
+            // The dead process's nodes must be gone before the new one
+            // claims its single-writer services: a cleanup still running on
+            // them makes the new node's own cleanup skip them, and its
+            // command publisher is then refused.
+            cleaner.settle();
+            swarm
+                .spawn_target(t, Some(tick))
+                .map_err(|e| format!("{e:#}"))
+        }
     }
 }
 
@@ -303,6 +321,16 @@ impl Cleaner {
         if self.again && self.thread.as_ref().is_none_or(|t| t.is_finished()) {
             self.again = false;
             self.start();
+        }
+    }
+
+    /// Waits until every process killed so far is cleaned up: the running
+    /// cleanup, and the one asked for while it ran.
+    pub(super) fn settle(&mut self) {
+        self.finish();
+        if std::mem::take(&mut self.again) {
+            self.start();
+            self.finish();
         }
     }
 
