@@ -25,10 +25,10 @@ pub(super) fn handle_ctl(
         }
         CtlRequest::KillWorld => {
             let world = &mut swarm.procs[0];
-            if world.status.is_some() {
+            if !world.running() {
                 return CtlAction::Reply(Reply::error("the world is not running"));
             }
-            world.killed_on_request = true;
+            world.killed = Killed::OnRequest;
             Swarm::kill(world);
             return CtlAction::Reply(Reply::ok("world killed; the agents stop on their own"));
         }
@@ -65,7 +65,7 @@ pub(super) fn status(l: &Launcher, swarm: &Swarm, supervisor: &Supervisor) -> St
             .iter()
             .rev()
             .find(|p| p.name == name)
-            .filter(|p| p.status.is_none())
+            .filter(|p| p.running())
             .map(|p| p.child.id())
     };
     let failed = |t: Target| supervisor.records().iter().any(|r| r.id == t && r.failed);

@@ -32,7 +32,7 @@ mod procs;
 mod world;
 
 use ctl_bridge::{CtlAction, handle_ctl};
-use procs::{Cleaner, Swarm, carry_out, tail, world_died};
+use procs::{Cleaner, Killed, Swarm, carry_out, tail, world_died};
 use world::{Asked, Launcher, PendingCtl, WorldSeen};
 
 /// The three binaries a swarm is made of.
@@ -224,11 +224,11 @@ fn judge_ended(
 ) -> Result<()> {
     for k in 1..swarm.procs.len() {
         let p = &swarm.procs[k];
-        let Some(status) = p.status.filter(|_| !p.handled) else {
+        let Some((status, exited_at)) = p.unjudged() else {
             continue;
         };
-        if p.killed_on_request {
-            swarm.procs[k].handled = true;
+        if p.killed == Killed::OnRequest {
+            swarm.procs[k].judge();
             continue;
         }
         // A process that a restart has already replaced.
@@ -251,13 +251,14 @@ fn judge_ended(
                 tail(&log, 10)
             );
         }
-        let failure = p.hung || !status.success();
+        let hung = p.killed == Killed::Hung;
+        let failure = hung || !status.success();
         // Every process exits cleanly when the run ends, a little before
         // the world does: a clean exit is judged after a grace period.
-        if !failure && p.exited_at.is_some_and(|at| now - at < CLEAN_EXIT_GRACE) {
+        if !failure && now - exited_at < CLEAN_EXIT_GRACE {
             continue;
         }
-        let how = if p.hung {
+        let how = if hung {
             "hung: killed for silence".to_string()
         } else {
             status.to_string()
@@ -268,7 +269,7 @@ fn judge_ended(
             ends.started.elapsed().as_secs_f64()
         );
         let target = p.target.expect("only the world has no target");
-        swarm.procs[k].handled = true;
+        swarm.procs[k].judge();
         if world_done {
             continue;
         }
@@ -386,7 +387,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         cleaner.poll();
         swarm.reap();
 
-        let world_done = swarm.procs[0].status;
+        let world_done = swarm.procs[0].status();
         if let Some(status) = world_done.filter(|s| !s.success()) {
             l.asked.fail_all("the world ended before it answered");
             return Err(world_died(&mut swarm, status, &l.world));

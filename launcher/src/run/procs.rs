@@ -10,16 +10,75 @@ pub(super) struct Proc {
     pub(super) target: Option<Target>,
     pub(super) child: Child,
     pub(super) log: PathBuf,
-    pub(super) status: Option<ExitStatus>,
-    /// Killed because the scenario or `swarm ctl` said so (not a failure).
-    pub(super) killed_on_request: bool,
-    /// Killed by the world because it was alive but silent (a failure).
-    pub(super) hung: bool,
-    /// Its end has been looked at by the supervisor.
-    pub(super) handled: bool,
+    pub(super) state: ProcState,
+    pub(super) killed: Killed,
     /// The world has been told it ended ([`ToWorld::Gone`]).
     pub(super) gone_reported: bool,
-    pub(super) exited_at: Option<Instant>,
+}
+
+/// Where a child process is in its life.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum ProcState {
+    Running,
+    /// Exited and reaped, at `at`; the supervision has not looked yet.
+    Ended {
+        status: ExitStatus,
+        at: Instant,
+    },
+    /// Its end has been looked at by the supervision.
+    Judged {
+        status: ExitStatus,
+    },
+}
+
+/// Whether, and why, the launcher killed a child.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Killed {
+    No,
+    /// Because the scenario or `swarm ctl` said so (not a failure).
+    OnRequest,
+    /// By the world's judgement: alive but silent (a failure).
+    Hung,
+}
+
+impl Proc {
+    pub(super) fn running(&self) -> bool {
+        matches!(self.state, ProcState::Running)
+    }
+
+    /// Its exit status, once it has ended.
+    pub(super) fn status(&self) -> Option<ExitStatus> {
+        match self.state {
+            ProcState::Running => None,
+            ProcState::Ended { status, .. } | ProcState::Judged { status } => Some(status),
+        }
+    }
+
+    /// Its exit status and time, if it has ended and is not judged yet.
+    pub(super) fn unjudged(&self) -> Option<(ExitStatus, Instant)> {
+        match self.state {
+            ProcState::Ended { status, at } => Some((status, at)),
+            _ => None,
+        }
+    }
+
+    pub(super) fn is_judged(&self) -> bool {
+        matches!(self.state, ProcState::Judged { .. })
+    }
+
+    fn end(&mut self, status: ExitStatus) {
+        self.state = ProcState::Ended {
+            status,
+            at: Instant::now(),
+        };
+    }
+
+    /// The supervision has looked at its end.
+    pub(super) fn judge(&mut self) {
+        if let Some(status) = self.status() {
+            self.state = ProcState::Judged { status };
+        }
+    }
 }
 
 /// Everything the run started; dropping it ends what is still running and
@@ -89,12 +148,9 @@ impl Swarm {
             target,
             child,
             log,
-            status: None,
-            killed_on_request: false,
-            hung: false,
-            handled: false,
+            state: ProcState::Running,
+            killed: Killed::No,
             gone_reported: false,
-            exited_at: None,
         });
         Ok(())
     }
@@ -121,24 +177,25 @@ impl Swarm {
     pub(super) fn live(&mut self, t: Target) -> Option<&mut Proc> {
         self.procs
             .iter_mut()
-            .find(|p| p.target == Some(t) && p.status.is_none())
+            .find(|p| p.target == Some(t) && p.running())
     }
 
     /// SIGKILLs a child by pid and reaps it.
     pub(super) fn kill(p: &mut Proc) {
         let _ = p.child.kill();
-        p.status = p.child.wait().ok();
-        p.exited_at = Some(Instant::now());
+        if let Ok(status) = p.child.wait() {
+            p.end(status);
+        }
     }
 
     /// SIGTERM to every child still running, then SIGKILL after `grace`.
     pub(super) fn terminate(&mut self, grace: Duration) {
-        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+        for p in self.procs.iter_mut().filter(|p| p.running()) {
             // SAFETY: kill(2) on the pid of a child we started and have not reaped.
             unsafe { libc::kill(p.child.id() as libc::pid_t, libc::SIGTERM) };
         }
         self.wait_exits(Instant::now() + grace);
-        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+        for p in self.procs.iter_mut().filter(|p| p.running()) {
             Self::kill(p);
         }
     }
@@ -157,13 +214,12 @@ impl Swarm {
 
     /// Collects exit statuses; returns how many children have exited.
     pub(super) fn reap(&mut self) -> usize {
-        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+        for p in self.procs.iter_mut().filter(|p| p.running()) {
             if let Ok(Some(s)) = p.child.try_wait() {
-                p.status = Some(s);
-                p.exited_at = Some(Instant::now());
+                p.end(s);
             }
         }
-        self.procs.iter().filter(|p| p.status.is_some()).count()
+        self.procs.iter().filter(|p| !p.running()).count()
     }
 }
 
@@ -191,8 +247,10 @@ pub(super) fn carry_out(
     match request {
         ProcessRequest::Kill(t) | ProcessRequest::Hung(t) => {
             let pid = swarm.live(t).map(|p| {
-                p.killed_on_request = matches!(request, ProcessRequest::Kill(_));
-                p.hung = matches!(request, ProcessRequest::Hung(_));
+                p.killed = match request {
+                    ProcessRequest::Hung(_) => Killed::Hung,
+                    _ => Killed::OnRequest,
+                };
                 Swarm::kill(p);
                 p.child.id()
             });
@@ -214,7 +272,7 @@ pub(super) fn carry_out(
                     "{request}: pid {} still running, killed first",
                     p.child.id()
                 );
-                p.killed_on_request = true;
+                p.killed = Killed::OnRequest;
                 Swarm::kill(p);
             }
             // The dead process's nodes must be gone before the new one
@@ -372,12 +430,12 @@ pub(super) fn world_died(
     world: &WorldSeen,
 ) -> anyhow::Error {
     let tick = world.last_tick("before it ticked");
-    let asked = swarm.procs[0].killed_on_request;
+    let asked = swarm.procs[0].killed == Killed::OnRequest;
     swarm.wait_exits(Instant::now() + Duration::from_secs(5));
-    let others: Vec<&Proc> = swarm.procs[1..].iter().filter(|p| !p.handled).collect();
+    let others: Vec<&Proc> = swarm.procs[1..].iter().filter(|p| !p.is_judged()).collect();
     let stopped = others
         .iter()
-        .filter(|p| p.status.is_some_and(|s| s.success()))
+        .filter(|p| p.status().is_some_and(|s| s.success()))
         .count();
     let total = others.len();
     let log = swarm.procs[0].log.clone();
