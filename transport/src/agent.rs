@@ -24,7 +24,7 @@ use crate::error::{
 };
 use crate::messages::{Done, SensorSample, Telemetry, Wake};
 use crate::names;
-use crate::services::{Ctx, InboxService, Ipc, Provenance};
+use crate::services::{Ctx, InboxService, Ipc, PortService, Provenance};
 use crate::tick::TickWaiter;
 use crate::wire::{
     CommandHeader, InboxHeader, InboxMessage, SensorsHeader, WIRE_VERSION, WireFix, WirePeerRow,
@@ -40,23 +40,25 @@ pub const PEER_RETRY: Duration = Duration::from_secs(1);
 /// After `create`, announce readiness with [`Self::notify_done`]: a sample
 /// published before the subscriber exists is lost, so the world waits for
 /// every process's "ready" before the first tick.
-pub struct AgentPorts {
-    ctx: Ctx,
+///
+/// `S` as for [`crate::WorldPorts`].
+pub struct AgentPorts<S: PortService = Ipc> {
+    ctx: Ctx<S>,
     me: AgentId,
     index: usize,
-    tick: TickWaiter,
-    sensors: Subscriber<Ipc, [WireSensor], SensorsHeader>,
-    fix: Subscriber<Ipc, WireFix, ()>,
-    inbox_service: InboxService,
-    inbox: Subscriber<Ipc, [f64], InboxHeader>,
+    tick: TickWaiter<S>,
+    sensors: Subscriber<S, [WireSensor], SensorsHeader>,
+    fix: Subscriber<S, WireFix, ()>,
+    inbox_service: InboxService<S>,
+    inbox: Subscriber<S, [f64], InboxHeader>,
     inbox_provenance: Provenance,
     /// Publishers into peers' inboxes, created on the first send to a peer.
-    peers: HashMap<AgentId, Publisher<Ipc, [f64], InboxHeader>>,
+    peers: HashMap<AgentId, Publisher<S, [f64], InboxHeader>>,
     /// Peers whose publisher could not be created, and when to try again:
     /// creating one costs about 2 ms, too much to repeat on every send while
     /// a peer's inbox stays unreachable (e.g. its slots taken).
     unreachable: HashMap<AgentId, Instant>,
-    command: Publisher<Ipc, [WirePeerRow], CommandHeader>,
+    command: Publisher<S, [WirePeerRow], CommandHeader>,
     dropped: AtomicU64,
     impostors: AtomicU64,
 }
@@ -66,6 +68,17 @@ impl AgentPorts {
     /// process already holds `me`'s command publisher (a second process
     /// claiming the same id).
     pub fn create(run: &crate::RunId, me: AgentId, ids: &[AgentId]) -> Result<Self, CreateError> {
+        Self::create_with_service(run, me, ids)
+    }
+}
+
+impl<S: PortService> AgentPorts<S> {
+    /// [`AgentPorts::create`] over the service variant `S`.
+    pub fn create_with_service(
+        run: &crate::RunId,
+        me: AgentId,
+        ids: &[AgentId],
+    ) -> Result<Self, CreateError> {
         let ctx = Ctx::new(run, names::agent_node(me), ids)?;
         let index = ctx
             .index_of(me)
@@ -251,7 +264,7 @@ impl AgentPorts {
     /// The publisher into `to`'s inbox, created on first use. After a
     /// failed creation, sends to `to` fail fast ([`SendErrorKind::Backoff`])
     /// for [`PEER_RETRY`] before creation is tried again.
-    fn peer(&mut self, to: AgentId) -> Result<&Publisher<Ipc, [f64], InboxHeader>, SendError> {
+    fn peer(&mut self, to: AgentId) -> Result<&Publisher<S, [f64], InboxHeader>, SendError> {
         if !self.peers.contains_key(&to) {
             let name = names::inbox(&self.ctx.run, to);
             if let Some(&retry_at) = self.unreachable.get(&to) {

@@ -15,8 +15,15 @@
 //! run's prefix (so the run's cleanup removes it). iceoryx2 0.10's samples
 //! are read-only for subscribers and its blackboard has a single writer, so
 //! a many-writer atomic needs a segment of its own.
+//!
+//! Over a process-local service ([`PortService::PROCESS_LOCAL`]) every
+//! answerer is in the world's process, so the word is an `Arc` of that
+//! process, found by the run's name in a registry of this process: nothing
+//! reaches `/dev/shm`, as nothing of the service itself does.
 
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, Weak};
 
 use iceoryx2::prelude::{FileName, SemanticString};
 use iceoryx2_bb_posix::shared_memory::{
@@ -24,6 +31,7 @@ use iceoryx2_bb_posix::shared_memory::{
 };
 
 use crate::run::RunId;
+use crate::services::PortService;
 
 /// Who answers a tick.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -80,8 +88,11 @@ fn take(word: u64, tick: u64, who: Answerer) -> (u64, Counted) {
 
 /// The shared word. Created (and removed on drop) by the world, opened by
 /// the answerers.
-pub(crate) struct AnswerCount {
-    shm: SharedMemory,
+pub(crate) enum AnswerCount {
+    Shared(Box<SharedMemory>),
+    /// The world holds the strong reference, the registry a weak one: once
+    /// the world is gone, answerers find nothing, as with the shared object.
+    ProcessLocal(Arc<AtomicU64>),
 }
 
 // SAFETY: the mapping is only ever accessed through the `AtomicU64` at its
@@ -95,10 +106,24 @@ fn name(run: &RunId) -> Option<FileName> {
     FileName::new(format!("{}answers", run.shm_prefix()).as_bytes()).ok()
 }
 
+/// The process-local words, by run.
+fn local_words() -> &'static Mutex<HashMap<String, Weak<AtomicU64>>> {
+    static WORDS: OnceLock<Mutex<HashMap<String, Weak<AtomicU64>>>> = OnceLock::new();
+    WORDS.get_or_init(|| Mutex::new(HashMap::new()))
+}
+
 impl AnswerCount {
     /// The world's end: a fresh word (a stale one from a crashed run with
     /// the same id is replaced), owned and removed with the world.
-    pub fn create(run: &RunId) -> Result<Self, String> {
+    pub fn create<S: PortService>(run: &RunId) -> Result<Self, String> {
+        if S::PROCESS_LOCAL {
+            let word = Arc::new(AtomicU64::new(0));
+            let mut words = local_words().lock().unwrap_or_else(|p| p.into_inner());
+            // Runs that ended leave dead entries: drop them here.
+            words.retain(|_, w| w.strong_count() > 0);
+            words.insert(run.shm_prefix(), Arc::downgrade(&word));
+            return Ok(Self::ProcessLocal(word));
+        }
         let name = name(run).ok_or("the answer count's name is not a valid file name")?;
         let shm = SharedMemoryBuilder::new(&name)
             .creation_mode(CreationMode::PurgeAndCreate)
@@ -112,7 +137,14 @@ impl AnswerCount {
     }
 
     /// An answerer's end; `None` while the world has not created it.
-    pub fn open(run: &RunId) -> Option<Self> {
+    pub fn open<S: PortService>(run: &RunId) -> Option<Self> {
+        if S::PROCESS_LOCAL {
+            let words = local_words().lock().unwrap_or_else(|p| p.into_inner());
+            return words
+                .get(&run.shm_prefix())
+                .and_then(Weak::upgrade)
+                .map(Self::ProcessLocal);
+        }
         let shm = SharedMemoryBuilder::new(&name(run)?)
             .open_existing(AccessMode::ReadWrite)
             .ok()?;
@@ -128,13 +160,17 @@ impl AnswerCount {
                 shm.size()
             ));
         }
-        Ok(Self { shm })
+        Ok(Self::Shared(Box::new(shm)))
     }
 
     fn word(&self) -> &AtomicU64 {
-        // SAFETY: `checked` made sure the mapping holds an aligned u64; it
-        // lives as long as `self`, and every process touches it atomically.
-        unsafe { &*self.shm.base_address().as_ptr().cast::<AtomicU64>() }
+        match self {
+            // SAFETY: `checked` made sure the mapping holds an aligned u64;
+            // it lives as long as `self`, and every process touches it
+            // atomically.
+            Self::Shared(shm) => unsafe { &*shm.base_address().as_ptr().cast::<AtomicU64>() },
+            Self::ProcessLocal(word) => word,
+        }
     }
 
     /// World: tick `tick` expects the localizer (if `localizer`) and
@@ -167,6 +203,7 @@ impl AnswerCount {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::services::{Ipc, Local};
 
     #[test]
     fn only_the_answer_that_completes_the_tick_is_last() {
@@ -186,8 +223,8 @@ mod tests {
     #[test]
     fn the_shared_word_counts_across_handles() {
         let run = RunId::unique("answers");
-        let world = AnswerCount::create(&run).unwrap();
-        let agent = AnswerCount::open(&run).expect("open the world's word");
+        let world = AnswerCount::create::<Ipc>(&run).unwrap();
+        let agent = AnswerCount::open::<Ipc>(&run).expect("open the world's word");
         world.expect(3, true, 1);
         assert!(!world.localizer_answered(3));
         assert_eq!(agent.answer(3, Answerer::Localizer), Counted::Pending);
@@ -196,6 +233,29 @@ mod tests {
         assert_eq!(agent.answer(3, Answerer::Agent), Counted::Last);
         drop(agent);
         drop(world);
-        assert!(AnswerCount::open(&run).is_none(), "the world removes it");
+        assert!(
+            AnswerCount::open::<Ipc>(&run).is_none(),
+            "the world removes it"
+        );
+    }
+
+    #[test]
+    fn the_process_local_word_counts_across_handles_and_goes_with_the_world() {
+        let run = RunId::unique("answers-local");
+        let world = AnswerCount::create::<Local>(&run).unwrap();
+        let agent = AnswerCount::open::<Local>(&run).expect("open the world's word");
+        assert!(
+            AnswerCount::open::<Ipc>(&run).is_none(),
+            "nothing in shared memory"
+        );
+        world.expect(5, false, 2);
+        assert_eq!(agent.answer(5, Answerer::Agent), Counted::Pending);
+        assert_eq!(agent.answer(5, Answerer::Agent), Counted::Last);
+        drop(agent);
+        drop(world);
+        assert!(
+            AnswerCount::open::<Local>(&run).is_none(),
+            "gone with the world"
+        );
     }
 }

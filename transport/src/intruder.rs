@@ -29,7 +29,7 @@ impl InboxSquatter {
         victim: AgentId,
         node: &str,
     ) -> Result<Self, CreateError> {
-        let ctx = Ctx::new(run, node.to_string(), ids)?;
+        let ctx = Ctx::<Ipc>::new(run, node.to_string(), ids)?;
         let service = ctx.inbox(victim)?;
         let name = names::inbox(run, victim);
         let mut publishers = Vec::new();

@@ -53,7 +53,10 @@
 //! # Threads
 //!
 //! Ports use `ipc_threadsafe` and are `Send`: build them on one thread and
-//! use them on another if you like. Every method takes `&self` except the
+//! use them on another if you like. Each port struct takes the service
+//! variant as a type parameter ([`PortService`], [`Ipc`] by default):
+//! `create_with_service` over [`Local`] runs a whole run's ports as threads
+//! of one process, in its memory alone (`tests/local.rs`). Every method takes `&self` except the
 //! agent's sends, which may create and cache a publisher.
 
 pub mod agent;
@@ -89,6 +92,7 @@ pub use messages::{
     Wake,
 };
 pub use run::{RunId, RunIdError, iceoryx_config, init_iceoryx_logging};
+pub use services::{Ipc, Local, PortService};
 pub use signals::stop_on_signals;
 pub use wire::WIRE_VERSION;
 pub use world::WorldPorts;

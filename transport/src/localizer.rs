@@ -15,19 +15,20 @@ use crate::error::{
 };
 use crate::messages::{Done, Wake};
 use crate::names;
-use crate::services::{Ctx, Ipc};
+use crate::services::{Ctx, Ipc, PortService};
 use crate::tick::TickWaiter;
 use crate::wire::{FrameWireHeader, WireFix, decode_frame};
 
 /// The camera-localizer's end of every service it uses. Announce readiness
 /// with [`Self::notify_done`] after `create`.
-pub struct LocalizerPorts {
-    ctx: Ctx,
+/// `S` as for [`crate::WorldPorts`].
+pub struct LocalizerPorts<S: PortService = Ipc> {
+    ctx: Ctx<S>,
     width: u32,
     height: u32,
-    tick: TickWaiter,
-    frame: Subscriber<Ipc, [u8], FrameWireHeader>,
-    fix: Publisher<Ipc, WireFix, ()>,
+    tick: TickWaiter<S>,
+    frame: Subscriber<S, [u8], FrameWireHeader>,
+    fix: Publisher<S, WireFix, ()>,
     dropped: AtomicU64,
 }
 
@@ -35,6 +36,18 @@ impl LocalizerPorts {
     /// Creates the node `camera-localizer` and its ports. Frames whose size
     /// is not `frame_width` x `frame_height` are dropped and counted.
     pub fn create(
+        run: &crate::RunId,
+        ids: &[AgentId],
+        frame_width: u32,
+        frame_height: u32,
+    ) -> Result<Self, CreateError> {
+        Self::create_with_service(run, ids, frame_width, frame_height)
+    }
+}
+
+impl<S: PortService> LocalizerPorts<S> {
+    /// [`LocalizerPorts::create`] over the service variant `S`.
+    pub fn create_with_service(
         run: &crate::RunId,
         ids: &[AgentId],
         frame_width: u32,

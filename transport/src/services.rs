@@ -62,6 +62,36 @@ use crate::wire::{
 /// loop on another; the files in shared memory are the same as `ipc`'s.
 pub type Ipc = ipc_threadsafe::Service;
 
+/// The process-local variant: the same ports over memory of this process
+/// alone, so a world, its agents and the localizer can run as threads of one
+/// test, and nothing is left in `/dev/shm`.
+pub type Local = local_threadsafe::Service;
+
+/// An iceoryx2 service variant the ports run over. Every port struct takes
+/// one as a type parameter, [`Ipc`] by default.
+pub trait PortService: iceoryx2::service::Service {
+    /// Whether every port of the service lives in one process: then the
+    /// tick's answer count is a word of this process (see `answers.rs`)
+    /// rather than a POSIX shared memory object.
+    const PROCESS_LOCAL: bool;
+}
+
+impl PortService for ipc::Service {
+    const PROCESS_LOCAL: bool = false;
+}
+
+impl PortService for ipc_threadsafe::Service {
+    const PROCESS_LOCAL: bool = false;
+}
+
+impl PortService for local::Service {
+    const PROCESS_LOCAL: bool = true;
+}
+
+impl PortService for local_threadsafe::Service {
+    const PROCESS_LOCAL: bool = true;
+}
+
 /// Extra slots on every limit: a restarted process whose dead predecessor
 /// still holds a slot, or an inspecting tool.
 pub const SPARE: usize = 2;
@@ -73,12 +103,12 @@ pub const SPARE: usize = 2;
 /// once are the newest few; 32 leaves room for dead processes' buffers.
 const SENSORS_PREALLOCATION: usize = 32;
 
-pub(crate) type SensorsService = PubSubFactory<Ipc, [WireSensor], SensorsHeader>;
-pub(crate) type FrameService = PubSubFactory<Ipc, [u8], FrameWireHeader>;
-pub(crate) type FixService = PubSubFactory<Ipc, WireFix, ()>;
-pub(crate) type ClockService = PubSubFactory<Ipc, WireClock, ()>;
-pub(crate) type InboxService = PubSubFactory<Ipc, [f64], InboxHeader>;
-pub(crate) type CommandService = PubSubFactory<Ipc, [WirePeerRow], CommandHeader>;
+pub(crate) type SensorsService<S = Ipc> = PubSubFactory<S, [WireSensor], SensorsHeader>;
+pub(crate) type FrameService<S = Ipc> = PubSubFactory<S, [u8], FrameWireHeader>;
+pub(crate) type FixService<S = Ipc> = PubSubFactory<S, WireFix, ()>;
+pub(crate) type ClockService<S = Ipc> = PubSubFactory<S, WireClock, ()>;
+pub(crate) type InboxService<S = Ipc> = PubSubFactory<S, [f64], InboxHeader>;
+pub(crate) type CommandService<S = Ipc> = PubSubFactory<S, [WirePeerRow], CommandHeader>;
 
 #[derive(Clone, Copy, Debug)]
 struct PubSub {
@@ -170,10 +200,10 @@ fn done_settings(n: usize) -> Event {
     }
 }
 
-fn apply<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
-    b: PubSubBuilder<P, H, Ipc>,
+fn apply<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend, S: PortService>(
+    b: PubSubBuilder<P, H, S>,
     s: PubSub,
-) -> PubSubBuilder<P, H, Ipc> {
+) -> PubSubBuilder<P, H, S> {
     b.max_publishers(s.publishers)
         .max_subscribers(s.subscribers)
         .max_nodes(s.nodes)
@@ -184,9 +214,9 @@ fn apply<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
 }
 
 /// What every port struct holds: its node, the run, the agent list.
-pub(crate) struct Ctx {
+pub(crate) struct Ctx<S: PortService = Ipc> {
     pub run: RunId,
-    pub node: Node<Ipc>,
+    pub node: Node<S>,
     pub node_name: String,
     pub ids: Vec<AgentId>,
 }
@@ -210,7 +240,7 @@ fn check_ids(ids: &[AgentId]) -> Result<(), String> {
     Ok(())
 }
 
-impl Ctx {
+impl<S: PortService> Ctx<S> {
     /// Creates the process's node (`SignalHandlingMode::Disabled`: the
     /// processes handle SIGTERM/SIGINT themselves, and iceoryx2's default
     /// would replace their handlers on the first wait).
@@ -227,7 +257,7 @@ impl Ctx {
             .name(&name)
             .config(&iceoryx_config(run))
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Ipc>()
+            .create::<S>()
             .map_err(|e| fail(CreateErrorKind::Node(e)))?;
         Ok(Self {
             run: run.clone(),
@@ -269,7 +299,7 @@ impl Ctx {
         &self,
         name: &str,
         s: PubSub,
-    ) -> Result<PubSubFactory<Ipc, [T], H>, CreateError>
+    ) -> Result<PubSubFactory<S, [T], H>, CreateError>
     where
         T: Debug + ZeroCopySend,
         H: Debug + ZeroCopySend,
@@ -288,7 +318,7 @@ impl Ctx {
         &self,
         name: &str,
         s: PubSub,
-    ) -> Result<PubSubFactory<Ipc, T, ()>, CreateError> {
+    ) -> Result<PubSubFactory<S, T, ()>, CreateError> {
         let b = self
             .node
             .service_builder(&self.service_name(name)?)
@@ -298,7 +328,7 @@ impl Ctx {
             .map_err(|e| self.err(name, CreateErrorKind::PubSub(e)))
     }
 
-    fn open_event(&self, name: &str, s: Event) -> Result<EventFactory<Ipc>, CreateError> {
+    fn open_event(&self, name: &str, s: Event) -> Result<EventFactory<S>, CreateError> {
         self.node
             .service_builder(&self.service_name(name)?)
             .event()
@@ -310,46 +340,46 @@ impl Ctx {
             .map_err(|e| self.err(name, CreateErrorKind::Event(e)))
     }
 
-    pub fn sensors(&self) -> Result<SensorsService, CreateError> {
+    pub fn sensors(&self) -> Result<SensorsService<S>, CreateError> {
         self.open_slice(&names::sensors(&self.run), sensors_settings(self.n()))
     }
 
-    pub fn frame(&self) -> Result<FrameService, CreateError> {
+    pub fn frame(&self) -> Result<FrameService<S>, CreateError> {
         self.open_slice(&names::frame(&self.run), frame_settings())
     }
 
-    pub fn fix(&self) -> Result<FixService, CreateError> {
+    pub fn fix(&self) -> Result<FixService<S>, CreateError> {
         self.open_plain(&names::fix(&self.run), fix_settings(self.n()))
     }
 
-    pub fn clock(&self) -> Result<ClockService, CreateError> {
+    pub fn clock(&self) -> Result<ClockService<S>, CreateError> {
         self.open_plain(&names::clock(&self.run), clock_settings(self.n()))
     }
 
-    pub fn inbox(&self, agent: AgentId) -> Result<InboxService, CreateError> {
+    pub fn inbox(&self, agent: AgentId) -> Result<InboxService<S>, CreateError> {
         self.open_slice(&names::inbox(&self.run, agent), inbox_settings(self.n()))
     }
 
-    pub fn command(&self, agent: AgentId) -> Result<CommandService, CreateError> {
+    pub fn command(&self, agent: AgentId) -> Result<CommandService<S>, CreateError> {
         self.open_slice(&names::command(&self.run, agent), command_settings())
     }
 
-    pub fn tick(&self) -> Result<EventFactory<Ipc>, CreateError> {
+    pub fn tick(&self) -> Result<EventFactory<S>, CreateError> {
         self.open_event(&names::tick(&self.run), tick_settings(self.n()))
     }
 
-    pub fn done(&self) -> Result<EventFactory<Ipc>, CreateError> {
+    pub fn done(&self) -> Result<EventFactory<S>, CreateError> {
         self.open_event(&names::done(&self.run), done_settings(self.n()))
     }
 
     /// A publisher on a slice service, sized for `max_len` elements.
     pub fn slice_publisher<T, H>(
         &self,
-        service: &PubSubFactory<Ipc, [T], H>,
+        service: &PubSubFactory<S, [T], H>,
         name: &str,
         max_len: usize,
         preallocation_cap: Option<usize>,
-    ) -> Result<iceoryx2::port::publisher::Publisher<Ipc, [T], H>, CreateError>
+    ) -> Result<iceoryx2::port::publisher::Publisher<S, [T], H>, CreateError>
     where
         T: Debug + ZeroCopySend,
         H: Debug + ZeroCopySend,
@@ -376,9 +406,9 @@ impl Ctx {
     /// A publisher on a fixed-size service.
     pub fn plain_publisher<T: Debug + ZeroCopySend>(
         &self,
-        service: &PubSubFactory<Ipc, T, ()>,
+        service: &PubSubFactory<S, T, ()>,
         name: &str,
-    ) -> Result<iceoryx2::port::publisher::Publisher<Ipc, T, ()>, CreateError> {
+    ) -> Result<iceoryx2::port::publisher::Publisher<S, T, ()>, CreateError> {
         service
             .publisher_builder()
             .name(&self.port_name())
@@ -388,9 +418,9 @@ impl Ctx {
 
     pub fn notifier(
         &self,
-        service: &EventFactory<Ipc>,
+        service: &EventFactory<S>,
         name: &str,
-    ) -> Result<Notifier<Ipc>, CreateError> {
+    ) -> Result<Notifier<S>, CreateError> {
         service
             .notifier_builder()
             .create()
@@ -399,9 +429,9 @@ impl Ctx {
 
     pub fn listener(
         &self,
-        service: &EventFactory<Ipc>,
+        service: &EventFactory<S>,
         name: &str,
-    ) -> Result<Listener<Ipc>, CreateError> {
+    ) -> Result<Listener<S>, CreateError> {
         service
             .listener_builder()
             .create()
@@ -434,9 +464,9 @@ pub(crate) struct Provenance {
 }
 
 impl Provenance {
-    pub fn agent_of<P, H>(
+    pub fn agent_of<S: PortService, P, H>(
         &self,
-        service: &PubSubFactory<Ipc, P, H>,
+        service: &PubSubFactory<S, P, H>,
         publisher: UniquePublisherId,
     ) -> Option<AgentId>
     where

@@ -37,16 +37,16 @@ use crate::error::{
 use crate::messages::{Done, HELLO_EVENT, STOP_EVENT, Wake};
 use crate::names;
 use crate::run::RunId;
-use crate::services::{Ctx, Ipc};
+use crate::services::{Ctx, Ipc, PortService};
 use crate::wire::{WIRE_VERSION, WireClock};
 
 /// [`TickWaiter::unanswered`] when there is nothing to answer.
 const NO_TICK: u64 = u64::MAX;
 
-pub(crate) struct TickWaiter {
-    listener: Listener<Ipc>,
-    clock: Subscriber<Ipc, WireClock, ()>,
-    done: Notifier<Ipc>,
+pub(crate) struct TickWaiter<S: PortService = Ipc> {
+    listener: Listener<S>,
+    clock: Subscriber<S, WireClock, ()>,
+    done: Notifier<S>,
     done_id: Done,
     answerer: Answerer,
     run: RunId,
@@ -61,10 +61,10 @@ pub(crate) struct TickWaiter {
     done_name: String,
 }
 
-impl TickWaiter {
+impl<S: PortService> TickWaiter<S> {
     /// Creates the tick listener *before* the done notifier, which the
     /// hello handshake above relies on.
-    pub fn new(ctx: &Ctx, done_id: Done, answerer: Answerer) -> Result<Self, CreateError> {
+    pub fn new(ctx: &Ctx<S>, done_id: Done, answerer: Answerer) -> Result<Self, CreateError> {
         let tick_name = names::tick(&ctx.run);
         let clock_name = names::clock(&ctx.run);
         let done_name = names::done(&ctx.run);
@@ -109,7 +109,7 @@ impl TickWaiter {
         if let Some(a) = self.answers.get() {
             return Some(a);
         }
-        let opened = AnswerCount::open(&self.run)?;
+        let opened = AnswerCount::open::<S>(&self.run)?;
         Some(self.answers.get_or_init(|| opened))
     }
 
@@ -202,8 +202,8 @@ impl TickWaiter {
 /// `timed_wait` for at most `left`, or a `try_wait` when almost nothing is
 /// left: iceoryx2 0.10's socket-based event waits with a receive timeout,
 /// and a timeout that rounds to zero means "block for ever" to the kernel.
-pub(crate) fn wait_at_most<F: FnMut(EventActivation)>(
-    listener: &Listener<Ipc>,
+pub(crate) fn wait_at_most<S: PortService, F: FnMut(EventActivation)>(
+    listener: &Listener<S>,
     on_event: F,
     left: Duration,
 ) -> Result<u64, ListenerWaitError> {

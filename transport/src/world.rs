@@ -19,32 +19,35 @@ use crate::error::{
 };
 use crate::messages::{CommandReport, Done, HELLO_EVENT, ModeControl, STOP_EVENT, TICK_EVENT};
 use crate::names;
-use crate::services::{CommandService, Ctx, Ipc, Provenance, sensors_preallocation};
+use crate::services::{CommandService, Ctx, Ipc, PortService, Provenance, sensors_preallocation};
 use crate::wire::{
     CommandHeader, FrameWireHeader, SensorsHeader, WIRE_VERSION, WireClock, WirePeerRow, WireSensor,
 };
 
-struct CommandPort {
+struct CommandPort<S: PortService> {
     agent: AgentId,
     name: String,
-    service: CommandService,
-    subscriber: Subscriber<Ipc, [WirePeerRow], CommandHeader>,
+    service: CommandService<S>,
+    subscriber: Subscriber<S, [WirePeerRow], CommandHeader>,
     provenance: Provenance,
 }
 
 /// The world's end of every service. Create it, then announce nothing: the
 /// world is the one who waits for the others' `done` ("ready") at start-up.
-pub struct WorldPorts {
-    ctx: Ctx,
+///
+/// `S` is the iceoryx2 service variant: [`Ipc`] between processes,
+/// [`crate::services::Local`] for threads of one process.
+pub struct WorldPorts<S: PortService = Ipc> {
+    ctx: Ctx<S>,
     width: u32,
     height: u32,
-    sensors: Publisher<Ipc, [WireSensor], SensorsHeader>,
-    frame: Publisher<Ipc, [u8], FrameWireHeader>,
-    clock: Publisher<Ipc, WireClock, ()>,
-    tick: Notifier<Ipc>,
-    done: Listener<Ipc>,
+    sensors: Publisher<S, [WireSensor], SensorsHeader>,
+    frame: Publisher<S, [u8], FrameWireHeader>,
+    clock: Publisher<S, WireClock, ()>,
+    tick: Notifier<S>,
+    done: Listener<S>,
     answers: AnswerCount,
-    commands: Vec<CommandPort>,
+    commands: Vec<CommandPort<S>>,
     last_tick: AtomicU64,
     dropped: AtomicU64,
     wakeups: AtomicU64,
@@ -54,6 +57,18 @@ impl WorldPorts {
     /// Creates the node `world` and its ports. `ids` is the scenario's agent
     /// list (its order is the order of sensor packets and trust rows).
     pub fn create(
+        run: &crate::RunId,
+        ids: &[AgentId],
+        frame_width: u32,
+        frame_height: u32,
+    ) -> Result<Self, CreateError> {
+        Self::create_with_service(run, ids, frame_width, frame_height)
+    }
+}
+
+impl<S: PortService> WorldPorts<S> {
+    /// [`WorldPorts::create`] over the service variant `S`.
+    pub fn create_with_service(
         run: &crate::RunId,
         ids: &[AgentId],
         frame_width: u32,
@@ -77,7 +92,7 @@ impl WorldPorts {
         let tick = ctx.notifier(&ctx.tick()?, &names::tick(run))?;
         let done = ctx.listener(&ctx.done()?, &names::done(run))?;
         // Before the hello: whoever answers a tick finds the count.
-        let answers = AnswerCount::create(run).map_err(|m| CreateError {
+        let answers = AnswerCount::create::<S>(run).map_err(|m| CreateError {
             node: ctx.node_name.clone(),
             service: None,
             kind: CreateErrorKind::AnswerCount(m),
