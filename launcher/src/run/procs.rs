@@ -264,22 +264,20 @@ pub(super) fn carry_out(
         ProcessRequest::Restart(t, tick) => {
             // A restart replaces: never two processes of one robot. The
             // world kills a live process first, but judges "live" from the
-            // node list, which can miss a node for a moment (while another
-            // node is being cleaned up); the second process would then fail
-            // to claim the robot's single-writer command service.
+            // node list, which can miss a node for a moment; the second
+            // process would then fail to claim the robot's single-writer
+            // command service. Reaped first, so a process that has just
+            // crashed is judged as the failure it is, not killed.
+            swarm.reap();
             if let Some(p) = swarm.live(t) {
-                tracing::warn!(
-                    "{request}: pid {} still running, killed first",
-                    p.child.id()
-                );
+                let pid = p.child.id();
+                tracing::warn!("{request}: pid {pid} still running, killed first");
                 p.killed = Killed::OnRequest;
                 Swarm::kill(p);
+                if swarm.live(t).is_some() {
+                    return Err(format!("pid {pid} of {t} could not be killed"));
+                }
             }
-            // The dead process's nodes must be gone before the new one
-            // claims its single-writer services: a cleanup still running on
-            // them makes the new node's own cleanup skip them, and its
-            // command publisher is then refused.
-            cleaner.settle();
             swarm
                 .spawn_target(t, Some(tick))
                 .map_err(|e| format!("{e:#}"))
@@ -379,16 +377,6 @@ impl Cleaner {
         if self.again && self.thread.as_ref().is_none_or(|t| t.is_finished()) {
             self.again = false;
             self.start();
-        }
-    }
-
-    /// Waits until every process killed so far is cleaned up: the running
-    /// cleanup, and the one asked for while it ran.
-    pub(super) fn settle(&mut self) {
-        self.finish();
-        if std::mem::take(&mut self.again) {
-            self.start();
-            self.finish();
         }
     }
 
