@@ -344,90 +344,51 @@ fn no_live_honest_robot_looks_unresponsive_and_a_dead_one_is_held_neutral() {
     assert_eq!(u(&s["unanswered_honest_pairs"]), 0);
 }
 
-#[test]
-fn a_silent_robot_is_noticed_in_a_lockstep_run_as_in_the_sim() {
-    let args = |out: &str| -> Vec<String> {
-        [
-            "--quiet",
-            "--no-record",
-            "--agents",
-            "8",
-            "--seed",
-            "45",
-            "--duration",
-            "12",
-            "--misbehave",
-            "4=silent",
-            "--out",
-            out,
-        ]
-        .map(String::from)
-        .to_vec()
-    };
-    let dir = Scratch::new("robust-silent-lockstep");
-    let run_id = unique_run_id("robust-silent-lockstep");
-    let mut run_args = vec!["run".to_string(), "--mode".into(), "lockstep".into()];
-    run_args.extend(args(dir.path().to_str().unwrap()));
-    run_args.extend(["--run-id".to_string(), run_id.clone()]);
-    let o = swarm(&run_args.iter().map(String::as_str).collect::<Vec<_>>());
+/// The same 8-robot run (`flags` after the common ones) as a lockstep
+/// `swarm run` and as `swarm sim`: their summaries, the run's shared memory
+/// checked gone.
+fn lockstep_and_sim(name: &str, flags: &[&str]) -> (Value, Value) {
+    let common = ["--quiet", "--no-record", "--agents", "8"];
+    let dir = Scratch::new(&format!("robust-{name}-lockstep"));
+    let run_id = unique_run_id(&format!("robust-{name}"));
+    let mut args = vec!["run", "--mode", "lockstep", "--run-id", &run_id];
+    args.extend(common);
+    args.extend(flags);
+    args.extend(["--out", dir.path().to_str().unwrap()]);
+    let o = swarm(&args);
     assert!(o.status.success(), "run: {}", stderr(&o));
     assert_nothing_left(&run_id);
     let run = read_summary(dir.path());
-    assert_silent_noticed(&run, "lockstep");
-    let sim_dir = Scratch::new("robust-silent-lockstep-sim");
-    let mut sim_args = vec!["sim".to_string()];
-    sim_args.extend(args(sim_dir.path().to_str().unwrap()));
-    let o = swarm(&sim_args.iter().map(String::as_str).collect::<Vec<_>>());
+    let sim_dir = Scratch::new(&format!("robust-{name}-sim"));
+    let mut args = vec!["sim"];
+    args.extend(common);
+    args.extend(flags);
+    args.extend(["--out", sim_dir.path().to_str().unwrap()]);
+    let o = swarm(&args);
     assert!(o.status.success(), "sim: {}", stderr(&o));
-    let sim = read_summary(sim_dir.path());
+    (run, read_summary(sim_dir.path()))
+}
+
+#[test]
+fn a_silent_robot_is_noticed_in_a_lockstep_run_as_in_the_sim() {
+    let flags = [
+        "--seed",
+        "45",
+        "--duration",
+        "12",
+        "--misbehave",
+        "4=silent",
+    ];
+    let (run, sim) = lockstep_and_sim("silent", &flags);
+    assert_silent_noticed(&run, "lockstep");
     assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
     assert_eq!(run["detection"], sim["detection"]);
 }
 
 #[test]
 fn robust_trust_in_a_lockstep_run_equals_the_sim() {
-    let dir = Scratch::new("robust-lockstep");
-    let run_id = unique_run_id("robust-lockstep");
-    let o = swarm(&[
-        "run",
-        "--mode",
-        "lockstep",
-        "--quiet",
-        "--no-record",
-        "--agents",
-        "8",
-        "--seed",
-        "28",
-        "--duration",
-        "15",
-        "--misbehave",
-        "6=liar",
-        "--run-id",
-        &run_id,
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "run: {}", stderr(&o));
-    assert_nothing_left(&run_id);
-    let run = read_summary(dir.path());
-    let sim_dir = Scratch::new("robust-lockstep-sim");
-    let o = swarm(&[
-        "sim",
-        "--quiet",
-        "--no-record",
-        "--agents",
-        "8",
-        "--seed",
-        "28",
-        "--duration",
-        "15",
-        "--misbehave",
-        "6=liar",
-        "--out",
-        sim_dir.path().to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "sim: {}", stderr(&o));
-    let sim = read_summary(sim_dir.path());
+    let flags = ["--seed", "28", "--duration", "15", "--misbehave", "6=liar"];
+    let (run, sim) = lockstep_and_sim("liar", &flags);
     assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
     assert_eq!(run["trust_final"], sim["trust_final"]);
     let d = detection(&run);
