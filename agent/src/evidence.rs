@@ -101,21 +101,40 @@ pub fn endangers(
     peer_approach > half.max(0.0) + margin && peer_approach + own_approach > 2.0 * half + margin
 }
 
-/// A peer's motion as the board follows it: its sensed position smoothed
-/// into a velocity, for a peer whose own claims are missing.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Track {
-    tick: u64,
-    position: [f64; 2],
-    velocity: [f64; 2],
-    /// Consecutive sightings folded in.
-    samples: u32,
+/// Whether a robot at `runner` (velocity `runner_velocity`) flees one at
+/// `chaser`: the chaser, within `range`, comes at it and it moves away.
+/// Such a robot may break the barrier with a third one without blame.
+/// Being merely near a robot that is not counted on is no excuse: the
+/// forced robot itself is always near the robots fleeing it.
+pub fn flees(
+    runner: [f64; 2],
+    runner_velocity: [f64; 2],
+    chaser: [f64; 2],
+    chaser_velocity: [f64; 2],
+    range: f64,
+) -> bool {
+    let away = [runner[0] - chaser[0], runner[1] - chaser[1]];
+    let along = |v: [f64; 2]| v[0] * away[0] + v[1] * away[1];
+    away[0].hypot(away[1]) < range && along(chaser_velocity) > 0.0 && along(runner_velocity) > 0.0
 }
 
-/// Weight of each new sighting in the tracked velocity.
-const TRACK_GAIN: f64 = 0.3;
+/// A peer's motion as the board follows it: its latest sensed positions,
+/// with a velocity fitted through them, for a peer whose own claim did not
+/// come this tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Track {
+    /// The latest sightings (tick, position), oldest first; `len` in use.
+    sightings: [(u64, [f64; 2]); TRACK_LEN],
+    len: usize,
+    dt: f64,
+}
+
+/// Sightings a track keeps (0.4 s at 20 Hz). A least-squares slope over
+/// them has about a sixth of the noise of one tick's difference: with the
+/// board's 5 mm, about 0.015 m/s, against 0.14 m/s.
+const TRACK_LEN: usize = 8;
 /// Sightings before the velocity is believed.
-const TRACK_SAMPLES: u32 = 4;
+const TRACK_SAMPLES: usize = 6;
 /// A gap longer than this (ticks) starts the track afresh.
 const TRACK_GAP: u64 = 3;
 
@@ -123,39 +142,52 @@ impl Track {
     /// The track after a sighting at `position` at `tick` (`dt` s per tick).
     pub fn follow(last: Option<Track>, tick: u64, position: [f64; 2], dt: f64) -> Track {
         match last {
-            Some(t) if tick > t.tick && tick - t.tick <= TRACK_GAP => {
-                let span = (tick - t.tick) as f64 * dt;
-                let raw = [
-                    (position[0] - t.position[0]) / span,
-                    (position[1] - t.position[1]) / span,
-                ];
-                let velocity = if t.samples == 1 {
-                    raw
-                } else {
-                    [
-                        t.velocity[0] + TRACK_GAIN * (raw[0] - t.velocity[0]),
-                        t.velocity[1] + TRACK_GAIN * (raw[1] - t.velocity[1]),
-                    ]
-                };
+            Some(mut t)
+                if t.len > 0
+                    && tick > t.sightings[t.len - 1].0
+                    && tick - t.sightings[t.len - 1].0 <= TRACK_GAP =>
+            {
+                if t.len == TRACK_LEN {
+                    t.sightings.copy_within(1.., 0);
+                    t.len -= 1;
+                }
+                t.sightings[t.len] = (tick, position);
+                t.len += 1;
+                t
+            }
+            _ => {
+                let mut sightings = [(0, [0.0; 2]); TRACK_LEN];
+                sightings[0] = (tick, position);
                 Track {
-                    tick,
-                    position,
-                    velocity,
-                    samples: t.samples + 1,
+                    sightings,
+                    len: 1,
+                    dt,
                 }
             }
-            _ => Track {
-                tick,
-                position,
-                velocity: [0.0; 2],
-                samples: 1,
-            },
         }
     }
 
-    /// The smoothed velocity, once enough sightings are in.
+    /// The least-squares velocity through the sightings, once enough are in.
     pub fn velocity(&self) -> Option<[f64; 2]> {
-        (self.samples >= TRACK_SAMPLES).then_some(self.velocity)
+        if self.len < TRACK_SAMPLES {
+            return None;
+        }
+        let seen = &self.sightings[..self.len];
+        let n = self.len as f64;
+        let t0 = seen[0].0;
+        let time = |k: u64| (k - t0) as f64 * self.dt;
+        let mean_t = seen.iter().map(|s| time(s.0)).sum::<f64>() / n;
+        let mut velocity = [0.0; 2];
+        let spread: f64 = seen.iter().map(|s| (time(s.0) - mean_t).powi(2)).sum();
+        for (axis, v) in velocity.iter_mut().enumerate() {
+            let mean = seen.iter().map(|s| s.1[axis]).sum::<f64>() / n;
+            let covariance: f64 = seen
+                .iter()
+                .map(|s| (time(s.0) - mean_t) * (s.1[axis] - mean))
+                .sum();
+            *v = covariance / spread;
+        }
+        Some(velocity)
     }
 }
 
@@ -306,6 +338,17 @@ mod tests {
     }
 
     #[test]
+    fn a_robot_is_fleeing_only_from_one_that_comes_at_it() {
+        // The chaser 0.3 m behind (−x), coming at 0.2 m/s; the runner moving on.
+        assert!(flees([0.0, 0.0], [0.1, 0.0], [-0.3, 0.0], [0.2, 0.0], 0.4));
+        // The chaser itself is not fleeing the robot it drives at.
+        assert!(!flees([-0.3, 0.0], [0.2, 0.0], [0.0, 0.0], [0.1, 0.0], 0.4));
+        // Standing still, or out of range, is not fleeing.
+        assert!(!flees([0.0, 0.0], [0.0, 0.0], [-0.3, 0.0], [0.2, 0.0], 0.4));
+        assert!(!flees([0.0, 0.0], [0.1, 0.0], [-0.5, 0.0], [0.2, 0.0], 0.4));
+    }
+
+    #[test]
     fn votes_agree_where_they_match_first_hand_verdicts() {
         use Verdict::*;
         let verdicts = [Unknown, Honest, Honest, Bad, Unknown];
@@ -356,6 +399,27 @@ mod tests {
         assert!((v[0] - 0.2).abs() < 1e-9 && v[1].abs() < 1e-12, "{v:?}");
         let t = Track::follow(Some(t), 40, [1.0, 1.0], 0.05);
         assert_eq!(t.velocity(), None);
+    }
+
+    #[test]
+    fn a_track_fits_through_sensing_noise_and_missed_ticks() {
+        // 0.15 m/s along y, sightings ±5 mm off in x (the board's noise,
+        // at its worst: alternating), one tick in four not sensed. One
+        // tick's difference would read 0.2 m/s across; the fit reads
+        // less than a sixth of that.
+        let mut t = None;
+        for k in (0..40u64).filter(|k| k % 4 != 3) {
+            let noise = if k % 2 == 0 { 0.005 } else { -0.005 };
+            t = Some(Track::follow(
+                t,
+                k,
+                [1.0 + noise, 0.15 * 0.05 * k as f64],
+                0.05,
+            ));
+        }
+        let v = t.unwrap().velocity().unwrap();
+        assert!(v[0].abs() < 0.03, "{v:?}");
+        assert!((v[1] - 0.15).abs() < 1e-9, "{v:?}");
     }
 
     proptest! {

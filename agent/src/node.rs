@@ -71,8 +71,8 @@ const COOPERATION_TRUST: f64 = 0.9;
 /// follows each comparison (per message).
 const AGREEMENT_RATE: f64 = 0.2;
 
-/// A robot within this many safe distances of one not to be counted on is
-/// excused for breaking the barrier with another (it may be fleeing).
+/// A robot fleeing one not to be counted on, within this many safe
+/// distances of it, is excused for breaking the barrier with another.
 const FLEEING_RANGE: f64 = 2.0;
 
 /// An unresponsive peer is left out of the IN choice, but asked again this
@@ -302,6 +302,11 @@ pub struct Agent {
     last_check: Vec<Option<(u64, Check)>>,
     /// Robust trust: each peer's motion as the board follows it.
     tracks: Vec<Option<evidence::Track>>,
+    /// Robust trust: the last tick each peer endangered this robot.
+    last_danger: Vec<Option<u64>>,
+    /// Robust trust: each sensed peer's velocity this tick (its claim when
+    /// it came this tick, else its track), for evidence and the safety layer.
+    sensed_velocity: Vec<Option<[f64; 2]>>,
     /// Per peer: the requests not answered since its last answer (the
     /// unresponsive state).
     unanswered: Vec<Option<Unanswered>>,
@@ -390,6 +395,8 @@ impl Agent {
             agreement: vec![1.0; n],
             last_check: vec![None; n],
             tracks: vec![None; n],
+            last_danger: vec![None; n],
+            sensed_velocity: vec![None; n],
             unanswered: vec![None; n],
             declined_since: vec![None; n],
             hops: initial_hops,
@@ -446,6 +453,27 @@ impl Agent {
     }
     pub fn predictability(&self) -> &[f64] {
         &self.predictability
+    }
+    /// Robust trust: the peers this robot caught itself and has not forgiven.
+    pub fn suspects(&self) -> &[bool] {
+        &self.suspect
+    }
+    /// Robust trust: each voter's agreement with this robot's verdicts.
+    pub fn agreement(&self) -> &[f64] {
+        &self.agreement
+    }
+    /// Robust trust: the last step's first-hand evidence on every peer.
+    pub fn evidence(&self) -> &[PeerEvidence] {
+        &self.evidence
+    }
+    /// Robust trust: the last step's first-hand verdicts on every peer.
+    pub fn verdicts(&self) -> &[Verdict] {
+        &self.verdicts
+    }
+    /// Robust trust: the sensed peers not keeping their half of the
+    /// safety barrier at the last step.
+    pub fn uncooperative(&self) -> &[bool] {
+        &self.uncooperative
     }
     pub fn hops(&self) -> u32 {
         self.hops[self.config.index]
@@ -1350,22 +1378,24 @@ impl Agent {
         }
         self.evidence.fill(PeerEvidence::NONE);
         self.uncooperative.fill(false);
+        self.sensed_velocity.fill(None);
         for &(j, d) in &self.sensed {
             let at = self.own_view_of(d);
             let e = &mut self.evidence[j];
             e.observed = true;
-            e.crowding = d.range < 3.0 * self.config.params.r_robot;
             let offset = [at[0] - own_at[0], at[1] - own_at[1]];
             let track = evidence::Track::follow(self.tracks[j], tick, at, self.config.dt);
             self.tracks[j] = Some(track);
-            // Its claimed motion when it has spoken lately, else its motion
-            // as the board followed it.
-            let recent = self.last_heard[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
-            let peer_velocity = if recent {
+            // Its claimed motion when its claim came this tick, else its
+            // motion as the board follows it: an estimate carried on from an
+            // older claim is the field's guess, which a robot that ignores
+            // the field does not follow.
+            let peer_velocity = if self.last_heard[j] == Some(tick) {
                 Some(velocity(&self.estimates[j]))
             } else {
                 track.velocity()
             };
+            self.sensed_velocity[j] = peer_velocity;
             if let Some(peer_velocity) = peer_velocity {
                 self.uncooperative[j] =
                     evidence::endangers(offset, peer_velocity, own_velocity, &barrier, 0.0);
@@ -1379,24 +1409,37 @@ impl Agent {
             }
         }
         // A robot fleeing one that is not to be counted on may have to break
-        // the barrier with a third: not its fault.
+        // the barrier with a third: not its fault (`evidence::flees`).
+        let motion =
+            |q: usize| self.sensed_velocity[q].unwrap_or_else(|| velocity(&self.estimates[q]));
         for j in 0..self.evidence.len() {
             if !self.evidence[j].endangering {
                 continue;
             }
-            let at = self.own_view[j];
-            let threatened = (0..self.evidence.len()).any(|q| {
+            let chased = (0..self.evidence.len()).any(|q| {
+                let doubted =
+                    self.suspect[q] || self.uncooperative[q] || self.trust[q] < COOPERATION_TRUST;
                 q != j
                     && q != me
-                    && (self.suspect[q]
-                        || self.uncooperative[q]
-                        || self.trust[q] < COOPERATION_TRUST)
-                    && (self.own_view[q][0] - at[0]).hypot(self.own_view[q][1] - at[1])
-                        < FLEEING_RANGE * safety.safe_distance
+                    && doubted
+                    && evidence::flees(
+                        self.own_view[j],
+                        motion(j),
+                        self.own_view[q],
+                        motion(q),
+                        FLEEING_RANGE * safety.safe_distance,
+                    )
             });
-            if threatened {
+            if chased {
                 self.evidence[j].endangering = false;
             }
+        }
+        for &(j, d) in &self.sensed {
+            if self.evidence[j].endangering {
+                self.last_danger[j] = Some(tick);
+            }
+            let lately = self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
+            self.evidence[j].near_miss = lately && d.range < near_miss;
         }
         for &p in heard {
             let sensed = self
@@ -1429,6 +1472,10 @@ impl Agent {
                 self.agreement[p] += AGREEMENT_RATE * (a - self.agreement[p]);
             }
             self.evidence[p].vote_lie = self.agreement[p] < AGREEMENT_FLOOR;
+        }
+        for (p, e) in self.evidence.iter_mut().enumerate() {
+            let lied = self.last_check[p].is_some_and(|(_, c)| c == Check::Lie);
+            e.standing = lied || self.agreement[p] < AGREEMENT_FLOOR;
         }
     }
 
@@ -1472,8 +1519,10 @@ impl Agent {
         self.neighbours.clear();
         for &(j, d) in &self.sensed {
             let peer = self.estimates[j];
-            // Its velocity over the ground, in this robot's axes.
-            let (wx, wy) = (peer.v * peer.theta.cos(), peer.v * peer.theta.sin());
+            // Its velocity over the ground, in this robot's axes: as sensed
+            // (robust trust), else the radio estimate.
+            let [wx, wy] = self.sensed_velocity[j]
+                .unwrap_or([peer.v * peer.theta.cos(), peer.v * peer.theta.sin()]);
             let velocity = [cos * wx + sin * wy, -sin * wx + cos * wy];
             let velocity = if velocity.iter().all(|v| v.is_finite()) {
                 velocity

@@ -126,8 +126,14 @@ pub struct PeerEvidence {
     pub endangering: bool,
     /// Its reported trust row contradicts what this robot senses.
     pub vote_lie: bool,
-    /// Sensed closer than 3·r_robot (a near miss, not honest crowding).
-    pub crowding: bool,
+    /// A near miss: sensed closer than 3·r_robot while breaking, or having
+    /// broken within the last second, the safety barrier. Honest robots
+    /// crowd that close too (the filter keeps 0.2 m), but keep the barrier.
+    pub near_miss: bool,
+    /// What made it a suspect still stands, whether or not it spoke this
+    /// tick: its last checked claim was a lie, or its rows are still judged
+    /// forged. A suspect is cleared only once this is false.
+    pub standing: bool,
 }
 
 impl PeerEvidence {
@@ -137,7 +143,8 @@ impl PeerEvidence {
         check: Check::Unchecked,
         endangering: false,
         vote_lie: false,
-        crowding: false,
+        near_miss: false,
+        standing: false,
     };
 
     /// Whether this tick's evidence is an incident against the peer.
@@ -150,7 +157,7 @@ impl PeerEvidence {
 /// p ≠ `self_index`:
 ///
 /// ```text
-/// t_ip ← sat[ V_ip + λ1·g_ip − λ2·exp(−r_ip²/(2 r_min²))·[within 3·r_robot or danger] − π_danger·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
+/// t_ip ← sat[ V_ip + λ1·g_ip − λ2·exp(−r_ip²/(2 r_min²))·[near miss or danger] − π_danger·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
 /// ```
 ///
 /// * V_ip is the W-MSR vote over t_ip and the rows `heard`: the `cfg.f` highest of the votes above t_ip and the `f` lowest
@@ -158,10 +165,13 @@ impl PeerEvidence {
 ///   are averaged with weights δ(t_ij)·t_ij·a_ij, a_ij = `agreement[j]`
 ///   (how well j's rows match this robot's own verdicts), t_ip weighing 1.
 /// * A *suspect* peer (one this robot caught itself lying or forging
-///   votes, until its trust is back at 0) is never raised by the vote
-///   (V_ip = min(t_ip, vote)) and regains trust, λ1 per tick, only on ticks
-///   in which its claim was checked against the sensing and held
-///   (g_ip = 1 then, else 0). Any other peer grows by λ1 every tick.
+///   votes, until its trust is back at 0 and the cause no longer stands:
+///   its last checked claim held and its rows agree again) is never raised
+///   by the vote (V_ip = min(t_ip, vote)) and regains trust, λ1 per tick,
+///   only on ticks in which its claim was checked against the sensing and
+///   held (g_ip = 1 then, else 0). Any other peer grows by λ1 every tick.
+/// * Nor does the vote raise a peer this tick's evidence has endangering
+///   this robot or in a near miss: first-hand evidence outranks hearsay.
 ///
 /// The quiet ticks of a step over `ticks` ticks apply only the growth and
 /// the λ6 term (unlike [`update_trust`], no proximity term: the proximity
@@ -187,10 +197,11 @@ pub fn update_trust_robust(
     let n = trust.len();
     debug_assert_eq!(suspect.len(), n, "one suspect flag per agent");
     debug_assert_eq!(evidence.len(), n, "one evidence per agent");
-    // Eq 179's proximity term is charged only on a near miss (3·r_robot)
-    // or to a peer breaking the barrier: honest robots crowd closer than
-    // r_min, and charging them there turned honest pairs against each
-    // other in packed grids.
+    // Eq 179's proximity term is charged only to a peer breaking the
+    // barrier, or within 3·r_robot of this robot within a second of
+    // breaking it: honest robots crowd to 0.2–0.26 m, and charging them
+    // there (first below r_min, then anywhere within 3·r_robot) turned
+    // honest pairs against each other in packed grids.
     let proximity = |p: usize| proximity_penalty(params, distances, p);
     let unpredictable = |p: usize| unpredictability_penalty(params, predictability, p);
     let quiet = ticks.saturating_sub(1) as f64;
@@ -217,22 +228,28 @@ pub fn update_trust_robust(
         let old = trust[p];
         let e = evidence[p];
         let v = trimmed_vote(old, p, heard, weights, kept, cfg.f);
-        let vote = if suspect[p] { v.min(old) } else { v };
+        // What this robot senses outranks what it hears: the vote cannot
+        // raise a suspect, nor a peer endangering it right now.
+        let firsthand = suspect[p] || e.endangering || e.near_miss;
+        let vote = if firsthand { v.min(old) } else { v };
         let growth = if !suspect[p] || e.check == Check::Held {
             params.lambda1
         } else {
             0.0
         };
         let penalty = cfg.lie_penalty * f64::from(u8::from(e.check == Check::Lie))
-            + proximity(p) * f64::from(u8::from(e.crowding || e.endangering))
+            + proximity(p) * f64::from(u8::from(e.near_miss || e.endangering))
             + cfg.danger_penalty * f64::from(u8::from(e.endangering))
             + cfg.vote_penalty * f64::from(u8::from(e.vote_lie))
             + unpredictable(p);
         trust[p] = sat(vote + growth - penalty, old);
-        // Lies and forged votes are intent: only first-hand checks forgive them.
+        // Lies and forged votes are intent: only first-hand checks forgive
+        // them. The suspicion lasts while its cause stands, not only on the
+        // ticks the suspect speaks: between its messages the vote of robots
+        // that never heard it would lift it again.
         if e.check == Check::Lie || e.vote_lie {
             suspect[p] = true;
-        } else if trust[p] >= 0.0 {
+        } else if trust[p] >= 0.0 && !e.standing {
             suspect[p] = false;
         }
     }
@@ -658,6 +675,103 @@ mod tests {
         let before = trust[1];
         robust(&mut trust, &mut suspect, &[], &[PeerEvidence::NONE; 2]);
         assert!(close(trust[1], before + 0.01), "{trust:?}");
+    }
+
+    #[test]
+    fn a_vote_forger_stays_suspect_between_its_messages_while_its_rows_are_judged_forged() {
+        // Node 1 forged rows (vote lie); trusted voters 2 and 3 vouch for it
+        // on every tick, it speaks one tick in five.
+        let forged = PeerEvidence {
+            vote_lie: true,
+            standing: true,
+            ..PeerEvidence::NONE
+        };
+        let silent_between = PeerEvidence {
+            standing: true,
+            ..PeerEvidence::NONE
+        };
+        let vouch = [1.0; 4];
+        let heard: [(usize, &[f64]); 2] = [(2, &vouch), (3, &vouch)];
+        let mut trust = [1.0; 4];
+        let mut suspect = [false; 4];
+        for k in 0..40 {
+            let e = if k % 5 == 0 { forged } else { silent_between };
+            robust(
+                &mut trust,
+                &mut suspect,
+                &heard,
+                &[
+                    PeerEvidence::NONE,
+                    e,
+                    PeerEvidence::NONE,
+                    PeerEvidence::NONE,
+                ],
+            );
+            assert!(suspect[1], "tick {k}: {trust:?}");
+        }
+        // 8 messages at −0.2 each, never lifted in between: caught.
+        assert!(trust[1] < 0.0, "{trust:?}");
+        // Once its rows agree again (the cause no longer stands) and its
+        // trust is back at 0 it is cleared, and the vote lifts it again.
+        let mut trust = [1.0, 0.0, 1.0, 1.0];
+        let mut suspect = [false, true, false, false];
+        robust(&mut trust, &mut suspect, &heard, &[PeerEvidence::NONE; 4]);
+        assert!(!suspect[1]);
+        robust(&mut trust, &mut suspect, &heard, &[PeerEvidence::NONE; 4]);
+        assert!(trust[1] > 0.5, "{trust:?}");
+    }
+
+    #[test]
+    fn the_vote_cannot_lift_a_peer_in_a_near_miss_and_honest_crowding_costs_nothing() {
+        let p = Params {
+            lambda2: 8.0,
+            r_min: 0.08,
+            ..params()
+        };
+        let vouch = [1.0; 3];
+        let heard: [(usize, &[f64]); 1] = [(2, &vouch)];
+        let run = |e: PeerEvidence| {
+            let mut trust = [1.0, 0.5, 1.0];
+            update_trust_robust(
+                &p,
+                &TrustConfig::default(),
+                0,
+                &mut trust,
+                &mut [false; 3],
+                &heard,
+                &[1.0; 3],
+                &[PeerEvidence::NONE, e, PeerEvidence::NONE],
+                &[0.0, 0.22, 1.0],
+                &[0.0; 3],
+                1,
+            );
+            trust[1]
+        };
+        let crowding = PeerEvidence {
+            observed: true,
+            ..PeerEvidence::NONE
+        };
+        let near_miss = PeerEvidence {
+            near_miss: true,
+            ..crowding
+        };
+        // Crowding at 0.22 m by a robot that keeps the barrier: the vote
+        // (F = 1 drops the one vote above) and λ1, no proximity charge.
+        assert!(close(run(crowding), 0.5 + 0.01), "{}", run(crowding));
+        // The same distance in a near miss: charged, and not lifted.
+        let charged = 0.5 + 0.01 - 8.0 * (-(0.22f64 * 0.22) / (2.0 * 0.08 * 0.08)).exp();
+        assert!(close(run(near_miss), charged), "{}", run(near_miss));
+        // Breaking the barrier: also the danger penalty.
+        let danger = PeerEvidence {
+            endangering: true,
+            ..crowding
+        };
+        let cfg = TrustConfig::default();
+        assert!(
+            close(run(danger), charged - cfg.danger_penalty),
+            "{}",
+            run(danger)
+        );
     }
 
     #[test]
