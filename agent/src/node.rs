@@ -305,7 +305,7 @@ pub struct Agent {
     /// Robust trust: the last tick each peer endangered this robot.
     last_danger: Vec<Option<u64>>,
     /// Robust trust: each sensed peer's velocity this tick (its claim when
-    /// it came this tick, else its track), for evidence and the safety layer.
+    /// it came this tick, else its track), for the evidence.
     sensed_velocity: Vec<Option<[f64; 2]>>,
     /// Per peer: the requests not answered since its last answer (the
     /// unresponsive state).
@@ -1519,10 +1519,10 @@ impl Agent {
         self.neighbours.clear();
         for &(j, d) in &self.sensed {
             let peer = self.estimates[j];
-            // Its velocity over the ground, in this robot's axes: as sensed
-            // (robust trust), else the radio estimate.
-            let [wx, wy] = self.sensed_velocity[j]
-                .unwrap_or([peer.v * peer.theta.cos(), peer.v * peer.theta.sin()]);
+            // Its velocity over the ground, in this robot's axes. (The
+            // board's track in its place, for robots not heard this tick,
+            // let the forced robot touch one on the default scenario, seed 15.)
+            let (wx, wy) = (peer.v * peer.theta.cos(), peer.v * peer.theta.sin());
             let velocity = [cos * wx + sin * wy, -sin * wx + cos * wy];
             let velocity = if velocity.iter().all(|v| v.is_finite()) {
                 velocity

@@ -106,20 +106,18 @@ fn a_trust_attack_no_longer_turns_the_swarm_on_itself() {
             u(&robust["false_positive_pairs"]),
             u(&thesis["false_positive_pairs"]),
         );
-        // Measured: thesis 36-110 pairs; robust 0 at 8 robots, 0-2 at 20.
+        // Measured: thesis 36-110 pairs; robust 0 on every run.
         assert!(t >= 20, "{agents}/{seed}: thesis {t}");
+        assert_eq!(r, 0, "{agents}/{seed}: robust, thesis {t}");
+        // The attacker itself caught (issue 11): its rows are judged forged
+        // by the robots that hear it, and a forger stays suspect while they
+        // are, so the vote of the robots it fooled cannot lift it between
+        // its messages. Measured on 20 robots: 18, 19 and 19 of the 19.
+        let d = detection(&robust);
         assert!(
-            r <= 3 && r * 10 <= t,
-            "{agents}/{seed}: robust {r}, thesis {t}"
+            u(&d["caught"]) * 10 >= u(&d["observers"]) * 8,
+            "{agents}/{seed}: the attacker caught by most: {d}"
         );
-        if agents == 8 {
-            assert_eq!(r, 0, "{agents}/{seed}");
-            let d = detection(&robust);
-            assert!(
-                u(&d["caught"]) * 2 >= u(&d["observers"]),
-                "{agents}/{seed}: the attacker caught by most: {d}"
-            );
-        }
     }
 }
 
@@ -173,8 +171,8 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
         false_positives += u(&s["false_positive_pairs"]);
     }
     assert!(endangered > 0);
-    // Measured: 24 of 27 (89 %; the issue's bar is every one: not met on
-    // the 20-robot grids), and no honest pair in distrust at the end.
+    // Measured: 26 of 29 (90 %; the issue's bar is every one: not met on
+    // every grid), and no honest pair in distrust at the end.
     assert!(
         in_time as f64 >= 0.85 * endangered as f64,
         "{in_time} of {endangered} endangered robots distrusted it within 1 s"
@@ -219,7 +217,7 @@ fn the_default_scenario_keeps_its_fig_59_story_without_contact() {
         endangered_in_time +=
             u32::from(d["endangered_caught_within_1s"] == d["observers_endangered"]);
     }
-    // Measured: 19 of 20 (seed 6: 2 of the 3 it endangers).
+    // Measured: 19 of 20 (seed 14: 2 of the 3 it endangers).
     assert!(endangered_in_time >= 18, "{endangered_in_time} of 20 seeds");
 }
 

@@ -216,8 +216,8 @@ impl Default for TrustConfig {
             f: 1,
             lie_tolerance: 0.25,
             lie_penalty: 0.5,
-            danger_penalty: 0.1,
-            danger_margin: 0.03,
+            danger_penalty: 0.0,
+            danger_margin: 0.05,
             vote_penalty: 0.2,
             unresponsive_s: 1.5,
         }
