@@ -70,6 +70,48 @@ impl AgentPorts {
     pub fn create(run: &crate::RunId, me: AgentId, ids: &[AgentId]) -> Result<Self, CreateError> {
         Self::create_with_service(run, me, ids)
     }
+
+    /// [`AgentPorts::create`], trying again for up to `wait` while `me`'s
+    /// command slot is taken. A restarted agent can start while its dead
+    /// predecessor's node is still being cleaned up (the launcher's cleaner
+    /// and iceoryx2's own clean-up at node creation race for it), and the
+    /// slot is free a moment later. Dead nodes are cleaned between attempts;
+    /// a live holder keeps the slot, so a second live process claiming `me`
+    /// still fails, after `wait`.
+    pub fn create_waiting_for_role(
+        run: &crate::RunId,
+        me: AgentId,
+        ids: &[AgentId],
+        wait: Duration,
+    ) -> Result<Self, CreateError> {
+        retry_while_role_taken(
+            wait,
+            || Self::create(run, me, ids),
+            // A clean-up that fails shows as the role still taken.
+            || drop(crate::health::cleanup_dead_nodes(run)),
+        )
+    }
+}
+
+/// Pause between two attempts to take a role: creating the ports costs a few
+/// milliseconds, a node's clean-up tens.
+const ROLE_RETRY_PAUSE: Duration = Duration::from_millis(50);
+
+fn retry_while_role_taken<T>(
+    wait: Duration,
+    mut create: impl FnMut() -> Result<T, CreateError>,
+    mut between_attempts: impl FnMut(),
+) -> Result<T, CreateError> {
+    let start = Instant::now();
+    loop {
+        match create() {
+            Err(e) if e.is_role_taken() && start.elapsed() < wait => {
+                between_attempts();
+                std::thread::sleep(ROLE_RETRY_PAUSE);
+            }
+            done => return done,
+        }
+    }
 }
 
 impl<S: PortService> AgentPorts<S> {
@@ -421,5 +463,74 @@ impl<S: PortService> AgentPorts<S> {
     /// Number of peers this agent holds an inbox publisher for.
     pub fn peer_publishers(&self) -> usize {
         self.peers.len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::CreateErrorKind;
+    use iceoryx2::port::publisher::PublisherCreateError;
+
+    fn failure(kind: CreateErrorKind) -> CreateError {
+        CreateError {
+            node: "agent-2".into(),
+            service: Some("swarm/r/agent/2/command".into()),
+            kind,
+        }
+    }
+
+    fn role_taken() -> CreateError {
+        failure(CreateErrorKind::Publisher(
+            PublisherCreateError::ExceedsMaxSupportedPublishers,
+        ))
+    }
+
+    #[test]
+    fn a_role_freed_during_the_wait_is_taken() {
+        let (mut attempts, mut cleanups) = (0, 0);
+        let got = retry_while_role_taken(
+            Duration::from_secs(5),
+            || {
+                attempts += 1;
+                if attempts < 3 {
+                    Err(role_taken())
+                } else {
+                    Ok(attempts)
+                }
+            },
+            || cleanups += 1,
+        );
+        assert_eq!(got.unwrap(), 3);
+        assert_eq!(
+            cleanups, 2,
+            "dead nodes are cleaned before each new attempt"
+        );
+    }
+
+    #[test]
+    fn a_role_still_taken_after_the_wait_fails_with_that_reason() {
+        let wait = Duration::from_millis(200);
+        let start = Instant::now();
+        let got = retry_while_role_taken(wait, || Err::<(), _>(role_taken()), || {});
+        assert!(got.unwrap_err().is_role_taken());
+        assert!(start.elapsed() >= wait);
+    }
+
+    #[test]
+    fn other_failures_are_not_retried() {
+        let mut attempts = 0;
+        let got = retry_while_role_taken(
+            Duration::from_secs(5),
+            || {
+                attempts += 1;
+                Err::<(), _>(failure(CreateErrorKind::Invalid(
+                    "agent 9 is not listed".into(),
+                )))
+            },
+            || {},
+        );
+        assert!(!got.unwrap_err().is_role_taken());
+        assert_eq!(attempts, 1);
     }
 }

@@ -77,6 +77,18 @@ pub enum CreateErrorKind {
     Invalid(String),
 }
 
+impl CreateError {
+    /// Another publisher holds a single-writer role (an agent's command
+    /// service): a live process claiming the same id, or a dead predecessor
+    /// whose node is not cleaned up yet.
+    pub fn is_role_taken(&self) -> bool {
+        matches!(
+            self.kind,
+            CreateErrorKind::Publisher(PublisherCreateError::ExceedsMaxSupportedPublishers)
+        )
+    }
+}
+
 /// Loaning, sending or notifying failed.
 #[derive(Debug, thiserror::Error)]
 #[error("{node}: cannot send on service \"{service}\": {kind}")]

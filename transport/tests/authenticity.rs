@@ -67,6 +67,38 @@ fn a_second_command_publisher_cannot_be_created() {
 }
 
 #[test]
+fn waiting_for_a_role_takes_it_once_the_holder_is_gone_but_never_shares_it() {
+    let t = TestRun::new("auth-wait");
+    let wait = std::time::Duration::from_millis(300);
+    let holder = AgentPorts::create(&t.run, 2, &IDS).unwrap();
+
+    // A live holder keeps the role: the claimant gives up after the wait.
+    let start = std::time::Instant::now();
+    let err = AgentPorts::create_waiting_for_role(&t.run, 2, &IDS, wait)
+        .err()
+        .expect("a live holder keeps the role");
+    assert!(err.is_role_taken(), "{err}");
+    assert!(start.elapsed() >= wait);
+
+    // Held by another thread that lets go while the claimant waits.
+    drop(holder);
+    let (held, holding) = std::sync::mpsc::channel();
+    let run = t.run.clone();
+    let releaser = std::thread::spawn(move || {
+        let ports = AgentPorts::create(&run, 2, &IDS).unwrap();
+        held.send(()).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(150));
+        drop(ports);
+    });
+    holding.recv().unwrap();
+    let ports =
+        AgentPorts::create_waiting_for_role(&t.run, 2, &IDS, std::time::Duration::from_secs(10))
+            .expect("the role is free once the holder let go");
+    assert_eq!(ports.me(), 2);
+    releaser.join().unwrap();
+}
+
+#[test]
 fn commands_from_a_foreign_port_are_not_authentic() {
     let t = TestRun::new("auth-foreign");
     let world = WorldPorts::create(&t.run, &IDS, 8, 8).unwrap();

@@ -52,6 +52,11 @@ const POLL: Duration = Duration::from_millis(100);
 /// Silence from the world after which its process is looked for.
 const WORLD_SILENCE: Duration = Duration::from_secs(1);
 
+/// How long a (re)started agent waits for its command slot while the node of
+/// a dead predecessor is being cleaned up; a live process holding the id
+/// still makes this one fail, after this long.
+const ROLE_WAIT: Duration = Duration::from_secs(3);
+
 pub fn run(args: &Args) -> Result<()> {
     let stop = transport::stop_on_signals().context("install signal handlers")?;
     let scenario = Scenario::load(&args.scenario)?;
@@ -60,7 +65,7 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let run_id = RunId::new(&args.run_id)?;
     let ids = scenario.agent_ids();
-    let mut ports = AgentPorts::create(&run_id, args.id, &ids)?;
+    let mut ports = AgentPorts::create_waiting_for_role(&run_id, args.id, &ids, ROLE_WAIT)?;
     // Peers within reach at the start are the likely first links: connect
     // to them before the first tick.
     let me = config.starts[config.index];
