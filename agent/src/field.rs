@@ -132,26 +132,25 @@ pub struct LocalField {
     pub resolution: f64,
     /// Gain of the migration term towards the leader's waypoint.
     pub k_migrate: f64,
-    /// An agent predicts with this field only the peers within this
-    /// distance of itself (m) and those heard from lately; the others
-    /// coast (`node.rs`). Infinite by default: with 0.8 m the peers that
-    /// coast lag behind a moving formation in the agent's map, the hop
-    /// bound's search over that map falls apart and hop counts run away
-    /// (tests/tests/estimation.rs, 20-robot grid: 11 above the graph
-    /// distance), so the bound needs another map first.
-    pub prediction_radius: f64,
+    /// With sensing, whether the peers out of radio reach (and not heard
+    /// lately) are predicted with this field too; if not they coast
+    /// (`node.rs`, `select_predicted`), which makes a step cost what the
+    /// neighbourhood holds. On by default: with the cut, the default
+    /// scenario's forced robot touched an honest robot on seeds 3, 8 and
+    /// 9 of 1–10 (none without).
+    pub predict_out_of_reach: bool,
 }
 
 impl Default for LocalField {
-    /// The radio's reach (r_vis = 1.2 m), the thesis's 4 peers, 10⁻⁶,
-    /// half the leader's goal gain, and every peer predicted.
+    /// The radio's reach (r_vis = 1.2 m), the thesis's 4 peers, 10⁻⁶ and
+    /// half the leader's goal gain.
     fn default() -> Self {
         Self {
             attraction_radius: 1.2,
             reference_peers: 4.0,
             resolution: 1e-6,
             k_migrate: 0.3,
-            prediction_radius: f64::INFINITY,
+            predict_out_of_reach: true,
         }
     }
 }

@@ -26,6 +26,17 @@
 //! gets `d̂_j`. Counts then never exceed the graph distance in the node's
 //! map, which is the true one up to the peer-estimate errors near the r_vis
 //! boundary; eq 182 still lowers a count faster when a short path is heard.
+//!
+//! **Bound from the radio's reach** ([`reach_bound`]). With the proximity
+//! additions on, the world tells each robot whom its radio reaches (true
+//! distance < r_vis), and that is the visibility graph's edge set at this
+//! node: a node in reach is one hop away, so `h_i ≤ 1 + h_j` for every j in
+//! reach, with h_j the count j last reported (or the start graph's count).
+//! The bound is then over the neighbourhood, not the map: O(neighbours)
+//! instead of a search over the node's estimates of everyone, whose far
+//! entries are guesses (they are not predicted with the field then, see
+//! `node.rs`). The same edge bounds the other way: a node in reach still
+//! held as unknown gets `h_i + 1`, so that it is asked.
 
 use crate::field::PeerGrid;
 use std::collections::VecDeque;
@@ -41,6 +52,19 @@ pub fn update_hops(is_leader: bool, previous: u32, heard_hops: &[u32], hops_cap:
         Some(&h) => h.saturating_add(1).min(hops_cap),
         None => previous.min(hops_cap),
     }
+}
+
+/// The hop bound over the radio's reach: `1 + min_{j ∈ in_reach} known[j]`,
+/// saturating at `hops_cap` (also with nobody in reach). `known[j]` is the
+/// count j last reported; `in_reach` the indices of the nodes the radio
+/// reaches (not this node).
+pub fn reach_bound(known: &[u32], in_reach: &[usize], hops_cap: u32) -> u32 {
+    in_reach
+        .iter()
+        .map(|&j| known[j].saturating_add(1))
+        .min()
+        .unwrap_or(hops_cap)
+        .min(hops_cap)
 }
 
 /// Graph distances to the leader: BFS over the graph of `positions` within
@@ -234,6 +258,20 @@ mod tests {
                 "case {case}"
             );
         }
+    }
+
+    #[test]
+    fn the_reach_bound_is_one_more_than_the_nearest_count_in_reach() {
+        let known = [0, 3, 5, 64, 2];
+        assert_eq!(reach_bound(&known, &[1, 2], 64), 4);
+        assert_eq!(
+            reach_bound(&known, &[0, 2, 3], 64),
+            1,
+            "the leader in reach"
+        );
+        assert_eq!(reach_bound(&known, &[3], 64), 64, "only unknown nodes");
+        assert_eq!(reach_bound(&known, &[], 64), 64, "nobody in reach");
+        assert_eq!(reach_bound(&[u32::MAX], &[0], 64), 64);
     }
 
     #[test]

@@ -161,11 +161,22 @@ pub fn out_score(params: &Params, asker_in_degree: u32) -> f64 {
 /// ascending, and the utility (0 for the empty set). Candidates with a
 /// non-finite score are never chosen.
 pub fn choose(candidates: &[(usize, f64)], cost: f64, d_max: u32) -> (Vec<usize>, f64) {
-    let mut ranked: Vec<(usize, f64)> = candidates
-        .iter()
-        .copied()
-        .filter(|(_, s)| s.is_finite())
-        .collect();
+    let mut chosen = Vec::new();
+    let utility = choose_into(candidates, cost, d_max, &mut Vec::new(), &mut chosen);
+    (chosen, utility)
+}
+
+/// [`choose`] into `chosen` (cleared first), `ranked` being scratch: no
+/// allocation once both have grown to the candidates' count.
+pub fn choose_into(
+    candidates: &[(usize, f64)],
+    cost: f64,
+    d_max: u32,
+    ranked: &mut Vec<(usize, f64)>,
+    chosen: &mut Vec<usize>,
+) -> f64 {
+    ranked.clear();
+    ranked.extend(candidates.iter().copied().filter(|(_, s)| s.is_finite()));
     // Highest score first; equal scores by the smaller index.
     ranked.sort_unstable_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let max_degree = ranked.len().min(d_max as usize);
@@ -180,9 +191,19 @@ pub fn choose(candidates: &[(usize, f64)], cost: f64, d_max: u32) -> (Vec<usize>
             best_utility = utility;
         }
     }
-    let mut chosen: Vec<usize> = ranked[..best_degree].iter().map(|&(j, _)| j).collect();
+    chosen.clear();
+    chosen.extend(ranked[..best_degree].iter().map(|&(j, _)| j));
     chosen.sort_unstable();
-    (chosen, best_utility)
+    best_utility
+}
+
+/// Scratch for the link choices' `_into` forms, kept between ticks.
+#[derive(Clone, Debug, Default)]
+pub struct ChoiceScratch {
+    scored: Vec<(usize, f64)>,
+    ranked: Vec<(usize, f64)>,
+    turns: Vec<(usize, u64, f64)>,
+    degree: Vec<usize>,
 }
 
 /// IN choice (b_i*): candidates `(index, in_score)` from [`in_score`], cost
@@ -191,15 +212,42 @@ pub fn choose_in(params: &Params, candidates: &[(usize, f64)]) -> Vec<usize> {
     choose(candidates, params.c, params.d_max_in).0
 }
 
+/// [`choose_in`] into `chosen`, without allocating once the scratch has grown.
+pub fn choose_in_into(
+    params: &Params,
+    candidates: &[(usize, f64)],
+    scratch: &mut ChoiceScratch,
+    chosen: &mut Vec<usize>,
+) {
+    choose_into(
+        candidates,
+        params.c,
+        params.d_max_in,
+        &mut scratch.ranked,
+        chosen,
+    );
+}
+
 /// OUT choice (a_i*): askers `(index, asker in-degree)`, scored by
 /// [`out_score`], cost `c_out`, limit `d_max_out`. Returns the indices to
 /// send to, ascending.
 pub fn choose_out(params: &Params, askers: &[(usize, u32)]) -> Vec<usize> {
-    let scored: Vec<(usize, f64)> = askers
-        .iter()
-        .map(|&(j, d)| (j, out_score(params, d)))
-        .collect();
-    choose(&scored, params.c_out, params.d_max_out).0
+    let mut chosen = Vec::new();
+    choose_out_into(params, askers, &mut ChoiceScratch::default(), &mut chosen);
+    chosen
+}
+
+/// [`choose_out`] into `chosen`, without allocating once the scratch has grown.
+pub fn choose_out_into(
+    params: &Params,
+    askers: &[(usize, u32)],
+    scratch: &mut ChoiceScratch,
+    chosen: &mut Vec<usize>,
+) {
+    let ChoiceScratch { scored, ranked, .. } = scratch;
+    scored.clear();
+    scored.extend(askers.iter().map(|&(j, d)| (j, out_score(params, d))));
+    choose_into(scored, params.c_out, params.d_max_out, ranked, chosen);
 }
 
 /// The OUT choice with turns (robust trust): as many askers as
@@ -216,16 +264,43 @@ pub fn choose_out_in_turn(
     waited: &[u64],
     patience: u64,
 ) -> Vec<usize> {
-    let degree = choose_out(params, askers).len();
-    let mut ranked: Vec<(usize, u64, f64)> = askers
-        .iter()
-        .zip(waited)
-        .map(|(&(j, d), &w)| (j, if w >= patience { w } else { 0 }, out_score(params, d)))
-        .collect();
-    ranked.sort_unstable_by(|a, b| b.1.cmp(&a.1).then(b.2.total_cmp(&a.2)).then(a.0.cmp(&b.0)));
-    let mut chosen: Vec<usize> = ranked.iter().take(degree).map(|&(j, _, _)| j).collect();
-    chosen.sort_unstable();
+    let mut chosen = Vec::new();
+    choose_out_in_turn_into(
+        params,
+        askers,
+        waited,
+        patience,
+        &mut ChoiceScratch::default(),
+        &mut chosen,
+    );
     chosen
+}
+
+/// [`choose_out_in_turn`] into `chosen`, without allocating once the
+/// scratch has grown.
+pub fn choose_out_in_turn_into(
+    params: &Params,
+    askers: &[(usize, u32)],
+    waited: &[u64],
+    patience: u64,
+    scratch: &mut ChoiceScratch,
+    chosen: &mut Vec<usize>,
+) {
+    let mut degree = std::mem::take(&mut scratch.degree);
+    choose_out_into(params, askers, scratch, &mut degree);
+    let turns = &mut scratch.turns;
+    turns.clear();
+    turns.extend(
+        askers
+            .iter()
+            .zip(waited)
+            .map(|(&(j, d), &w)| (j, if w >= patience { w } else { 0 }, out_score(params, d))),
+    );
+    turns.sort_unstable_by(|a, b| b.1.cmp(&a.1).then(b.2.total_cmp(&a.2)).then(a.0.cmp(&b.0)));
+    chosen.clear();
+    chosen.extend(turns.iter().take(degree.len()).map(|&(j, _, _)| j));
+    chosen.sort_unstable();
+    scratch.degree = degree;
 }
 
 /// eq 177: the indices j ≠ i with ‖x_i − x_j‖ < r_vis, ascending. Nodes with

@@ -305,6 +305,14 @@ pub struct Agent {
     /// Per peer: the requests not answered since its last answer (the
     /// unresponsive state).
     unanswered: Vec<Option<Unanswered>>,
+    /// Index by id when the ids are dense enough for a table (the world's
+    /// lists name peers by id, tens of them a tick); else the validator's
+    /// search.
+    index_by_id: Vec<u32>,
+    /// The peers whose `unanswered` may be set (a superset: answered ones
+    /// are dropped when the list is next read), so that the per-tick
+    /// passes over the unresponsive cost what this robot asked.
+    open_runs: Vec<usize>,
     /// Per peer: the first tick it asked this robot since this robot last
     /// answered it (the OUT choice's turns, robust trust).
     declined_since: Vec<Option<u64>>,
@@ -334,7 +342,9 @@ pub struct Agent {
     safety_params: SafetyParams,
     safety: SafetyFilter,
     // Scratch buffers reused every tick.
+    /// `estimates`' positions, kept in step entry by entry once synced.
     positions: Vec<[f64; 2]>,
+    positions_synced: bool,
     controls: Vec<Command>,
     errors: Vec<Option<f64>>,
     /// This tick's sensed neighbours: (index, detection).
@@ -356,6 +366,37 @@ pub struct Agent {
     /// The nodes the local field's grid holds this step.
     members: Vec<u32>,
     hop_search: hops::HopSearch,
+    /// With sensing: this tick's peers in radio reach (the world's list),
+    /// ascending.
+    in_reach: Vec<usize>,
+    /// With sensing: the peers this robot's own field sums over (in reach
+    /// or sensed), ascending, with their positions (sensed where sensed).
+    near: Vec<(usize, [f64; 2])>,
+    /// Peers whose state was accepted within [`PREDICT_HEARD_TICKS`]
+    /// (kept as a list so that the selection costs what it holds).
+    heard_lately: Vec<usize>,
+    /// A step's lists, kept so that a step allocates nothing once they
+    /// have grown (taken out of `self` during the step, put back after).
+    scratch: StepScratch,
+}
+
+/// The per-step lists of [`Agent::step_into`].
+#[derive(Clone, Debug, Default)]
+struct StepScratch {
+    /// Askers this tick: (index, in-degree besides this link).
+    askers: Vec<(usize, u32)>,
+    /// Peers whose state was accepted this tick, and the index of that
+    /// state in the input.
+    heard: Vec<usize>,
+    accepted: Vec<usize>,
+    visible: Vec<usize>,
+    candidates: Vec<(usize, f64)>,
+    ask: Vec<usize>,
+    answer: Vec<usize>,
+    waited: Vec<u64>,
+    choice: links::ChoiceScratch,
+    /// Trust rows of messages the output no longer holds, for the next ones.
+    spare_rows: Vec<Vec<f64>>,
 }
 
 impl Agent {
@@ -391,6 +432,8 @@ impl Agent {
             last_check: vec![None; n],
             tracks: vec![None; n],
             unanswered: vec![None; n],
+            open_runs: Vec::with_capacity(4 * swarm_common::MAX_IN_REACH),
+            index_by_id: dense_index(&config.agent_ids),
             declined_since: vec![None; n],
             hops: initial_hops,
             asked: [Vec::new(), Vec::new()],
@@ -408,6 +451,7 @@ impl Agent {
             safety_params: config.safety_params(),
             safety: SafetyFilter::new(),
             positions: vec![[0.0; 2]; n],
+            positions_synced: false,
             controls: vec![Command::STOP; n],
             errors: vec![None; n],
             sensed: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
@@ -418,10 +462,16 @@ impl Agent {
             uncooperative: vec![false; n],
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::new(),
-            predicted: vec![true; n],
+            predicted: vec![false; n],
             cruise: vec![Cruise::default(); n],
             members: Vec::with_capacity(n),
             hop_search: hops::HopSearch::default(),
+            in_reach: Vec::with_capacity(swarm_common::MAX_IN_REACH),
+            near: Vec::with_capacity(swarm_common::MAX_IN_REACH + swarm_common::MAX_DETECTIONS),
+            heard_lately: Vec::with_capacity(
+                2 * (PREDICT_HEARD_TICKS as usize + 1) * config.params.d_max_in as usize,
+            ),
+            scratch: StepScratch::default(),
             config,
         }
     }
@@ -576,6 +626,26 @@ impl Agent {
     /// One tick: estimate, update trust, predictability and hops, steer, and
     /// choose links.
     pub fn step(&mut self, input: &AgentInput<'_>) -> AgentOutput {
+        let mut out = AgentOutput::default();
+        self.step_into(input, &mut out);
+        out
+    }
+
+    /// [`Self::step`] into `out`, reusing its buffers (its messages' trust
+    /// rows too): with `out` kept by the caller, a step in steady state
+    /// allocates nothing (`agent/tests/allocation_free.rs`).
+    pub fn step_into(&mut self, input: &AgentInput<'_>, out: &mut AgentOutput) {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        self.step_with(input, &mut scratch, out);
+        self.scratch = scratch;
+    }
+
+    fn step_with(
+        &mut self,
+        input: &AgentInput<'_>,
+        scratch: &mut StepScratch,
+        out: &mut AgentOutput,
+    ) {
         let me = self.config.index;
         let tick = input.tick;
         let mode = self.mode_at(tick);
@@ -584,9 +654,11 @@ impl Agent {
         let elapsed = self.last_tick.map_or(1, |last| tick.saturating_sub(last));
         let fresh_from = tick.saturating_sub(elapsed);
         self.update_own_estimate(input);
+        self.take_reach(&input.sensors);
 
         // Requests received (sent at k − 1): the candidates R_i for the OUT choice.
-        let mut askers: Vec<(usize, u32)> = Vec::with_capacity(input.requests.len());
+        let askers = &mut scratch.askers;
+        askers.clear();
         for r in input.requests {
             let Ok(j) = self.validator.check_request(r) else {
                 self.stats.rejected_invalid += 1;
@@ -605,9 +677,10 @@ impl Agent {
         }
 
         // States received (sent at k − 1), accepted only from nodes asked at k − 2.
-        let mut heard: Vec<usize> = Vec::with_capacity(input.states.len());
-        let mut accepted: Vec<&PeerState> = Vec::with_capacity(input.states.len());
-        for msg in input.states {
+        let (heard, accepted) = (&mut scratch.heard, &mut scratch.accepted);
+        heard.clear();
+        accepted.clear();
+        for (at_input, msg) in input.states.iter().enumerate() {
             let p = match self.validator.check_state(msg) {
                 Ok(p) => p,
                 Err(_) => {
@@ -628,30 +701,35 @@ impl Agent {
             }
             if let Some(at) = heard.iter().position(|&h| h == p) {
                 // Several ticks' states from one peer: the newest counts.
-                if msg.tick > accepted[at].tick {
-                    accepted[at] = msg;
+                if msg.tick > input.states[accepted[at]].tick {
+                    accepted[at] = at_input;
                 }
                 self.stats.dropped_stale += 1;
                 continue;
             }
             self.stats.states_received += 1;
+            if self.last_heard[p].is_none_or(|t| tick - t > PREDICT_HEARD_TICKS) {
+                self.heard_lately.push(p);
+            }
             self.last_heard[p] = Some(tick);
             self.unanswered[p] = None;
             heard.push(p);
-            accepted.push(msg);
+            accepted.push(at_input);
         }
+        let (heard, accepted) = (&scratch.heard, &scratch.accepted);
 
         self.errors.iter_mut().for_each(|e| *e = None);
-        self.propagate_peers(tick, elapsed, &heard, &accepted);
+        self.propagate_peers(tick, elapsed, heard, input.states, accepted);
         self.estimates[me] = self.ekf.state();
-        for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
-            *slot = [s.x, s.y];
-        }
+        self.positions[me] = [self.estimates[me].x, self.estimates[me].y];
         self.sense_neighbours(&input.sensors);
+        if self.config.scaling.sensing {
+            self.gather_near();
+        }
         // A restarted agent's own estimate is stale until its first fix, and
         // every sensed position is placed from it: no evidence until then.
         if self.config.robust_trust() && !self.waiting_for_fix {
-            self.gather_evidence(tick, &input.sensors, &heard);
+            self.gather_evidence(tick, &input.sensors, heard);
         }
 
         let p = &self.config.params;
@@ -663,18 +741,43 @@ impl Agent {
             elapsed,
         );
         // Eq 179's proximity incident: the sensed range where sensed, the
-        // radio estimate elsewhere.
-        for (d, q) in self.distances.iter_mut().zip(&self.positions) {
-            *d = (q[0] - self.positions[me][0]).hypot(q[1] - self.positions[me][1]);
+        // radio estimate elsewhere; with sensing, a peer out of radio reach
+        // is far (its estimate is a guess, and its true distance is over
+        // r_vis, where the term is below 1e-48).
+        let own_at = self.positions[me];
+        let range = |q: [f64; 2]| (q[0] - own_at[0]).hypot(q[1] - own_at[1]);
+        if self.config.scaling.sensing {
+            self.distances.fill(f64::INFINITY);
+            self.distances[me] = 0.0;
+            for &j in &self.in_reach {
+                self.distances[j] = range(self.positions[j]);
+            }
+        } else {
+            for (d, &q) in self.distances.iter_mut().zip(&self.positions) {
+                *d = range(q);
+            }
         }
         for &(j, d) in &self.sensed {
             self.distances[j] = d.range;
         }
         let distances = &self.distances;
-        let heard_rows: Vec<(usize, &[f64])> = heard
-            .iter()
-            .map(|&j| (j, self.reported_trust.row(j)))
-            .collect();
+        // The voters' rows: on the stack (the in-degree is small by
+        // construction), or collected when there are more.
+        let mut inline_rows: [(usize, &[f64]); trust::INLINE_VOTERS] =
+            [(0, &[]); trust::INLINE_VOTERS];
+        let spilled_rows: Vec<(usize, &[f64])>;
+        let heard_rows: &[(usize, &[f64])] = if heard.len() <= trust::INLINE_VOTERS {
+            for (slot, &j) in inline_rows.iter_mut().zip(heard) {
+                *slot = (j, self.reported_trust.row(j));
+            }
+            &inline_rows[..heard.len()]
+        } else {
+            spilled_rows = heard
+                .iter()
+                .map(|&j| (j, self.reported_trust.row(j)))
+                .collect();
+            &spilled_rows
+        };
         // Trust is part of the control a forced robot ignores (see
         // `Misbehaviour::updates_trust`).
         let taken_over = mode == Some(MisbehaviourMode::ForcedPath)
@@ -692,7 +795,7 @@ impl Agent {
                 me,
                 &mut self.trust,
                 &mut self.suspect,
-                &heard_rows,
+                heard_rows,
                 &self.agreement,
                 &self.evidence,
                 distances,
@@ -704,7 +807,7 @@ impl Agent {
                 p,
                 me,
                 &mut self.trust,
-                &heard_rows,
+                heard_rows,
                 distances,
                 &self.predictability,
                 elapsed,
@@ -714,32 +817,49 @@ impl Agent {
         // vote weight, and not distrusted (silence may be a fault, not
         // intent). It regrows at λ1 per tick once it answers again.
         if self.config.robust_trust() && !taken_over {
-            for j in (0..self.trust.len()).filter(|&j| j != me) {
-                if self.is_unresponsive(j, tick) {
+            let unanswered = &self.unanswered;
+            self.open_runs.retain(|&j| unanswered[j].is_some());
+            for k in 0..self.open_runs.len() {
+                let j = self.open_runs[k];
+                if j != me && self.is_unresponsive(j, tick) {
                     self.trust[j] = self.trust[j].min(0.0);
                 }
             }
         }
-        let heard_hops: Vec<u32> = heard.iter().map(|&j| self.hops[j]).collect();
+        // Eq 182 needs only the smallest count heard.
+        let nearest_heard = heard.iter().map(|&j| self.hops[j]).min();
         let eq182 = hops::update_hops(
             me == self.config.leader,
             self.hops[me],
-            &heard_hops,
+            nearest_heard.as_slice(),
             p.hops_cap,
         );
         // Eq 182 alone counts up round loops of nodes that hear only each
-        // other: the graph this agent sees in its estimates bounds its own
-        // count, and stands in for a node never heard from, so that a node
-        // unreachable at the start is not locked out for good (hops.rs).
-        let graph = self
-            .hop_search
-            .run(&self.positions, self.config.leader, p.r_vis, p.hops_cap);
-        for (h, bound) in self.hops.iter_mut().zip(graph) {
-            if *h >= p.hops_cap {
-                *h = *bound;
+        // other: the graph bounds this agent's own count, and stands in for
+        // a node never heard from, so that a node unreachable at the start
+        // is not locked out for good (hops.rs). With sensing the graph's
+        // edges here are the radio's reach; without, the graph is the one
+        // this agent sees in its estimates of everyone.
+        if self.config.scaling.sensing {
+            let bound = hops::reach_bound(&self.hops, &self.in_reach, p.hops_cap);
+            self.hops[me] = eq182.min(bound);
+            let next = self.hops[me].saturating_add(1).min(p.hops_cap);
+            for &j in &self.in_reach {
+                if self.hops[j] >= p.hops_cap {
+                    self.hops[j] = next;
+                }
             }
+        } else {
+            let graph =
+                self.hop_search
+                    .run(&self.positions, self.config.leader, p.r_vis, p.hops_cap);
+            for (h, bound) in self.hops.iter_mut().zip(graph) {
+                if *h >= p.hops_cap {
+                    *h = *bound;
+                }
+            }
+            self.hops[me] = eq182.min(graph[me]);
         }
-        self.hops[me] = eq182.min(graph[me]);
         self.reported_trust.set(me, &self.trust);
 
         let command = if self.waiting_for_fix {
@@ -759,74 +879,85 @@ impl Agent {
         // The game: whom to ask (IN, among visible nodes) and whom to answer
         // (OUT, among the askers). With sensing, the world says whom the
         // radio reaches (true distance); otherwise eq 177 on the estimates.
-        let visible = if self.config.scaling.sensing {
-            let mut v: Vec<usize> = input
-                .sensors
-                .in_reach
-                .ids()
-                .iter()
-                .filter_map(|&id| self.validator.index_of(id))
-                .filter(|&j| j != me)
-                .collect();
-            v.sort_unstable();
-            v.dedup();
-            v
+        let StepScratch {
+            askers,
+            visible,
+            candidates,
+            ask,
+            answer,
+            waited,
+            choice,
+            spare_rows,
+            ..
+        } = scratch;
+        visible.clear();
+        if self.config.scaling.sensing {
+            visible.extend_from_slice(&self.in_reach);
         } else {
-            links::visible(&self.positions, me, p.r_vis)
-        };
-        let (ask, answer) = match mode {
-            Some(MisbehaviourMode::Silent) => (Vec::new(), Vec::new()),
-            Some(MisbehaviourMode::Flood) => (visible.clone(), visible),
+            *visible = links::visible(&self.positions, me, p.r_vis);
+        }
+        ask.clear();
+        answer.clear();
+        match mode {
+            Some(MisbehaviourMode::Silent) => {}
+            Some(MisbehaviourMode::Flood) => {
+                ask.extend_from_slice(visible);
+                answer.extend_from_slice(visible);
+            }
             _ => {
                 let robust = self.config.robust_trust();
                 // Robust trust: an unresponsive peer is not a source; it
                 // is only probed (below).
-                let candidates: Vec<(usize, f64)> = visible
-                    .iter()
-                    .filter(|&&j| !(robust && self.is_unresponsive(j, tick)))
-                    .map(|&j| {
-                        let (distance, closing) = self.approach(j);
-                        (
-                            j,
-                            links::in_score_with(
-                                p,
-                                &self.link_utility,
-                                self.trust[j],
-                                self.predictability[j],
-                                self.hops[j],
-                                distance,
-                                closing,
-                            ) + self.evidence_bonus(j, tick),
-                        )
-                    })
-                    .collect();
-                let mut ask = links::choose_in(p, &candidates);
-                if robust {
-                    self.probe_unresponsive(tick, &visible, &candidates, &mut ask);
-                }
-                let answer = if robust {
-                    let waited: Vec<u64> = askers
+                candidates.clear();
+                candidates.extend(
+                    visible
                         .iter()
-                        .map(|&(j, _)| self.declined_since[j].map_or(0, |t| tick.saturating_sub(t)))
-                        .collect();
+                        .filter(|&&j| !(robust && self.is_unresponsive(j, tick)))
+                        .map(|&j| {
+                            let (distance, closing) = self.approach(j);
+                            (
+                                j,
+                                links::in_score_with(
+                                    p,
+                                    &self.link_utility,
+                                    self.trust[j],
+                                    self.predictability[j],
+                                    self.hops[j],
+                                    distance,
+                                    closing,
+                                ) + self.evidence_bonus(j, tick),
+                            )
+                        }),
+                );
+                links::choose_in_into(p, candidates, choice, ask);
+                if robust {
+                    self.probe_unresponsive(tick, visible, candidates, ask);
+                }
+                if robust {
+                    waited.clear();
+                    waited.extend(askers.iter().map(|&(j, _)| {
+                        self.declined_since[j].map_or(0, |t| tick.saturating_sub(t))
+                    }));
                     let patience = ticks_of(OUT_PATIENCE_S, self.config.dt);
-                    links::choose_out_in_turn(p, &askers, &waited, patience)
+                    links::choose_out_in_turn_into(p, askers, waited, patience, choice, answer);
                 } else {
-                    links::choose_out(p, &askers)
-                };
-                (ask, answer)
+                    links::choose_out_into(p, askers, choice, answer);
+                }
             }
-        };
+        }
         // An asker waits until it is answered, also over the ticks it asks
         // someone else (as its own count of unanswered requests does).
-        for &(j, _) in &askers {
+        for &(j, _) in askers.iter() {
             self.declined_since[j].get_or_insert(tick);
         }
-        for &j in &answer {
+        for &j in answer.iter() {
             self.declined_since[j] = None;
         }
         let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
-        for &j in &ask {
+        for &j in ask.iter() {
+            if self.unanswered[j].is_none() {
+                self.open_runs.push(j);
+            }
             let run = self.unanswered[j].get_or_insert(Unanswered::at(tick));
             // Asked again after a long gap: the need lapsed in between, and
             // a peer serving its askers in turn had no request to answer.
@@ -837,11 +968,12 @@ impl Agent {
             run.asks += 1;
         }
         let in_degree = ask.len() as u32;
-        let output = self.messages(tick, mode, &ask, &answer, in_degree, command);
+        self.messages(tick, mode, ask, answer, in_degree, command, spare_rows, out);
         self.asked.swap(0, 1);
-        self.asked[0] = ask;
-        self.sent_to = answer;
-        output
+        self.asked[0].clear();
+        self.asked[0].extend_from_slice(ask);
+        self.sent_to.clear();
+        self.sent_to.extend_from_slice(answer);
     }
 
     fn update_own_estimate(&mut self, input: &AgentInput<'_>) {
@@ -996,25 +1128,40 @@ impl Agent {
 
     /// Eq 183/184: every peer's estimate moves from k − `elapsed` to k, one
     /// tick at a time, under the control this agent predicts for it. A
-    /// received state (`heard[i]` sent `states[i]`) replaces its estimate at
+    /// received state (`heard[i]` sent `states[accepted[i]]`) replaces its estimate at
     /// the tick it carries (eq 184), after its prediction error for that
     /// tick is noted, and moves on from there.
-    fn propagate_peers(&mut self, tick: u64, elapsed: u64, heard: &[usize], states: &[&PeerState]) {
+    fn propagate_peers(
+        &mut self,
+        tick: u64,
+        elapsed: u64,
+        heard: &[usize],
+        states: &[PeerState],
+        accepted: &[usize],
+    ) {
         let me = self.config.index;
         let dt = self.config.dt;
         // A long stall is covered by one longer first step, so that a step's
         // cost stays bounded.
         let steps = elapsed.min(MAX_PEER_STEPS);
+        // Kept in step with the estimates, entry by entry, once synced.
+        if !std::mem::replace(&mut self.positions_synced, true) {
+            for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
+                *slot = [s.x, s.y];
+            }
+        }
         for remaining in (0..=steps).rev() {
             // The estimates now describe tick k − remaining (or older, on the
             // first step after a long stall).
-            for (&p, msg) in heard.iter().zip(states) {
+            for (&p, &at) in heard.iter().zip(accepted) {
+                let msg = &states[at];
                 let lag = tick - msg.tick;
                 if lag == remaining || (remaining == steps && lag > steps) {
                     let predicted = self.estimates[p];
                     self.errors[p] =
                         Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
                     self.estimates[p] = msg.state;
+                    self.positions[p] = [msg.state.x, msg.state.y];
                     self.reported_trust.set(p, &msg.trust);
                     self.hops[p] = msg.hops;
                 }
@@ -1027,51 +1174,82 @@ impl Agent {
             } else {
                 dt
             };
-            for (slot, s) in self.positions.iter_mut().zip(&self.estimates) {
-                *slot = [s.x, s.y];
-            }
             if remaining == steps {
                 self.select_predicted(tick);
             }
             let leader_goal = self.tracked_leader_goal();
             self.predict_peer_controls(leader_goal);
             let p = &self.config.params;
+            let decay = Cruise::decay(span, p.peer_tau);
             for q in 0..self.estimates.len() {
-                if q == me {
+                // A peer coasting at rest stays where it is.
+                let resting = self.estimates[q].v == 0.0 && self.estimates[q].omega == 0.0;
+                if q == me || (!self.predicted[q] && resting) {
                     continue;
                 }
-                self.estimates[q] = if self.predicted[q] {
+                let next = if self.predicted[q] {
                     peers::propagate(&self.estimates[q], self.controls[q], p.peer_tau, span)
                 } else {
-                    self.cruise[q].advance(&self.estimates[q], span, p.peer_tau)
+                    self.cruise[q].advance(&self.estimates[q], decay, p.peer_tau)
                 };
+                self.estimates[q] = next;
+                self.positions[q] = [next.x, next.y];
             }
         }
     }
 
     /// Which peers get eq 183's field prediction this step. The thesis
-    /// predicts everyone. The local field predicts the peers within
-    /// [`LocalField::prediction_radius`] of this robot and those heard from
-    /// within [`PREDICT_HEARD_TICKS`] (their next state is judged against
-    /// the prediction: predictability); the rest cruise (see [`Cruise`]),
-    /// so that a step costs what the neighbourhood holds, not what the
-    /// swarm does. The grid then holds only the nodes within reach of the
-    /// predicted ones.
+    /// predicts everyone, and so does the local field when the radio's
+    /// reach is unknown (sensing off: the hop bound searches the map of
+    /// everyone's estimates). With sensing the local field predicts only
+    /// the peers in radio reach and those heard from within
+    /// [`PREDICT_HEARD_TICKS`] (their next state is judged against the
+    /// prediction: predictability); the rest coast (see [`Cruise`]), so
+    /// that a step costs what the neighbourhood holds, not what the swarm
+    /// does. The grid then holds the predicted peers and this robot: a
+    /// coasting estimate is a guess, and is left out of the predictions.
     fn select_predicted(&mut self, tick: u64) {
         let me = self.config.index;
         let FieldVariant::Local(local) = self.field_variant else {
             self.predicted.iter_mut().for_each(|p| *p = true);
             return;
         };
+        if !self.config.scaling.sensing || local.predict_out_of_reach {
+            self.predict_everyone(local);
+            return;
+        }
+        for &m in &self.members {
+            self.predicted[m as usize] = false;
+        }
+        let last_heard = &self.last_heard;
+        self.heard_lately
+            .retain(|&q| last_heard[q].is_some_and(|t| tick - t <= PREDICT_HEARD_TICKS));
+        self.heard_lately.sort_unstable();
+        self.heard_lately.dedup();
+        self.members.clear();
+        let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
+        for &q in self.in_reach.iter().chain(&self.heard_lately) {
+            // A NaN estimate is predicted by no one (and filed nowhere).
+            if q != me && !self.predicted[q] && finite(&self.positions[q]) {
+                self.predicted[q] = true;
+                self.members.push(q as u32);
+            }
+        }
+        self.members.push(me as u32);
+        self.members.sort_unstable();
+    }
+
+    /// Every peer with a finite estimate predicted, the grid over all the
+    /// nodes within reach of them.
+    fn predict_everyone(&mut self, local: LocalField) {
+        let me = self.config.index;
         let [x, y] = self.positions[me];
         let distance_sq = |[xq, yq]: [f64; 2]| (xq - x) * (xq - x) + (yq - y) * (yq - y);
-        let near_sq = local.prediction_radius * local.prediction_radius;
         let mut farthest_sq: f64 = 0.0;
         for (q, &position) in self.positions.iter().enumerate() {
             let d_sq = distance_sq(position);
-            let heard = self.last_heard[q].is_some_and(|t| tick - t <= PREDICT_HEARD_TICKS);
             // A NaN estimate is predicted by no one (and filed nowhere).
-            self.predicted[q] = q != me && (d_sq < near_sq || (heard && d_sq.is_finite()));
+            self.predicted[q] = q != me && d_sq.is_finite();
             if self.predicted[q] {
                 farthest_sq = farthest_sq.max(d_sq);
             }
@@ -1081,6 +1259,53 @@ impl Agent {
         for (q, &position) in self.positions.iter().enumerate() {
             if distance_sq(position) <= within * within || q == me {
                 self.members.push(q as u32);
+            }
+        }
+    }
+
+    /// The index of robot `id`, if it is one of the swarm's.
+    fn index_of(&self, id: AgentId) -> Option<usize> {
+        if self.index_by_id.is_empty() {
+            return self.validator.index_of(id);
+        }
+        match self.index_by_id.get(id as usize) {
+            Some(&i) if i != u32::MAX => Some(i as usize),
+            _ => None,
+        }
+    }
+
+    /// This tick's radio reach as peer indices (with sensing; the world's
+    /// list, unknown ids and this robot left out), ascending.
+    fn take_reach(&mut self, sensors: &SensorPacket) {
+        self.in_reach.clear();
+        if !self.config.scaling.sensing {
+            return;
+        }
+        let me = self.config.index;
+        for &id in sensors.in_reach.ids() {
+            if let Some(j) = self.index_of(id).filter(|&j| j != me) {
+                self.in_reach.push(j);
+            }
+        }
+        self.in_reach.sort_unstable();
+        self.in_reach.dedup();
+    }
+
+    /// The peers this robot's own field sums over with sensing: those in
+    /// radio reach at their estimates and those the board senses where it
+    /// senses them, ascending. An estimate of a peer out of reach is a
+    /// guess (it coasts), and must not pull or push this robot.
+    fn gather_near(&mut self) {
+        self.near.clear();
+        for &j in &self.in_reach {
+            self.near.push((j, self.positions[j]));
+        }
+        for k in 0..self.sensed.len() {
+            let (j, d) = self.sensed[k];
+            let at = self.own_view_of(d);
+            match self.near.binary_search_by_key(&j, |&(q, _)| q) {
+                Ok(slot) => self.near[slot].1 = at,
+                Err(slot) => self.near.insert(slot, (j, at)),
             }
         }
     }
@@ -1113,6 +1338,18 @@ impl Agent {
         }
         let leader_goal = self.tracked_leader_goal();
         let (goal, migration) = self.goal_terms(me, leader_goal);
+        let p = &self.config.params;
+        if let FieldVariant::Local(local) = &self.field_variant
+            && self.config.scaling.sensing
+        {
+            // The peers in reach or sensed (`gather_near`), sensed where
+            // sensed: O(neighbours).
+            let trust = &self.trust;
+            let peers = self.near.iter().map(|&(j, at)| (at, trust[j]));
+            let force =
+                field::local_field_force(p, local, self.positions[me], peers, goal, migration);
+            return field::control_from_force(p, force, own.theta);
+        }
         // Sensed neighbours where they are sensed, radio estimates elsewhere.
         self.own_view.copy_from_slice(&self.positions);
         let (sin, cos) = own.theta.sin_cos();
@@ -1206,7 +1443,7 @@ impl Agent {
         }
         let me = self.config.index;
         for d in sensors.proximity.detections() {
-            if let Some(j) = self.validator.index_of(d.id).filter(|&j| j != me) {
+            if let Some(j) = self.index_of(d.id).filter(|&j| j != me) {
                 self.sensed.push((j, *d));
             }
         }
@@ -1221,7 +1458,8 @@ impl Agent {
     /// one is. It is held at trust ≤ 0, left out of the IN choice and only
     /// probed ([`Self::probe_unresponsive`]); one answer clears it.
     fn is_unresponsive(&self, j: usize, tick: u64) -> bool {
-        if !self.config.robust_trust() {
+        // Most peers were never asked: no division for them.
+        if self.unanswered[j].is_none() || !self.config.robust_trust() {
             return false;
         }
         let span = (self.config.trust.unresponsive_s / self.config.dt).round() as u64;
@@ -1322,31 +1560,30 @@ impl Agent {
         let safety = &self.safety_params;
         // Where eq 179's proximity term may rightly lower a voter's trust.
         let near_miss = 3.0 * self.config.params.r_robot;
-        // Sensed where sensed, estimated elsewhere (for the fleeing excuse).
-        self.own_view.copy_from_slice(&self.positions);
-        for &(j, d) in &self.sensed {
-            self.own_view[j] = self.own_view_of(d);
-        }
         let barrier = Barrier {
             safe_distance: safety.safe_distance,
             lookahead: safety.lookahead,
             gamma: safety.gamma,
         };
-        // Verdicts from what this robot knew before this tick's evidence.
-        for p in 0..self.verdicts.len() {
-            let checked = self.last_check[p]
-                .filter(|(t, _)| tick - t <= COOPERATION_TICKS)
-                .map(|(_, c)| c);
-            let sensed = self.sensed.iter().any(|(j, _)| *j == p);
-            self.verdicts[p] = if p == me {
-                Verdict::Unknown
-            } else if self.suspect[p] && self.trust[p] < 0.0 {
+        // Verdicts from what this robot knew before this tick's evidence:
+        // bad wherever caught, honest only where sensed.
+        for (p, verdict) in self.verdicts.iter_mut().enumerate() {
+            *verdict = if p != me && self.suspect[p] && self.trust[p] < 0.0 {
                 Verdict::Bad
-            } else if sensed && checked != Some(Check::Lie) && self.trust[p] > COOPERATION_TRUST {
-                Verdict::Honest
             } else {
                 Verdict::Unknown
             };
+        }
+        for &(p, _) in &self.sensed {
+            let checked = self.last_check[p]
+                .filter(|(t, _)| tick - t <= COOPERATION_TICKS)
+                .map(|(_, c)| c);
+            if self.verdicts[p] == Verdict::Unknown
+                && checked != Some(Check::Lie)
+                && self.trust[p] > COOPERATION_TRUST
+            {
+                self.verdicts[p] = Verdict::Honest;
+            }
         }
         self.evidence.fill(PeerEvidence::NONE);
         self.uncooperative.fill(false);
@@ -1380,18 +1617,21 @@ impl Agent {
         }
         // A robot fleeing one that is not to be counted on may have to break
         // the barrier with a third: not its fault.
-        for j in 0..self.evidence.len() {
+        // Only sensed peers endanger, and what threatens one within
+        // FLEEING_RANGE·D_s is within the radio's reach.
+        for k in 0..self.sensed.len() {
+            let j = self.sensed[k].0;
             if !self.evidence[j].endangering {
                 continue;
             }
-            let at = self.own_view[j];
-            let threatened = (0..self.evidence.len()).any(|q| {
+            let at = self.view_of(j);
+            let threatened = self.near.iter().any(|&(q, view)| {
                 q != j
                     && q != me
                     && (self.suspect[q]
                         || self.uncooperative[q]
                         || self.trust[q] < COOPERATION_TRUST)
-                    && (self.own_view[q][0] - at[0]).hypot(self.own_view[q][1] - at[1])
+                    && (view[0] - at[0]).hypot(view[1] - at[1])
                         < FLEEING_RANGE * safety.safe_distance
             });
             if threatened {
@@ -1415,10 +1655,15 @@ impl Agent {
             if check != Check::Unchecked {
                 self.last_check[p] = Some((tick, check));
             }
-            let voter_at = self.own_view[p];
-            let view = &self.own_view;
-            let near_voter =
-                |q: usize| (view[q][0] - voter_at[0]).hypot(view[q][1] - voter_at[1]) < near_miss;
+            let voter_at = self.view_of(p);
+            // Only peers judged first-hand count, so only they are placed.
+            let verdicts = &self.verdicts;
+            let near_voter = |q: usize| {
+                verdicts[q] != Verdict::Unknown && {
+                    let at = self.view_of(q);
+                    (at[0] - voter_at[0]).hypot(at[1] - voter_at[1]) < near_miss
+                }
+            };
             if let Some(a) = evidence::vote_agreement(
                 self.reported_trust.row(p),
                 &self.verdicts,
@@ -1429,6 +1674,15 @@ impl Agent {
                 self.agreement[p] += AGREEMENT_RATE * (a - self.agreement[p]);
             }
             self.evidence[p].vote_lie = self.agreement[p] < AGREEMENT_FLOOR;
+        }
+    }
+
+    /// Where this robot places peer q with sensing: sensed where sensed,
+    /// else its estimate.
+    fn view_of(&self, q: usize) -> [f64; 2] {
+        match self.near.binary_search_by_key(&q, |&(j, _)| j) {
+            Ok(slot) => self.near[slot].1,
+            Err(_) => self.positions[q],
         }
     }
 
@@ -1514,6 +1768,10 @@ impl Agent {
         out.command
     }
 
+    /// This tick's messages into `out`: the state to every node answered,
+    /// a request to every node asked. The trust rows of the messages `out`
+    /// held are reused (`spare_rows` keeps those it no longer needs).
+    #[allow(clippy::too_many_arguments)] // the tick's choices and the buffers
     fn messages(
         &mut self,
         tick: u64,
@@ -1522,7 +1780,9 @@ impl Agent {
         answer: &[usize],
         in_degree: u32,
         command: Command,
-    ) -> AgentOutput {
+        spare_rows: &mut Vec<Vec<f64>>,
+        out: &mut AgentOutput,
+    ) {
         let me = self.config.index;
         let lie_offset = self
             .config
@@ -1530,42 +1790,70 @@ impl Agent {
             .as_ref()
             .map_or([0.0; 2], |m| m.lie_offset);
         let state = behaviour::reported_state(mode, self.estimates[me], lie_offset);
-        let trust_row = if mode == Some(MisbehaviourMode::TrustAttack) {
-            behaviour::forged_trust_row(self.trust.len(), me)
+        let forged;
+        let trust_row: &[f64] = if mode == Some(MisbehaviourMode::TrustAttack) {
+            forged = behaviour::forged_trust_row(self.trust.len(), me);
+            &forged
         } else {
-            self.trust.clone()
+            &self.trust
         };
         let ids = &self.config.agent_ids;
-        let states: Vec<PeerState> = answer
-            .iter()
-            .map(|&j| PeerState {
+        out.command = command;
+        while out.states.len() > answer.len() {
+            if let Some(old) = out.states.pop() {
+                spare_rows.push(old.trust);
+            }
+        }
+        for (k, &j) in answer.iter().enumerate() {
+            let row = match out.states.get_mut(k) {
+                Some(old) => std::mem::take(&mut old.trust),
+                None => spare_rows.pop().unwrap_or_default(),
+            };
+            let mut row = row;
+            row.clear();
+            row.extend_from_slice(trust_row);
+            let message = PeerState {
                 from: self.config.id,
                 to: ids[j],
                 tick,
                 state,
-                trust: trust_row.clone(),
+                trust: row,
                 hops: self.hops[me],
                 in_degree,
-            })
-            .collect();
-        let requests: Vec<Request> = ask
-            .iter()
-            .map(|&j| Request {
-                from: self.config.id,
-                to: ids[j],
-                tick,
-                in_degree,
-            })
-            .collect();
-        self.stats.states_sent += states.len() as u64;
-        self.stats.requests_sent += requests.len() as u64;
-        AgentOutput {
-            command,
-            states,
-            requests,
+            };
+            match out.states.get_mut(k) {
+                Some(slot) => *slot = message,
+                None => out.states.push(message),
+            }
         }
+        out.requests.clear();
+        out.requests.extend(ask.iter().map(|&j| Request {
+            from: self.config.id,
+            to: ids[j],
+            tick,
+            in_degree,
+        }));
+        self.stats.states_sent += answer.len() as u64;
+        self.stats.requests_sent += ask.len() as u64;
     }
 }
+
+/// Index by id for ids up to four times the swarm's size (a grid's 1..=N,
+/// a scenario's few ids); empty (search instead) for sparser ids.
+fn dense_index(ids: &[AgentId]) -> Vec<u32> {
+    let largest = ids.iter().copied().max().unwrap_or(0) as usize;
+    if largest >= 4 * ids.len().max(16) {
+        return Vec::new();
+    }
+    let mut table = vec![u32::MAX; largest + 1];
+    for (i, &id) in ids.iter().enumerate() {
+        table[id as usize] = i as u32;
+    }
+    table
+}
+
+/// A coasting peer's speed (m/s) below which it is taken to be at rest.
+const STOPPED: f64 = 1e-6;
 
 /// How a peer beyond the field prediction's reach is propagated: it coasts
 /// to a stop along its heading, its speed falling with the peer model's
@@ -1592,19 +1880,27 @@ impl Default for Cruise {
 }
 
 impl Cruise {
-    fn advance(&mut self, peer: &RobotState, dt: f64, tau: f64) -> RobotState {
+    /// The speed's decay over `dt`, e^(−dt/τ) (the same for every peer).
+    fn decay(dt: f64, tau: f64) -> f64 {
+        (-dt / tau).exp()
+    }
+
+    /// The peer's state `dt` on, `decay` = [`Self::decay`]`(dt, tau)`.
+    fn advance(&mut self, peer: &RobotState, decay: f64, tau: f64) -> RobotState {
         // Bit patterns: a NaN heading is recomputed (and stays NaN).
         if self.theta.to_bits() != peer.theta.to_bits() {
             (self.sin, self.cos) = peer.theta.sin_cos();
             self.theta = peer.theta;
         }
         // v(t) = v·e^(−t/τ): over dt it covers v·τ·(1 − e^(−dt/τ)).
-        let decay = (-dt / tau).exp();
         let covered = peer.v * tau * (1.0 - decay);
+        let v = peer.v * decay;
         RobotState {
             x: peer.x + covered * self.cos,
             y: peer.y + covered * self.sin,
-            v: peer.v * decay,
+            // Below this it would cover less than 0.1 µm more: at rest, so
+            // that it costs nothing from then on.
+            v: if v.abs() < STOPPED { 0.0 } else { v },
             omega: 0.0,
             ..*peer
         }
@@ -2187,12 +2483,12 @@ mod tests {
         );
     }
 
-    /// Under the local field with a finite prediction radius a peer beyond
-    /// it coasts to a stop along its heading (yaw rate dropped) and one
-    /// within it is predicted with the field; the thesis predicts both with
-    /// the field, as the default (infinite) radius does.
+    /// With sensing, the local field predicts the peers in radio reach and
+    /// lets a peer out of reach coast to a stop along its heading (yaw rate
+    /// dropped); the thesis, and the local field without sensing, predict
+    /// both with the field.
     #[test]
-    fn far_peers_cruise_and_near_peers_are_predicted_with_the_field() {
+    fn peers_out_of_reach_cruise_and_peers_in_reach_are_predicted_with_the_field() {
         let s = Scenario::grid(50, 1).unwrap();
         let (near, far) = (1, 49);
         let moving = |i: usize| {
@@ -2203,19 +2499,18 @@ mod tests {
                 ..RobotState::at_rest(start[0], start[1], 0.3)
             }
         };
+        let near_id = s.robots[near].id;
         let mut a = Agent::new(AgentConfig::from_scenario(&s, 1).unwrap());
-        let radius = 0.8;
         match &mut a.field_variant {
-            FieldVariant::Local(l) => l.prediction_radius = radius,
+            FieldVariant::Local(l) => l.predict_out_of_reach = false,
             FieldVariant::Thesis => panic!("the local field is on by default"),
         }
-        let own = s.robots[0].start;
-        let gap = |i: usize| (s.robots[i].start[0] - own[0]).hypot(s.robots[i].start[1] - own[1]);
-        assert!(gap(near) < radius && gap(far) > radius);
         for i in [near, far] {
             a.estimates[i] = moving(i);
         }
-        step(&mut a, 1, &[], &[]);
+        let mut packet = sensing(1, 1, near_id, 0.45, &[near_id]);
+        packet.proximity = swarm_common::Proximity::default();
+        step_sensing(&mut a, packet);
         let dt = s.dt;
         let cruised = a.estimates[far];
         let start = moving(far);
@@ -2226,17 +2521,49 @@ mod tests {
         assert_eq!(cruised.theta, 0.3);
         assert_eq!((cruised.v, cruised.omega), (0.2 * (-dt / tau).exp(), 0.0));
         assert!(a.predicted[near] && !a.predicted[far]);
+        assert_eq!(a.predicted.iter().filter(|&&p| p).count(), 1);
         assert_ne!(
             a.estimates[near].omega, 0.0,
             "the peer model's lag, not a cruise"
         );
 
-        let mut thesis = agent(&s, 1);
-        for i in [near, far] {
-            thesis.estimates[i] = moving(i);
+        let unsensing = AgentConfig {
+            scaling: Scaling {
+                sensing: false,
+                ..s.scaling.clone()
+            },
+            trust: TrustConfig::thesis(),
+            ..AgentConfig::from_scenario(&s, 1).unwrap()
+        };
+        for mut other in [agent(&s, 1), Agent::new(unsensing)] {
+            for i in [near, far] {
+                other.estimates[i] = moving(i);
+            }
+            step(&mut other, 1, &[], &[]);
+            assert!((0..50).filter(|&q| q != 0).all(|q| other.predicted[q]));
+            assert_ne!(other.estimates[far].omega, 0.0);
         }
-        step(&mut thesis, 1, &[], &[]);
-        assert!(thesis.predicted.iter().all(|&p| p));
-        assert_ne!(thesis.estimates[far].omega, 0.0);
+    }
+
+    /// With sensing, the hop bound follows the radio's reach: one more than
+    /// the smallest count known in reach, and a peer in reach held as
+    /// unknown gets one more than this robot's count.
+    #[test]
+    fn with_sensing_the_hop_bound_follows_the_radio_reach() {
+        let s = Scenario::grid(50, 1).unwrap();
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 10).unwrap());
+        let cap = s.params.hops_cap;
+        let me = a.config.index;
+        // Counts as if the start graph were unknown but for robot 3 (index 2).
+        a.hops.iter_mut().for_each(|h| *h = cap);
+        a.hops[2] = 4;
+        let reach = [3, 40];
+        step_sensing(&mut a, sensing(1, 10, 3, 0.45, &reach));
+        assert_eq!(a.hops[me], 5, "1 + robot 3's count");
+        assert_eq!(a.hops[39], 6, "unknown in reach: 1 + this robot's");
+        assert_eq!(a.hops[20], cap, "out of reach: still unknown");
+        // Nobody in reach: eq 182 alone (nobody heard: the count is kept).
+        step_sensing(&mut a, sensing(2, 10, 3, 0.45, &[]));
+        assert_eq!(a.hops[me], 5);
     }
 }

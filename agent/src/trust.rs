@@ -223,8 +223,15 @@ pub fn update_trust_robust(
         } else {
             0.0
         };
+        // The exponential only where it counts (a NaN distance still
+        // poisons the sum, as the product with 0 did).
+        let near = match distances.get(p) {
+            _ if e.crowding || e.endangering => proximity(p),
+            Some(r) if r.is_nan() => f64::NAN,
+            _ => 0.0,
+        };
         let penalty = cfg.lie_penalty * f64::from(u8::from(e.check == Check::Lie))
-            + proximity(p) * f64::from(u8::from(e.crowding || e.endangering))
+            + near
             + cfg.danger_penalty * f64::from(u8::from(e.endangering))
             + cfg.vote_penalty * f64::from(u8::from(e.vote_lie))
             + unpredictable(p);

@@ -37,6 +37,8 @@ pub struct UnknownRobot(pub AgentId);
 pub struct SwarmHost {
     scenario: Scenario,
     ids: Vec<AgentId>,
+    /// (id, index), sorted by id.
+    by_id: Vec<(AgentId, usize)>,
     world: World,
     renderer: FrameRenderer,
     collector: Collector,
@@ -62,6 +64,7 @@ pub struct SwarmHost {
     tick_events_from: usize,
     /// True states at the start of the tick (what this tick's sensors saw).
     truth_now: Vec<RobotState>,
+    closest: crate::ClosestPair,
     tick: u64,
 }
 
@@ -94,7 +97,14 @@ impl SwarmHost {
             rejoin_ticks: Vec::new(),
             events: Vec::new(),
             tick_events_from: 0,
+            closest: crate::ClosestPair::default(),
             tick: 0,
+            by_id: {
+                let mut by_id: Vec<(AgentId, usize)> =
+                    ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+                by_id.sort_unstable();
+                by_id
+            },
             ids,
             scenario: scenario.clone(),
         }
@@ -114,10 +124,11 @@ impl SwarmHost {
     }
 
     pub fn index_of(&self, id: AgentId) -> Result<usize, UnknownRobot> {
-        self.ids
-            .iter()
-            .position(|&x| x == id)
-            .ok_or(UnknownRobot(id))
+        // Once per message in `swarm sim`: a search, not a scan.
+        self.by_id
+            .binary_search_by_key(&id, |&(x, _)| x)
+            .map(|k| self.by_id[k].1)
+            .map_err(|_| UnknownRobot(id))
     }
 
     pub fn world(&self) -> &World {
@@ -372,7 +383,7 @@ impl SwarmHost {
         self.collector.record_truth(self.world.states());
         self.collector.record_step(
             &report.new_contacts,
-            self.world.pair_distance_min(&self.honest),
+            self.closest.distance(self.world.states(), &self.honest),
             self.world.states(),
         );
         let snapshot = snapshot.then(|| TickSnapshot {

@@ -301,3 +301,76 @@ impl World {
         self.on_wall[index] = self.walls.touching(&state);
     }
 }
+
+/// [`World::pair_distance_min`] by a sweep along x (O(N log N) rather than
+/// all pairs, the host's per-tick statistic), with its scratch kept: the
+/// same distance to the bit, since both take the minimum of the same
+/// squared distances.
+#[derive(Clone, Debug, Default)]
+pub struct ClosestPair {
+    order: Vec<u32>,
+}
+
+impl ClosestPair {
+    /// The smallest centre distance among the robots with `include[i]`;
+    /// `f64::INFINITY` with fewer than two.
+    pub fn distance(&mut self, states: &[RobotState], include: &[bool]) -> f64 {
+        self.order.clear();
+        self.order.extend(
+            (0..states.len() as u32)
+                .filter(|&i| include[i as usize] && states[i as usize].x.is_finite()),
+        );
+        // Nearly sorted from the last tick's order? Filled afresh: the sort
+        // is a small part of the sweep.
+        self.order
+            .sort_unstable_by(|&a, &b| states[a as usize].x.total_cmp(&states[b as usize].x));
+        let mut best2 = f64::INFINITY;
+        for (k, &a) in self.order.iter().enumerate() {
+            let sa = &states[a as usize];
+            for &b in &self.order[k + 1..] {
+                let sb = &states[b as usize];
+                let dx = sb.x - sa.x;
+                if dx * dx >= best2 {
+                    break;
+                }
+                let dy = sb.y - sa.y;
+                best2 = best2.min(dx * dx + dy * dy);
+            }
+        }
+        best2.sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The sweep equals the all-pairs minimum bit for bit, masks included.
+    #[test]
+    fn the_sweep_finds_the_all_pairs_closest_distance() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut sweep = ClosestPair::default();
+        for case in 0..300 {
+            let n = rng.random_range(0..60);
+            let side = rng.random_range(0.2..10.0);
+            let states: Vec<RobotState> = (0..n)
+                .map(|_| {
+                    RobotState::at_rest(
+                        rng.random_range(0.0..side),
+                        rng.random_range(0.0..side),
+                        0.0,
+                    )
+                })
+                .collect();
+            let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.8)).collect();
+            let expected = physics::pair_distance_min(&states, &include);
+            let got = sweep.distance(&states, &include);
+            assert_eq!(
+                got.to_bits(),
+                expected.to_bits(),
+                "case {case}: {got} {expected}"
+            );
+        }
+    }
+}
