@@ -178,6 +178,15 @@ impl AgentConfig {
         }
     }
 
+    /// Whether the step is bounded by the radio's reach: sensing on and the
+    /// local field predicting only the peers in reach (then the hop bound,
+    /// the own field, eq 179's distances and the fleeing excuse follow the
+    /// reach too; otherwise they are as before).
+    pub fn reach_bounded(&self) -> bool {
+        self.scaling.sensing
+            && matches!(self.field_variant(), FieldVariant::Local(l) if !l.predict_out_of_reach)
+    }
+
     /// Whether the robust trust layer runs: it needs the sensing.
     pub fn robust_trust(&self) -> bool {
         self.trust.mode == TrustMode::Robust && self.scaling.sensing
@@ -366,6 +375,8 @@ pub struct Agent {
     /// The nodes the local field's grid holds this step.
     members: Vec<u32>,
     hop_search: hops::HopSearch,
+    /// [`AgentConfig::reach_bounded`], once.
+    reach_bounded: bool,
     /// With sensing: this tick's peers in radio reach (the world's list),
     /// ascending.
     in_reach: Vec<usize>,
@@ -466,6 +477,7 @@ impl Agent {
             cruise: vec![Cruise::default(); n],
             members: Vec::with_capacity(n),
             hop_search: hops::HopSearch::default(),
+            reach_bounded: config.reach_bounded(),
             in_reach: Vec::with_capacity(swarm_common::MAX_IN_REACH),
             near: Vec::with_capacity(swarm_common::MAX_IN_REACH + swarm_common::MAX_DETECTIONS),
             heard_lately: Vec::with_capacity(
@@ -746,7 +758,7 @@ impl Agent {
         // r_vis, where the term is below 1e-48).
         let own_at = self.positions[me];
         let range = |q: [f64; 2]| (q[0] - own_at[0]).hypot(q[1] - own_at[1]);
-        if self.config.scaling.sensing {
+        if self.reach_bounded {
             self.distances.fill(f64::INFINITY);
             self.distances[me] = 0.0;
             for &j in &self.in_reach {
@@ -840,7 +852,7 @@ impl Agent {
         // is not locked out for good (hops.rs). With sensing the graph's
         // edges here are the radio's reach; without, the graph is the one
         // this agent sees in its estimates of everyone.
-        if self.config.scaling.sensing {
+        if self.reach_bounded {
             let bound = hops::reach_bound(&self.hops, &self.in_reach, p.hops_cap);
             self.hops[me] = eq182.min(bound);
             let next = self.hops[me].saturating_add(1).min(p.hops_cap);
@@ -1340,7 +1352,7 @@ impl Agent {
         let (goal, migration) = self.goal_terms(me, leader_goal);
         let p = &self.config.params;
         if let FieldVariant::Local(local) = &self.field_variant
-            && self.config.scaling.sensing
+            && self.reach_bounded
         {
             // The peers in reach or sensed (`gather_near`), sensed where
             // sensed: O(neighbours).
@@ -1625,7 +1637,7 @@ impl Agent {
                 continue;
             }
             let at = self.view_of(j);
-            let threatened = self.near.iter().any(|&(q, view)| {
+            let threatens = |q: usize, view: [f64; 2]| {
                 q != j
                     && q != me
                     && (self.suspect[q]
@@ -1633,7 +1645,12 @@ impl Agent {
                         || self.trust[q] < COOPERATION_TRUST)
                     && (view[0] - at[0]).hypot(view[1] - at[1])
                         < FLEEING_RANGE * safety.safe_distance
-            });
+            };
+            let threatened = if self.reach_bounded {
+                self.near.iter().any(|&(q, view)| threatens(q, view))
+            } else {
+                (0..self.evidence.len()).any(|q| threatens(q, self.view_of(q)))
+            };
             if threatened {
                 self.evidence[j].endangering = false;
             }
@@ -2545,13 +2562,18 @@ mod tests {
         }
     }
 
-    /// With sensing, the hop bound follows the radio's reach: one more than
+    /// Bounded by the reach, the hop bound follows the radio: one more than
     /// the smallest count known in reach, and a peer in reach held as
     /// unknown gets one more than this robot's count.
     #[test]
     fn with_sensing_the_hop_bound_follows_the_radio_reach() {
         let s = Scenario::grid(50, 1).unwrap();
         let mut a = Agent::new(AgentConfig::from_scenario(&s, 10).unwrap());
+        match &mut a.field_variant {
+            FieldVariant::Local(l) => l.predict_out_of_reach = false,
+            FieldVariant::Thesis => panic!("the local field is on by default"),
+        }
+        a.reach_bounded = true;
         let cap = s.params.hops_cap;
         let me = a.config.index;
         // Counts as if the start graph were unknown but for robot 3 (index 2).
