@@ -86,6 +86,7 @@ fn record(run: &Run, path: &Path, frame_every: u64) -> Duration {
     let options = RecordOptions {
         frame_every,
         flush_interval: Duration::from_secs(1),
+        ..RecordOptions::default()
     };
     let (w, h) = run.size;
     let start = Instant::now();
@@ -105,6 +106,23 @@ fn record(run: &Run, path: &Path, frame_every: u64) -> Duration {
     }
     rec.finish().unwrap();
     start.elapsed()
+}
+
+/// Whether `back` is `written` as a recording keeps it: everything, the
+/// peer estimates only where `back` has them (keyframes).
+fn same_but_peer_estimates(back: &[TickSnapshot], written: &[TickSnapshot]) -> bool {
+    back.len() == written.len()
+        && back.iter().zip(written).all(|(b, w)| {
+            let mut w = w.clone();
+            for (b, w) in b.agents.iter().zip(&mut w.agents) {
+                if let (Some(b), Some(w)) = (b, w) {
+                    if b.peer_estimates.is_empty() {
+                        w.peer_estimates.clear();
+                    }
+                }
+            }
+            *b == w
+        })
 }
 
 fn main() {
@@ -149,7 +167,11 @@ fn main() {
             let start = Instant::now();
             let back = swarm_recording::read(&path).unwrap();
             let read_time = start.elapsed();
-            assert!(back.ticks == run.ticks, "{}: read back differs", run.label);
+            assert!(
+                same_but_peer_estimates(&back.ticks, &run.ticks),
+                "{}: read back differs",
+                run.label
+            );
             let n = run.ticks.len() as f64;
             println!(
                 "  {:<18} {:>5} ticks, {:>3} robots: {:>8.1} µs/tick (best of {REPEATS}, \

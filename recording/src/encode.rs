@@ -17,7 +17,13 @@ use swarm_common::results::{AgentCounters, EventKind};
 use swarm_common::snapshot::{AgentSnapshot, FrameView, RunInfo, TickSnapshot};
 use swarm_common::{AgentId, RobotState};
 
+use crate::snapshot::RowMemory;
 use crate::{SNAPSHOT_ENCODING, SNAPSHOT_TOPIC, log_time_ns};
+
+/// Up to this many robots, every `/agent/ID/status` carries the agent's
+/// whole trust and predictability rows (O(N²) per tick); above it they are
+/// left out and `/agent/ID/trust` carries them at the agent's keyframes.
+pub const STATUS_ROWS_MAX_AGENTS: usize = 20;
 
 /// Frame id of the arena (x right, y up, z out of the floor, metres).
 const WORLD_FRAME: &str = "world";
@@ -95,19 +101,22 @@ impl Messages {
 }
 
 /// Turns snapshots and frames into [`Messages`]; holds the channel list in
-/// the order the file declares it, and reuses its buffers (a tick is a
-/// dozen messages, O(N²) bytes at N robots).
+/// the order the file declares it, the rows the snapshot's changes are
+/// taken against, and reuses its buffers.
 pub(crate) struct TickEncoder {
     ids: Vec<AgentId>,
     leader: AgentId,
     dt: f64,
     r_robot: f64,
     channels: Vec<ChannelSpec>,
+    rows: RowMemory,
     messages: Messages,
 }
 
 // Channel indices; the per-agent channels follow CAMERA in `agent_ids`
-// order, estimates first, then statuses, then LINKS and SNAPSHOT.
+// order, estimates first, then statuses, then LINKS and SNAPSHOT, then the
+// per-agent trust channels (added with format 3, so the others keep their
+// ids).
 const TF: usize = 0;
 const TRUTH: usize = 1;
 const SCENE: usize = 2;
@@ -116,10 +125,12 @@ const CAMERA: usize = 4;
 const ESTIMATES: usize = 5;
 
 impl TickEncoder {
-    pub fn new(info: &RunInfo) -> Self {
+    /// `keyframe_every`: see [`RecordOptions`](crate::RecordOptions).
+    pub fn new(info: &RunInfo, keyframe_every: u64) -> Self {
         let ids = info.scenario.agent_ids();
         Self {
             channels: channel_specs(&ids),
+            rows: RowMemory::new(&ids, keyframe_every),
             leader: info.scenario.leader_id(),
             dt: info.scenario.dt,
             r_robot: info.scenario.params.r_robot,
@@ -149,6 +160,10 @@ impl TickEncoder {
 
     fn snapshot(&self) -> usize {
         self.links() + 1
+    }
+
+    fn trust(&self, i: usize) -> usize {
+        self.snapshot() + 1 + i
     }
 
     /// The /camera message of `frame`.
@@ -190,6 +205,8 @@ impl TickEncoder {
         }
         self.messages.start(snap.tick, self.dt);
         let stamp = Some(timestamp(self.messages.time));
+        self.rows.plan(snap);
+        let status_rows = n <= STATUS_ROWS_MAX_AGENTS;
 
         let transforms = FrameTransforms {
             transforms: self
@@ -229,8 +246,17 @@ impl TickEncoder {
             };
             let (estimate_channel, status_channel) = (self.estimate(i), self.status(i));
             self.messages.push_proto(estimate_channel, &estimate)?;
-            let status = Status::new(snap.tick, agent, &snap.truth[i]);
+            let status = Status::new(snap.tick, agent, &snap.truth[i], status_rows);
             self.messages.push_json(status_channel, &status)?;
+            if self.rows.is_keyframe(i) {
+                let rows = TrustRows {
+                    predictability: &agent.predictability,
+                    tick: snap.tick,
+                    trust: &agent.trust,
+                };
+                let trust_channel = self.trust(i);
+                self.messages.push_json(trust_channel, &rows)?;
+            }
         }
 
         let scene = self.scene(snap, stamp);
@@ -263,12 +289,12 @@ impl TickEncoder {
 
         let snapshot_channel = self.snapshot();
         let start = self.messages.bytes.len();
-        crate::snapshot::encode(snap, &mut self.messages.bytes).map_err(|reason| {
-            EncodeError::Encode {
+        crate::snapshot::encode(snap, &mut self.rows, &mut self.messages.bytes).map_err(
+            |reason| EncodeError::Encode {
                 what: format!("snapshot of tick {}", snap.tick),
                 reason,
-            }
-        })?;
+            },
+        )?;
         let end = self.messages.bytes.len();
         self.messages.spans.push((snapshot_channel, start..end));
         Ok(&self.messages)
@@ -283,27 +309,25 @@ impl TickEncoder {
             .iter()
             .enumerate()
             .map(|(i, &id)| {
-                let s = &snap.truth[i];
                 let color = match &snap.agents[i] {
                     None => GREY,
                     Some(a) if a.mode.is_some() => RED,
                     Some(_) if id == self.leader => GREEN,
                     Some(_) => BLUE,
                 };
-                let body = Pose {
-                    position: Some(Vector3 {
-                        x: s.x,
-                        y: s.y,
-                        z: r / 2.0,
-                    }),
-                    orientation: Some(yaw(s.theta)),
+                // In the robot's own frame, placed by /tf: the same bytes
+                // every tick (at 200 robots, poses here would be a third of
+                // the file).
+                let at = |z: f64| Pose {
+                    position: Some(Vector3 { x: 0.0, y: 0.0, z }),
+                    orientation: Some(yaw(0.0)),
                 };
                 SceneEntity {
                     timestamp: stamp,
-                    frame_id: WORLD_FRAME.into(),
+                    frame_id: robot_frame(id),
                     id: robot_frame(id),
                     cylinders: vec![CylinderPrimitive {
-                        pose: Some(body),
+                        pose: Some(at(r / 2.0)),
                         size: Some(Vector3 {
                             x: 2.0 * r,
                             y: 2.0 * r,
@@ -314,14 +338,7 @@ impl TickEncoder {
                         color: Some(color),
                     }],
                     arrows: vec![ArrowPrimitive {
-                        pose: Some(Pose {
-                            position: Some(Vector3 {
-                                x: s.x,
-                                y: s.y,
-                                z: r * 1.1,
-                            }),
-                            orientation: Some(yaw(s.theta)),
-                        }),
+                        pose: Some(at(r * 1.1)),
                         shaft_length: 1.2 * r,
                         shaft_diameter: 0.15 * r,
                         head_length: 0.5 * r,
@@ -329,14 +346,7 @@ impl TickEncoder {
                         color: Some(WHITE),
                     }],
                     texts: vec![TextPrimitive {
-                        pose: Some(Pose {
-                            position: Some(Vector3 {
-                                x: s.x,
-                                y: s.y,
-                                z: 2.5 * r,
-                            }),
-                            orientation: Some(yaw(0.0)),
-                        }),
+                        pose: Some(at(2.5 * r)),
                         billboard: true,
                         font_size: 14.0,
                         scale_invariant: true,
@@ -441,6 +451,14 @@ fn channel_specs(ids: &[AgentId]) -> Vec<ChannelSpec> {
             "swarm_common::snapshot::TickSnapshot".to_string(),
         )]),
     });
+    let trust_schema = json_schema_of::<TrustRows>();
+    specs.extend(ids.iter().map(|id| {
+        json(
+            format!("/agent/{id}/trust"),
+            "swarm.AgentTrust",
+            &trust_schema,
+        )
+    }));
     specs
 }
 
@@ -513,10 +531,27 @@ struct Status<'a> {
     mode: &'a Option<String>,
     /// Distance of the EKF estimate from the true position.
     position_error_m: f64,
-    predictability: &'a [f64],
+    /// Its predictability of every robot; only while the swarm has at most
+    /// 20 robots (then /agent/ID/trust has it at keyframes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    predictability: Option<&'a [f64]>,
     /// Robots this agent sent its state to (its out-links).
     sent_to: &'a [AgentId],
     tick: u64,
+    /// Its trust in every robot; only while the swarm has at most 20 robots
+    /// (then /agent/ID/trust has it at keyframes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    trust: Option<&'a [f64]>,
+}
+
+/// An agent's whole rows, written at its keyframes (see recording/README.md).
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "swarm.AgentTrust")]
+struct TrustRows<'a> {
+    /// Its predictability of every robot, in [-1, 1].
+    predictability: &'a [f64],
+    tick: u64,
+    /// Its trust in every robot, in [-1, 1].
     trust: &'a [f64],
 }
 
@@ -540,7 +575,7 @@ fn counters_schema(_: &mut SchemaGenerator) -> Schema {
 }
 
 impl<'a> Status<'a> {
-    fn new(tick: u64, a: &'a AgentSnapshot, truth: &RobotState) -> Self {
+    fn new(tick: u64, a: &'a AgentSnapshot, truth: &RobotState, rows: bool) -> Self {
         let s = &a.estimate;
         Status {
             asked: &a.asked,
@@ -555,10 +590,10 @@ impl<'a> Status<'a> {
             hops: a.hops,
             mode: &a.mode,
             position_error_m: s.distance_to(truth),
-            predictability: &a.predictability,
+            predictability: rows.then_some(&a.predictability[..]),
             sent_to: &a.sent_to,
             tick,
-            trust: &a.trust,
+            trust: rows.then_some(&a.trust[..]),
         }
     }
 }

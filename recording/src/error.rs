@@ -24,7 +24,7 @@ pub enum RecordingError {
     #[error("{}: bad swarm metadata: {what}", path.display())]
     BadMetadata { path: PathBuf, what: String },
     #[error(
-        "{}: recording format {found} is not supported (this swarm reads format {})",
+        "{}: recording format {found} is not supported (this swarm reads formats 1 to {})",
         path.display(),
         crate::FORMAT_VERSION
     )]

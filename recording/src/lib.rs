@@ -6,8 +6,10 @@
 //! Foxglove well-known schemas (protobuf) and JSON channels; the swarm tool
 //! itself reads only the `swarm` metadata record and the `/swarm/snapshot`
 //! channel, which carries every
-//! [`TickSnapshot`](swarm_common::snapshot::TickSnapshot) bit for bit. Every channel,
-//! schema and metadata key is listed in `recording/README.md`.
+//! [`TickSnapshot`](swarm_common::snapshot::TickSnapshot) bit for bit,
+//! except that an agent's peer estimates are kept only at its keyframes
+//! (every [`RecordOptions::keyframe_every`] ticks). Every channel, schema
+//! and metadata key is listed in `recording/README.md`.
 //!
 //! The same channels can be served live to Foxglove (its WebSocket
 //! protocol) by the same [`Recorder`], from the same bytes.
@@ -23,6 +25,7 @@ mod reader;
 mod snapshot;
 mod writer;
 
+pub use encode::STATUS_ROWS_MAX_AGENTS;
 pub use error::RecordingError;
 pub use reader::{Recording, read, read_info};
 pub use writer::{Outputs, RecordOptions, Recorder};
@@ -35,13 +38,21 @@ pub const METADATA_NAME: &str = "swarm";
 pub const RECORDING_FILE: &str = "recording.mcap";
 
 /// Version of the layout described in `recording/README.md`; bumped when a
-/// reader of the old layout could no longer read a new file. Format 2 stores
-/// the snapshot's O(N) per-agent rows as typed arrays (see `snapshot.rs`);
-/// [`read`] still reads format 1 files.
-pub const FORMAT_VERSION: &str = "2";
+/// reader of the old layout could no longer read a new file. Format 3
+/// writes the snapshot's O(N) per-agent rows whole only at keyframes and
+/// their changed entries in between (see `snapshot.rs`); [`read`] still
+/// reads format 1 and 2 files.
+pub const FORMAT_VERSION: &str = "3";
 
-/// The previous layout, still read: the snapshot as plain serde → CBOR.
+/// An older layout, still read: every row whole in every snapshot, as
+/// typed arrays.
+const FORMAT_VERSION_2: &str = "2";
+
+/// The first layout, still read: the snapshot as plain serde → CBOR.
 const FORMAT_VERSION_1: &str = "1";
+
+/// Default of [`RecordOptions::keyframe_every`]: 5 s at dt = 0.05 s.
+pub const DEFAULT_KEYFRAME_EVERY: u64 = 100;
 
 /// Topic of the lossless per-tick snapshot.
 pub const SNAPSHOT_TOPIC: &str = "/swarm/snapshot";

@@ -1,7 +1,11 @@
 //! Reading `recording.mcap` back.
 
 use crate::error::RecordingError;
-use crate::{FORMAT_VERSION, FORMAT_VERSION_1, METADATA_NAME, SNAPSHOT_ENCODING, SNAPSHOT_TOPIC};
+use crate::snapshot::RowReader;
+use crate::{
+    FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, METADATA_NAME, SNAPSHOT_ENCODING,
+    SNAPSHOT_TOPIC,
+};
 use mcap::parse_record;
 use mcap::records::{Metadata, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
@@ -14,7 +18,10 @@ use swarm_common::snapshot::{RunInfo, TickSnapshot};
 #[derive(Clone, Debug, PartialEq)]
 pub struct Recording {
     pub info: RunInfo,
-    /// Every recorded tick, in the order written.
+    /// Every recorded tick, in the order written, with every agent's whole
+    /// trust and predictability rows. An agent's `peer_estimates` are
+    /// empty on the ticks that were not one of its keyframes (format 3;
+    /// see recording/README.md), never filled in.
     pub ticks: Vec<TickSnapshot>,
     /// False when the file was cut off (the writer died before finishing):
     /// `ticks` then holds what was flushed before.
@@ -30,6 +37,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     let mut info = None;
     let mut format_1 = false;
     let mut snapshot_channel = None;
+    let mut rows = RowReader::default();
     let mut ticks = Vec::new();
     let mut footer = false;
     let cut_off = scan(path, |record| {
@@ -60,7 +68,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
                 let snap = if format_1 {
                     decode_format_1(&data)
                 } else {
-                    crate::snapshot::decode(&data)
+                    crate::snapshot::decode(&data, &mut rows)
                 }
                 .map_err(bad)?;
                 ticks.push(snap);
@@ -175,7 +183,7 @@ fn decode_format_1(data: &[u8]) -> Result<TickSnapshot, String> {
 
 fn parse_metadata(path: &Path, m: &Metadata) -> Result<RunInfo, RecordingError> {
     let format = m.metadata.get("format").map(String::as_str).unwrap_or("");
-    if format != FORMAT_VERSION && format != FORMAT_VERSION_1 {
+    if ![FORMAT_VERSION, FORMAT_VERSION_2, FORMAT_VERSION_1].contains(&format) {
         return Err(RecordingError::UnsupportedFormat {
             path: path.into(),
             found: format!("{format:?}"),

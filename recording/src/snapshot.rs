@@ -1,37 +1,131 @@
-//! The `/swarm/snapshot` message layout (format 2).
+//! The `/swarm/snapshot` message layout (format 3; format 2 still read).
 //!
-//! Still CBOR through serde, with the field names of
-//! [`TickSnapshot`] and [`AgentSnapshot`], but each agent's three O(N) rows
-//! (`trust`, `predictability`, `peer_estimates`) are RFC 8746 typed arrays
-//! (tag 86: binary64, little endian) instead of arrays of CBOR floats and
-//! maps. At 50 robots those rows are nearly all of a tick's data: per float
-//! CBOR spends a header byte and the encoder and decoder a few dozen
-//! instructions, and each peer estimate repeated the five field names. As raw
-//! bytes the snapshot is about a quarter smaller, encodes and decodes with a
-//! copy, and is still bit-exact (NaN payloads and -0.0 included).
+//! CBOR through serde, with the field names of [`TickSnapshot`] and
+//! [`AgentSnapshot`]. Each agent's O(N) rows (`trust`, `predictability`,
+//! `peer_estimates`) are RFC 8746 typed arrays (tag 86: binary64, little
+//! endian; indices tag 70: uint32, little endian): bit-exact (NaN payloads
+//! and -0.0 included), written and read with a copy.
 //!
-//! `peer_estimates` is one array of 5·N floats, per robot `x, y, theta, v,
-//! omega` in `agent_ids` order. Everything else is the shared types' own
-//! serde form, so their attributes (skipped optional fields, defaults) keep
-//! working. The mirror structs below destructure and build the shared types
-//! exhaustively: a field added to them does not compile until it is added
-//! here too (with `#[serde(default)]` on the reading side, so older format-2
-//! files still read).
+//! Writing every row every tick is O(N²) per tick (at 200 robots, 2 MB a
+//! tick). Format 3 writes an agent's rows in full only at its *keyframes*
+//! (see [`RowMemory::is_keyframe`]) and otherwise only the `trust` and
+//! `predictability` entries whose bits changed since the agent's previous
+//! message, as (`trust_at` indices, `trust` values) pairs; peer estimates,
+//! which every agent's prediction moves on every tick, go only into
+//! keyframes. [`RowReader`] rebuilds the full trust and predictability rows
+//! of every tick exactly; a read-back agent's `peer_estimates` is empty on
+//! its ticks without a keyframe.
+//!
+//! A format-2 message is a format-3 keyframe without the `keyframe` field,
+//! so both decode through the same mirror structs. The mirror structs below
+//! destructure and build the shared types exhaustively: a field added to
+//! them does not compile until it is added here too (with
+//! `#[serde(default)]` on the reading side, so older files still read).
 
 use serde::de::{self, Deserializer, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
-use swarm_common::results::{AgentCounters, EventRecord};
+use swarm_common::results::{AgentCounters, EventKind, EventRecord};
+use swarm_common::scenario::Target;
 use swarm_common::snapshot::{AgentSnapshot, TickSnapshot};
 use swarm_common::{AgentId, RobotState};
 
 /// CBOR tag of a typed array of little-endian binary64 (RFC 8746).
 const F64_LE: u64 = 86;
 
+/// CBOR tag of a typed array of little-endian uint32 (RFC 8746).
+const U32_LE: u64 = 70;
+
 /// Floats per robot state in `peer_estimates`.
 const STATE_LEN: usize = 5;
 
-/// Encodes `snap` (format 2) at the end of `out`.
-pub(crate) fn encode(snap: &TickSnapshot, out: &mut Vec<u8>) -> Result<(), String> {
+/// One agent's trust and predictability rows as last written or read.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Rows {
+    trust: Vec<f64>,
+    predictability: Vec<f64>,
+}
+
+/// What the writer remembers between ticks: each agent's rows as last
+/// written, and which agents write a keyframe at the tick being encoded.
+pub(crate) struct RowMemory {
+    keyframe_every: u64,
+    ids: Vec<AgentId>,
+    /// None after a tick without the agent's report.
+    last: Vec<Option<Rows>>,
+    keyframes: Vec<bool>,
+}
+
+impl RowMemory {
+    /// `keyframe_every` 0 is taken as 1 (every tick a keyframe).
+    pub fn new(ids: &[AgentId], keyframe_every: u64) -> Self {
+        Self {
+            keyframe_every: keyframe_every.max(1),
+            ids: ids.to_vec(),
+            last: vec![None; ids.len()],
+            keyframes: vec![false; ids.len()],
+        }
+    }
+
+    /// Decides which agents of `snap` write their full rows. Agent index i
+    /// does at the ticks with tick mod K = i mod K (K = `keyframe_every`;
+    /// spread so that no tick carries every agent's rows), at its first
+    /// report after ticks without one (the start, a kill, a lost report),
+    /// at a restart or rejoin event of its own, and when its rows changed
+    /// length.
+    pub fn plan(&mut self, snap: &TickSnapshot) {
+        let k = self.keyframe_every;
+        for (i, (agent, keyframe)) in snap.agents.iter().zip(&mut self.keyframes).enumerate() {
+            let Some(agent) = agent else {
+                *keyframe = false;
+                continue;
+            };
+            let id = self.ids[i];
+            let restarted = snap.events.iter().any(|e| {
+                e.id == Target::Agent(id)
+                    && matches!(e.kind, EventKind::Restart | EventKind::Rejoin)
+            });
+            *keyframe = snap.tick % k == i as u64 % k
+                || restarted
+                || self.last[i].as_ref().is_none_or(|last| {
+                    last.trust.len() != agent.trust.len()
+                        || last.predictability.len() != agent.predictability.len()
+                });
+        }
+    }
+
+    /// Whether agent index `i` writes a keyframe at the tick last planned.
+    pub fn is_keyframe(&self, i: usize) -> bool {
+        self.keyframes[i]
+    }
+
+    /// The tick has been written: its rows are what later changes are
+    /// taken against.
+    fn remember(&mut self, snap: &TickSnapshot) {
+        for (agent, last) in snap.agents.iter().zip(&mut self.last) {
+            match (agent, last) {
+                (None, last) => *last = None,
+                (Some(a), Some(rows)) => {
+                    rows.trust.clone_from(&a.trust);
+                    rows.predictability.clone_from(&a.predictability);
+                }
+                (Some(a), last) => {
+                    *last = Some(Rows {
+                        trust: a.trust.clone(),
+                        predictability: a.predictability.clone(),
+                    })
+                }
+            }
+        }
+    }
+}
+
+/// Encodes `snap` (format 3) at the end of `out`, with the keyframes
+/// `memory` planned for it, and remembers its rows.
+pub(crate) fn encode(
+    snap: &TickSnapshot,
+    memory: &mut RowMemory,
+    out: &mut Vec<u8>,
+) -> Result<(), String> {
     let TickSnapshot {
         tick,
         time_s,
@@ -40,22 +134,44 @@ pub(crate) fn encode(snap: &TickSnapshot, out: &mut Vec<u8>) -> Result<(), Strin
         events,
         contacts,
     } = snap;
+    if agents.len() != memory.last.len() {
+        return Err(format!(
+            "{} agents, the recording has {}",
+            agents.len(),
+            memory.last.len()
+        ));
+    }
     let wire = TickOut {
         tick: *tick,
         time_s: *time_s,
         truth,
         agents: agents
             .iter()
-            .map(|a| a.as_ref().map(AgentOut::new))
+            .enumerate()
+            .map(|(i, a)| {
+                a.as_ref().map(|a| match &memory.last[i] {
+                    Some(last) if !memory.keyframes[i] => AgentOut::changes(a, last),
+                    _ => AgentOut::keyframe(a),
+                })
+            })
             .collect(),
         events,
         contacts,
     };
-    ciborium::into_writer(&wire, out).map_err(|e| e.to_string())
+    ciborium::into_writer(&wire, out).map_err(|e| e.to_string())?;
+    memory.remember(snap);
+    Ok(())
 }
 
-/// Decodes one format-2 snapshot; the whole of `data` must be used.
-pub(crate) fn decode(data: &[u8]) -> Result<TickSnapshot, String> {
+/// Rebuilds the full rows from keyframes and changes, tick after tick.
+#[derive(Default)]
+pub(crate) struct RowReader {
+    last: Vec<Option<Rows>>,
+}
+
+/// Decodes one format-2 or format-3 snapshot, the next of the file; the
+/// whole of `data` must be used.
+pub(crate) fn decode(data: &[u8], rows: &mut RowReader) -> Result<TickSnapshot, String> {
     let mut rest = data;
     let TickIn {
         tick,
@@ -68,9 +184,18 @@ pub(crate) fn decode(data: &[u8]) -> Result<TickSnapshot, String> {
     if !rest.is_empty() {
         return Err(format!("{} trailing bytes after the snapshot", rest.len()));
     }
+    if rows.last.len() < agents.len() {
+        rows.last.resize(agents.len(), None);
+    }
     let agents = agents
         .into_iter()
-        .map(|a| a.map(AgentIn::into_snapshot).transpose())
+        .zip(&mut rows.last)
+        .enumerate()
+        .map(|(i, (a, last))| {
+            a.map(|a| a.into_snapshot(last))
+                .transpose()
+                .map_err(|e| format!("agent {}: {e}", i + 1))
+        })
         .collect::<Result<_, _>>()?;
     Ok(TickSnapshot {
         tick,
@@ -107,16 +232,24 @@ struct AgentOut<'a> {
     mode: &'a Option<String>,
     estimate: &'a RobotState,
     hops: u32,
+    /// Full rows and peer estimates; otherwise changes only.
+    keyframe: bool,
+    /// The whole row at a keyframe, else the values at `trust_at`.
     trust: F64Array,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    trust_at: Option<U32Array>,
     predictability: F64Array,
-    peer_estimates: F64Array,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    predictability_at: Option<U32Array>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    peer_estimates: Option<F64Array>,
     asked: &'a [AgentId],
     sent_to: &'a [AgentId],
     counters: &'a AgentCounters,
 }
 
 impl<'a> AgentOut<'a> {
-    fn new(a: &'a AgentSnapshot) -> Self {
+    fn keyframe(a: &'a AgentSnapshot) -> Self {
         let AgentSnapshot {
             mode,
             estimate,
@@ -132,18 +265,73 @@ impl<'a> AgentOut<'a> {
             mode,
             estimate,
             hops: *hops,
+            keyframe: true,
             trust: F64Array::from_iter(trust.iter().copied()),
+            trust_at: None,
             predictability: F64Array::from_iter(predictability.iter().copied()),
-            peer_estimates: F64Array::from_iter(
+            predictability_at: None,
+            peer_estimates: Some(F64Array::from_iter(
                 peer_estimates
                     .iter()
                     .flat_map(|s| [s.x, s.y, s.theta, s.v, s.omega]),
-            ),
+            )),
             asked,
             sent_to,
             counters,
         }
     }
+
+    /// The entries of `a`'s rows whose bits differ from `last` (same
+    /// lengths: `RowMemory::plan` makes a keyframe otherwise).
+    fn changes(a: &'a AgentSnapshot, last: &Rows) -> Self {
+        let (trust_at, trust) = changed(&a.trust, &last.trust);
+        let (predictability_at, predictability) = changed(&a.predictability, &last.predictability);
+        AgentOut {
+            trust,
+            trust_at: Some(trust_at),
+            predictability,
+            predictability_at: Some(predictability_at),
+            peer_estimates: None,
+            keyframe: false,
+            ..AgentOut::keyframe_fields(a)
+        }
+    }
+
+    /// The fields written the same way in keyframes and changes, with
+    /// empty rows.
+    fn keyframe_fields(a: &'a AgentSnapshot) -> Self {
+        AgentOut {
+            mode: &a.mode,
+            estimate: &a.estimate,
+            hops: a.hops,
+            keyframe: true,
+            trust: F64Array(Vec::new()),
+            trust_at: None,
+            predictability: F64Array(Vec::new()),
+            predictability_at: None,
+            peer_estimates: None,
+            asked: &a.asked,
+            sent_to: &a.sent_to,
+            counters: &a.counters,
+        }
+    }
+}
+
+/// The indices and values of `row`'s entries whose bits differ from `last`.
+fn changed(row: &[f64], last: &[f64]) -> (U32Array, F64Array) {
+    let (mut at, mut values) = (Vec::new(), Vec::new());
+    for (j, (new, old)) in row.iter().zip(last).enumerate() {
+        if new.to_bits() != old.to_bits() {
+            at.extend_from_slice(&(j as u32).to_le_bytes());
+            values.extend_from_slice(&new.to_le_bytes());
+        }
+    }
+    (U32Array(at), F64Array(values))
+}
+
+/// A format-2 message has no `keyframe` field: every row in it is full.
+fn format_2_keyframe() -> bool {
+    true
 }
 
 #[derive(Deserialize)]
@@ -151,29 +339,69 @@ struct AgentIn {
     mode: Option<String>,
     estimate: RobotState,
     hops: u32,
+    #[serde(default = "format_2_keyframe")]
+    keyframe: bool,
     trust: F64Array,
+    #[serde(default)]
+    trust_at: Option<U32Array>,
     predictability: F64Array,
-    peer_estimates: F64Array,
+    #[serde(default)]
+    predictability_at: Option<U32Array>,
+    #[serde(default)]
+    peer_estimates: Option<F64Array>,
     asked: Vec<AgentId>,
     sent_to: Vec<AgentId>,
     counters: AgentCounters,
 }
 
 impl AgentIn {
-    fn into_snapshot(self) -> Result<AgentSnapshot, String> {
-        let peers = self.peer_estimates.to_f64s("peer_estimates")?;
+    /// The agent's snapshot, its rows rebuilt on `last` (its rows as of its
+    /// previous message), which it then updates.
+    fn into_snapshot(self, last: &mut Option<Rows>) -> Result<AgentSnapshot, String> {
+        let rows = if self.keyframe {
+            if self.trust_at.is_some() || self.predictability_at.is_some() {
+                return Err("a keyframe with row changes".into());
+            }
+            if self.peer_estimates.is_none() {
+                return Err("a keyframe without peer estimates".into());
+            }
+            Rows {
+                trust: self.trust.to_f64s("trust")?,
+                predictability: self.predictability.to_f64s("predictability")?,
+            }
+        } else {
+            let Some(mut rows) = last.take() else {
+                return Err("row changes before the agent's first keyframe".into());
+            };
+            let (Some(trust_at), Some(predictability_at)) = (self.trust_at, self.predictability_at)
+            else {
+                return Err("changes without their indices".into());
+            };
+            apply(&mut rows.trust, &trust_at, &self.trust, "trust")?;
+            apply(
+                &mut rows.predictability,
+                &predictability_at,
+                &self.predictability,
+                "predictability",
+            )?;
+            rows
+        };
+        let peers = match self.peer_estimates {
+            Some(p) => p.to_f64s("peer_estimates")?,
+            None => Vec::new(),
+        };
         if peers.len() % STATE_LEN != 0 {
             return Err(format!(
                 "peer_estimates holds {} floats, not a multiple of {STATE_LEN}",
                 peers.len()
             ));
         }
-        Ok(AgentSnapshot {
+        let snapshot = AgentSnapshot {
             mode: self.mode,
             estimate: self.estimate,
             hops: self.hops,
-            trust: self.trust.to_f64s("trust")?,
-            predictability: self.predictability.to_f64s("predictability")?,
+            trust: rows.trust.clone(),
+            predictability: rows.predictability.clone(),
             peer_estimates: peers
                 .chunks_exact(STATE_LEN)
                 .map(|s| RobotState {
@@ -187,7 +415,61 @@ impl AgentIn {
             asked: self.asked,
             sent_to: self.sent_to,
             counters: self.counters,
-        })
+        };
+        *last = Some(rows);
+        Ok(snapshot)
+    }
+}
+
+/// Sets `row[at[k]] = values[k]` for every k.
+fn apply(row: &mut [f64], at: &U32Array, values: &F64Array, what: &str) -> Result<(), String> {
+    let at = at.to_u32s(what)?;
+    let values = values.to_f64s(what)?;
+    if at.len() != values.len() {
+        return Err(format!(
+            "{} {what} indices for {} values",
+            at.len(),
+            values.len()
+        ));
+    }
+    let len = row.len();
+    for (&j, v) in at.iter().zip(values) {
+        *row.get_mut(j as usize)
+            .ok_or_else(|| format!("{what} index {j} is outside the row of {len}"))? = v;
+    }
+    Ok(())
+}
+
+/// A tag-70 typed array: the indices' little-endian bytes.
+struct U32Array(Vec<u8>);
+
+impl U32Array {
+    fn to_u32s(&self, what: &str) -> Result<Vec<u32>, String> {
+        if self.0.len() % 4 != 0 {
+            return Err(format!(
+                "{what}_at is a uint32 array of {} bytes, not a multiple of 4",
+                self.0.len()
+            ));
+        }
+        Ok(self
+            .0
+            .chunks_exact(4)
+            .map(|b| u32::from_le_bytes(b.try_into().expect("4-byte chunk")))
+            .collect())
+    }
+}
+
+impl Serialize for U32Array {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        ciborium::tag::Required::<_, U32_LE>(Bytes(&self.0)).serialize(serializer)
+    }
+}
+
+impl<'de> Deserialize<'de> for U32Array {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let ciborium::tag::Required(ByteBuf(bytes)) =
+            ciborium::tag::Required::<ByteBuf, U32_LE>::deserialize(deserializer)?;
+        Ok(U32Array(bytes))
     }
 }
 
@@ -264,6 +546,132 @@ impl<'de> Deserialize<'de> for ByteBuf {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_common::results::EventRecord;
+
+    /// Three agents; agent index 1 is missing at ticks 3 and 4, and
+    /// restarted (an event) at tick 8 without a gap.
+    fn tick(t: u64) -> TickSnapshot {
+        let agent = |i: usize| AgentSnapshot {
+            // Entry 2 changes at every tick, entry 0 never; entry 1 flips
+            // between 0.0 and -0.0 (equal, but not the same bits).
+            trust: vec![
+                1.0,
+                if t % 2 == 0 { 0.0 } else { -0.0 },
+                0.5 - t as f64 * 0.01,
+            ],
+            predictability: vec![-1.0, -1.0, (t / 3) as f64 * 0.1 - 0.5 + i as f64 * 0.01],
+            peer_estimates: (0..3)
+                .map(|j| RobotState::at_rest(t as f64, j as f64, i as f64))
+                .collect(),
+            hops: t as u32,
+            ..Default::default()
+        };
+        TickSnapshot {
+            tick: t,
+            time_s: t as f64 * 0.05,
+            truth: vec![RobotState::at_rest(1.0, 2.0, 0.5); 3],
+            agents: (0..3)
+                .map(|i| (i != 1 || !(3..5).contains(&t)).then(|| agent(i)))
+                .collect(),
+            events: if t == 8 {
+                vec![EventRecord::new(t, EventKind::Restart, Target::Agent(2))]
+            } else {
+                Vec::new()
+            },
+            contacts: Vec::new(),
+        }
+    }
+
+    /// Writes ticks 0..ticks with keyframes every `k`; returns each
+    /// message and which agents it keyframed.
+    fn write(ticks: u64, k: u64) -> Vec<(Vec<u8>, Vec<bool>)> {
+        let mut memory = RowMemory::new(&[1, 2, 3], k);
+        (0..ticks)
+            .map(|t| {
+                let snap = tick(t);
+                memory.plan(&snap);
+                let keyframes = (0..3).map(|i| memory.is_keyframe(i)).collect();
+                let mut out = Vec::new();
+                encode(&snap, &mut memory, &mut out).unwrap();
+                (out, keyframes)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn keyframes_come_in_turn_at_a_first_report_and_at_a_restart() {
+        let keyframes: Vec<Vec<bool>> = write(12, 5).into_iter().map(|(_, k)| k).collect();
+        let of = |i: usize| -> Vec<u64> { (0..12).filter(|&t| keyframes[t as usize][i]).collect() };
+        assert_eq!(of(0), [0, 5, 10]);
+        // Index 1: first report, its turns (1, 6, 11), back after the gap
+        // (5), the restart at 8.
+        assert_eq!(of(1), [0, 1, 5, 6, 8, 11]);
+        assert_eq!(of(2), [0, 2, 7]);
+        assert!(
+            !keyframes[3][1] && !keyframes[4][1],
+            "no keyframe while missing"
+        );
+    }
+
+    #[test]
+    fn the_rows_are_rebuilt_exactly_and_peer_estimates_kept_at_keyframes() {
+        let messages = write(12, 5);
+        let mut reader = RowReader::default();
+        for (t, (bytes, keyframes)) in messages.iter().enumerate() {
+            let back = decode(bytes, &mut reader).unwrap();
+            let want = tick(t as u64);
+            assert_eq!(back.agents.len(), 3);
+            for (i, (b, w)) in back.agents.iter().zip(&want.agents).enumerate() {
+                let (Some(b), Some(w)) = (b, w) else {
+                    assert_eq!(b.is_none(), w.is_none(), "tick {t} agent {i}");
+                    continue;
+                };
+                let bits = |r: &[f64]| r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&b.trust), bits(&w.trust), "trust, tick {t} agent {i}");
+                assert_eq!(bits(&b.predictability), bits(&w.predictability));
+                if keyframes[i] {
+                    assert_eq!(b, w, "tick {t} agent {i}");
+                } else {
+                    assert!(b.peer_estimates.is_empty(), "tick {t} agent {i}");
+                    assert_eq!(
+                        AgentSnapshot {
+                            peer_estimates: w.peer_estimates.clone(),
+                            ..b.clone()
+                        },
+                        *w
+                    );
+                }
+            }
+        }
+        // Changes are the changed entries (two, and the sign flip), not the
+        // rows: tick 9 (no keyframe) is smaller than tick 10 (one).
+        assert!(messages[9].0.len() < messages[10].0.len());
+    }
+
+    #[test]
+    fn changes_without_a_keyframe_before_them_are_refused() {
+        let messages = write(3, 5);
+        let mut reader = RowReader::default();
+        // Tick 1 holds agent index 0's changes; read without tick 0.
+        let e = decode(&messages[1].0, &mut reader).unwrap_err();
+        assert!(e.contains("before the agent's first keyframe"), "{e}");
+    }
+
+    #[test]
+    fn every_tick_is_a_keyframe_with_keyframe_every_1() {
+        for k in [1, 0] {
+            for (t, (_, keyframes)) in write(6, k).iter().enumerate() {
+                let present: Vec<bool> =
+                    tick(t as u64).agents.iter().map(Option::is_some).collect();
+                assert_eq!(*keyframes, present, "tick {t}, keyframe_every {k}");
+            }
+        }
+    }
+}
+
 /// Property tests of the snapshot decoder: any bytes (here: a real
 /// snapshot's encoding with bytes changed, cut or appended) decode to a
 /// snapshot or an error, never a panic or an abort.
@@ -274,14 +682,14 @@ mod properties {
     use swarm_common::RobotState;
     use swarm_common::snapshot::AgentSnapshot;
 
-    fn encoded() -> Vec<u8> {
-        let snap = TickSnapshot {
-            tick: 7,
+    fn snap(tick: u64, trust_1: f64) -> TickSnapshot {
+        TickSnapshot {
+            tick,
             time_s: 0.35,
             truth: vec![RobotState::at_rest(1.0, 2.0, 0.5); 3],
             agents: vec![
                 Some(AgentSnapshot {
-                    trust: vec![1.0, 0.5, -0.25],
+                    trust: vec![1.0, trust_1, -0.25],
                     predictability: vec![0.0, 0.5, 1.0],
                     peer_estimates: vec![RobotState::at_rest(1.0, 2.0, 0.5); 3],
                     asked: vec![2],
@@ -294,11 +702,25 @@ mod properties {
             ],
             events: Vec::new(),
             contacts: vec![(1, 2)],
-        };
-        let mut out = Vec::new();
-        encode(&snap, &mut out).unwrap();
-        assert_eq!(decode(&out).unwrap(), snap);
-        out
+        }
+    }
+
+    /// A keyframe (tick 0) and a message of changes (tick 1).
+    fn encoded() -> [Vec<u8>; 2] {
+        let mut memory = RowMemory::new(&[1, 2, 3], 100);
+        let mut reader = RowReader::default();
+        [snap(0, 0.5), snap(1, 0.25)].map(|s| {
+            let mut out = Vec::new();
+            memory.plan(&s);
+            encode(&s, &mut memory, &mut out).unwrap();
+            let mut back = decode(&out, &mut reader).unwrap();
+            if s.tick == 1 {
+                back.agents[0].as_mut().unwrap().peer_estimates =
+                    s.agents[0].as_ref().unwrap().peer_estimates.clone();
+            }
+            assert_eq!(back, s);
+            out
+        })
     }
 
     proptest! {
@@ -306,12 +728,20 @@ mod properties {
 
         #[test]
         fn damaged_snapshots_decode_or_fail(
+            changes in any::<bool>(),
             flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 0..6),
             cut in any::<prop::sample::Index>(),
             truncate in any::<bool>(),
             extra in prop::collection::vec(any::<u8>(), 0..4),
         ) {
-            let mut bytes = encoded();
+            let [keyframe, later] = encoded();
+            let mut reader = RowReader::default();
+            let mut bytes = if changes {
+                decode(&keyframe, &mut reader).unwrap();
+                later
+            } else {
+                keyframe
+            };
             for (at, value) in flips {
                 let i = at.index(bytes.len());
                 bytes[i] = value;
@@ -320,7 +750,7 @@ mod properties {
                 bytes.truncate(cut.index(bytes.len()));
             }
             bytes.extend(extra);
-            let _ = decode(&bytes);
+            let _ = decode(&bytes, &mut reader);
         }
     }
 }

@@ -23,6 +23,11 @@ pub struct RecordOptions {
     /// Wall-clock time after which a tick closes the current chunk and
     /// flushes it to the file, bounding what a crash can lose.
     pub flush_interval: Duration,
+    /// Every agent writes its whole trust, predictability and peer-estimate
+    /// rows once in this many ticks (and at its first report after a gap or
+    /// a restart), only the changed entries in between (recording/README.md,
+    /// "Rows"); 1 writes them every tick.
+    pub keyframe_every: u64,
 }
 
 impl Default for RecordOptions {
@@ -30,6 +35,7 @@ impl Default for RecordOptions {
         Self {
             frame_every: 20,
             flush_interval: Duration::from_secs(1),
+            keyframe_every: crate::DEFAULT_KEYFRAME_EVERY,
         }
     }
 }
@@ -77,7 +83,7 @@ impl Recorder {
         info: &RunInfo,
         options: RecordOptions,
     ) -> Result<Recorder, RecordingError> {
-        let encoder = TickEncoder::new(info);
+        let encoder = TickEncoder::new(info, options.keyframe_every);
         let file = FileOutput::create(path, info, &encoder)?;
         Ok(Recorder {
             encoder,
@@ -94,7 +100,7 @@ impl Recorder {
         info: &RunInfo,
         options: RecordOptions,
     ) -> Result<Option<Recorder>, RecordingError> {
-        let encoder = TickEncoder::new(info);
+        let encoder = TickEncoder::new(info, options.keyframe_every);
         let file = match &outputs.file {
             Some(path) => Some(FileOutput::create(path, info, &encoder)?),
             None => None,

@@ -64,6 +64,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
             frame_every: FRAME_EVERY,
             // Several chunks, so the reader has to join them.
             flush_interval: Duration::ZERO,
+            keyframe_every: 5,
         },
     )
     .unwrap();
@@ -119,9 +120,13 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
             )
         })
         .collect();
+    let trust_topics: Vec<String> = ids.iter().map(|id| format!("/agent/{id}/trust")).collect();
     for (estimate, status) in &agent_topics {
         expected.push((estimate, Some("foxglove.PoseInFrame"), "protobuf"));
         expected.push((status, Some("swarm.AgentStatus"), "json"));
+    }
+    for trust in &trust_topics {
+        expected.push((trust, Some("swarm.AgentTrust"), "json"));
     }
     assert_eq!(channels.len(), expected.len(), "{:?}", channels.keys());
     for (topic, schema, encoding) in &expected {
@@ -167,6 +172,17 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
         assert_eq!(ticks_of(status), alive(i), "{status}");
     }
     assert!(alive(1).len() < all.len(), "the test data has a dead agent");
+    // Whole rows at each agent's keyframes: its turn every 5 ticks (tick
+    // mod 5 = its index mod 5) and its first report after a gap.
+    for (i, trust) in trust_topics.iter().enumerate() {
+        let keyframes: Vec<u64> = alive(i)
+            .into_iter()
+            .filter(|&t| {
+                t % 5 == i as u64 % 5 || t == 0 || snaps[t as usize - 1].agents[i].is_none()
+            })
+            .collect();
+        assert_eq!(ticks_of(trust), keyframes, "{trust}");
+    }
     let frame_ticks: Vec<u64> = all
         .iter()
         .copied()
@@ -276,7 +292,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
     let meta = &report["metadata"]["swarm"];
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["mode"], "sim");
-    assert_eq!(meta["format"], "2");
+    assert_eq!(meta["format"], "3");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
     let scenario: swarm_common::scenario::Scenario =
         toml::from_str(meta["scenario_toml"].as_str().unwrap()).unwrap();

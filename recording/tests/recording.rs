@@ -71,10 +71,14 @@ fn write_ticks(
     (rec, snaps)
 }
 
+/// Every tick a keyframe, so what is read back is what was written, peer
+/// estimates included (`rows_are_rebuilt_exactly_between_keyframes` tests
+/// the others).
 fn options(frame_every: u64) -> RecordOptions {
     RecordOptions {
         frame_every,
         flush_interval: Duration::from_secs(3600),
+        keyframe_every: 1,
     }
 }
 
@@ -130,7 +134,7 @@ fn read_gives_back_exactly_what_was_written() {
     let meta = swarm_metadata(&path);
     let from_toml: Scenario = toml::from_str(&meta["scenario_toml"]).unwrap();
     assert_eq!(from_toml, info.scenario);
-    assert_eq!(meta["format"], "2");
+    assert_eq!(meta["format"], "3");
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
 }
@@ -257,6 +261,7 @@ fn the_flush_interval_bounds_what_a_crash_loses() {
     let every_tick = RecordOptions {
         frame_every: 3,
         flush_interval: Duration::ZERO,
+        keyframe_every: 1,
     };
     let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
     std::mem::forget(rec);
@@ -283,6 +288,7 @@ fn a_file_cut_anywhere_reads_as_a_prefix_or_fails_clearly() {
     let every_tick = RecordOptions {
         frame_every: 3,
         flush_interval: Duration::ZERO,
+        keyframe_every: 1,
     };
     let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
     rec.finish().unwrap();
@@ -471,4 +477,245 @@ fn every_json_message_fits_the_schema_its_channel_declares() {
     for id in info.scenario.agent_ids() {
         assert!(checked[&format!("/agent/{id}/status")] >= TICKS as usize - 3);
     }
+}
+
+/// The ticks at which agent index `i` of `ticks` wrote a keyframe: those
+/// whose read-back snapshot has peer estimates.
+fn keyframe_ticks(ticks: &[TickSnapshot], i: usize) -> Vec<u64> {
+    ticks
+        .iter()
+        .filter(|t| {
+            t.agents[i]
+                .as_ref()
+                .is_some_and(|a| !a.peer_estimates.is_empty())
+        })
+        .map(|t| t.tick)
+        .collect()
+}
+
+#[test]
+fn rows_are_rebuilt_exactly_between_keyframes() {
+    let info = common::info(3);
+    let path = tmp("keyframes.mcap");
+    let options = RecordOptions {
+        keyframe_every: 4,
+        ..options(0)
+    };
+    let (rec, snaps) = write_ticks(&path, &info, options, 0..TICKS, None);
+    rec.finish().unwrap();
+    let back = read(&path).unwrap();
+    assert_eq!(back.ticks.len(), snaps.len());
+    let bits = |row: &[f64]| row.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for (b, w) in back.ticks.iter().zip(&snaps) {
+        assert_eq!(
+            (&b.truth, &b.events, &b.contacts),
+            (&w.truth, &w.events, &w.contacts)
+        );
+        let tick = w.tick;
+        for (i, (b, w)) in b.agents.iter().zip(&w.agents).enumerate() {
+            let (Some(b), Some(w)) = (b, w) else {
+                assert_eq!(b.is_none(), w.is_none());
+                continue;
+            };
+            // The synthetic trust changes every entry every tick: all of it
+            // travels as changes between keyframes, bit for bit.
+            assert_eq!(bits(&b.trust), bits(&w.trust), "tick {tick} agent {i}");
+            assert_eq!(bits(&b.predictability), bits(&w.predictability));
+            assert_eq!(
+                (&b.mode, &b.estimate, b.hops),
+                (&w.mode, &w.estimate, w.hops)
+            );
+            assert_eq!(
+                (&b.asked, &b.sent_to, &b.counters),
+                (&w.asked, &w.sent_to, &w.counters)
+            );
+            if !b.peer_estimates.is_empty() {
+                assert_eq!(b.peer_estimates, w.peer_estimates);
+            }
+        }
+    }
+    // Each agent's turn (tick mod 4 = index mod 4) and its first report;
+    // agent 2 (index 1), dead on ticks 5..8, again at its return (8, also
+    // its restart event).
+    assert_eq!(keyframe_ticks(&back.ticks, 0), [0, 4, 8]);
+    assert_eq!(keyframe_ticks(&back.ticks, 1), [0, 1, 8, 9]);
+    assert_eq!(keyframe_ticks(&back.ticks, 2), [0, 2, 6, 10]);
+    let topics = messages(&path);
+    let trust_ticks = |id: u32| -> Vec<u64> {
+        let topic = format!("/agent/{id}/trust");
+        topics
+            .iter()
+            .filter(|(t, _)| *t == topic)
+            .map(|(_, ns)| ns / 50_000_000)
+            .collect()
+    };
+    assert_eq!(trust_ticks(1), [0, 4, 8], "/agent/ID/trust at keyframes");
+    assert_eq!(trust_ticks(2), [0, 1, 8, 9]);
+}
+
+/// A run whose trust rows change in one entry a tick and whose
+/// predictability rows do not change (as in a settled swarm).
+fn sparse_snapshot(info: &RunInfo, tick: u64) -> TickSnapshot {
+    let mut snap = common::snapshot(info, tick);
+    let n = snap.agents.len();
+    for agent in snap.agents.iter_mut().flatten() {
+        for (j, t) in agent.trust.iter_mut().enumerate() {
+            *t = if j == tick as usize % n {
+                0.5 - tick as f64 * 1e-3
+            } else {
+                1.0
+            };
+        }
+        agent.predictability.fill(-1.0);
+    }
+    snap
+}
+
+#[test]
+fn the_snapshot_grows_with_the_changes_not_the_rows() {
+    let n = 30;
+    let info = common::info(n);
+    let ticks: Vec<TickSnapshot> = (0..40).map(|t| sparse_snapshot(&info, t)).collect();
+    let snapshot_bytes = |keyframe_every: u64| {
+        let path = tmp(&format!("sparse-{keyframe_every}.mcap"));
+        let mut rec = Recorder::create(
+            &path,
+            &info,
+            RecordOptions {
+                keyframe_every,
+                ..options(0)
+            },
+        )
+        .unwrap();
+        for snap in &ticks {
+            rec.record(snap).unwrap();
+        }
+        rec.finish().unwrap();
+        let back = read(&path).unwrap();
+        for (b, w) in back.ticks.iter().zip(&ticks) {
+            for (b, w) in b.agents.iter().zip(&w.agents) {
+                if let (Some(b), Some(w)) = (b, w) {
+                    assert_eq!((&b.trust, &b.predictability), (&w.trust, &w.predictability));
+                }
+            }
+        }
+        let bytes = std::fs::read(&*path).unwrap();
+        let mut per_topic = BTreeMap::<String, (usize, usize)>::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let entry = per_topic.entry(m.channel.topic.clone()).or_default();
+            entry.0 += 1;
+            // Every status leaves the rows out above 20 robots.
+            if m.channel.topic.ends_with("/status") {
+                let status: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                assert!(status.get("trust").is_none() && status.get("predictability").is_none());
+            }
+            // Ticks after the first, which is every agent's keyframe.
+            if m.log_time > 0 {
+                entry.1 += m.data.len();
+            }
+        }
+        per_topic
+    };
+    let every_tick = snapshot_bytes(1);
+    let changes = snapshot_bytes(1000);
+    let snapshot = |t: &BTreeMap<String, (usize, usize)>| t["/swarm/snapshot"].1;
+    // Whole rows are 7·N floats of 8 bytes per agent and tick; the changes
+    // one entry and two empty arrays. Nearly all of the rows' bytes are
+    // saved (the agent ticks after the first, agent 2's gap of 3 left out).
+    let agent_ticks = (39 * n - 3) as f64;
+    let saved = (snapshot(&every_tick) - snapshot(&changes)) as f64 / agent_ticks;
+    assert!(
+        saved > 0.9 * (7 * n * 8) as f64,
+        "{saved} bytes saved per agent and tick ({} vs {})",
+        snapshot(&changes),
+        snapshot(&every_tick)
+    );
+    assert_eq!(every_tick["/agent/1/trust"].0, 40);
+    assert_eq!(changes["/agent/1/trust"].0, 1, "the first tick only");
+}
+
+#[test]
+fn format_2_files_still_read() {
+    // Format 2 wrote every agent's rows whole in every snapshot, as typed
+    // arrays, without a `keyframe` field; build such a file by hand.
+    use ciborium::Value;
+    let typed = |values: Vec<f64>| {
+        Value::Tag(
+            86,
+            Box::new(Value::Bytes(
+                values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            )),
+        )
+    };
+    let info = common::info(3);
+    let snaps: Vec<TickSnapshot> = (0..TICKS).map(|t| common::snapshot(&info, t)).collect();
+    let path = tmp("format2.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&path).unwrap(),
+    ))
+    .unwrap();
+    w.write_metadata(&mcap::records::Metadata {
+        name: "swarm".into(),
+        metadata: BTreeMap::from([
+            ("format".into(), "2".into()),
+            (
+                "run_info_json".into(),
+                serde_json::to_string(&info).unwrap(),
+            ),
+        ]),
+    })
+    .unwrap();
+    let channel = w
+        .add_channel(0, "/swarm/snapshot", "cbor", &BTreeMap::new())
+        .unwrap();
+    for snap in &snaps {
+        let mut value = Value::serialized(snap).unwrap();
+        let Value::Map(fields) = &mut value else {
+            panic!("a map")
+        };
+        let (_, Value::Array(agents)) = fields
+            .iter_mut()
+            .find(|(k, _)| k.as_text() == Some("agents"))
+            .unwrap()
+        else {
+            panic!("agents")
+        };
+        for (agent, want) in agents.iter_mut().zip(&snap.agents) {
+            let (Value::Map(agent), Some(want)) = (agent, want) else {
+                continue;
+            };
+            for (key, v) in agent.iter_mut() {
+                match key.as_text().unwrap() {
+                    "trust" => *v = typed(want.trust.clone()),
+                    "predictability" => *v = typed(want.predictability.clone()),
+                    "peer_estimates" => {
+                        *v = typed(
+                            want.peer_estimates
+                                .iter()
+                                .flat_map(|s| [s.x, s.y, s.theta, s.v, s.omega])
+                                .collect(),
+                        )
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let mut data = Vec::new();
+        ciborium::into_writer(&value, &mut data).unwrap();
+        let time = swarm_recording::log_time_ns(snap.tick, info.scenario.dt);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: snap.tick as u32,
+            log_time: time,
+            publish_time: time,
+        };
+        w.write_to_known_channel(&header, &data).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+
+    let back = read(&path).unwrap();
+    assert!(back.complete);
+    assert_eq!(back.ticks, snaps);
 }

@@ -247,6 +247,7 @@ fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
             "foxglove.PoseInFrame",
         ));
         expected.insert((format!("/agent/{id}/status"), "json", "swarm.AgentStatus"));
+        expected.insert((format!("/agent/{id}/trust"), "json", "swarm.AgentTrust"));
     }
     let advertised: BTreeSet<(String, &str, &str)> = report["channels"]
         .as_array()
