@@ -3,10 +3,12 @@
 //!     cargo bench -p swarm-recording --bench record [-- INPUT [FRAME.gray]]
 //!
 //! Without INPUT: synthetic runs (`tests/common`) of 5 and 50 robots side by
-//! side (the per-tick data is O(N²): trust, predictability and peer-estimate
-//! rows of N per agent), 640x480 frames; SWARM_RECORDING_BENCH_N=5,20,50 picks
-//! other sizes and SWARM_RECORDING_BENCH_TICKS the run length (default 400).
-//! INPUT is either a `recording.mcap` (its ticks are recorded again) or a
+//! side (their trust rows change in every entry every tick, the worst case
+//! for format 3's changes), 640x480 frames; SWARM_RECORDING_BENCH_N=5,20,50
+//! picks other sizes and SWARM_RECORDING_BENCH_TICKS the run length
+//! (default 400). INPUT is either a `recording.mcap` (its ticks are
+//! recorded again; a format-3 file holds peer estimates at keyframes only,
+//! so its keyframes are recorded smaller than the run's were) or a
 //! SNAPSHOTS.jsonl (a RunInfo JSON line, then one TickSnapshot JSON per line);
 //! FRAME.gray is one raw mono8 frame of the scenario's camera size, recorded
 //! on every decimated tick. The runs are repeated alternately (the machine is
