@@ -644,8 +644,8 @@ impl Agent {
     }
 
     /// [`Self::step`] into `out`, reusing its buffers (its messages' trust
-    /// rows too): with `out` kept by the caller, a step in steady state
-    /// allocates nothing (`agent/tests/allocation_free.rs`).
+    /// rows too) when the caller keeps `out`. Not yet allocation-free in
+    /// steady state: some lists still grow (BENCHMARKS.md).
     pub fn step_into(&mut self, input: &AgentInput<'_>, out: &mut AgentOutput) {
         let mut scratch = std::mem::take(&mut self.scratch);
         self.step_with(input, &mut scratch, out);
@@ -825,12 +825,13 @@ impl Agent {
                 elapsed,
             );
         }
+        // Pruned every tick, whatever the mode: it is filled on every ask.
+        let unanswered = &self.unanswered;
+        self.open_runs.retain(|&j| unanswered[j].is_some());
         // An unresponsive peer is held at neutral trust: not counted on, no
         // vote weight, and not distrusted (silence may be a fault, not
         // intent). It regrows at λ1 per tick once it answers again.
         if self.config.robust_trust() && !taken_over {
-            let unanswered = &self.unanswered;
-            self.open_runs.retain(|&j| unanswered[j].is_some());
             for k in 0..self.open_runs.len() {
                 let j = self.open_runs[k];
                 if j != me && self.is_unresponsive(j, tick) {
@@ -1222,6 +1223,13 @@ impl Agent {
     /// coasting estimate is a guess, and is left out of the predictions.
     fn select_predicted(&mut self, tick: u64) {
         let me = self.config.index;
+        // Pruned every tick, whatever the field: it is filled on every
+        // state heard after a silence.
+        let last_heard = &self.last_heard;
+        self.heard_lately
+            .retain(|&q| last_heard[q].is_some_and(|t| tick - t <= PREDICT_HEARD_TICKS));
+        self.heard_lately.sort_unstable();
+        self.heard_lately.dedup();
         let FieldVariant::Local(local) = self.field_variant else {
             self.predicted.iter_mut().for_each(|p| *p = true);
             return;
@@ -1233,11 +1241,6 @@ impl Agent {
         for &m in &self.members {
             self.predicted[m as usize] = false;
         }
-        let last_heard = &self.last_heard;
-        self.heard_lately
-            .retain(|&q| last_heard[q].is_some_and(|t| tick - t <= PREDICT_HEARD_TICKS));
-        self.heard_lately.sort_unstable();
-        self.heard_lately.dedup();
         self.members.clear();
         let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
         for &q in self.in_reach.iter().chain(&self.heard_lately) {
@@ -2447,6 +2450,55 @@ mod tests {
             }
         }
         (a, asked_at)
+    }
+
+    /// The lists an agent keeps to make its passes cost what it heard or
+    /// asked are pruned every tick in every mode: a peer answering every
+    /// request over a long run leaves them no longer than the swarm.
+    #[test]
+    fn request_and_heard_lists_stay_bounded_in_every_trust_mode() {
+        for mode in [TrustMode::Thesis, TrustMode::Robust] {
+            let mut s = Scenario::thesis_fig56();
+            s.trust.mode = mode;
+            let n = s.agent_ids().len();
+            let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+            let mut asked_at = Vec::new();
+            for tick in 1..=2000u64 {
+                // An answer to each request, but 3 s of silence every 10 s.
+                let silent = tick % 200 >= 140;
+                let states: Vec<PeerState> =
+                    if asked_at.contains(&(tick.saturating_sub(2))) && !silent {
+                        vec![state_from(&s, 3, 2, tick - 1)]
+                    } else {
+                        Vec::new()
+                    };
+                let out = a.step(&AgentInput {
+                    tick,
+                    sensors: sensing(tick, 2, 3, 0.45, &[3]),
+                    fix: None,
+                    states: &states,
+                    requests: &[],
+                });
+                if out.requests.iter().any(|r| r.to == 3) {
+                    asked_at.push(tick);
+                }
+            }
+            assert!(
+                asked_at.len() > 300,
+                "{mode:?}: asked {} times",
+                asked_at.len()
+            );
+            assert!(
+                a.open_runs.len() <= n,
+                "{mode:?}: {} open runs",
+                a.open_runs.len()
+            );
+            assert!(
+                a.heard_lately.len() <= n,
+                "{mode:?}: {} heard",
+                a.heard_lately.len()
+            );
+        }
     }
 
     #[test]
