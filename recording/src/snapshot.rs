@@ -53,6 +53,8 @@ pub(crate) struct RowMemory {
     /// None after a tick without the agent's report.
     last: Vec<Option<Rows>>,
     keyframes: Vec<bool>,
+    /// The tick `keyframes` was planned for.
+    planned: Option<u64>,
 }
 
 impl RowMemory {
@@ -63,6 +65,7 @@ impl RowMemory {
             ids: ids.to_vec(),
             last: vec![None; ids.len()],
             keyframes: vec![false; ids.len()],
+            planned: None,
         }
     }
 
@@ -73,6 +76,7 @@ impl RowMemory {
     /// at a restart or rejoin event of its own, and when its rows changed
     /// length.
     pub fn plan(&mut self, snap: &TickSnapshot) {
+        self.planned = Some(snap.tick);
         let k = self.keyframe_every;
         for (i, (agent, keyframe)) in snap.agents.iter().zip(&mut self.keyframes).enumerate() {
             let Some(agent) = agent else {
@@ -120,7 +124,8 @@ impl RowMemory {
 }
 
 /// Encodes `snap` (format 3) at the end of `out`, with the keyframes
-/// `memory` planned for it, and remembers its rows.
+/// `memory` planned for it (planned here if they were not), and remembers
+/// its rows.
 pub(crate) fn encode(
     snap: &TickSnapshot,
     memory: &mut RowMemory,
@@ -140,6 +145,9 @@ pub(crate) fn encode(
             agents.len(),
             memory.last.len()
         ));
+    }
+    if memory.planned != Some(*tick) {
+        memory.plan(snap);
     }
     let wire = TickOut {
         tick: *tick,
@@ -250,34 +258,15 @@ struct AgentOut<'a> {
 
 impl<'a> AgentOut<'a> {
     fn keyframe(a: &'a AgentSnapshot) -> Self {
-        let AgentSnapshot {
-            mode,
-            estimate,
-            hops,
-            trust,
-            predictability,
-            peer_estimates,
-            asked,
-            sent_to,
-            counters,
-        } = a;
         AgentOut {
-            mode,
-            estimate,
-            hops: *hops,
-            keyframe: true,
-            trust: F64Array::from_iter(trust.iter().copied()),
-            trust_at: None,
-            predictability: F64Array::from_iter(predictability.iter().copied()),
-            predictability_at: None,
+            trust: F64Array::from_iter(a.trust.iter().copied()),
+            predictability: F64Array::from_iter(a.predictability.iter().copied()),
             peer_estimates: Some(F64Array::from_iter(
-                peer_estimates
+                a.peer_estimates
                     .iter()
                     .flat_map(|s| [s.x, s.y, s.theta, s.v, s.omega]),
             )),
-            asked,
-            sent_to,
-            counters,
+            ..AgentOut::keyframe_fields(a)
         }
     }
 
@@ -300,19 +289,32 @@ impl<'a> AgentOut<'a> {
     /// The fields written the same way in keyframes and changes, with
     /// empty rows.
     fn keyframe_fields(a: &'a AgentSnapshot) -> Self {
+        // Destructured so that a field added to the snapshot cannot be
+        // left out of the recording unnoticed.
+        let AgentSnapshot {
+            mode,
+            estimate,
+            hops,
+            trust: _,
+            predictability: _,
+            peer_estimates: _,
+            asked,
+            sent_to,
+            counters,
+        } = a;
         AgentOut {
-            mode: &a.mode,
-            estimate: &a.estimate,
-            hops: a.hops,
+            mode,
+            estimate,
+            hops: *hops,
             keyframe: true,
             trust: F64Array(Vec::new()),
             trust_at: None,
             predictability: F64Array(Vec::new()),
             predictability_at: None,
             peer_estimates: None,
-            asked: &a.asked,
-            sent_to: &a.sent_to,
-            counters: &a.counters,
+            asked,
+            sent_to,
+            counters,
         }
     }
 }
@@ -599,6 +601,20 @@ mod tests {
                 (out, keyframes)
             })
             .collect()
+    }
+
+    #[test]
+    fn encoding_without_a_plan_plans_the_tick_itself() {
+        let mut memory = RowMemory::new(&[1, 2, 3], 5);
+        let unplanned: Vec<Vec<u8>> = (0..12)
+            .map(|t| {
+                let mut out = Vec::new();
+                encode(&tick(t), &mut memory, &mut out).unwrap();
+                out
+            })
+            .collect();
+        let planned: Vec<Vec<u8>> = write(12, 5).into_iter().map(|(m, _)| m).collect();
+        assert_eq!(unplanned, planned);
     }
 
     #[test]
