@@ -2427,14 +2427,22 @@ mod tests {
     /// Robot 2 of the default scenario, sensing and reaching only robot 3,
     /// for `ticks` ticks; robot 3 answers the requests `answers` says.
     fn asked_robot_3(ticks: u64, answers: impl Fn(u64) -> bool) -> (Agent, Vec<u64>) {
-        let s = Scenario::thesis_fig56();
-        let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        asked_robot_3_in(&Scenario::thesis_fig56(), ticks, answers)
+    }
+
+    /// [`asked_robot_3`] in scenario `s` (the default one, changed).
+    fn asked_robot_3_in(
+        s: &Scenario,
+        ticks: u64,
+        answers: impl Fn(u64) -> bool,
+    ) -> (Agent, Vec<u64>) {
+        let mut a = Agent::new(AgentConfig::from_scenario(s, 2).unwrap());
         let mut asked_at = Vec::new();
         for tick in 1..=ticks {
             // An answer to a request of tick k − 2, sent at k − 1.
             let states: Vec<PeerState> =
                 if asked_at.contains(&(tick.saturating_sub(2))) && answers(tick) {
-                    vec![state_from(&s, 3, 2, tick - 1)]
+                    vec![state_from(s, 3, 2, tick - 1)]
                 } else {
                     Vec::new()
                 };
@@ -2461,28 +2469,8 @@ mod tests {
             let mut s = Scenario::thesis_fig56();
             s.trust.mode = mode;
             let n = s.agent_ids().len();
-            let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
-            let mut asked_at = Vec::new();
-            for tick in 1..=2000u64 {
-                // An answer to each request, but 3 s of silence every 10 s.
-                let silent = tick % 200 >= 140;
-                let states: Vec<PeerState> =
-                    if asked_at.contains(&(tick.saturating_sub(2))) && !silent {
-                        vec![state_from(&s, 3, 2, tick - 1)]
-                    } else {
-                        Vec::new()
-                    };
-                let out = a.step(&AgentInput {
-                    tick,
-                    sensors: sensing(tick, 2, 3, 0.45, &[3]),
-                    fix: None,
-                    states: &states,
-                    requests: &[],
-                });
-                if out.requests.iter().any(|r| r.to == 3) {
-                    asked_at.push(tick);
-                }
-            }
+            // An answer to each request, but 3 s of silence every 10 s.
+            let (a, asked_at) = asked_robot_3_in(&s, 2000, |tick| tick % 200 < 140);
             assert!(
                 asked_at.len() > 300,
                 "{mode:?}: asked {} times",

@@ -307,9 +307,9 @@ impl<'a> AgentOut<'a> {
             estimate,
             hops: *hops,
             keyframe: true,
-            trust: F64Array(Vec::new()),
+            trust: TypedArray(Vec::new()),
             trust_at: None,
-            predictability: F64Array(Vec::new()),
+            predictability: TypedArray(Vec::new()),
             predictability_at: None,
             peer_estimates: None,
             asked,
@@ -328,7 +328,7 @@ fn changed(row: &[f64], last: &[f64]) -> (U32Array, F64Array) {
             values.extend_from_slice(&new.to_le_bytes());
         }
     }
-    (U32Array(at), F64Array(values))
+    (TypedArray(at), TypedArray(values))
 }
 
 /// A format-2 message has no `keyframe` field: every row in it is full.
@@ -442,41 +442,43 @@ fn apply(row: &mut [f64], at: &U32Array, values: &F64Array, what: &str) -> Resul
     Ok(())
 }
 
-/// A tag-70 typed array: the indices' little-endian bytes.
-struct U32Array(Vec<u8>);
+/// An RFC 8746 typed array with tag `TAG`: its values' little-endian bytes.
+struct TypedArray<const TAG: u64>(Vec<u8>);
 
-impl U32Array {
-    fn to_u32s(&self, what: &str) -> Result<Vec<u32>, String> {
-        if self.0.len() % 4 != 0 {
+/// Tag 70: uint32, the indices of changed entries.
+type U32Array = TypedArray<U32_LE>;
+/// Tag 86: float64, rows and their changed values.
+type F64Array = TypedArray<F64_LE>;
+
+impl<const TAG: u64> TypedArray<TAG> {
+    /// The values' bytes, `W` at a time; an error names the array `what`
+    /// of element type `kind` when the length is not a multiple of `W`.
+    fn values<const W: usize>(
+        &self,
+        what: &str,
+        kind: &str,
+    ) -> Result<impl Iterator<Item = [u8; W]> + '_, String> {
+        if self.0.len() % W != 0 {
             return Err(format!(
-                "{what}_at is a uint32 array of {} bytes, not a multiple of 4",
+                "{what} is a {kind} array of {} bytes, not a multiple of {W}",
                 self.0.len()
             ));
         }
         Ok(self
             .0
-            .chunks_exact(4)
-            .map(|b| u32::from_le_bytes(b.try_into().expect("4-byte chunk")))
+            .chunks_exact(W)
+            .map(|b| b.try_into().expect("a chunk of W bytes")))
+    }
+}
+
+impl U32Array {
+    fn to_u32s(&self, what: &str) -> Result<Vec<u32>, String> {
+        Ok(self
+            .values::<4>(&format!("{what}_at"), "uint32")?
+            .map(u32::from_le_bytes)
             .collect())
     }
 }
-
-impl Serialize for U32Array {
-    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        ciborium::tag::Required::<_, U32_LE>(Bytes(&self.0)).serialize(serializer)
-    }
-}
-
-impl<'de> Deserialize<'de> for U32Array {
-    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        let ciborium::tag::Required(ByteBuf(bytes)) =
-            ciborium::tag::Required::<ByteBuf, U32_LE>::deserialize(deserializer)?;
-        Ok(U32Array(bytes))
-    }
-}
-
-/// A tag-86 typed array: the floats' little-endian bytes.
-struct F64Array(Vec<u8>);
 
 impl F64Array {
     fn from_iter(values: impl Iterator<Item = f64>) -> Self {
@@ -484,35 +486,28 @@ impl F64Array {
         for v in values {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
-        F64Array(bytes)
+        TypedArray(bytes)
     }
 
     fn to_f64s(&self, what: &str) -> Result<Vec<f64>, String> {
-        if self.0.len() % 8 != 0 {
-            return Err(format!(
-                "{what} is a float64 array of {} bytes, not a multiple of 8",
-                self.0.len()
-            ));
-        }
         Ok(self
-            .0
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().expect("8-byte chunk")))
+            .values::<8>(what, "float64")?
+            .map(f64::from_le_bytes)
             .collect())
     }
 }
 
-impl Serialize for F64Array {
+impl<const TAG: u64> Serialize for TypedArray<TAG> {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        ciborium::tag::Required::<_, F64_LE>(Bytes(&self.0)).serialize(serializer)
+        ciborium::tag::Required::<_, TAG>(Bytes(&self.0)).serialize(serializer)
     }
 }
 
-impl<'de> Deserialize<'de> for F64Array {
+impl<'de, const TAG: u64> Deserialize<'de> for TypedArray<TAG> {
     fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
         let ciborium::tag::Required(ByteBuf(bytes)) =
-            ciborium::tag::Required::<ByteBuf, F64_LE>::deserialize(deserializer)?;
-        Ok(F64Array(bytes))
+            ciborium::tag::Required::<ByteBuf, TAG>::deserialize(deserializer)?;
+        Ok(TypedArray(bytes))
     }
 }
 

@@ -139,34 +139,31 @@ fn read_gives_back_exactly_what_was_written() {
     assert_eq!(meta["agent_ids"], "[1,2,3]");
 }
 
-#[test]
-fn format_1_files_still_read() {
-    // Format 1 stored the snapshot as plain serde → CBOR of the shared type;
-    // build such a file by hand, as the writer of then did.
-    let info = common::info(3);
-    let snaps: Vec<TickSnapshot> = (0..TICKS).map(|t| common::snapshot(&info, t)).collect();
-    let path = tmp("format1.mcap");
+/// Writes `snaps` as a file of an earlier `format`, each snapshot encoded
+/// by `encode` on the one channel those formats had.
+fn write_old_format(
+    path: &Path,
+    info: &RunInfo,
+    format: &str,
+    snaps: &[TickSnapshot],
+    encode: impl Fn(&TickSnapshot) -> Vec<u8>,
+) {
     let mut w = mcap::Writer::new(std::io::BufWriter::new(
-        std::fs::File::create(&path).unwrap(),
+        std::fs::File::create(path).unwrap(),
     ))
     .unwrap();
     w.write_metadata(&mcap::records::Metadata {
         name: "swarm".into(),
         metadata: BTreeMap::from([
-            ("format".into(), "1".into()),
-            (
-                "run_info_json".into(),
-                serde_json::to_string(&info).unwrap(),
-            ),
+            ("format".into(), format.into()),
+            ("run_info_json".into(), serde_json::to_string(info).unwrap()),
         ]),
     })
     .unwrap();
     let channel = w
         .add_channel(0, "/swarm/snapshot", "cbor", &BTreeMap::new())
         .unwrap();
-    for snap in &snaps {
-        let mut data = Vec::new();
-        ciborium::into_writer(snap, &mut data).unwrap();
+    for snap in snaps {
         let time = swarm_recording::log_time_ns(snap.tick, info.scenario.dt);
         let header = mcap::records::MessageHeader {
             channel_id: channel,
@@ -174,10 +171,23 @@ fn format_1_files_still_read() {
             log_time: time,
             publish_time: time,
         };
-        w.write_to_known_channel(&header, &data).unwrap();
+        w.write_to_known_channel(&header, &encode(snap)).unwrap();
     }
     w.finish().unwrap();
-    drop(w);
+}
+
+#[test]
+fn format_1_files_still_read() {
+    // Format 1 stored the snapshot as plain serde → CBOR of the shared type;
+    // build such a file by hand, as the writer of then did.
+    let info = common::info(3);
+    let snaps: Vec<TickSnapshot> = (0..TICKS).map(|t| common::snapshot(&info, t)).collect();
+    let path = tmp("format1.mcap");
+    write_old_format(&path, &info, "1", &snaps, |snap| {
+        let mut data = Vec::new();
+        ciborium::into_writer(snap, &mut data).unwrap();
+        data
+    });
 
     let back = read(&path).unwrap();
     assert!(back.complete);
@@ -651,25 +661,7 @@ fn format_2_files_still_read() {
     let info = common::info(3);
     let snaps: Vec<TickSnapshot> = (0..TICKS).map(|t| common::snapshot(&info, t)).collect();
     let path = tmp("format2.mcap");
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(
-        std::fs::File::create(&path).unwrap(),
-    ))
-    .unwrap();
-    w.write_metadata(&mcap::records::Metadata {
-        name: "swarm".into(),
-        metadata: BTreeMap::from([
-            ("format".into(), "2".into()),
-            (
-                "run_info_json".into(),
-                serde_json::to_string(&info).unwrap(),
-            ),
-        ]),
-    })
-    .unwrap();
-    let channel = w
-        .add_channel(0, "/swarm/snapshot", "cbor", &BTreeMap::new())
-        .unwrap();
-    for snap in &snaps {
+    write_old_format(&path, &info, "2", &snaps, |snap| {
         let mut value = Value::serialized(snap).unwrap();
         let Value::Map(fields) = &mut value else {
             panic!("a map")
@@ -703,17 +695,8 @@ fn format_2_files_still_read() {
         }
         let mut data = Vec::new();
         ciborium::into_writer(&value, &mut data).unwrap();
-        let time = swarm_recording::log_time_ns(snap.tick, info.scenario.dt);
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: snap.tick as u32,
-            log_time: time,
-            publish_time: time,
-        };
-        w.write_to_known_channel(&header, &data).unwrap();
-    }
-    w.finish().unwrap();
-    drop(w);
+        data
+    });
 
     let back = read(&path).unwrap();
     assert!(back.complete);

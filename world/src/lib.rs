@@ -354,13 +354,19 @@ mod tests {
         for case in 0..300 {
             let n = rng.random_range(0..60);
             let side = rng.random_range(0.2..10.0);
+            // Now and then a robot whose state is not finite (a diverged
+            // report): the sweep leaves out what all pairs cannot use.
+            let coordinate = |rng: &mut rand_chacha::ChaCha8Rng| match rng.random_range(0..40) {
+                0 => f64::NAN,
+                1 => f64::INFINITY,
+                2 => f64::NEG_INFINITY,
+                _ => rng.random_range(0.0..side),
+            };
             let states: Vec<RobotState> = (0..n)
                 .map(|_| {
-                    RobotState::at_rest(
-                        rng.random_range(0.0..side),
-                        rng.random_range(0.0..side),
-                        0.0,
-                    )
+                    let x = coordinate(&mut rng);
+                    let y = coordinate(&mut rng);
+                    RobotState::at_rest(x, y, 0.0)
                 })
                 .collect();
             let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.8)).collect();
