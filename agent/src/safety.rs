@@ -39,8 +39,9 @@
 //! When the barriers cannot all be met within the limits (a neighbour faster
 //! than the robot can get away from, or a crowd on every side), the barrier
 //! constraints are relaxed by the smallest common margin that makes them
-//! feasible (bisection), so the command is the least unsafe one the robot can
-//! drive; the output says so.
+//! feasible (bisection), three times that margin for a neighbour that does
+//! not cooperate ([`YIELD_WEIGHT`]), so the command is the least unsafe one
+//! the robot can drive; the output says so.
 
 use swarm_common::Command;
 
@@ -149,6 +150,9 @@ pub struct SafetyOutput {
 struct HalfPlane {
     n: [f64; 2],
     b: f64,
+    /// A barrier to a neighbour that does not cooperate: relaxed
+    /// [`YIELD_WEIGHT`] times as much as the others when they must be.
+    yields: bool,
 }
 
 impl HalfPlane {
@@ -159,6 +163,17 @@ impl HalfPlane {
 
 /// Rounding allowance on a constraint (m/s).
 const TOLERANCE: f64 = 1e-10;
+
+/// When the barriers cannot all be met, a barrier to a neighbour that does
+/// not cooperate is relaxed this many times the common margin. A cooperating
+/// neighbour counts on this robot for its half of their barrier, so breaking
+/// it hands the squeeze on; a forced robot pushing into a crowd broke its
+/// barrier anyway. Relaxing all alike let the pushed robot shove its
+/// neighbours: 117 honest–honest contacts over 80 forced-path runs on
+/// 8-robot grids (21 with 3, 13 with the non-cooperating barriers relaxed
+/// alone, which on 20-robot grids let the forced robot push a robot
+/// through the crowd: 130 against 71 over 70 runs; 86 with 3).
+const YIELD_WEIGHT: f64 = 3.0;
 
 /// Bisection steps when the barriers must be relaxed (the margin resolved to
 /// 2⁻³⁰ of its bound, below a micrometre per second).
@@ -307,18 +322,22 @@ impl SafetyFilter {
             HalfPlane {
                 n: [1.0, 0.0],
                 b: v_lo,
+                yields: false,
             },
             HalfPlane {
                 n: [-1.0, 0.0],
                 b: -v_hi,
+                yields: false,
             },
             HalfPlane {
                 n: [0.0, 1.0],
                 b: l * w_lo,
+                yields: false,
             },
             HalfPlane {
                 n: [0.0, -1.0],
                 b: -l * w_hi,
+                yields: false,
             },
         ]);
         if params.rim_speed_max.is_finite() {
@@ -329,6 +348,7 @@ impl SafetyFilter {
                 self.hard.push(HalfPlane {
                     n: [-sv / norm, -sw * k / norm],
                     b: -params.rim_speed_max / norm,
+                    yields: false,
                 });
             }
         }
@@ -346,9 +366,9 @@ impl SafetyFilter {
         let l = params.lookahead;
         let gamma = params.gamma;
         self.barriers.clear();
-        let push = |n: [f64; 2], b: f64, barriers: &mut Vec<HalfPlane>| {
+        let push = |n: [f64; 2], b: f64, yields: bool, barriers: &mut Vec<HalfPlane>| {
             if b > -reach && b.is_finite() {
-                barriers.push(HalfPlane { n, b });
+                barriers.push(HalfPlane { n, b, yields });
             }
         };
         let radius = params.safe_distance + l;
@@ -366,7 +386,7 @@ impl SafetyFilter {
             } else {
                 -gamma * h / (2.0 * distance) + n[0] * j.velocity[0] + n[1] * j.velocity[1]
             };
-            push(n, b, &mut self.barriers);
+            push(n, b, !j.cooperative, &mut self.barriers);
         }
         let [x, y, theta] = input.pose;
         if let Some(walls) = input.walls
@@ -385,7 +405,7 @@ impl SafetyFilter {
                 ([-s, -c], walls.y_max - margin - qy),
             ];
             for (n, h) in walls {
-                push(n, -gamma * h, &mut self.barriers);
+                push(n, -gamma * h, false, &mut self.barriers);
             }
         }
     }
@@ -409,7 +429,8 @@ impl SafetyFilter {
                 let h = filter.barriers[k - filter.hard.len()];
                 HalfPlane {
                     n: h.n,
-                    b: h.b - relax,
+                    b: h.b - relax * if h.yields { YIELD_WEIGHT } else { 1.0 },
+                    yields: h.yields,
                 }
             }
         };
@@ -750,6 +771,40 @@ mod tests {
                 "offset {offset}: {closest}"
             );
         }
+    }
+
+    #[test]
+    fn a_robot_squeezed_by_a_non_cooperating_one_breaks_its_barrier_before_a_neighbours() {
+        // A cooperating neighbour ahead, a robot not counted on closing in
+        // from behind faster than the barriers allow: not every barrier can
+        // be met. The one to the robot that does not cooperate gives three
+        // times as much as the one the neighbour counts on.
+        let p = on();
+        let coming = Neighbour {
+            offset: [-0.24, 0.0],
+            velocity: [0.1, 0.0],
+            cooperative: false,
+        };
+        let neighbours = [cooperative([0.24, 0.0]), coming];
+        let mut filter = SafetyFilter::new();
+        let out = filter.filter(&p, &input(Command::STOP, [1.5, 1.5, 0.0], &neighbours));
+        assert!(out.intervened && !out.feasible, "{out:?}");
+        let z = [out.command.v_ref, p.lookahead * out.command.omega_ref];
+        // Each barrier's shortfall: b − n·z (> 0: broken by that much).
+        let shortfall = |ahead: bool| {
+            filter
+                .constraints()
+                .skip(filter.hard.len())
+                .filter(|(n, _)| (n[0] < 0.0) == ahead && n[0].abs() > 0.99)
+                .map(|(n, b)| b - n[0] * z[0] - n[1] * z[1])
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let (neighbour, chaser) = (shortfall(true), shortfall(false));
+        assert!(neighbour > 1e-4, "{neighbour} {chaser} {out:?}");
+        assert!(
+            (chaser - 3.0 * neighbour).abs() < 1e-6,
+            "{neighbour} {chaser}"
+        );
     }
 
     #[test]
