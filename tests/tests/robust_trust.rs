@@ -171,7 +171,7 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
         false_positives += u(&s["false_positive_pairs"]);
     }
     assert!(endangered > 0);
-    // Measured: 26 of 29 (90 %; the bar is every one: not met on
+    // Measured: 24 of 27 (89 %; the bar is every one: not met on
     // every grid), and no honest pair in distrust at the end.
     assert!(
         in_time as f64 >= 0.85 * endangered as f64,
