@@ -69,6 +69,7 @@ pub mod localizer;
 pub mod logging;
 pub mod messages;
 pub mod names;
+pub mod relay;
 pub mod run;
 pub mod services;
 pub mod signals;

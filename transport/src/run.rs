@@ -37,12 +37,28 @@ pub const SHM_DIR: &str = "/dev/shm";
 /// How many characters of the run id appear in file names.
 const TAG_HEAD_LEN: usize = 8;
 
+/// The environment variable that names this host's iceoryx2 domain (see
+/// [`RunId::domain`]). Unset: the default domain, as before domains existed.
+pub const DOMAIN_ENV: &str = "SWARM_IPC_DOMAIN";
+
+/// Longest accepted domain name.
+pub const DOMAIN_MAX_LEN: usize = 16;
+
 /// A validated run id: 1 to 40 ASCII alphanumerics, `-` or `_`.
 ///
 /// These characters are safe in service names, file names and shell
 /// commands, so the id can be used everywhere without escaping.
+///
+/// A run id also carries the iceoryx2 *domain* of the process that holds it:
+/// the processes of one run on one host share a domain, and a `swarm-bridge`
+/// joins two domains (two hosts, or two network namespaces of one host,
+/// which still share `/dev/shm`). The domain changes where the run's files
+/// live ([`Self::file_tag`]), never the service names.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct RunId(String);
+pub struct RunId {
+    id: String,
+    domain: Option<String>,
+}
 
 /// Why a string is not a valid [`RunId`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -66,11 +82,60 @@ pub enum RunIdError {
          would read it as a flag (start it with a letter, digit or `_`)"
     )]
     LeadingDash { id: String },
+    #[error(
+        "invalid iceoryx2 domain {domain:?} (from {DOMAIN_ENV}): use 1 to {DOMAIN_MAX_LEN} \
+         characters from A-Z a-z 0-9 - _"
+    )]
+    InvalidDomain { domain: String },
+}
+
+/// Whether `domain` is a valid domain name.
+pub fn valid_domain(domain: &str) -> bool {
+    !domain.is_empty()
+        && domain.len() <= DOMAIN_MAX_LEN
+        && domain
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
 }
 
 impl RunId {
-    /// Validates `id`.
+    /// Validates `id`; the domain is [`DOMAIN_ENV`]'s (none if unset), so
+    /// every process started with that variable joins its host's domain.
     pub fn new(id: impl Into<String>) -> Result<Self, RunIdError> {
+        let run = Self::without_domain(id)?;
+        match std::env::var(DOMAIN_ENV) {
+            Ok(d) if !d.is_empty() => run.in_domain(&d),
+            _ => Ok(run),
+        }
+    }
+
+    /// The same run in the iceoryx2 domain `domain`.
+    pub fn in_domain(self, domain: &str) -> Result<Self, RunIdError> {
+        if !valid_domain(domain) {
+            return Err(RunIdError::InvalidDomain {
+                domain: domain.to_string(),
+            });
+        }
+        Ok(Self {
+            domain: Some(domain.to_string()),
+            ..self
+        })
+    }
+
+    /// The same run in the default domain.
+    pub fn in_default_domain(self) -> Self {
+        Self {
+            domain: None,
+            ..self
+        }
+    }
+
+    /// This run's iceoryx2 domain; `None` is the default one.
+    pub fn domain(&self) -> Option<&str> {
+        self.domain.as_deref()
+    }
+
+    fn without_domain(id: impl Into<String>) -> Result<Self, RunIdError> {
         let id = id.into();
         if id.is_empty() {
             return Err(RunIdError::Empty);
@@ -88,7 +153,7 @@ impl RunId {
             let len = id.len();
             return Err(RunIdError::TooLong { id, len });
         }
-        Ok(Self(id))
+        Ok(Self { id, domain: None })
     }
 
     /// A run id that no other run on this machine has: `{label}-{pid}-{n}-{t}`
@@ -124,13 +189,20 @@ impl RunId {
     }
 
     pub fn as_str(&self) -> &str {
-        &self.0
+        &self.id
     }
 
-    /// The short, unique name used on disk: `{head}-{hash:012x}`.
+    /// The short, unique name used on disk: `{head}-{hash:012x}`. In a
+    /// domain other than the default, the hash covers the domain too, so
+    /// the two sides of a bridge on one machine have separate files (and
+    /// the length, which the socket paths depend on, is the same).
     pub fn file_tag(&self) -> String {
-        let head: String = self.0.chars().take(TAG_HEAD_LEN).collect();
-        format!("{head}-{:012x}", fnv1a_48(self.0.as_bytes()))
+        let head: String = self.id.chars().take(TAG_HEAD_LEN).collect();
+        let hash = match &self.domain {
+            None => fnv1a_48(self.id.as_bytes()),
+            Some(d) => fnv1a_48(format!("{}\0{d}", self.id).as_bytes()),
+        };
+        format!("{head}-{hash:012x}")
     }
 
     /// The iceoryx2 `global.prefix` of this run: every `/dev/shm` object of
@@ -147,7 +219,7 @@ impl RunId {
 
 impl fmt::Display for RunId {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+        f.write_str(&self.id)
     }
 }
 
@@ -257,6 +329,27 @@ mod tests {
         let b = RunId::unique("some label with spaces and more than sixteen");
         assert_ne!(a, b);
         assert!(a.as_str().len() <= RUN_ID_MAX_LEN);
+    }
+
+    #[test]
+    fn a_domain_moves_the_files_but_not_the_name() {
+        let plain = RunId::without_domain("r1").unwrap();
+        let a = plain.clone().in_domain("hostA").unwrap();
+        let b = plain.clone().in_domain("hostB").unwrap();
+        assert_eq!(a.to_string(), "r1");
+        assert_eq!(a.as_str(), b.as_str());
+        let tags = [plain.file_tag(), a.file_tag(), b.file_tag()];
+        assert_ne!(tags[0], tags[1]);
+        assert_ne!(tags[1], tags[2]);
+        assert!(tags.iter().all(|t| t.len() == tags[0].len()));
+        assert_ne!(a.root_path(), b.root_path());
+        assert_ne!(a.shm_prefix(), b.shm_prefix());
+        // The default domain's tag is what it was before domains existed.
+        assert_eq!(tags[0], format!("r1-{:012x}", fnv1a_48(b"r1")));
+        assert_eq!(a.in_default_domain().file_tag(), tags[0]);
+        assert!(plain.clone().in_domain("").is_err());
+        assert!(plain.clone().in_domain("a/b").is_err());
+        assert!(plain.in_domain(&"x".repeat(17)).is_err());
     }
 
     #[test]

@@ -725,3 +725,73 @@ pub fn decode_frame(h: &FrameWireHeader, pixels: &[u8]) -> Result<FrameHeader, M
     check_len(h.width as usize * h.height as usize, pixels.len())?;
     Ok(h.into())
 }
+
+/// Wire types whose every byte belongs to a field and for which every bit
+/// pattern is a valid value: `#[repr(C)]` structs of integers, floats and
+/// arrays of them, without implicit padding (the size asserts above pin
+/// each layout). Their bytes can be copied out of a sample and back into
+/// another one unchanged, which is how `swarm-bridge` carries samples to
+/// another host bit for bit (see [`crate::relay`]).
+///
+/// # Safety
+///
+/// Implement only for types as described: no padding byte, no pointer, no
+/// field with invalid bit patterns (`bool`, enums, references).
+pub unsafe trait Plain: Copy + 'static {}
+
+// SAFETY: every type below is `#[repr(C)]`, made of u32/u64/f64 fields and
+// arrays of such types, and its size assert proves there is no padding.
+unsafe impl Plain for WireState {}
+// SAFETY: as above.
+unsafe impl Plain for WireLinkOverride {}
+// SAFETY: as above.
+unsafe impl Plain for SensorsHeader {}
+// SAFETY: as above.
+unsafe impl Plain for WireDetection {}
+// SAFETY: as above.
+unsafe impl Plain for WireSensor {}
+// SAFETY: as above.
+unsafe impl Plain for WireFixCandidate {}
+// SAFETY: as above.
+unsafe impl Plain for WireFix {}
+// SAFETY: as above.
+unsafe impl Plain for InboxHeader {}
+// SAFETY: as above.
+unsafe impl Plain for CommandHeader {}
+// SAFETY: as above.
+unsafe impl Plain for WirePeerRow {}
+// SAFETY: as above.
+unsafe impl Plain for WireClock {}
+// SAFETY: a float, every bit pattern valid.
+unsafe impl Plain for f64 {}
+
+/// The bytes of `values`.
+pub fn plain_bytes<T: Plain>(values: &[T]) -> &[u8] {
+    // SAFETY: `T: Plain` has no padding, so all `size_of_val` bytes are
+    // initialised; the slice borrows `values`.
+    unsafe { std::slice::from_raw_parts(values.as_ptr().cast::<u8>(), size_of_val(values)) }
+}
+
+/// The values in `bytes` (any alignment); `None` unless `bytes` holds a
+/// whole number of `T`.
+pub fn plain_from_bytes<T: Plain + Default>(bytes: &[u8]) -> Option<Vec<T>> {
+    let size = size_of::<T>();
+    if size == 0 || !bytes.len().is_multiple_of(size) {
+        return None;
+    }
+    let mut out = vec![T::default(); bytes.len() / size];
+    // SAFETY: `out` has room for exactly `bytes.len()` bytes, the regions do
+    // not overlap, and every bit pattern is a valid `T` (`Plain`).
+    unsafe {
+        std::ptr::copy_nonoverlapping(bytes.as_ptr(), out.as_mut_ptr().cast::<u8>(), bytes.len());
+    }
+    Some(out)
+}
+
+/// One `T` from exactly `size_of::<T>()` bytes.
+pub fn plain_one<T: Plain + Default>(bytes: &[u8]) -> Option<T> {
+    match plain_from_bytes::<T>(bytes)?.as_slice() {
+        [one] => Some(*one),
+        _ => None,
+    }
+}
