@@ -120,6 +120,25 @@ pub struct MultiProcessArgs {
     /// Run id (default: generated); it prefixes every shared-memory service of the run.
     #[arg(long)]
     pub run_id: Option<String>,
+    /// Run these agents (comma-separated ids) on another host, behind a pair of swarm-bridge processes over Zenoh.
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub remote_agents: Vec<swarm_common::AgentId>,
+    /// The command prefix that starts a program on the remote host, split on whitespace, e.g. 'ip netns exec NS' or 'ssh HOST' (binaries, scenario and run directory at the same paths there).
+    #[arg(long, value_name = "PREFIX", requires = "remote_agents")]
+    pub remote_exec: Option<String>,
+    /// The remote host's iceoryx2 domain (its processes get SWARM_IPC_DOMAIN=NAME).
+    #[arg(long, value_name = "NAME", default_value = crate::run::DEFAULT_REMOTE_DOMAIN, requires = "remote_agents")]
+    pub remote_domain: String,
+    /// Zenoh endpoint the bridge on this host listens on and the remote one connects to (default: a free port on 127.0.0.1, which only a remote host on this machine's loopback reaches).
+    #[arg(long, value_name = "ENDPOINT", requires = "remote_agents")]
+    pub bridge_endpoint: Option<String>,
+}
+
+/// A loopback endpoint on a port that was free a moment ago.
+fn free_loopback_endpoint() -> Result<String> {
+    let listener =
+        std::net::TcpListener::bind("127.0.0.1:0").context("find a free port for the bridge")?;
+    Ok(format!("tcp/{}", listener.local_addr()?))
 }
 
 /// `swarm ps`.
@@ -628,6 +647,24 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         None => transport::RunId::new(new_run_id("run"))?,
     };
     let binaries = crate::run::Binaries::find(args.bin_dir.as_deref())?;
+    let remote = match args.remote_agents.as_slice() {
+        [] => None,
+        ids => {
+            let bridge = binaries.bridge()?;
+            let endpoint = match &args.bridge_endpoint {
+                Some(e) => e.clone(),
+                None => free_loopback_endpoint()?,
+            };
+            Some(crate::run::RemoteAgents::new(
+                ids,
+                &scenario.agent_ids(),
+                args.remote_exec.as_deref(),
+                &args.remote_domain,
+                endpoint,
+                bridge,
+            )?)
+        }
+    };
     let out = args
         .run
         .out
@@ -673,6 +710,7 @@ fn run_processes(args: &MultiProcessArgs) -> Result<()> {
         view: args.run.view.then_some(args.run.view_addr),
         foxglove: args.run.foxglove,
         ctl_socket: registry.socket_path(run_id_text),
+        remote,
     };
     let summary = crate::run::run(&scenario, &options, &interrupted)?;
     let path = write_summary(&out, &summary)?;

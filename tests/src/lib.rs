@@ -5,8 +5,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// The packages and binaries a swarm is made of.
-const BINARIES: [(&str, &str); 4] = [
+const BINARIES: [(&str, &str); 5] = [
     ("launcher", "swarm"),
+    ("swarm-bridge", "swarm-bridge"),
     ("world-process", "world"),
     ("camera-localizer-process", "camera-localizer"),
     ("agent-process", "agent"),

@@ -9,6 +9,8 @@
 //! - the independent Foxglove client's npm packages (`npm ci` in
 //!   `tests/foxglove-client`, from its lockfile; again when it changes), and
 //!   Debian's Node.js and npm first when they are missing;
+//! - iproute2's `ip` for the bridge's network-namespace test, when it is
+//!   missing;
 //! - cargo-nextest, when it is missing.
 //!
 //! Each step says what it does; a step that cannot be done stops with the
@@ -87,6 +89,7 @@ fn setup() -> Result<Tools, String> {
     let python = python_env(&root)?;
     let chromium = chromium()?;
     let foxglove_client = foxglove_client(&root)?;
+    iproute2()?;
     nextest()?;
     Ok(Tools {
         python,
@@ -180,6 +183,15 @@ fn chromium() -> Result<PathBuf, String> {
             "apt-get installed chromium but {DEFAULT_CHROMIUM} is not there"
         ))
     }
+}
+
+/// `ip`, with which the bridge's test makes its network namespaces.
+fn iproute2() -> Result<(), String> {
+    if on_path("ip") {
+        return Ok(());
+    }
+    step("installing Debian's iproute2 (for the bridge's network-namespace test)");
+    apt_install(&["iproute2"], "")
 }
 
 /// The Foxglove client's directory, its npm packages installed from its

@@ -69,6 +69,19 @@ impl Binaries {
         }
         Ok(found)
     }
+
+    /// `swarm-bridge`, beside the world's binary (only runs with remote
+    /// agents need it).
+    pub fn bridge(&self) -> Result<PathBuf> {
+        let path = self.world.with_file_name("swarm-bridge");
+        if !path.is_file() {
+            bail!(
+                "{} not found (build it: `cargo build --release -p swarm-bridge`, or point --bin-dir at it)",
+                path.display()
+            );
+        }
+        Ok(path)
+    }
 }
 
 /// What to run and how.
@@ -89,6 +102,122 @@ pub struct RunOptions {
     /// Where to listen for `swarm ctl` (in the checked registry directory;
     /// the caller has registered the run).
     pub ctl_socket: PathBuf,
+    /// Agents on another host, behind a pair of `swarm-bridge`s.
+    pub remote: Option<RemoteAgents>,
+}
+
+/// The iceoryx2 domain that remote processes get unless told otherwise.
+pub const DEFAULT_REMOTE_DOMAIN: &str = "remote";
+
+/// Agents that run on another host than the world, each side of the link
+/// with its own iceoryx2 domain and a `swarm-bridge` joining the two.
+#[derive(Clone, Debug)]
+pub struct RemoteAgents {
+    pub ids: Vec<AgentId>,
+    /// The command prefix that runs a program on the remote host (`ip netns
+    /// exec NS`, `ssh HOST`); the binaries, the scenario and the run
+    /// directory must be at the same paths there.
+    pub exec: Vec<String>,
+    /// The remote host's iceoryx2 domain.
+    pub domain: String,
+    /// The Zenoh endpoint the world host's bridge listens on and the remote
+    /// one connects to.
+    pub endpoint: String,
+    pub bridge: PathBuf,
+}
+
+/// Why `--remote-agents` and its companions cannot be used.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum RemoteError {
+    #[error("--remote-agents: agent {0} is not in the scenario (its agents are {1:?})")]
+    UnknownAgent(AgentId, Vec<AgentId>),
+    #[error("--remote-agents: agent {0} is given twice")]
+    Duplicate(AgentId),
+    #[error(
+        "--remote-agents needs --remote-exec PREFIX: the command that starts a program on the \
+         other host, e.g. 'ip netns exec NS' or 'ssh HOST'"
+    )]
+    MissingExec,
+    #[error("--remote-domain {0:?}: use 1 to 16 characters from A-Z a-z 0-9 - _")]
+    BadDomain(String),
+    #[error(
+        "--remote-domain {0:?} is this host's own iceoryx2 domain: the two sides of the \
+         bridge must not share their files"
+    )]
+    SameDomain(String),
+}
+
+impl RemoteAgents {
+    /// Checks the remote agents against the scenario's and splits the prefix
+    /// on whitespace.
+    pub fn new(
+        ids: &[AgentId],
+        scenario_ids: &[AgentId],
+        exec: Option<&str>,
+        domain: &str,
+        endpoint: String,
+        bridge: PathBuf,
+    ) -> Result<Self, RemoteError> {
+        for (k, id) in ids.iter().enumerate() {
+            if !scenario_ids.contains(id) {
+                return Err(RemoteError::UnknownAgent(*id, scenario_ids.to_vec()));
+            }
+            if ids[..k].contains(id) {
+                return Err(RemoteError::Duplicate(*id));
+            }
+        }
+        let exec: Vec<String> = exec
+            .unwrap_or_default()
+            .split_whitespace()
+            .map(str::to_string)
+            .collect();
+        if exec.is_empty() {
+            return Err(RemoteError::MissingExec);
+        }
+        if !transport::run::valid_domain(domain) {
+            return Err(RemoteError::BadDomain(domain.to_string()));
+        }
+        if std::env::var(transport::run::DOMAIN_ENV).ok().as_deref() == Some(domain) {
+            return Err(RemoteError::SameDomain(domain.to_string()));
+        }
+        Ok(Self {
+            ids: ids.to_vec(),
+            exec,
+            domain: domain.to_string(),
+            endpoint,
+            bridge,
+        })
+    }
+
+    /// `program args` as started on the remote host, in its domain.
+    fn command(&self, program: &Path, args: &[String]) -> (PathBuf, Vec<String>) {
+        let mut all: Vec<String> = self.exec[1..].to_vec();
+        all.extend([
+            "env".to_string(),
+            format!("{}={}", transport::run::DOMAIN_ENV, self.domain),
+            program.display().to_string(),
+        ]);
+        all.extend(args.iter().cloned());
+        (PathBuf::from(&self.exec[0]), all)
+    }
+
+    /// The arguments both bridges share.
+    fn bridge_args(&self, run: &RunId, scenario_ids: &[AgentId]) -> Vec<String> {
+        let list = |ids: &[AgentId]| {
+            ids.iter()
+                .map(|a| a.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        vec![
+            "--run-id".into(),
+            run.as_str().into(),
+            "--agents".into(),
+            list(scenario_ids),
+            "--remote".into(),
+            list(&self.ids),
+        ]
+    }
 }
 
 /// What the launcher's loop waits for, all on one queue.
@@ -156,6 +285,7 @@ fn start(
         localizer_program: options.binaries.localizer.clone(),
         localizer_args: common.to_vec(),
         logs: logs.clone(),
+        remote: options.remote.clone(),
     };
     let (launcher_end, world_end) =
         transport::control::pair().context("make the world's control channel")?;
@@ -196,10 +326,40 @@ fn start(
     // Only the world holds its end now, so its exit ends the channel.
     drop(world_end);
     swarm.spawn_target(Target::Process(ProcessKind::Localizer), None)?;
+    if let Some(remote) = &options.remote {
+        spawn_bridges(&mut swarm, remote, &options.run_id, &scenario.agent_ids())?;
+    }
     for id in scenario.agent_ids() {
         swarm.spawn_target(Target::Agent(id), None)?;
     }
     Ok((swarm, launcher_end))
+}
+
+/// Starts the bridge on this host (it listens) and the one on the remote
+/// host (it connects); neither is a robot, so neither has a target.
+fn spawn_bridges(
+    swarm: &mut Swarm,
+    remote: &RemoteAgents,
+    run: &RunId,
+    scenario_ids: &[AgentId],
+) -> Result<()> {
+    let mut here = remote.bridge_args(run, scenario_ids);
+    here.extend([
+        "--side".into(),
+        "world".into(),
+        "--listen".into(),
+        remote.endpoint.clone(),
+    ]);
+    swarm.spawn("bridge-world".into(), None, &remote.bridge, &here, None)?;
+    let mut there = remote.bridge_args(run, scenario_ids);
+    there.extend([
+        "--side".into(),
+        "agents".into(),
+        "--connect".into(),
+        remote.endpoint.clone(),
+    ]);
+    let (program, args) = remote.command(&remote.bridge, &there);
+    swarm.spawn("bridge-agents".into(), None, &program, &args, None)
 }
 
 /// What the supervision of ended processes keeps between two looks.
@@ -268,7 +428,20 @@ fn judge_ended(
             p.name,
             ends.started.elapsed().as_secs_f64()
         );
-        let target = p.target.expect("only the world has no target");
+        let Some(target) = p.target else {
+            // A bridge: its remote agents cannot be reached without it.
+            let (name, log) = (p.name.clone(), p.log.clone());
+            swarm.procs[k].judge();
+            if failure && !world_done {
+                swarm.terminate(Duration::from_secs(3));
+                bail!(
+                    "{name} failed ({how}); its log ({}) ends with:\n{}",
+                    log.display(),
+                    tail(&log, 10)
+                );
+            }
+            continue;
+        };
         swarm.procs[k].judge();
         if world_done {
             continue;

@@ -96,6 +96,8 @@ pub(super) struct Swarm {
     pub(super) localizer_program: PathBuf,
     pub(super) localizer_args: Vec<String>,
     pub(super) logs: PathBuf,
+    /// Agents started on another host, through a prefix.
+    pub(super) remote: Option<RemoteAgents>,
 }
 
 impl Swarm {
@@ -163,7 +165,10 @@ impl Swarm {
                 if let Some(tick) = restart_tick {
                     args.extend(["--restart-tick".into(), tick.to_string()]);
                 }
-                let program = self.agent_program.clone();
+                let (program, args) = match &self.remote {
+                    Some(r) if r.ids.contains(&id) => r.command(&self.agent_program, &args),
+                    _ => (self.agent_program.clone(), args),
+                };
                 self.spawn(format!("agent-{id}"), Some(t), &program, &args, None)
             }
             Target::Process(ProcessKind::Localizer) => {
@@ -227,6 +232,13 @@ impl Drop for Swarm {
     fn drop(&mut self) {
         self.terminate(Duration::from_secs(3));
         let _ = transport::remove_run_files(&self.run_id);
+        // The remote domain's files, when its host is this machine (another
+        // network namespace); on another machine there are none here.
+        if let Some(r) = &self.remote
+            && let Ok(remote) = self.run_id.clone().in_domain(&r.domain)
+        {
+            let _ = transport::remove_run_files(&remote);
+        }
     }
 }
 
