@@ -3,10 +3,12 @@
 //!     cargo bench -p swarm-recording --bench record [-- INPUT [FRAME.gray]]
 //!
 //! Without INPUT: synthetic runs (`tests/common`) of 5 and 50 robots side by
-//! side (the per-tick data is O(N²): trust, predictability and peer-estimate
-//! rows of N per agent), 640x480 frames; SWARM_RECORDING_BENCH_N=5,20,50 picks
-//! other sizes and SWARM_RECORDING_BENCH_TICKS the run length (default 400).
-//! INPUT is either a `recording.mcap` (its ticks are recorded again) or a
+//! side (their trust rows change in every entry every tick, the worst case
+//! for format 3's changes), 640x480 frames; SWARM_RECORDING_BENCH_N=5,20,50
+//! picks other sizes and SWARM_RECORDING_BENCH_TICKS the run length
+//! (default 400). INPUT is either a `recording.mcap` (its ticks are
+//! recorded again; a format-3 file holds peer estimates at keyframes only,
+//! so its keyframes are recorded smaller than the run's were) or a
 //! SNAPSHOTS.jsonl (a RunInfo JSON line, then one TickSnapshot JSON per line);
 //! FRAME.gray is one raw mono8 frame of the scenario's camera size, recorded
 //! on every decimated tick. The runs are repeated alternately (the machine is
@@ -86,6 +88,7 @@ fn record(run: &Run, path: &Path, frame_every: u64) -> Duration {
     let options = RecordOptions {
         frame_every,
         flush_interval: Duration::from_secs(1),
+        ..RecordOptions::default()
     };
     let (w, h) = run.size;
     let start = Instant::now();
@@ -105,6 +108,23 @@ fn record(run: &Run, path: &Path, frame_every: u64) -> Duration {
     }
     rec.finish().unwrap();
     start.elapsed()
+}
+
+/// Whether `back` is `written` as a recording keeps it: everything, the
+/// peer estimates only where `back` has them (keyframes).
+fn same_but_peer_estimates(back: &[TickSnapshot], written: &[TickSnapshot]) -> bool {
+    back.len() == written.len()
+        && back.iter().zip(written).all(|(b, w)| {
+            let mut w = w.clone();
+            for (b, w) in b.agents.iter().zip(&mut w.agents) {
+                if let (Some(b), Some(w)) = (b, w) {
+                    if b.peer_estimates.is_empty() {
+                        w.peer_estimates.clear();
+                    }
+                }
+            }
+            *b == w
+        })
 }
 
 fn main() {
@@ -149,7 +169,11 @@ fn main() {
             let start = Instant::now();
             let back = swarm_recording::read(&path).unwrap();
             let read_time = start.elapsed();
-            assert!(back.ticks == run.ticks, "{}: read back differs", run.label);
+            assert!(
+                same_but_peer_estimates(&back.ticks, &run.ticks),
+                "{}: read back differs",
+                run.label
+            );
             let n = run.ticks.len() as f64;
             println!(
                 "  {:<18} {:>5} ticks, {:>3} robots: {:>8.1} µs/tick (best of {REPEATS}, \
