@@ -31,7 +31,17 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 /// How long one wait of a loop lasts before it looks at the stop flag.
-const POLL: Duration = Duration::from_millis(200);
+const POLL: Duration = Duration::from_millis(100);
+
+/// How often the agents' side says which of its agents are alive, also
+/// when they are silent.
+const HEARTBEAT: Duration = Duration::from_millis(200);
+
+/// Silence of the agents' side after which the world's side takes its
+/// agents for gone (the link or the other bridge is down): five heartbeats,
+/// well below the world's hang timeout, so that the world sees them lost
+/// rather than hung.
+const LINK_SILENCE: Duration = Duration::from_secs(1);
 
 /// How long the agents' side waits for its agents to exit after the stop
 /// (their node must outlive the stop sample they read).
@@ -233,6 +243,7 @@ fn run_world_side(
             Ok(())
         });
         let mut result = Ok(());
+        let mut link_lost = false;
         while !stop.load(Ordering::Relaxed)
             && !stopped.load(Ordering::Relaxed)
             && !forward_down.is_finished()
@@ -250,12 +261,31 @@ fn run_world_side(
                         result = Err(e.into());
                         break;
                     }
+                    if msg.alive.is_some() && std::mem::take(&mut link_lost) {
+                        tracing::info!(present = ?side.present(), "the agents' host is heard again");
+                        // The tick sent while the link was down may be lost
+                        // with it; the other side drops it if it is not.
+                        if let Some(missed) = side.missed(&msg)
+                            && let Err(e) = down.put(encode(&missed)).wait()
+                        {
+                            result = Err(zenoh_err(e));
+                            break;
+                        }
+                    }
                 }
                 Ok(None) => {}
                 Err(e) => {
                     result = Err(zenoh_err(e));
                     break;
                 }
+            }
+            let dropped = side.drop_if_silent(LINK_SILENCE);
+            if !dropped.is_empty() {
+                link_lost = true;
+                tracing::warn!(
+                    agents = ?dropped,
+                    "nothing heard from the agents' host for {LINK_SILENCE:?}: its agents are gone for the world until it is heard again"
+                );
             }
         }
         // Ends the forwarding thread too.
@@ -295,8 +325,15 @@ fn run_agent_side(
     let done = AtomicBool::new(false);
     std::thread::scope(|s| {
         let forward_up = s.spawn(|| -> Result<(), BridgeError> {
+            let mut last_beat: Option<Instant> = None;
             while !stop.load(Ordering::Relaxed) && !done.load(Ordering::Relaxed) {
-                if let Some(msg) = side.wait_agents(POLL)? {
+                if last_beat.is_none_or(|t| t.elapsed() >= HEARTBEAT) {
+                    last_beat = Some(Instant::now());
+                    up.put(encode(&side.heartbeat()?))
+                        .wait()
+                        .map_err(zenoh_err)?;
+                }
+                if let Some(msg) = side.wait_agents(POLL.min(HEARTBEAT))? {
                     up.put(encode(&msg)).wait().map_err(zenoh_err)?;
                 }
             }

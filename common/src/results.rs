@@ -170,8 +170,11 @@ pub enum EventKind {
     Misbehave,
     /// Back to honest.
     Honest,
-    /// A process died unasked.
+    /// A process died unasked (or could no longer be reached).
     Lost,
+    /// A lost agent reachable again, its process having lived on (behind
+    /// a bridge whose link came back).
+    Reconnect,
     /// A link override comes into force (`detail` as `swarm ctl` writes it).
     Links,
     /// A scenario link override's window ends.
@@ -196,6 +199,7 @@ impl EventKind {
             EventKind::Misbehave => "misbehave",
             EventKind::Honest => "honest",
             EventKind::Lost => "lost",
+            EventKind::Reconnect => "reconnect",
             EventKind::Links => "links",
             EventKind::LinksEnd => "links-end",
             EventKind::LinksReset => "links-reset",
@@ -226,6 +230,7 @@ mod event_kind_tests {
             EventKind::Misbehave,
             EventKind::Honest,
             EventKind::Lost,
+            EventKind::Reconnect,
             EventKind::Links,
             EventKind::LinksEnd,
             EventKind::LinksReset,

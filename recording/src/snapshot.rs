@@ -86,7 +86,10 @@ impl RowMemory {
             let id = self.ids[i];
             let restarted = snap.events.iter().any(|e| {
                 e.id == Target::Agent(id)
-                    && matches!(e.kind, EventKind::Restart | EventKind::Rejoin)
+                    && matches!(
+                        e.kind,
+                        EventKind::Restart | EventKind::Rejoin | EventKind::Reconnect
+                    )
             });
             *keyframe = snap.tick % k == i as u64 % k
                 || restarted

@@ -1,8 +1,10 @@
 //! Helpers for the end-to-end tests in `tests/`: find the workspace's
 //! binaries and give each test its own scratch directory.
 
+use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::time::{Duration, Instant};
 
 /// The packages and binaries a swarm is made of.
 const BINARIES: [(&str, &str); 5] = [
@@ -152,5 +154,180 @@ pub fn wait_for<T>(
             "timed out after {timeout:?} waiting for {what}"
         );
         std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+/// How long a swarm of debug builds may take to start on a shared machine.
+pub const STARTUP: Duration = Duration::from_secs(40);
+/// How long a live swarm may take to carry out one request.
+pub const SHORT: Duration = Duration::from_secs(15);
+
+/// Bytes as text, lossily.
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// A `swarm run` in the background, with a registry of its own. Dropping it
+/// (also when a test fails) SIGKILLs the launcher by pid if it still runs;
+/// its children die with it (they have PR_SET_PDEATHSIG).
+pub struct Launcher {
+    pub child: Child,
+    pub run_id: String,
+    pub runs: PathBuf,
+    pub out: PathBuf,
+    pub stderr: PathBuf,
+}
+
+impl Launcher {
+    /// `swarm run --quiet --run-id ID --out DIR` plus `args`.
+    pub fn start(scratch: &Scratch, run_id: &str, args: &[&str]) -> Self {
+        Self::start_in(&[], scratch, run_id, args)
+    }
+
+    /// [`Self::start`] through a command `prefix` that execs what follows
+    /// it (e.g. `ip netns exec NS`), so that the pid is still the launcher's.
+    pub fn start_in(prefix: &[&str], scratch: &Scratch, run_id: &str, args: &[&str]) -> Self {
+        // A short path: the control socket lives here (sun_path is 108 bytes).
+        let runs = scratch.join("r");
+        let out = scratch.join("out");
+        let stderr = scratch.join("launcher.err");
+        let swarm = binary("swarm");
+        let mut cmd = match prefix.split_first() {
+            Some((program, rest)) => {
+                let mut c = Command::new(program);
+                c.args(rest).arg(&swarm);
+                c
+            }
+            None => Command::new(&swarm),
+        };
+        let child = cmd
+            .args(["run", "--quiet", "--run-id", run_id, "--out"])
+            .arg(&out)
+            .args(args)
+            .env("SWARM_RUNS_DIR", &runs)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&stderr).unwrap())
+            .spawn()
+            .expect("start swarm run");
+        Self {
+            child,
+            run_id: run_id.to_string(),
+            runs,
+            out,
+            stderr,
+        }
+    }
+
+    /// `swarm ctl` against this run's registry.
+    pub fn ctl_raw(&self, run_id: &str, request: &[&str]) -> Output {
+        Command::new(binary("swarm"))
+            .arg("ctl")
+            .arg(run_id)
+            .args(request)
+            .env("SWARM_RUNS_DIR", &self.runs)
+            .output()
+            .expect("start swarm ctl")
+    }
+
+    pub fn ctl(&self, request: &[&str]) -> Output {
+        self.ctl_raw(&self.run_id, request)
+    }
+
+    /// A request that must succeed; its stdout.
+    pub fn ctl_ok(&self, request: &[&str]) -> String {
+        let o = self.ctl(request);
+        assert!(
+            o.status.success(),
+            "swarm ctl {request:?} failed: {}{}",
+            text(&o.stdout),
+            text(&o.stderr)
+        );
+        text(&o.stdout)
+    }
+
+    /// `status --json`'s `status`, or None while the swarm cannot answer.
+    pub fn try_status(&self) -> Option<Value> {
+        let o = self.ctl(&["status", "--json"]);
+        if !o.status.success() {
+            return None;
+        }
+        let reply: Value = serde_json::from_slice(&o.stdout).expect("status --json is JSON");
+        Some(reply["status"].clone())
+    }
+
+    pub fn status(&self) -> Value {
+        self.try_status().expect("status answers")
+    }
+
+    /// Waits until the world ticks and every agent is alive, has a pid and
+    /// has reported (mode honest); returns that status.
+    pub fn wait_ticking(&self) -> Value {
+        wait_for("the swarm to tick with every agent up", STARTUP, || {
+            let s = self.try_status()?;
+            s["tick"].as_u64()?;
+            let all_up = s["agents"]
+                .as_array()?
+                .iter()
+                .all(|a| a["alive"] == true && a["pid"].is_u64() && a["mode"] == "honest");
+            all_up.then_some(s)
+        })
+    }
+
+    /// The events the world has recorded so far (`status`'s, from the
+    /// world's latest status).
+    pub fn live_events(&self) -> Vec<Value> {
+        self.try_status()
+            .and_then(|s| s["events"].as_array().cloned())
+            .unwrap_or_default()
+    }
+
+    /// Waits until the live events hold `count` events of `kind` for `id`.
+    pub fn wait_event(&self, kind: &str, id: Value, count: usize, timeout: Duration) {
+        wait_for(&format!("{count} × event {kind} {id}"), timeout, || {
+            let n = self
+                .live_events()
+                .iter()
+                .filter(|e| e["kind"] == kind && e["id"] == id)
+                .count();
+            (n >= count).then_some(())
+        })
+    }
+
+    /// Waits for the launcher to exit; its status and stderr.
+    pub fn wait_exit(&mut self, timeout: Duration) -> (ExitStatus, String) {
+        let status = wait_for("the launcher to exit", timeout, || {
+            self.child.try_wait().unwrap()
+        });
+        (
+            status,
+            std::fs::read_to_string(&self.stderr).unwrap_or_default(),
+        )
+    }
+
+    /// `ctl stop`, then the launcher must exit 0; returns the summary.
+    pub fn stop(&mut self) -> Value {
+        let answer = self.ctl_ok(&["stop"]);
+        assert!(answer.contains("stopping at tick"), "{answer}");
+        let (status, err) = self.wait_exit(SHORT);
+        assert!(status.success(), "a stopped run is a success: {err}");
+        read_summary(&self.out)
+    }
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            // SIGTERM first: the launcher then ends its children and removes
+            // the run's shared-memory files; SIGKILL only if it cannot.
+            // SAFETY: kill(2) on the pid of the launcher we started.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(10);
+            while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
     }
 }

@@ -7,8 +7,12 @@
 //! also on failure) and runs the world, the localizer and half the agents
 //! in one, the other half in the other, talking only over that link.
 
+use serde_json::{Value, json};
 use std::process::{Command, Output};
-use swarm_tests::{Scratch, assert_nothing_left, binary, read_summary, swarm, unique_run_id};
+use swarm_tests::{
+    Launcher, SHORT, STARTUP, Scratch, assert_nothing_left, binary, processes_mentioning,
+    read_summary, swarm, unique_run_id,
+};
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -115,6 +119,8 @@ struct Namespaces {
     names: [String; 2],
     /// The world side's address and the remote side's.
     addrs: [String; 2],
+    /// The two ends of the veth pair.
+    veths: [String; 2],
 }
 
 fn ip(args: &[&str]) {
@@ -137,18 +143,20 @@ impl Namespaces {
         let pid = std::process::id();
         let n = pid % 250 + 1;
         let names = [format!("swb{tag}{pid}w"), format!("swb{tag}{pid}a")];
+        // Interface names have at most 15 characters.
+        let veths = [
+            format!("vw{tag}{}", pid % 100_000),
+            format!("va{tag}{}", pid % 100_000),
+        ];
         let ns = Self {
             names: names.clone(),
             addrs: [format!("10.231.{n}.1"), format!("10.231.{n}.2")],
+            veths: veths.clone(),
         };
         for name in &names {
             ip(&["netns", "add", name]);
         }
-        // Interface names have at most 15 characters.
-        let veth = [
-            format!("vw{tag}{}", pid % 100_000),
-            format!("va{tag}{}", pid % 100_000),
-        ];
+        let veth = veths;
         ip(&[
             "link", "add", &veth[0], "netns", &names[0], "type", "veth", "peer", "name", &veth[1],
             "netns", &names[1],
@@ -170,6 +178,23 @@ impl Namespaces {
             exec(&["link", "set", "lo", "up"]);
         }
         ns
+    }
+}
+
+impl Namespaces {
+    /// Takes the world side's end of the link down or up.
+    fn set_link(&self, up: bool) {
+        let state = if up { "up" } else { "down" };
+        ip(&[
+            "netns",
+            "exec",
+            &self.names[0],
+            "ip",
+            "link",
+            "set",
+            &self.veths[0],
+            state,
+        ]);
     }
 }
 
@@ -224,6 +249,173 @@ fn remote_agents_across_two_network_namespaces_reproduce_sim() {
     let log = std::fs::read_to_string(dir.join("logs/bridge-agents.log")).unwrap();
     assert!(log.contains("nothing dropped"), "{log}");
     assert!(log.contains(&endpoint), "{log}");
+    assert_nothing_left(&run_id);
+    assert_remote_domain_clean(&run_id, "remote");
+}
+
+/// The events of `id` in a summary, by kind.
+fn event_kinds(summary: &Value, id: u64) -> Vec<String> {
+    summary["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["id"] == json!(id))
+        .map(|e| e["kind"].as_str().unwrap().to_string())
+        .collect()
+}
+
+/// Waits until the world has recorded `kind` for each of `ids`.
+fn wait_events(l: &Launcher, kind: &str, ids: &[u64]) {
+    for &id in ids {
+        l.wait_event(kind, json!(id), 1, SHORT);
+    }
+}
+
+/// A remote agent that went through a lost link lived on: it was lost,
+/// reachable again and rejoined at a fix, never restarted, and no agent
+/// failed.
+fn assert_came_back_over_the_link(summary: &Value, remote: &[u64]) {
+    for &id in remote {
+        let kinds = event_kinds(summary, id);
+        assert_eq!(
+            &kinds[..3],
+            ["lost", "reconnect", "rejoin"],
+            "agent {id}: {kinds:?}"
+        );
+        assert!(
+            !kinds.contains(&"restart".to_string()),
+            "agent {id}: {kinds:?}"
+        );
+    }
+    assert_eq!(summary["agent_failures"], json!([]), "{summary:#}");
+    // Only they were lost: the others went on.
+    let lost: Vec<u64> = (summary["events"].as_array().unwrap().iter())
+        .filter(|e| e["kind"] == "lost")
+        .map(|e| e["id"].as_u64().unwrap())
+        .collect();
+    assert!(lost.iter().all(|id| remote.contains(id)), "lost: {lost:?}");
+    assert_eq!(summary["collisions"], json!(0), "honest contacts");
+}
+
+#[test]
+fn remote_agents_are_lost_while_the_link_is_down_and_come_back_with_it() {
+    let ns = Namespaces::new("c");
+    let scratch = Scratch::new("bridge-cut");
+    let run_id = unique_run_id("bridge-cut");
+    let endpoint = format!("tcp/{}:7447", ns.addrs[0]);
+    let remote_exec = format!("ip netns exec {}", ns.names[1]);
+    let mut l = Launcher::start_in(
+        &["ip", "netns", "exec", &ns.names[0]],
+        &scratch,
+        &run_id,
+        &[
+            "--mode",
+            "realtime",
+            "--agents",
+            "6",
+            "--duration",
+            "120",
+            "--remote-agents",
+            "5,6",
+            "--remote-exec",
+            &remote_exec,
+            "--bridge-endpoint",
+            &endpoint,
+        ],
+    );
+    l.wait_ticking();
+    ns.set_link(false);
+    // The world finds them gone and stops their robots; the others go on.
+    wait_events(&l, "lost", &[5, 6]);
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    ns.set_link(true);
+    wait_events(&l, "reconnect", &[5, 6]);
+    wait_events(&l, "rejoin", &[5, 6]);
+    let summary = l.stop();
+    assert_came_back_over_the_link(&summary, &[5, 6]);
+    assert_nothing_left(&run_id);
+    assert_remote_domain_clean(&run_id, "remote");
+}
+
+/// Pids of run `run_id`'s bridge on `side`.
+fn bridges(run_id: &str, side: &str) -> Vec<u32> {
+    processes_mentioning(run_id)
+        .into_iter()
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| {
+                let args: Vec<&[u8]> = c.split(|&b| b == 0).collect();
+                args.iter().any(|a| a.ends_with(b"swarm-bridge"))
+                    && args
+                        .windows(2)
+                        .any(|w| w[0] == b"--side" && w[1] == side.as_bytes())
+            })
+        })
+        .collect()
+}
+
+/// SIGKILLs run `run_id`'s bridge on `side` and waits for the launcher to
+/// start another.
+fn kill_bridge(run_id: &str, side: &str) {
+    let pids = bridges(run_id, side);
+    assert_eq!(pids.len(), 1, "one {side}-side bridge: {pids:?}");
+    // SAFETY: SIGKILL to the bridge our launcher started, found by its run id.
+    unsafe { libc::kill(pids[0] as libc::pid_t, libc::SIGKILL) };
+    swarm_tests::wait_for(&format!("a new {side}-side bridge"), STARTUP, || {
+        let now = bridges(run_id, side);
+        (now.len() == 1 && now[0] != pids[0]).then_some(())
+    });
+}
+
+/// The world's side of a bridge killed: the remote agents, which live on,
+/// are lost and reachable again with the new bridge. The agents' side
+/// killed: the remote agents lose their world and stop; they are started
+/// again with the new bridge, although agents are not restarted by default.
+#[test]
+fn a_killed_bridge_is_started_again_and_its_agents_come_back() {
+    let scratch = Scratch::new("bridge-kill");
+    let run_id = unique_run_id("bridge-kill");
+    let mut l = Launcher::start(
+        &scratch,
+        &run_id,
+        &[
+            "--mode",
+            "realtime",
+            "--agents",
+            "5",
+            "--duration",
+            "120",
+            "--remote-agents",
+            "4,5",
+            "--remote-exec",
+            "env",
+        ],
+    );
+    l.wait_ticking();
+    kill_bridge(&run_id, "world");
+    wait_events(&l, "lost", &[4, 5]);
+    wait_events(&l, "reconnect", &[4, 5]);
+    wait_events(&l, "rejoin", &[4, 5]);
+
+    kill_bridge(&run_id, "agents");
+    for id in [4, 5] {
+        l.wait_event("lost", json!(id), 2, SHORT);
+        l.wait_event("restart", json!(id), 1, SHORT);
+        l.wait_event("rejoin", json!(id), 2, SHORT);
+    }
+    let summary = l.stop();
+    for id in [4, 5] {
+        let kinds = event_kinds(&summary, id);
+        assert_eq!(
+            kinds,
+            ["lost", "reconnect", "rejoin", "lost", "restart", "rejoin"],
+            "agent {id}"
+        );
+    }
+    assert_eq!(summary["agent_failures"], json!([]), "{summary:#}");
+    assert_eq!(summary["collisions"], json!(0), "honest contacts");
+    for log in ["bridge-world.restart-1", "bridge-agents.restart-1"] {
+        assert!(l.out.join(format!("logs/{log}.log")).exists(), "{log}");
+    }
     assert_nothing_left(&run_id);
     assert_remote_domain_clean(&run_id, "remote");
 }

@@ -97,7 +97,7 @@ impl AgentPorts {
 /// milliseconds, a node's clean-up tens.
 const ROLE_RETRY_PAUSE: Duration = Duration::from_millis(50);
 
-fn retry_while_role_taken<T>(
+pub(crate) fn retry_while_role_taken<T>(
     wait: Duration,
     mut create: impl FnMut() -> Result<T, CreateError>,
     mut between_attempts: impl FnMut(),

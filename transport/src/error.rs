@@ -137,6 +137,8 @@ pub enum ReceiveErrorKind {
     Receive(IoxReceiveError),
     #[error("wait failed: {0}")]
     Wait(ListenerWaitError),
+    #[error("{0}")]
+    Health(HealthError),
 }
 
 /// Listing or cleaning a run's nodes failed.

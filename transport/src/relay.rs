@@ -107,11 +107,21 @@ pub struct Uplink {
     /// Agents that announced `done` (ready, or the answer to the last tick),
     /// after the traffic above.
     pub done: Vec<AgentId>,
+    /// In a heartbeat ([`AgentSide::heartbeat`]): the remote agents whose
+    /// node is alive on their host, so that their stand-ins on the world's
+    /// host live exactly as long as they do.
+    pub alive: Option<Vec<AgentId>>,
+    /// In a heartbeat: the newest tick the agents' host has replayed.
+    pub last_tick: Option<u64>,
 }
 
 impl Uplink {
     pub fn is_empty(&self) -> bool {
-        self.inbox.is_empty() && self.commands.is_empty() && self.done.is_empty()
+        self.inbox.is_empty()
+            && self.commands.is_empty()
+            && self.done.is_empty()
+            && self.alive.is_none()
+            && self.last_tick.is_none()
     }
 }
 
@@ -347,9 +357,53 @@ struct StandIn {
     ready: bool,
 }
 
+impl StandIn {
+    /// The node and ports of remote agent `agent` on the world's host. A
+    /// stand-in of a bridge that was killed may still hold the agent's
+    /// command slot: dead nodes are cleaned up and the slot asked for again,
+    /// as a restarted agent does.
+    fn create(run: &RunId, agent: AgentId, ids: &[AgentId]) -> Result<Self, CreateError> {
+        crate::agent::retry_while_role_taken(
+            ROLE_WAIT,
+            || {
+                let c = Ctx::new(run, names::agent_node(agent), ids)?;
+                let index = c.index_of(agent).expect("checked by check_split");
+                let done = c.notifier(&c.done()?, &names::done(run))?;
+                let command = c.slice_publisher(
+                    &c.command(agent)?,
+                    &names::command(run, agent),
+                    c.n(),
+                    None,
+                )?;
+                Ok(StandIn {
+                    ctx: c,
+                    agent,
+                    done_id: Done::Agent(index),
+                    done,
+                    command,
+                    peers: HashMap::new(),
+                    ready: false,
+                })
+            },
+            || drop(crate::health::cleanup_dead_nodes(run)),
+        )
+    }
+}
+
+/// How long a stand-in waits for a dead node's command slot.
+const ROLE_WAIT: Duration = Duration::from_secs(3);
+
 /// The world host's end of a bridge: see the module docs.
+///
+/// A remote agent's stand-in exists while the agent is known alive on its
+/// host: it is made when a heartbeat lists the agent (or the agent speaks),
+/// and dropped when a heartbeat no longer lists it or when the link has been
+/// silent for a while ([`WorldSide::drop_if_silent`]). The world then finds
+/// the agent's node gone, as it would find a dead agent's, and stops its
+/// robot; it comes back when the stand-in does.
 pub struct WorldSide {
     ctx: Ctx,
+    ids: Vec<AgentId>,
     remote: Vec<AgentId>,
     local: Vec<AgentId>,
     tick: Listener<Ipc>,
@@ -358,6 +412,11 @@ pub struct WorldSide {
     fix: Subscriber<Ipc, WireFix, ()>,
     inboxes: Vec<InboxTap>,
     stand_ins: Mutex<Vec<StandIn>>,
+    /// When the other side was last heard (any uplink, heartbeats included).
+    last_heard: Mutex<Instant>,
+    /// The last tick's downlink, sent again when the other side says it
+    /// missed it ([`WorldSide::missed`]).
+    last_down: Mutex<Option<Downlink>>,
     answers: Mutex<Option<AnswerCount>>,
     /// The tick of each remote agent's last command not yet followed by its
     /// `done`: the tick that `done` answers. A `done` without one is a
@@ -367,8 +426,9 @@ pub struct WorldSide {
 }
 
 impl WorldSide {
-    /// Creates the bridge's node and one node per remote agent. `ids` is the
-    /// scenario's agent list, `remote` the agents behind the bridge.
+    /// Creates the bridge's node (the remote agents' nodes come with their
+    /// first sign of life). `ids` is the scenario's agent list, `remote`
+    /// the agents behind the bridge.
     pub fn create(run: &RunId, ids: &[AgentId], remote: &[AgentId]) -> Result<Self, CreateError> {
         let ctx = Ctx::new(run, BRIDGE_NODE.to_string(), ids)?;
         check_split(ids, remote).map_err(|m| ctx.invalid(m))?;
@@ -392,29 +452,13 @@ impl WorldSide {
             .iter()
             .map(|&a| InboxTap::open(&ctx, a))
             .collect::<Result<Vec<_>, _>>()?;
-        let mut stand_ins = Vec::with_capacity(remote.len());
-        for &agent in remote {
-            let c = Ctx::new(run, names::agent_node(agent), ids)?;
-            let index = c.index_of(agent).expect("checked by check_split");
-            let done = c.notifier(&c.done()?, &names::done(run))?;
-            let command =
-                c.slice_publisher(&c.command(agent)?, &names::command(run, agent), c.n(), None)?;
-            stand_ins.push(StandIn {
-                ctx: c,
-                agent,
-                done_id: Done::Agent(index),
-                done,
-                command,
-                peers: HashMap::new(),
-                ready: false,
-            });
-        }
         Ok(Self {
             local: ids
                 .iter()
                 .copied()
                 .filter(|a| !remote.contains(a))
                 .collect(),
+            ids: ids.to_vec(),
             remote: remote.to_vec(),
             ctx,
             tick,
@@ -422,7 +466,9 @@ impl WorldSide {
             sensors,
             fix,
             inboxes,
-            stand_ins: Mutex::new(stand_ins),
+            stand_ins: Mutex::new(Vec::new()),
+            last_heard: Mutex::new(Instant::now()),
+            last_down: Mutex::new(None),
             answers: Mutex::new(None),
             unanswered: Mutex::new(HashMap::new()),
             counters: Counters::default(),
@@ -494,7 +540,9 @@ impl WorldSide {
                 }));
             }
             if let Some(tick) = newest {
-                return self.collect_tick(tick).map(Some);
+                let down = self.collect_tick(tick)?;
+                *self.last_down.lock().unwrap_or_else(|p| p.into_inner()) = Some(down.clone());
+                return Ok(Some(down));
             }
             if Instant::now() >= deadline {
                 return Ok(None);
@@ -562,7 +610,29 @@ impl WorldSide {
     /// from their senders' nodes, commands from their agents' nodes, then
     /// their `done`s, counted as the agents' own would be.
     pub fn apply_uplink(&self, up: &Uplink) -> Result<(), SendError> {
+        *self.last_heard.lock().unwrap_or_else(|p| p.into_inner()) = Instant::now();
         let mut stand_ins = self.stand_ins.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(alive) = &up.alive {
+            stand_ins.retain(|s| alive.contains(&s.agent));
+            self.forget_unanswered(|a| !alive.contains(&a));
+        }
+        // An agent that speaks is alive.
+        let speaking = (up.alive.iter().flatten())
+            .chain(up.inbox.iter().map(|m| &m.from))
+            .chain(up.commands.iter().map(|(a, _)| a))
+            .chain(&up.done);
+        for &agent in speaking {
+            if self.remote.contains(&agent) && !stand_ins.iter().any(|s| s.agent == agent) {
+                let s = StandIn::create(&self.ctx.run, agent, &self.ids).map_err(|e| {
+                    send_err(
+                        &names::agent_node(agent),
+                        names::command(&self.ctx.run, agent),
+                        SendErrorKind::Setup(Box::new(e)),
+                    )
+                })?;
+                stand_ins.push(s);
+            }
+        }
         for m in &up.inbox {
             let decoded = m.sample.decode::<InboxHeader, f64>();
             let stand_in = stand_ins.iter_mut().find(|s| s.agent == m.from);
@@ -655,6 +725,47 @@ impl WorldSide {
         Ok(())
     }
 
+    /// Drops every stand-in when nothing came from the other side for
+    /// `silence` (the link or the other bridge is down): the world finds
+    /// the remote agents gone. Returns the agents dropped.
+    pub fn drop_if_silent(&self, silence: Duration) -> Vec<AgentId> {
+        let heard = *self.last_heard.lock().unwrap_or_else(|p| p.into_inner());
+        if heard.elapsed() < silence {
+            return Vec::new();
+        }
+        let mut stand_ins = self.stand_ins.lock().unwrap_or_else(|p| p.into_inner());
+        let dropped: Vec<AgentId> = stand_ins.drain(..).map(|s| s.agent).collect();
+        self.forget_unanswered(|_| true);
+        dropped
+    }
+
+    /// The last tick's downlink if `heartbeat` says the other side has not
+    /// replayed it (it was sent while the link was down and lost with it).
+    pub fn missed(&self, heartbeat: &Uplink) -> Option<Downlink> {
+        let last = self.last_down.lock().unwrap_or_else(|p| p.into_inner());
+        match last.as_ref()? {
+            d @ Downlink::Tick { tick, .. }
+                if heartbeat.alive.is_some() && heartbeat.last_tick.is_none_or(|t| t < *tick) =>
+            {
+                Some(d.clone())
+            }
+            _ => None,
+        }
+    }
+
+    /// The remote agents that have a stand-in now.
+    pub fn present(&self) -> Vec<AgentId> {
+        let stand_ins = self.stand_ins.lock().unwrap_or_else(|p| p.into_inner());
+        stand_ins.iter().map(|s| s.agent).collect()
+    }
+
+    fn forget_unanswered(&self, gone: impl Fn(AgentId) -> bool) {
+        self.unanswered
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .retain(|&a, _| !gone(a));
+    }
+
     /// Takes one agent off `tick`'s answer count; without the count (the
     /// world has not created it) every answer notifies.
     fn answer(&self, tick: u64) -> Counted {
@@ -690,7 +801,8 @@ pub struct AgentSide {
     /// The world host's agents' inboxes, which this host's agents send to.
     inboxes: Vec<InboxTap>,
     senders: Mutex<Senders>,
-    last_tick: AtomicU64,
+    /// The newest tick replayed, plus one (0: none yet).
+    replayed: AtomicU64,
     stopped: AtomicBool,
     counters: Counters,
 }
@@ -764,7 +876,7 @@ impl AgentSide {
             answers,
             commands,
             inboxes,
-            last_tick: AtomicU64::new(0),
+            replayed: AtomicU64::new(0),
             stopped: AtomicBool::new(false),
             counters: Counters::default(),
         })
@@ -772,6 +884,11 @@ impl AgentSide {
 
     pub fn counts(&self) -> RelayCounts {
         self.counters.get()
+    }
+
+    /// The newest tick replayed here.
+    pub fn replayed_tick(&self) -> Option<u64> {
+        self.replayed.load(Ordering::Relaxed).checked_sub(1)
     }
 
     /// Whether a [`Downlink::Stop`] was replayed.
@@ -819,6 +936,12 @@ impl AgentSide {
                 fixes,
                 inbox,
             } => {
+                // A tick sent again after the link came back, which got
+                // here the first time after all: its inbox messages must
+                // not reach the agents twice.
+                if self.replayed_tick().is_some_and(|t| t >= *tick) {
+                    return Ok(());
+                }
                 if let Some(s) = sensors {
                     match s.decode::<SensorsHeader, WireSensor>() {
                         Some((h, packets)) if packets.len() == self.ctx.n() => {
@@ -858,7 +981,7 @@ impl AgentSide {
                     .replay(inbox, &self.counters)?;
                 // Expecting no answers: each one is surplus and notifies.
                 self.answers.expect(*tick, false, 0);
-                self.last_tick.store(*tick, Ordering::Relaxed);
+                self.replayed.store(tick + 1, Ordering::Relaxed);
                 self.publish_clock(
                     WireClock {
                         version: WIRE_VERSION,
@@ -869,6 +992,32 @@ impl AgentSide {
                 )
             }
         }
+    }
+
+    /// The uplink that tells the world's host which of this host's agents
+    /// are alive; the bridge sends one every so often, also when the
+    /// agents are silent, so that the other side can tell a silent link.
+    pub fn heartbeat(&self) -> Result<Uplink, ReceiveError> {
+        let nodes = crate::list_nodes(&self.ctx.run).map_err(|e| {
+            recv_err(
+                &self.ctx.node_name,
+                "node list".into(),
+                ReceiveErrorKind::Health(e),
+            )
+        })?;
+        let mut alive: Vec<AgentId> = nodes
+            .iter()
+            .filter(|n| n.status == crate::NodeStatus::Alive)
+            .filter_map(|n| names::agent_of_node(&n.name))
+            .filter(|a| self.remote.contains(a))
+            .collect();
+        alive.sort_unstable();
+        alive.dedup();
+        Ok(Uplink {
+            alive: Some(alive),
+            last_tick: self.replayed_tick(),
+            ..Uplink::default()
+        })
     }
 
     /// Waits up to `timeout` for a `done` of this host's agents and returns

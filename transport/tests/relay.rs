@@ -199,6 +199,16 @@ fn forge_state(run: &RunId, to: AgentId, claimed: AgentId) -> Rogue {
     }
 }
 
+/// The names of `run`'s nodes that are alive.
+fn nodes(run: &RunId) -> Vec<String> {
+    transport::list_nodes(run)
+        .unwrap()
+        .into_iter()
+        .filter(|n| n.status == transport::NodeStatus::Alive)
+        .map(|n| n.name)
+        .collect()
+}
+
 #[test]
 fn a_run_crosses_two_domains_bit_for_bit_with_provenance_kept() {
     let d = TwoDomains::new("relay");
@@ -212,14 +222,12 @@ fn a_run_crosses_two_domains_bit_for_bit_with_provenance_kept() {
     let mut agent3 = AgentPorts::create(a, 3, &IDS).unwrap();
 
     // Domains are separate: agent 3's node is not in the world's domain,
-    // only its stand-in, and the bridge's "world" is not the real world.
-    let nodes = |run: &RunId| -> Vec<String> {
-        transport::list_nodes(run)
-            .unwrap()
-            .into_iter()
-            .map(|n| n.name)
-            .collect()
-    };
+    // only its stand-in, made when a heartbeat says agent 3 is alive; the
+    // bridge's "world" is not the real world.
+    assert_eq!(nodes(w).iter().filter(|n| *n == "agent-3").count(), 0);
+    let beat = bridge_a.heartbeat().unwrap();
+    assert_eq!(beat.alive, Some(vec![3]));
+    bridge_w.apply_uplink(&beat).unwrap();
     assert_eq!(nodes(w).iter().filter(|n| *n == "agent-3").count(), 1);
     assert_eq!(nodes(a).iter().filter(|n| *n == "world").count(), 1);
     assert!(!nodes(a).contains(&"camera-localizer".to_string()));
@@ -363,4 +371,96 @@ fn a_run_crosses_two_domains_bit_for_bit_with_provenance_kept() {
     ));
     assert!(bridge_a.stopped());
     assert_eq!(agent3.wait_tick(DEADLINE).unwrap(), Wake::Stop);
+}
+
+/// A remote agent's stand-in lives as long as the agent does on its host
+/// and the link carries heartbeats: the world sees the agent's node go when
+/// the agent dies or the link falls silent, and come back with it. A tick
+/// sent while the link was down is sent again, and replayed only once.
+#[test]
+fn stand_ins_follow_the_remote_agents_and_the_link() {
+    let d = TwoDomains::new("relay-live");
+    let (w, a) = (&d.world_host, &d.agents_host);
+    let world = WorldPorts::create(w, &IDS, 8, 8).unwrap();
+    let bridge_w = WorldSide::create(w, &IDS, &REMOTE).unwrap();
+    let bridge_a = AgentSide::create(a, &IDS, &REMOTE).unwrap();
+    let mut agent1 = AgentPorts::create(w, 1, &IDS).unwrap();
+    let agent3_in_w = || nodes(w).iter().filter(|n| *n == "agent-3").count();
+
+    let agent3 = AgentPorts::create(a, 3, &IDS).unwrap();
+    bridge_w
+        .apply_uplink(&bridge_a.heartbeat().unwrap())
+        .unwrap();
+    assert_eq!((agent3_in_w(), bridge_w.present()), (1, vec![3]));
+
+    // Agent 3 dies on its host: the next heartbeat takes its stand-in away.
+    drop(agent3);
+    let beat = bridge_a.heartbeat().unwrap();
+    assert_eq!(beat.alive, Some(vec![]));
+    bridge_w.apply_uplink(&beat).unwrap();
+    assert_eq!((agent3_in_w(), bridge_w.present()), (0, vec![]));
+
+    // It is back (a restart): so is its stand-in.
+    let agent3 = AgentPorts::create(a, 3, &IDS).unwrap();
+    bridge_w
+        .apply_uplink(&bridge_a.heartbeat().unwrap())
+        .unwrap();
+    assert_eq!(agent3_in_w(), 1);
+
+    // Heard just now: a silence of an hour has not passed.
+    assert!(
+        bridge_w
+            .drop_if_silent(Duration::from_secs(3600))
+            .is_empty()
+    );
+    // The world ticks while the link is down (agent 1 sends agent 3 its
+    // state): the downlink never arrives, and once the link has been silent
+    // long enough the stand-in goes.
+    agent1.send_state(&state_of(1, 3, 1)).unwrap();
+    world
+        .publish_sensors(
+            1,
+            &packets(1),
+            &[ModeControl::Scenario; 3],
+            &Default::default(),
+        )
+        .unwrap();
+    world.notify_tick_awaiting(1, false, 3).unwrap();
+    let lost_with_the_link = loop {
+        if let Some(down) = bridge_w.wait_world(DEADLINE).unwrap() {
+            break down;
+        }
+    };
+    std::thread::sleep(Duration::from_millis(20));
+    assert_eq!(bridge_w.drop_if_silent(Duration::from_millis(10)), vec![3]);
+    assert_eq!((agent3_in_w(), bridge_w.present()), (0, vec![]));
+
+    // The link is back: the heartbeat brings the stand-in back and says
+    // tick 1 was never replayed, so it is sent again.
+    let beat = bridge_a.heartbeat().unwrap();
+    assert_eq!(beat.last_tick, None);
+    bridge_w.apply_uplink(&beat).unwrap();
+    assert_eq!(agent3_in_w(), 1);
+    let missed = bridge_w.missed(&beat).expect("tick 1 is sent again");
+    assert_eq!(missed, lost_with_the_link);
+    bridge_a.apply_downlink(&missed).unwrap();
+    assert_eq!(agent3.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
+    assert_eq!(agent3.sensors().unwrap().expect("its sensors").tick, 1);
+    let (mut states, mut requests) = (Vec::new(), Vec::new());
+    agent3.inbox(&mut states, &mut requests).unwrap();
+    assert_eq!(states.len(), 1, "agent 1's state, carried with tick 1");
+    let beat = bridge_a.heartbeat().unwrap();
+    assert_eq!(beat.last_tick, Some(1));
+    assert_eq!(bridge_w.missed(&beat), None, "nothing missed now");
+
+    // Had the first copy got through after all, the second is dropped:
+    // agent 3 reads agent 1's state once.
+    bridge_a.apply_downlink(&missed).unwrap();
+    assert_eq!(
+        agent3.wait_tick(Duration::from_millis(200)).unwrap(),
+        Wake::Timeout
+    );
+    states.clear();
+    agent3.inbox(&mut states, &mut requests).unwrap();
+    assert!(states.is_empty() && requests.is_empty());
 }

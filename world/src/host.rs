@@ -56,8 +56,12 @@ pub struct SwarmHost {
     counters: Vec<AgentCounters>,
     /// Counters of processes replaced by a restart.
     retired: Vec<RetiredCounters>,
-    /// Restart tick of agents that have not rejoined yet.
-    rejoining: Vec<Option<u64>>,
+    /// Restart (or reconnection) tick of agents that have not rejoined
+    /// yet, and the fixes their process had fused by then.
+    rejoining: Vec<Option<(u64, u64)>>,
+    /// Agents whose process was found gone unasked ([`Self::lost`]) and
+    /// has not been killed, restarted or reconnected since.
+    lost: Vec<bool>,
     rejoin_ticks: Vec<u64>,
     events: Vec<EventRecord>,
     /// Index into `events` of this tick's first event.
@@ -94,6 +98,7 @@ impl SwarmHost {
             counters: vec![AgentCounters::default(); n],
             retired: vec![RetiredCounters::default(); n],
             rejoining: vec![None; n],
+            lost: vec![false; n],
             rejoin_ticks: Vec::new(),
             events: Vec::new(),
             tick_events_from: 0,
@@ -268,6 +273,7 @@ impl SwarmHost {
             Target::Agent(id) => {
                 let i = self.index_of(id)?;
                 self.alive[i] = alive;
+                self.lost[i] = false;
             }
             Target::Process(ProcessKind::Localizer) => self.localizer_alive = alive,
         }
@@ -290,7 +296,27 @@ impl SwarmHost {
     /// `t` died unasked (noticed by its driver).
     pub fn lost(&mut self, t: Target) -> Result<(), UnknownRobot> {
         self.set_alive(t, false)?;
+        if let Target::Agent(id) = t {
+            let i = self.index_of(id)?;
+            self.lost[i] = true;
+        }
         self.record(EventKind::Lost, t, None);
+        Ok(())
+    }
+
+    /// Whether agent `i` was found gone unasked and is still down.
+    pub fn is_lost(&self, i: usize) -> bool {
+        self.lost[i]
+    }
+
+    /// Lost agent `i` is reachable again and its process lived on (it was
+    /// behind a link that came back): it drives again from its next command
+    /// and rejoins at its next fused fix; its counters go on.
+    pub fn reconnect(&mut self, i: usize) -> Result<(), UnknownRobot> {
+        let t = Target::Agent(*self.ids.get(i).ok_or(UnknownRobot(i as AgentId))?);
+        self.rejoining[i] = Some((self.tick, self.counters[i].fixes_fused));
+        self.set_alive(t, true)?;
+        self.record(EventKind::Reconnect, t, None);
         Ok(())
     }
 
@@ -308,7 +334,7 @@ impl SwarmHost {
             let i = self.index_of(id)?;
             let old = std::mem::take(&mut self.counters[i]);
             self.retired[i].add(&old);
-            self.rejoining[i] = Some(self.tick);
+            self.rejoining[i] = Some((self.tick, 0));
         }
         self.set_alive(t, true)?;
         self.record(EventKind::Restart, t, None);
@@ -343,8 +369,8 @@ impl SwarmHost {
     /// Agent `i`'s answer for this tick: its command and what it reports of
     /// itself after its step.
     pub fn answer(&mut self, i: usize, command: Command, report: AgentSnapshot) {
-        if let Some(since) = self.rejoining[i]
-            && report.counters.fixes_fused > 0
+        if let Some((since, fused_before)) = self.rejoining[i]
+            && report.counters.fixes_fused > fused_before
         {
             // Its first fix: it moves again.
             self.rejoining[i] = None;

@@ -109,6 +109,45 @@ fn a_restarted_agent_rejoins_at_its_first_fused_fix_and_counters_add_up() {
 }
 
 #[test]
+fn a_lost_agent_that_is_reachable_again_drives_and_rejoins_with_its_counters_going_on() {
+    let s = Scenario::grid(3, 1).unwrap();
+    let id = s.agent_ids()[0];
+    let mut host = SwarmHost::new(&s);
+    tick(&mut host, &[0, 1, 2], FORWARD, 3);
+    host.begin_tick();
+    host.lost(Target::Agent(id)).unwrap();
+    assert!(host.is_lost(0) && !host.is_alive(0));
+    host.sensors();
+    host.end_tick(false);
+    host.begin_tick();
+    host.reconnect(0).unwrap();
+    assert!(host.is_alive(0) && !host.is_lost(0));
+    assert!(host.is_rejoining(0));
+    host.sensors();
+    // Its process lived on: its counters still say 3 fixes, which is not
+    // a new one.
+    host.answer(0, FORWARD, report(3, 3));
+    host.end_tick(false);
+    assert!(host.is_rejoining(0), "no new fix yet");
+    tick(&mut host, &[0], FORWARD, 4);
+    assert!(!host.is_rejoining(0));
+    let summary = host.finish("t".into(), "sim", 0.0);
+    let kinds: Vec<&str> = summary.events.iter().map(|e| e.kind.as_str()).collect();
+    assert_eq!(kinds, vec!["lost", "reconnect", "rejoin"]);
+    assert_eq!(
+        summary.rejoin_ticks,
+        vec![1],
+        "reconnected at 2, a new fix at 3"
+    );
+    // One process all along: its last report counts, not its reports added.
+    assert_eq!(summary.messages.fixes_fused, 4 + 3 + 3);
+    // A killed agent is not lost: only a restart brings it back.
+    let mut host = SwarmHost::new(&s);
+    host.kill(Target::Agent(id)).unwrap();
+    assert!(!host.is_lost(0));
+}
+
+#[test]
 fn a_silent_agent_drives_on_its_last_command_until_the_watchdog_stops_it() {
     let s = Scenario::grid(2, 1).unwrap();
     let mut host = SwarmHost::new(&s);

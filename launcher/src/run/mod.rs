@@ -286,6 +286,7 @@ fn start(
         localizer_args: common.to_vec(),
         logs: logs.clone(),
         remote: options.remote.clone(),
+        bridges: Vec::new(),
     };
     let (launcher_end, world_end) =
         transport::control::pair().context("make the world's control channel")?;
@@ -350,7 +351,6 @@ fn spawn_bridges(
         "--listen".into(),
         remote.endpoint.clone(),
     ]);
-    swarm.spawn("bridge-world".into(), None, &remote.bridge, &here, None)?;
     let mut there = remote.bridge_args(run, scenario_ids);
     there.extend([
         "--side".into(),
@@ -359,14 +359,53 @@ fn spawn_bridges(
         remote.endpoint.clone(),
     ]);
     let (program, args) = remote.command(&remote.bridge, &there);
-    swarm.spawn("bridge-agents".into(), None, &program, &args, None)
+    swarm.bridges = vec![
+        BridgeCommand {
+            name: "bridge-world".into(),
+            program: remote.bridge.clone(),
+            args: here,
+        },
+        BridgeCommand {
+            name: "bridge-agents".into(),
+            program,
+            args,
+        },
+    ];
+    for b in swarm.bridges.clone() {
+        swarm.spawn(b.name, None, &b.program, &b.args, None)?;
+    }
+    Ok(())
 }
+
+/// How a bridge is started (again).
+#[derive(Clone, Debug)]
+pub(super) struct BridgeCommand {
+    pub(super) name: String,
+    pub(super) program: PathBuf,
+    pub(super) args: Vec<String>,
+}
+
+/// A bridge that ended mid-run is started again after this, doubled for
+/// each quick failure in a row up to [`BRIDGE_BACKOFF_MAX`]: the link it
+/// serves may come back at any time, so it is never given up on.
+const BRIDGE_BACKOFF: Duration = Duration::from_millis(500);
+const BRIDGE_BACKOFF_MAX: Duration = Duration::from_secs(8);
+/// A remote agent that stopped with its host's bridge is started again
+/// after this, when the bridge, started again after [`BRIDGE_BACKOFF`], is
+/// back.
+const REMOTE_AGENT_RESTART: Duration = Duration::from_secs(1);
+/// A bridge that ran this long before it ended starts again at once.
+const BRIDGE_RAN_WELL: Duration = Duration::from_secs(10);
 
 /// What the supervision of ended processes keeps between two looks.
 struct Ends {
     supervisor: Supervisor,
     /// Supervised restarts and when they are due.
     restart_queue: Vec<(Target, Instant)>,
+    /// Bridges to start again (by name) and when; the quick failures in a
+    /// row of each, for its backoff.
+    bridge_restarts: Vec<(String, Instant)>,
+    bridge_failures: std::collections::HashMap<String, u32>,
     agent_failures: Vec<String>,
     started: Instant,
 }
@@ -418,6 +457,24 @@ fn judge_ended(
         if !failure && now - exited_at < CLEAN_EXIT_GRACE {
             continue;
         }
+        // A remote agent stops cleanly when it loses its host's bridge (its
+        // world there). That is not its failure: it comes back once the
+        // bridge does, whatever the agents' restart policy.
+        let remote = p
+            .target
+            .and_then(Target::agent)
+            .is_some_and(|id| swarm.remote.as_ref().is_some_and(|r| r.ids.contains(&id)));
+        if remote && !failure && !world_done && !superseded {
+            let (name, target) = (p.name.clone(), p.target.expect("an agent"));
+            swarm.procs[k].judge();
+            tracing::warn!(
+                "{name} stopped: it lost its host's bridge; starting it again in {:.1} s",
+                REMOTE_AGENT_RESTART.as_secs_f64()
+            );
+            ends.restart_queue
+                .push((target, now + REMOTE_AGENT_RESTART));
+            continue;
+        }
         let how = if hung {
             "hung: killed for silence".to_string()
         } else {
@@ -429,16 +486,26 @@ fn judge_ended(
             ends.started.elapsed().as_secs_f64()
         );
         let Some(target) = p.target else {
-            // A bridge: its remote agents cannot be reached without it.
-            let (name, log) = (p.name.clone(), p.log.clone());
+            // A bridge: while it is down the world finds its remote agents
+            // lost (their robots stop); they come back with it.
+            let name = p.name.clone();
+            let ran = exited_at.saturating_duration_since(p.started);
             swarm.procs[k].judge();
-            if failure && !world_done {
-                swarm.terminate(Duration::from_secs(3));
-                bail!(
-                    "{name} failed ({how}); its log ({}) ends with:\n{}",
-                    log.display(),
-                    tail(&log, 10)
+            if !world_done && !superseded_bridge(swarm, k) {
+                let quick = ends.bridge_failures.entry(name.clone()).or_default();
+                *quick = if ran >= BRIDGE_RAN_WELL {
+                    0
+                } else {
+                    *quick + 1
+                };
+                let delay = BRIDGE_BACKOFF
+                    .saturating_mul(1 << (*quick).min(8))
+                    .min(BRIDGE_BACKOFF_MAX);
+                tracing::warn!(
+                    "{failure_note}; its remote agents cannot be reached until it is back: starting it again in {:.1} s",
+                    delay.as_secs_f64()
                 );
+                ends.bridge_restarts.push((name, now + delay));
             }
             continue;
         };
@@ -469,6 +536,13 @@ fn judge_ended(
         }
     }
     Ok(())
+}
+
+/// Whether bridge `k` has been started again since it ended.
+fn superseded_bridge(swarm: &Swarm, k: usize) -> bool {
+    swarm.procs[k + 1..]
+        .iter()
+        .any(|q| q.name == swarm.procs[k].name)
 }
 
 /// After the world's end: reads what it still said, answers the `swarm
@@ -527,6 +601,8 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut ends = Ends {
         supervisor: Supervisor::new(&scenario.supervision),
         restart_queue: Vec::new(),
+        bridge_restarts: Vec::new(),
+        bridge_failures: Default::default(),
         agent_failures: Vec::new(),
         started,
     };
@@ -589,6 +665,19 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             match l.asked.send(&l.to_world, WorldCommand::Restart(t)) {
                 Ok(seq) => l.asked.restarts.push((seq, t)),
                 Err(e) => tracing::warn!("supervised restart of {t}: {e}"),
+            }
+        }
+        let (due, later): (Vec<_>, Vec<_>) = ends
+            .bridge_restarts
+            .drain(..)
+            .partition(|(_, at)| *at <= now);
+        ends.bridge_restarts = later;
+        for (name, _) in due {
+            let b = swarm.bridges.iter().find(|b| b.name == name).cloned();
+            if let Some(b) = b
+                && let Err(e) = swarm.spawn(b.name, None, &b.program, &b.args, None)
+            {
+                tracing::error!("{name} cannot be started again: {e:#}");
             }
         }
         l.asked.expire(now);

@@ -14,6 +14,7 @@ pub(super) struct Proc {
     pub(super) killed: Killed,
     /// The world has been told it ended ([`ToWorld::Gone`]).
     pub(super) gone_reported: bool,
+    pub(super) started: Instant,
 }
 
 /// Where a child process is in its life.
@@ -98,6 +99,8 @@ pub(super) struct Swarm {
     pub(super) logs: PathBuf,
     /// Agents started on another host, through a prefix.
     pub(super) remote: Option<RemoteAgents>,
+    /// The bridges to them, if any.
+    pub(super) bridges: Vec<super::BridgeCommand>,
 }
 
 impl Swarm {
@@ -153,6 +156,7 @@ impl Swarm {
             state: ProcState::Running,
             killed: Killed::No,
             gone_reported: false,
+            started: Instant::now(),
         });
         Ok(())
     }

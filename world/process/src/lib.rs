@@ -438,7 +438,7 @@ impl Driver<'_> {
         self.last_check = Instant::now();
         let blocked = self.s.blocked;
         self.s
-            .check_liveness(&mut self.host, &self.last_answer, waited, self.timeouts)?;
+            .check_liveness(&mut self.host, &mut self.last_answer, waited, self.timeouts)?;
         if self.s.blocked > blocked {
             // Killing a hung process took time nobody could answer in.
             self.last_answer
@@ -599,14 +599,16 @@ impl Swarm<'_> {
         Ok(())
     }
 
-    /// Marks processes that are gone as lost and kills those alive but
-    /// silent for `hang_timeout` (by `waited` this tick, or, when `waited`
-    /// is `Duration::MAX`, since the first tick announced after their last
+    /// Marks processes that are gone as lost, takes back lost agents whose
+    /// node is back without a restart (their process lived on behind a
+    /// link that came back), and kills those alive but silent for
+    /// `hang_timeout` (by `waited` this tick, or, when `waited` is
+    /// `Duration::MAX`, since the first tick announced after their last
     /// answer).
     fn check_liveness(
         &mut self,
         host: &mut SwarmHost,
-        last_answer: &[Instant],
+        last_answer: &mut [Instant],
         waited: Duration,
         timeouts: Timeouts,
     ) -> Result<()> {
@@ -616,8 +618,21 @@ impl Swarm<'_> {
         let now = Instant::now();
         let live = live_nodes(&self.run)?;
         let mut hung = Vec::new();
-        for (i, last_answer) in last_answer.iter().enumerate() {
+        for (i, last_answer) in last_answer.iter_mut().enumerate() {
             let id = host.ids()[i];
+            let node_alive = live
+                .iter()
+                .any(|n| transport::names::agent_of_node(n) == Some(id));
+            if host.is_lost(i) && node_alive {
+                host.reconnect(i)?;
+                *last_answer = now;
+                tracing::info!(
+                    agent = id,
+                    tick,
+                    "agent is reachable again (its process lived on); its robot drives again"
+                );
+                continue;
+            }
             if host.answered(i) || !host.is_alive(i) {
                 continue;
             }
@@ -633,15 +648,12 @@ impl Swarm<'_> {
             } else {
                 timeouts.first_answer
             };
-            let node_alive = live
-                .iter()
-                .any(|n| transport::names::agent_of_node(n) == Some(id));
             if !node_alive {
                 host.lost(Target::Agent(id))?;
                 tracing::warn!(
                     agent = id,
                     tick,
-                    "agent process is gone; its robot stops, the swarm goes on"
+                    "agent process is gone (or out of reach); its robot stops, the swarm goes on"
                 );
             } else if silent >= limit {
                 hung.push(id);
