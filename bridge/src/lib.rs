@@ -329,9 +329,12 @@ fn run_agent_side(
             while !stop.load(Ordering::Relaxed) && !done.load(Ordering::Relaxed) {
                 if last_beat.is_none_or(|t| t.elapsed() >= HEARTBEAT) {
                     last_beat = Some(Instant::now());
-                    up.put(encode(&side.heartbeat()?))
-                        .wait()
-                        .map_err(zenoh_err)?;
+                    // A node list that fails once costs one heartbeat; the
+                    // other side waits five before it gives up on us.
+                    match side.heartbeat() {
+                        Ok(beat) => up.put(encode(&beat)).wait().map_err(zenoh_err)?,
+                        Err(e) => tracing::warn!("heartbeat skipped: {e}"),
+                    }
                 }
                 if let Some(msg) = side.wait_agents(POLL.min(HEARTBEAT))? {
                     up.put(encode(&msg)).wait().map_err(zenoh_err)?;

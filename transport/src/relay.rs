@@ -633,6 +633,9 @@ impl WorldSide {
                 stand_ins.push(s);
             }
         }
+        // Making stand-ins may take a while (a dead one's slot): that time
+        // was not the other side's silence.
+        *self.last_heard.lock().unwrap_or_else(|p| p.into_inner()) = Instant::now();
         for m in &up.inbox {
             let decoded = m.sample.decode::<InboxHeader, f64>();
             let stand_in = stand_ins.iter_mut().find(|s| s.agent == m.from);

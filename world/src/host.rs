@@ -304,6 +304,11 @@ impl SwarmHost {
         Ok(())
     }
 
+    /// Whether some agent was found gone unasked and is still down.
+    pub fn any_lost(&self) -> bool {
+        self.lost.contains(&true)
+    }
+
     /// Whether agent `i` was found gone unasked and is still down.
     pub fn is_lost(&self, i: usize) -> bool {
         self.lost[i]

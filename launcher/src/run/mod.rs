@@ -366,7 +366,7 @@ fn spawn_bridges(
             args: here,
         },
         BridgeCommand {
-            name: "bridge-agents".into(),
+            name: AGENTS_BRIDGE.into(),
             program,
             args,
         },
@@ -385,16 +385,24 @@ pub(super) struct BridgeCommand {
     pub(super) args: Vec<String>,
 }
 
-/// A bridge that ended mid-run is started again after this, doubled for
-/// each quick failure in a row up to [`BRIDGE_BACKOFF_MAX`]: the link it
-/// serves may come back at any time, so it is never given up on.
+/// A bridge that failed mid-run is started again after this (its first
+/// failure after running well), doubled for each quick failure in a row up
+/// to [`BRIDGE_BACKOFF_MAX`]: the link it serves may come back at any
+/// time, so it is never given up on.
 const BRIDGE_BACKOFF: Duration = Duration::from_millis(500);
 const BRIDGE_BACKOFF_MAX: Duration = Duration::from_secs(8);
-/// A remote agent that stopped with its host's bridge is started again
-/// after this, when the bridge, started again after [`BRIDGE_BACKOFF`], is
-/// back.
-const REMOTE_AGENT_RESTART: Duration = Duration::from_secs(1);
-/// A bridge that ran this long before it ended starts again at once.
+/// The remote host's bridge is started again no sooner than this: twice
+/// the silence after which an agent looks for its world (1 s).
+const AGENTS_BRIDGE_MIN_DELAY: Duration = Duration::from_secs(2);
+const AGENTS_BRIDGE: &str = "bridge-agents";
+/// A remote agent that stops cleanly within this of its host's bridge
+/// ending stopped with it, and is started again after
+/// [`REMOTE_AGENT_RESTART`] (by then the bridge is back) whatever the
+/// agents' restart policy; otherwise the supervisor decides.
+const REMOTE_AGENT_STOPS_WITHIN: Duration = Duration::from_secs(10);
+const REMOTE_AGENT_RESTART: Duration = Duration::from_secs(2);
+/// A bridge that ran this long before it failed is not failing quickly:
+/// its backoff starts again from [`BRIDGE_BACKOFF`].
 const BRIDGE_RAN_WELL: Duration = Duration::from_secs(10);
 
 /// What the supervision of ended processes keeps between two looks.
@@ -406,6 +414,8 @@ struct Ends {
     /// row of each, for its backoff.
     bridge_restarts: Vec<(String, Instant)>,
     bridge_failures: std::collections::HashMap<String, u32>,
+    /// When the remote host's bridge last ended.
+    agents_bridge_ended: Option<Instant>,
     agent_failures: Vec<String>,
     started: Instant,
 }
@@ -464,7 +474,10 @@ fn judge_ended(
             .target
             .and_then(Target::agent)
             .is_some_and(|id| swarm.remote.as_ref().is_some_and(|r| r.ids.contains(&id)));
-        if remote && !failure && !world_done && !superseded {
+        let with_its_bridge = ends
+            .agents_bridge_ended
+            .is_some_and(|at| exited_at.saturating_duration_since(at) < REMOTE_AGENT_STOPS_WITHIN);
+        if remote && with_its_bridge && !failure && !world_done && !superseded {
             let (name, target) = (p.name.clone(), p.target.expect("an agent"));
             swarm.procs[k].judge();
             tracing::warn!(
@@ -491,16 +504,27 @@ fn judge_ended(
             let name = p.name.clone();
             let ran = exited_at.saturating_duration_since(p.started);
             swarm.procs[k].judge();
-            if !world_done && !superseded_bridge(swarm, k) {
+            if name == AGENTS_BRIDGE {
+                ends.agents_bridge_ended = Some(exited_at);
+            }
+            // A clean exit is the end of the run: the bridge carried the stop.
+            if failure && !world_done && !superseded_bridge(swarm, k) {
                 let quick = ends.bridge_failures.entry(name.clone()).or_default();
                 *quick = if ran >= BRIDGE_RAN_WELL {
                     0
                 } else {
                     *quick + 1
                 };
-                let delay = BRIDGE_BACKOFF
+                let mut delay = BRIDGE_BACKOFF
                     .saturating_mul(1 << (*quick).min(8))
                     .min(BRIDGE_BACKOFF_MAX);
+                if name == AGENTS_BRIDGE {
+                    // Its agents must have found their world gone and
+                    // stopped first: a process that lived on would talk to
+                    // the new bridge's services through the old one's
+                    // answer count.
+                    delay = delay.max(AGENTS_BRIDGE_MIN_DELAY);
+                }
                 tracing::warn!(
                     "{failure_note}; its remote agents cannot be reached until it is back: starting it again in {:.1} s",
                     delay.as_secs_f64()
@@ -603,6 +627,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
         restart_queue: Vec::new(),
         bridge_restarts: Vec::new(),
         bridge_failures: Default::default(),
+        agents_bridge_ended: None,
         agent_failures: Vec::new(),
         started,
     };

@@ -375,6 +375,12 @@ impl Driver<'_> {
             localizer_done |=
                 done.contains(&Done::Localizer) || self.ports.localizer_answered(self.host.tick());
             self.take_answers()?;
+            // Lockstep does not wait for a lost agent, so a tick rarely
+            // lasts until the liveness check below: look for lost agents
+            // that are back (behind a bridge) at its pace all the same.
+            if lockstep && self.host.any_lost() && self.last_check.elapsed() >= LIVENESS_CHECK {
+                self.check_liveness(tick_started.elapsed())?;
+            }
             if lockstep && self.host.everyone_answered() && localizer_done {
                 break;
             }
@@ -555,6 +561,10 @@ impl Swarm<'_> {
                         host.lost(t)?;
                     }
                 }
+                // From here its node is a new process's: should the restart
+                // fail and that process come up late, it is not the lost one
+                // reconnecting.
+                host.going_down(t)?;
                 self.restart(ports, t, done, host.tick())?;
                 if let Done::Agent(i) = done {
                     self.answered_once[i] = false;
