@@ -244,6 +244,7 @@ fn run_world_side(
         });
         let mut result = Ok(());
         let mut link_lost = false;
+        let mut last_resend = None;
         while !stop.load(Ordering::Relaxed)
             && !stopped.load(Ordering::Relaxed)
             && !forward_down.is_finished()
@@ -261,10 +262,17 @@ fn run_world_side(
                         result = Err(e.into());
                         break;
                     }
-                    if msg.alive.is_some() && std::mem::take(&mut link_lost) {
-                        tracing::info!(present = ?side.present(), "the agents' host is heard again");
-                        // The tick sent while the link was down may be lost
-                        // with it; the other side drops it if it is not.
+                    if link_lost && side.link_up() {
+                        link_lost = false;
+                        tracing::info!(present = ?side.present(), "the link is back both ways: the remote agents are back");
+                    } else if link_lost
+                        && msg.alive.is_some()
+                        && last_resend.is_none_or(|t: Instant| t.elapsed() >= LINK_SILENCE)
+                    {
+                        last_resend = Some(Instant::now());
+                        // Heard, but the other side has not replayed a tick
+                        // sent since: send the last one again (it drops it
+                        // if it has it); the stand-ins wait for the proof.
                         if let Some(missed) = side.missed(&msg)
                             && let Err(e) = down.put(encode(&missed)).wait()
                         {

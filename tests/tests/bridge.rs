@@ -264,11 +264,47 @@ fn event_kinds(summary: &Value, id: u64) -> Vec<String> {
         .collect()
 }
 
-/// Waits until the world has recorded `kind` for each of `ids`.
+/// Waits until the world has recorded `kind` for each of `ids`; on a
+/// timeout the panic shows what the run's logs end with.
 fn wait_events(l: &Launcher, kind: &str, ids: &[u64]) {
     for &id in ids {
-        l.wait_event(kind, json!(id), 1, SHORT);
+        let deadline = std::time::Instant::now() + SHORT;
+        while !l
+            .live_events()
+            .iter()
+            .any(|e| e["kind"] == kind && e["id"] == json!(id))
+        {
+            if std::time::Instant::now() > deadline {
+                panic!(
+                    "no event {kind} of agent {id} within {SHORT:?}; events {:?}\n{}",
+                    l.live_events(),
+                    log_tails(l, id)
+                );
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
     }
+}
+
+/// The last lines (not debug ones) of the logs that say why a remote agent
+/// did not come back.
+fn log_tails(l: &Launcher, id: u64) -> String {
+    let mut out = String::new();
+    for name in [
+        "world",
+        "bridge-world",
+        "bridge-agents",
+        &format!("agent-{id}"),
+    ] {
+        let text =
+            std::fs::read_to_string(l.out.join(format!("logs/{name}.log"))).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().filter(|l| !l.contains("DEBUG")).collect();
+        out += &format!(
+            "--- {name}.log\n{}\n",
+            lines[lines.len().saturating_sub(12)..].join("\n")
+        );
+    }
+    out
 }
 
 /// A remote agent that went through a lost link lived on: it was lost,

@@ -393,6 +393,21 @@ impl StandIn {
 /// How long a stand-in waits for a dead node's command slot.
 const ROLE_WAIT: Duration = Duration::from_secs(3);
 
+/// What the world's side knows of the link.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Link {
+    /// Nothing heard yet (the other side is starting): silence is no loss.
+    Unheard,
+    Up,
+    /// Fell silent. It is up again only once the other side has replayed
+    /// a tick sent since (`first_tick_after`, `None` while none was sent):
+    /// hearing it proves one direction only, and remote agents taken back
+    /// before their ticks reach them would be judged hung.
+    Lost {
+        first_tick_after: Option<u64>,
+    },
+}
+
 /// The world host's end of a bridge: see the module docs.
 ///
 /// A remote agent's stand-in exists while the agent is known alive on its
@@ -417,6 +432,8 @@ pub struct WorldSide {
     /// The last tick's downlink, sent again when the other side says it
     /// missed it ([`WorldSide::missed`]).
     last_down: Mutex<Option<Downlink>>,
+    /// The link's state, as this side knows it.
+    link: Mutex<Link>,
     answers: Mutex<Option<AnswerCount>>,
     /// The tick of each remote agent's last command not yet followed by its
     /// `done`: the tick that `done` answers. A `done` without one is a
@@ -469,6 +486,7 @@ impl WorldSide {
             stand_ins: Mutex::new(Vec::new()),
             last_heard: Mutex::new(Instant::now()),
             last_down: Mutex::new(None),
+            link: Mutex::new(Link::Unheard),
             answers: Mutex::new(None),
             unanswered: Mutex::new(HashMap::new()),
             counters: Counters::default(),
@@ -542,6 +560,12 @@ impl WorldSide {
             if let Some(tick) = newest {
                 let down = self.collect_tick(tick)?;
                 *self.last_down.lock().unwrap_or_else(|p| p.into_inner()) = Some(down.clone());
+                if let Link::Lost {
+                    first_tick_after: first @ None,
+                } = &mut *self.link.lock().unwrap_or_else(|p| p.into_inner())
+                {
+                    *first = Some(tick);
+                }
                 return Ok(Some(down));
             }
             if Instant::now() >= deadline {
@@ -611,6 +635,11 @@ impl WorldSide {
     /// their `done`s, counted as the agents' own would be.
     pub fn apply_uplink(&self, up: &Uplink) -> Result<(), SendError> {
         *self.last_heard.lock().unwrap_or_else(|p| p.into_inner()) = Instant::now();
+        if !self.link_proven(up) {
+            // Answers to ticks long gone and stale peer messages: the
+            // remote agents come back with the link, not before.
+            return Ok(());
+        }
         let mut stand_ins = self.stand_ins.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(alive) = &up.alive {
             stand_ins.retain(|s| alive.contains(&s.agent));
@@ -728,6 +757,40 @@ impl WorldSide {
         Ok(())
     }
 
+    /// Whether the link is up, given `up` just heard: a lost link is up
+    /// again when a heartbeat shows that a tick sent since got through (or
+    /// no tick was ever sent).
+    fn link_proven(&self, up: &Uplink) -> bool {
+        let mut link = self.link.lock().unwrap_or_else(|p| p.into_inner());
+        let proven = match *link {
+            Link::Unheard | Link::Up => true,
+            Link::Lost { first_tick_after } => {
+                let last_sent = match self
+                    .last_down
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .as_ref()
+                {
+                    Some(Downlink::Tick { tick, .. }) => Some(*tick),
+                    _ => None,
+                };
+                match first_tick_after.or(last_sent) {
+                    None => up.alive.is_some(),
+                    Some(needed) => up.alive.is_some() && up.last_tick.is_some_and(|t| t >= needed),
+                }
+            }
+        };
+        if proven {
+            *link = Link::Up;
+        }
+        proven
+    }
+
+    /// Whether the link counts as up (heard, and not silent since).
+    pub fn link_up(&self) -> bool {
+        *self.link.lock().unwrap_or_else(|p| p.into_inner()) == Link::Up
+    }
+
     /// Drops every stand-in when nothing came from the other side for
     /// `silence` (the link or the other bridge is down): the world finds
     /// the remote agents gone. Returns the agents dropped.
@@ -735,6 +798,19 @@ impl WorldSide {
         let heard = *self.last_heard.lock().unwrap_or_else(|p| p.into_inner());
         if heard.elapsed() < silence {
             return Vec::new();
+        }
+        {
+            let mut link = self.link.lock().unwrap_or_else(|p| p.into_inner());
+            match *link {
+                // Still starting: nothing to lose yet.
+                Link::Unheard => return Vec::new(),
+                Link::Up => {
+                    *link = Link::Lost {
+                        first_tick_after: None,
+                    }
+                }
+                Link::Lost { .. } => {}
+            }
         }
         let mut stand_ins = self.stand_ins.lock().unwrap_or_else(|p| p.into_inner());
         let dropped: Vec<AgentId> = stand_ins.drain(..).map(|s| s.agent).collect();

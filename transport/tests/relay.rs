@@ -435,12 +435,14 @@ fn stand_ins_follow_the_remote_agents_and_the_link() {
     assert_eq!(bridge_w.drop_if_silent(Duration::from_millis(10)), vec![3]);
     assert_eq!((agent3_in_w(), bridge_w.present()), (0, vec![]));
 
-    // The link is back: the heartbeat brings the stand-in back and says
-    // tick 1 was never replayed, so it is sent again.
+    // The link is back: the heartbeat says tick 1 was never replayed, so
+    // it is sent again; until it has been, the link is proven one way only
+    // and the stand-in stays away (agent 3 could not answer).
     let beat = bridge_a.heartbeat().unwrap();
     assert_eq!(beat.last_tick, None);
     bridge_w.apply_uplink(&beat).unwrap();
-    assert_eq!(agent3_in_w(), 1);
+    assert!(!bridge_w.link_up());
+    assert_eq!(agent3_in_w(), 0);
     let missed = bridge_w.missed(&beat).expect("tick 1 is sent again");
     assert_eq!(missed, lost_with_the_link);
     bridge_a.apply_downlink(&missed).unwrap();
@@ -452,6 +454,9 @@ fn stand_ins_follow_the_remote_agents_and_the_link() {
     let beat = bridge_a.heartbeat().unwrap();
     assert_eq!(beat.last_tick, Some(1));
     assert_eq!(bridge_w.missed(&beat), None, "nothing missed now");
+    bridge_w.apply_uplink(&beat).unwrap();
+    assert!(bridge_w.link_up());
+    assert_eq!(agent3_in_w(), 1, "the stand-in is back with the link");
 
     // Had the first copy got through after all, the second is dropped:
     // agent 3 reads agent 1's state once.
