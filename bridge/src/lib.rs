@@ -202,6 +202,23 @@ pub fn serve(
     }
 }
 
+/// The next message on `subscriber` within [`POLL`]; `None` on a timeout
+/// or a message that does not decode (warned, dropped).
+fn receive<T: serde::de::DeserializeOwned>(
+    subscriber: &zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>,
+) -> Result<Option<T>, BridgeError> {
+    let Some(sample) = subscriber.recv_timeout(POLL).map_err(zenoh_err)? else {
+        return Ok(None);
+    };
+    match decode(&sample.payload().to_bytes()) {
+        Ok(m) => Ok(Some(m)),
+        Err(e) => {
+            tracing::warn!("{e}");
+            Ok(None)
+        }
+    }
+}
+
 fn publisher<'a>(
     session: &'a zenoh::Session,
     key: String,
@@ -249,15 +266,8 @@ fn run_world_side(
             && !stopped.load(Ordering::Relaxed)
             && !forward_down.is_finished()
         {
-            match up.recv_timeout(POLL) {
-                Ok(Some(sample)) => {
-                    let msg: Uplink = match decode(&sample.payload().to_bytes()) {
-                        Ok(m) => m,
-                        Err(e) => {
-                            tracing::warn!("{e}");
-                            continue;
-                        }
-                    };
+            match receive::<Uplink>(&up) {
+                Ok(Some(msg)) => {
                     if let Err(e) = side.apply_uplink(&msg) {
                         result = Err(e.into());
                         break;
@@ -283,7 +293,7 @@ fn run_world_side(
                 }
                 Ok(None) => {}
                 Err(e) => {
-                    result = Err(zenoh_err(e));
+                    result = Err(e);
                     break;
                 }
             }
@@ -352,15 +362,8 @@ fn run_agent_side(
         });
         let mut result = Ok(());
         while !stop.load(Ordering::Relaxed) && !side.stopped() && !forward_up.is_finished() {
-            match down.recv_timeout(POLL) {
-                Ok(Some(sample)) => {
-                    let msg: Downlink = match decode(&sample.payload().to_bytes()) {
-                        Ok(m) => m,
-                        Err(e) => {
-                            tracing::warn!("{e}");
-                            continue;
-                        }
-                    };
+            match receive::<Downlink>(&down) {
+                Ok(Some(msg)) => {
                     if let Err(e) = side.apply_downlink(&msg) {
                         result = Err(e.into());
                         break;
@@ -368,7 +371,7 @@ fn run_agent_side(
                 }
                 Ok(None) => {}
                 Err(e) => {
-                    result = Err(zenoh_err(e));
+                    result = Err(e);
                     break;
                 }
             }
