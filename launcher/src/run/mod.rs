@@ -69,6 +69,19 @@ impl Binaries {
         }
         Ok(found)
     }
+
+    /// `swarm-bridge`, beside the world's binary (only runs with remote
+    /// agents need it).
+    pub fn bridge(&self) -> Result<PathBuf> {
+        let path = self.world.with_file_name("swarm-bridge");
+        if !path.is_file() {
+            bail!(
+                "{} not found (build it: `cargo build --release -p swarm-bridge`, or point --bin-dir at it)",
+                path.display()
+            );
+        }
+        Ok(path)
+    }
 }
 
 /// What to run and how.
@@ -89,6 +102,122 @@ pub struct RunOptions {
     /// Where to listen for `swarm ctl` (in the checked registry directory;
     /// the caller has registered the run).
     pub ctl_socket: PathBuf,
+    /// Agents on another host, behind a pair of `swarm-bridge`s.
+    pub remote: Option<RemoteAgents>,
+}
+
+/// The iceoryx2 domain that remote processes get unless told otherwise.
+pub const DEFAULT_REMOTE_DOMAIN: &str = "remote";
+
+/// Agents that run on another host than the world, each side of the link
+/// with its own iceoryx2 domain and a `swarm-bridge` joining the two.
+#[derive(Clone, Debug)]
+pub struct RemoteAgents {
+    pub ids: Vec<AgentId>,
+    /// The command prefix that runs a program on the remote host (`ip netns
+    /// exec NS`, `ssh HOST`); the binaries, the scenario and the run
+    /// directory must be at the same paths there.
+    pub exec: Vec<String>,
+    /// The remote host's iceoryx2 domain.
+    pub domain: String,
+    /// The Zenoh endpoint the world host's bridge listens on and the remote
+    /// one connects to.
+    pub endpoint: String,
+    pub bridge: PathBuf,
+}
+
+/// Why `--remote-agents` and its companions cannot be used.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum RemoteError {
+    #[error("--remote-agents: agent {0} is not in the scenario (its agents are {1:?})")]
+    UnknownAgent(AgentId, Vec<AgentId>),
+    #[error("--remote-agents: agent {0} is given twice")]
+    Duplicate(AgentId),
+    #[error(
+        "--remote-agents needs --remote-exec PREFIX: the command that starts a program on the \
+         other host, e.g. 'ip netns exec NS' or 'ssh HOST'"
+    )]
+    MissingExec,
+    #[error("--remote-domain {0:?}: use 1 to 16 characters from A-Z a-z 0-9 - _")]
+    BadDomain(String),
+    #[error(
+        "--remote-domain {0:?} is this host's own iceoryx2 domain: the two sides of the \
+         bridge must not share their files"
+    )]
+    SameDomain(String),
+}
+
+impl RemoteAgents {
+    /// Checks the remote agents against the scenario's and splits the prefix
+    /// on whitespace.
+    pub fn new(
+        ids: &[AgentId],
+        scenario_ids: &[AgentId],
+        exec: Option<&str>,
+        domain: &str,
+        endpoint: String,
+        bridge: PathBuf,
+    ) -> Result<Self, RemoteError> {
+        for (k, id) in ids.iter().enumerate() {
+            if !scenario_ids.contains(id) {
+                return Err(RemoteError::UnknownAgent(*id, scenario_ids.to_vec()));
+            }
+            if ids[..k].contains(id) {
+                return Err(RemoteError::Duplicate(*id));
+            }
+        }
+        let exec: Vec<String> = exec
+            .unwrap_or_default()
+            .split_whitespace()
+            .map(str::to_string)
+            .collect();
+        if exec.is_empty() {
+            return Err(RemoteError::MissingExec);
+        }
+        if !transport::run::valid_domain(domain) {
+            return Err(RemoteError::BadDomain(domain.to_string()));
+        }
+        if std::env::var(transport::run::DOMAIN_ENV).ok().as_deref() == Some(domain) {
+            return Err(RemoteError::SameDomain(domain.to_string()));
+        }
+        Ok(Self {
+            ids: ids.to_vec(),
+            exec,
+            domain: domain.to_string(),
+            endpoint,
+            bridge,
+        })
+    }
+
+    /// `program args` as started on the remote host, in its domain.
+    fn command(&self, program: &Path, args: &[String]) -> (PathBuf, Vec<String>) {
+        let mut all: Vec<String> = self.exec[1..].to_vec();
+        all.extend([
+            "env".to_string(),
+            format!("{}={}", transport::run::DOMAIN_ENV, self.domain),
+            program.display().to_string(),
+        ]);
+        all.extend(args.iter().cloned());
+        (PathBuf::from(&self.exec[0]), all)
+    }
+
+    /// The arguments both bridges share.
+    fn bridge_args(&self, run: &RunId, scenario_ids: &[AgentId]) -> Vec<String> {
+        let list = |ids: &[AgentId]| {
+            ids.iter()
+                .map(|a| a.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        vec![
+            "--run-id".into(),
+            run.as_str().into(),
+            "--agents".into(),
+            list(scenario_ids),
+            "--remote".into(),
+            list(&self.ids),
+        ]
+    }
 }
 
 /// What the launcher's loop waits for, all on one queue.
@@ -156,6 +285,8 @@ fn start(
         localizer_program: options.binaries.localizer.clone(),
         localizer_args: common.to_vec(),
         logs: logs.clone(),
+        remote: options.remote.clone(),
+        bridges: Vec::new(),
     };
     let (launcher_end, world_end) =
         transport::control::pair().context("make the world's control channel")?;
@@ -196,17 +327,95 @@ fn start(
     // Only the world holds its end now, so its exit ends the channel.
     drop(world_end);
     swarm.spawn_target(Target::Process(ProcessKind::Localizer), None)?;
+    if let Some(remote) = &options.remote {
+        spawn_bridges(&mut swarm, remote, &options.run_id, &scenario.agent_ids())?;
+    }
     for id in scenario.agent_ids() {
         swarm.spawn_target(Target::Agent(id), None)?;
     }
     Ok((swarm, launcher_end))
 }
 
+/// Starts the bridge on this host (it listens) and the one on the remote
+/// host (it connects); neither is a robot, so neither has a target.
+fn spawn_bridges(
+    swarm: &mut Swarm,
+    remote: &RemoteAgents,
+    run: &RunId,
+    scenario_ids: &[AgentId],
+) -> Result<()> {
+    let mut here = remote.bridge_args(run, scenario_ids);
+    here.extend([
+        "--side".into(),
+        "world".into(),
+        "--listen".into(),
+        remote.endpoint.clone(),
+    ]);
+    let mut there = remote.bridge_args(run, scenario_ids);
+    there.extend([
+        "--side".into(),
+        "agents".into(),
+        "--connect".into(),
+        remote.endpoint.clone(),
+    ]);
+    let (program, args) = remote.command(&remote.bridge, &there);
+    swarm.bridges = vec![
+        BridgeCommand {
+            name: "bridge-world".into(),
+            program: remote.bridge.clone(),
+            args: here,
+        },
+        BridgeCommand {
+            name: AGENTS_BRIDGE.into(),
+            program,
+            args,
+        },
+    ];
+    for b in swarm.bridges.clone() {
+        swarm.spawn(b.name, None, &b.program, &b.args, None)?;
+    }
+    Ok(())
+}
+
+/// How a bridge is started (again).
+#[derive(Clone, Debug)]
+pub(super) struct BridgeCommand {
+    pub(super) name: String,
+    pub(super) program: PathBuf,
+    pub(super) args: Vec<String>,
+}
+
+/// A bridge that failed mid-run is started again after this (its first
+/// failure after running well), doubled for each quick failure in a row up
+/// to [`BRIDGE_BACKOFF_MAX`]: the link it serves may come back at any
+/// time, so it is never given up on.
+const BRIDGE_BACKOFF: Duration = Duration::from_millis(500);
+const BRIDGE_BACKOFF_MAX: Duration = Duration::from_secs(8);
+/// The remote host's bridge is started again no sooner than this: twice
+/// the silence after which an agent looks for its world (1 s).
+const AGENTS_BRIDGE_MIN_DELAY: Duration = Duration::from_secs(2);
+const AGENTS_BRIDGE: &str = "bridge-agents";
+/// A remote agent that stops cleanly within this of its host's bridge
+/// ending stopped with it, and is started again after
+/// [`REMOTE_AGENT_RESTART`] (by then the bridge is back) whatever the
+/// agents' restart policy; otherwise the supervisor decides.
+const REMOTE_AGENT_STOPS_WITHIN: Duration = Duration::from_secs(10);
+const REMOTE_AGENT_RESTART: Duration = Duration::from_secs(2);
+/// A bridge that ran this long before it failed is not failing quickly:
+/// its backoff starts again from [`BRIDGE_BACKOFF`].
+const BRIDGE_RAN_WELL: Duration = Duration::from_secs(10);
+
 /// What the supervision of ended processes keeps between two looks.
 struct Ends {
     supervisor: Supervisor,
     /// Supervised restarts and when they are due.
     restart_queue: Vec<(Target, Instant)>,
+    /// Bridges to start again (by name) and when; the quick failures in a
+    /// row of each, for its backoff.
+    bridge_restarts: Vec<(String, Instant)>,
+    bridge_failures: std::collections::HashMap<String, u32>,
+    /// When the remote host's bridge last ended.
+    agents_bridge_ended: Option<Instant>,
     agent_failures: Vec<String>,
     started: Instant,
 }
@@ -258,6 +467,27 @@ fn judge_ended(
         if !failure && now - exited_at < CLEAN_EXIT_GRACE {
             continue;
         }
+        // A remote agent stops cleanly when it loses its host's bridge (its
+        // world there). That is not its failure: it comes back once the
+        // bridge does, whatever the agents' restart policy.
+        let remote = p
+            .target
+            .and_then(Target::agent)
+            .is_some_and(|id| swarm.remote.as_ref().is_some_and(|r| r.ids.contains(&id)));
+        let with_its_bridge = ends
+            .agents_bridge_ended
+            .is_some_and(|at| exited_at.saturating_duration_since(at) < REMOTE_AGENT_STOPS_WITHIN);
+        if remote && with_its_bridge && !failure && !world_done && !superseded {
+            let (name, target) = (p.name.clone(), p.target.expect("an agent"));
+            swarm.procs[k].judge();
+            tracing::warn!(
+                "{name} stopped: it lost its host's bridge; starting it again in {:.1} s",
+                REMOTE_AGENT_RESTART.as_secs_f64()
+            );
+            ends.restart_queue
+                .push((target, now + REMOTE_AGENT_RESTART));
+            continue;
+        }
         let how = if hung {
             "hung: killed for silence".to_string()
         } else {
@@ -268,7 +498,41 @@ fn judge_ended(
             p.name,
             ends.started.elapsed().as_secs_f64()
         );
-        let target = p.target.expect("only the world has no target");
+        let Some(target) = p.target else {
+            // A bridge: while it is down the world finds its remote agents
+            // lost (their robots stop); they come back with it.
+            let name = p.name.clone();
+            let ran = exited_at.saturating_duration_since(p.started);
+            swarm.procs[k].judge();
+            if name == AGENTS_BRIDGE {
+                ends.agents_bridge_ended = Some(exited_at);
+            }
+            // A clean exit is the end of the run: the bridge carried the stop.
+            if failure && !world_done && !superseded_bridge(swarm, k) {
+                let quick = ends.bridge_failures.entry(name.clone()).or_default();
+                *quick = if ran >= BRIDGE_RAN_WELL {
+                    0
+                } else {
+                    *quick + 1
+                };
+                let mut delay = BRIDGE_BACKOFF
+                    .saturating_mul(1 << (*quick).min(8))
+                    .min(BRIDGE_BACKOFF_MAX);
+                if name == AGENTS_BRIDGE {
+                    // Its agents must have found their world gone and
+                    // stopped first: a process that lived on would talk to
+                    // the new bridge's services through the old one's
+                    // answer count.
+                    delay = delay.max(AGENTS_BRIDGE_MIN_DELAY);
+                }
+                tracing::warn!(
+                    "{failure_note}; its remote agents cannot be reached until it is back: starting it again in {:.1} s",
+                    delay.as_secs_f64()
+                );
+                ends.bridge_restarts.push((name, now + delay));
+            }
+            continue;
+        };
         swarm.procs[k].judge();
         if world_done {
             continue;
@@ -296,6 +560,13 @@ fn judge_ended(
         }
     }
     Ok(())
+}
+
+/// Whether bridge `k` has been started again since it ended.
+fn superseded_bridge(swarm: &Swarm, k: usize) -> bool {
+    swarm.procs[k + 1..]
+        .iter()
+        .any(|q| q.name == swarm.procs[k].name)
 }
 
 /// After the world's end: reads what it still said, answers the `swarm
@@ -354,6 +625,9 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let mut ends = Ends {
         supervisor: Supervisor::new(&scenario.supervision),
         restart_queue: Vec::new(),
+        bridge_restarts: Vec::new(),
+        bridge_failures: Default::default(),
+        agents_bridge_ended: None,
         agent_failures: Vec::new(),
         started,
     };
@@ -416,6 +690,19 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             match l.asked.send(&l.to_world, WorldCommand::Restart(t)) {
                 Ok(seq) => l.asked.restarts.push((seq, t)),
                 Err(e) => tracing::warn!("supervised restart of {t}: {e}"),
+            }
+        }
+        let (due, later): (Vec<_>, Vec<_>) = ends
+            .bridge_restarts
+            .drain(..)
+            .partition(|(_, at)| *at <= now);
+        ends.bridge_restarts = later;
+        for (name, _) in due {
+            let b = swarm.bridges.iter().find(|b| b.name == name).cloned();
+            if let Some(b) = b
+                && let Err(e) = swarm.spawn(b.name, None, &b.program, &b.args, None)
+            {
+                tracing::error!("{name} cannot be started again: {e:#}");
             }
         }
         l.asked.expire(now);
