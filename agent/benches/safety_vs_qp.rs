@@ -21,6 +21,8 @@ fn crowd(k: usize, base: f64) -> Vec<Neighbour> {
             Neighbour {
                 offset: [r * a.cos(), r * a.sin()],
                 velocity: [0.0, 0.0],
+                motion: [0.0, 0.0],
+                trusted: j % 3 != 0,
                 cooperative: j % 3 != 0,
             }
         })

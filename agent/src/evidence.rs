@@ -101,8 +101,32 @@ pub fn endangers(
     peer_approach > half.max(0.0) + margin && peer_approach + own_approach > 2.0 * half + margin
 }
 
+/// Whether a sensed peer this robot is escaping from ([`crate::evasion`])
+/// keeps coming at it faster than `share` (1 for its half, 2 for the
+/// whole) of the pair's barrier allows, by more than `margin` (m/s): it
+/// chases a robot that gets out of its way. The pair need not close, the
+/// fleeing robot seeing to that, which is why [`endangers`] alone misses
+/// it. A robot following a neighbour that moves on is not escaped from:
+/// the escape starts only when the field's own command would let the peer
+/// come too close.
+pub fn chases(
+    offset: [f64; 2],
+    peer_velocity: [f64; 2],
+    barrier: &Barrier,
+    share: f64,
+    margin: f64,
+) -> bool {
+    let d = offset[0].hypot(offset[1]);
+    if !(d.is_finite() && d > 0.0) {
+        return false;
+    }
+    let peer_approach = -(peer_velocity[0] * offset[0] + peer_velocity[1] * offset[1]) / d;
+    peer_approach > share * barrier.half_speed(d).max(0.0) + margin
+}
+
 /// Whether a robot at `runner` (velocity `runner_velocity`) flees one at
-/// `chaser`: the chaser, within `range`, comes at it and it moves away.
+/// `chaser`: the chaser, within `range`, comes at it and it moves away or
+/// across the chaser's path.
 /// Such a robot may break the barrier with a third one without blame.
 /// Being merely near a robot that is not counted on is no excuse: the
 /// forced robot itself is always near the robots fleeing it.
@@ -115,8 +139,18 @@ pub fn flees(
 ) -> bool {
     let away = [runner[0] - chaser[0], runner[1] - chaser[1]];
     let along = |v: [f64; 2]| v[0] * away[0] + v[1] * away[1];
-    away[0].hypot(away[1]) < range && along(chaser_velocity) > 0.0 && along(runner_velocity) > 0.0
+    let distance = away[0].hypot(away[1]);
+    let speed = runner_velocity[0].hypot(runner_velocity[1]);
+    // Away from it or across its path (the escape's way), not at it:
+    // within 120° of straight away.
+    distance < range
+        && along(chaser_velocity) > 0.0
+        && speed > FLEEING_SPEED
+        && along(runner_velocity) > -0.5 * speed * distance
 }
+
+/// Slower than this (m/s) a robot is not fleeing anything.
+const FLEEING_SPEED: f64 = 0.02;
 
 /// A peer's motion as the board follows it: its latest sensed positions,
 /// with a velocity fitted through them, for a peer whose own claim did not
@@ -343,6 +377,22 @@ mod tests {
         assert!(flees([0.0, 0.0], [0.1, 0.0], [-0.3, 0.0], [0.2, 0.0], 0.4));
         // The chaser itself is not fleeing the robot it drives at.
         assert!(!flees([-0.3, 0.0], [0.2, 0.0], [0.0, 0.0], [0.1, 0.0], 0.4));
+        // Across its path is fleeing too; back at it is not.
+        assert!(flees([0.0, 0.0], [0.0, 0.1], [-0.3, 0.0], [0.2, 0.0], 0.4));
+        assert!(flees(
+            [0.0, 0.0],
+            [-0.04, 0.1],
+            [-0.3, 0.0],
+            [0.2, 0.0],
+            0.4
+        ));
+        assert!(!flees(
+            [0.0, 0.0],
+            [-0.1, 0.05],
+            [-0.3, 0.0],
+            [0.2, 0.0],
+            0.4
+        ));
         // Standing still, or out of range, is not fleeing.
         assert!(!flees([0.0, 0.0], [0.0, 0.0], [-0.3, 0.0], [0.2, 0.0], 0.4));
         assert!(!flees([0.0, 0.0], [0.1, 0.0], [-0.5, 0.0], [0.2, 0.0], 0.4));

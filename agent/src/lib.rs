@@ -9,6 +9,7 @@
 pub mod behaviour;
 pub mod checkpoint;
 pub mod ekf;
+pub mod evasion;
 pub mod evidence;
 pub mod field;
 pub mod hops;

@@ -71,9 +71,31 @@ const COOPERATION_TRUST: f64 = 0.9;
 /// follows each comparison (per message).
 const AGREEMENT_RATE: f64 = 0.2;
 
+/// A peer coming on at a robot escaping from it is chasing it only after
+/// this many ticks in a row (0.15 s): the board's track of a robot that
+/// turns lags, and an honest robot fleeing the forced one towards this one
+/// can come on faster than its half for a tick or two. Over seeds 1–60 of
+/// the default scenario, 2 ticks let honest trust fall to 0.14; 3 kept it
+/// at 1 and still caught the forced robot on every seed (5: on 58).
+const CHASE_TICKS: u32 = 3;
+
+/// Allowance over the barrier speed for a peer's claimed motion before it
+/// counts as chasing (m/s).
+const CHASE_ALLOWANCE: f64 = 0.02;
+
+/// Only a peer that claims to turn no faster than this (rad/s) is judged
+/// chasing: a forced robot drives its path straight, honest robots jostled
+/// in a crowd turn. Without it, 4 honest pairs ended in distrust on a
+/// 20-robot forced-path grid (seed 3, robot 3); a peer that never claims
+/// anything (silent) is not judged either.
+const CHASE_STEADY_TURN: f64 = 0.5;
+
 /// A robot fleeing one not to be counted on, within this many safe
-/// distances of it, is excused for breaking the barrier with another.
-const FLEEING_RANGE: f64 = 2.0;
+/// distances of it, is excused for breaking the barrier with another. The
+/// escape starts as soon as the board senses the intruder (0.5 m): at 2
+/// (0.4 m) honest robots fleeing it were blamed on 8 of seeds 1–20 of the
+/// default scenario.
+const FLEEING_RANGE: f64 = 3.0;
 
 /// An unresponsive peer is left out of the IN choice, but asked again this
 /// long (s) after the last request to it: an answer makes it responsive
@@ -347,6 +369,19 @@ pub struct Agent {
     /// A restarted agent holds still until its first fix re-anchors it.
     waiting_for_fix: bool,
     stats: AgentStats,
+    /// Per peer: this robot escaped from it at its last step.
+    escaping_from: Vec<bool>,
+    /// Per peer: the motion its latest claim gave, and that claim's tick.
+    /// Between claims the estimate moves on as the field predicts, which
+    /// a robot driven past the field does not follow.
+    claimed_motion: Vec<Option<(u64, [f64; 2])>>,
+    /// Per peer: |ω| of its latest claim, and that claim's tick.
+    claimed_turn: Vec<Option<(u64, f64)>>,
+    /// Per peer: the last tick this robot sent it its state.
+    last_sent: Vec<Option<u64>>,
+    /// Per sensed peer: ticks in a row it has come on at this robot while
+    /// this robot escaped from it.
+    chase_ticks: Vec<u32>,
     /// The tick each peer's state was last accepted (safety cooperation).
     last_heard: Vec<Option<u64>>,
     /// The command sent last tick (the safety layer's acceleration limits).
@@ -449,6 +484,11 @@ impl Agent {
             tracks: vec![None; n],
             last_danger: vec![None; n],
             sensed_velocity: vec![None; n],
+            escaping_from: vec![false; n],
+            claimed_motion: vec![None; n],
+            claimed_turn: vec![None; n],
+            last_sent: vec![None; n],
+            chase_ticks: vec![0; n],
             unanswered: vec![None; n],
             open_runs: Vec::with_capacity(4 * swarm_common::MAX_IN_REACH),
             index_by_id: dense_index(&config.agent_ids),
@@ -765,6 +805,11 @@ impl Agent {
         self.sense_neighbours(&input.sensors);
         if self.config.scaling.sensing {
             self.gather_near();
+        }
+        for &p in heard {
+            let s = self.estimates[p];
+            self.claimed_motion[p] = Some((tick, [s.v * s.theta.cos(), s.v * s.theta.sin()]));
+            self.claimed_turn[p] = Some((tick, s.omega.abs()));
         }
         // A restarted agent's own estimate is stale until its first fix, and
         // every sensed position is placed from it: no evidence until then.
@@ -1658,26 +1703,66 @@ impl Agent {
                     &barrier,
                     cfg.danger_margin,
                 );
+                // Judged on a claim of the last second, by a peer driving
+                // steadily, and on the board's track too when there is one:
+                // a claim carries the peer's estimation error (a leader
+                // claimed 0.21 m/s at 0.15), the track lags a robot that
+                // turns. The allowance covers noise and, as a robot keeps
+                // its barrier for the point ahead of its axle, the l·|ω|
+                // its centre may come on faster while it turns.
+                let claim = self.claimed_motion[j].zip(self.claimed_turn[j]).filter(
+                    |((t, _), (_, turn))| {
+                        tick - t <= COOPERATION_TICKS && *turn <= CHASE_STEADY_TURN
+                    },
+                );
+                // A peer this robot has not sent its state to lately does
+                // not count on it and may take the whole barrier: come on
+                // at up to twice its half while this robot stands.
+                let counts_on_me = self.last_sent[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
+                let share = if counts_on_me { 1.0 } else { 2.0 };
+                let chasing = self.escaping_from[j]
+                    && claim.is_some_and(|((_, claimed), (_, turn))| {
+                        let allowance = CHASE_ALLOWANCE + safety.lookahead * turn;
+                        [Some(claimed), track.velocity()]
+                            .into_iter()
+                            .flatten()
+                            .all(|m| evidence::chases(offset, m, &barrier, share, allowance))
+                    });
+                self.chase_ticks[j] = if chasing { self.chase_ticks[j] + 1 } else { 0 };
+                e.chasing = self.chase_ticks[j] >= CHASE_TICKS;
+            }
+        }
+        for (ticks, e) in self.chase_ticks.iter_mut().zip(&self.evidence) {
+            if !e.observed {
+                *ticks = 0;
             }
         }
         // A robot fleeing one that is not to be counted on may have to break
         // the barrier with a third: not its fault (`evidence::flees`).
         // Only sensed peers endanger, and what chases one within
         // FLEEING_RANGE·D_s is within the radio's reach.
-        let motion =
-            |q: usize| self.sensed_velocity[q].unwrap_or_else(|| velocity(&self.estimates[q]));
+        let motion = |q: usize| {
+            known_motion(&self.sensed_velocity, &self.claimed_motion, q, tick)
+                .unwrap_or_else(|| velocity(&self.estimates[q]))
+        };
         for k in 0..self.sensed.len() {
             let j = self.sensed[k].0;
-            if !self.evidence[j].endangering {
+            if !(self.evidence[j].endangering || self.evidence[j].chasing) {
                 continue;
             }
             let at = self.view_of(j);
+            // Breaking the barrier is excused only for fleeing one not
+            // counted on here; coming on at a robot that escapes it, for
+            // fleeing any robot that comes at it (j escapes as this robot
+            // does, from what it senses coming, which need not be sensed
+            // here: honest robots fleeing the forced one were blamed).
+            let endangering = self.evidence[j].endangering;
             let chases = |q: usize, view: [f64; 2]| {
                 let doubted =
                     self.suspect[q] || self.uncooperative[q] || self.trust[q] < COOPERATION_TRUST;
                 q != j
                     && q != me
-                    && doubted
+                    && (doubted || !endangering)
                     && evidence::flees(
                         at,
                         motion(j),
@@ -1693,10 +1778,11 @@ impl Agent {
             };
             if chased {
                 self.evidence[j].endangering = false;
+                self.evidence[j].chasing = false;
             }
         }
         for &(j, d) in &self.sensed {
-            if self.evidence[j].endangering {
+            if self.evidence[j].endangering || self.evidence[j].chasing {
                 self.last_danger[j] = Some(tick);
             }
             let lately = self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
@@ -1808,10 +1894,17 @@ impl Agent {
             // Robust trust: one caught, or not keeping its half of the
             // barrier right now, is not counted on, whatever its trust.
             let doubted = self.config.robust_trust() && (self.suspect[j] || self.uncooperative[j]);
+            let rotate = |[wx, wy]: [f64; 2]| [cos * wx + sin * wy, -sin * wx + cos * wy];
+            let motion = known_motion(&self.sensed_velocity, &self.claimed_motion, j, tick)
+                .map(rotate)
+                .filter(|m| m.iter().all(|v| v.is_finite()))
+                .unwrap_or([0.0; 2]);
             self.neighbours.push(Neighbour {
                 offset: d.offset(),
                 velocity,
+                motion,
                 cooperative: recent && self.trust[j] > COOPERATION_TRUST && !doubted,
+                trusted: self.trust[j] > COOPERATION_TRUST && !doubted,
             });
         }
         let r = self.config.params.r_robot;
@@ -1834,6 +1927,10 @@ impl Agent {
         );
         if out.intervened {
             self.stats.safety_interventions += 1;
+        }
+        self.escaping_from.fill(false);
+        for (&(j, _), &escaped) in self.sensed.iter().zip(self.safety.escaped()) {
+            self.escaping_from[j] = escaped;
         }
         out.command
     }
@@ -1875,6 +1972,7 @@ impl Agent {
             }
         }
         for (k, &j) in answer.iter().enumerate() {
+            self.last_sent[j] = Some(tick);
             let row = match out.states.get_mut(k) {
                 Some(old) => std::mem::take(&mut old.trust),
                 None => spare_rows.pop().unwrap_or_default(),
@@ -2005,6 +2103,21 @@ fn judge_tick(sent: u64, tick: u64, fresh_from: u64) -> Result<(), Untimely> {
     } else {
         Ok(())
     }
+}
+
+/// A peer's motion over the ground as a robot knows it: as its board
+/// follows it (or its claim of this tick), else its last claim of the last
+/// second. `None` rather than the estimate's field-predicted guess, which a
+/// robot driven past the field does not follow.
+fn known_motion(
+    sensed: &[Option<[f64; 2]>],
+    claimed: &[Option<(u64, [f64; 2])>],
+    q: usize,
+    tick: u64,
+) -> Option<[f64; 2]> {
+    sensed[q].or(claimed[q]
+        .filter(|(t, _)| tick - t <= COOPERATION_TICKS)
+        .map(|(_, m)| m))
 }
 
 #[cfg(test)]

@@ -43,6 +43,7 @@
 //! not cooperate ([`YIELD_WEIGHT`]), so the command is the least unsafe one
 //! the robot can drive; the output says so.
 
+use crate::evasion::{self, EscapeParams};
 use swarm_common::Command;
 
 /// The filter's tuning and the robot's limits.
@@ -72,6 +73,12 @@ pub struct SafetyParams {
     pub rim_speed_max: f64,
     /// L/2: half the axle length (m).
     pub half_axle: f64,
+    /// How far ahead the escape from a robot that does not cooperate looks
+    /// (s; 0: no escape, the barriers alone). See [`crate::evasion`].
+    pub escape_horizon: f64,
+    /// The escape starts when the current motion would keep less than this
+    /// beyond the safe distance to such a robot (m).
+    pub escape_margin: f64,
 }
 
 impl Default for SafetyParams {
@@ -92,6 +99,8 @@ impl Default for SafetyParams {
             yaw_accel_max: 30.0,
             rim_speed_max: 0.016 * 31.0,
             half_axle: 0.04,
+            escape_horizon: 4.0,
+            escape_margin: 0.05,
         }
     }
 }
@@ -104,6 +113,14 @@ pub struct Neighbour {
     /// Its velocity over the ground, in our axes (m/s); used only when it
     /// does not cooperate. Zero when unknown.
     pub velocity: [f64; 2],
+    /// Its velocity as this robot's board follows it (its own claim when
+    /// one came this tick), in our axes (m/s): what the escape predicts it
+    /// from ([`crate::evasion`]). Zero when unknown.
+    pub motion: [f64; 2],
+    /// Trusted, and not caught breaking its barrier, whether or not heard
+    /// from lately: the escape does not run from a trusted robot unless it
+    /// comes on faster than its half of the barrier allows.
+    pub trusted: bool,
     /// Whether it runs this filter too (honest, trusted and alive).
     pub cooperative: bool,
 }
@@ -191,6 +208,12 @@ pub struct SafetyFilter {
     /// Scratch: the feasible polygon, and the next clip of it.
     polygon: Vec<[f64; 2]>,
     clipped: Vec<[f64; 2]>,
+    /// The direction of last call's escape, if it escaped.
+    escape_direction: Option<f64>,
+    /// Per neighbour: escaped this call. The escape plans past such a
+    /// robot over seconds where the barrier sees only this instant (and
+    /// held it in the intruder's path); its barrier is left out.
+    escaped: Vec<bool>,
 }
 
 impl SafetyFilter {
@@ -217,6 +240,30 @@ impl SafetyFilter {
                 ..untouched
             };
         }
+        let escape = evasion::escape(
+            &EscapeParams {
+                horizon: params.escape_horizon,
+                margin: params.escape_margin,
+                safe_distance: params.safe_distance,
+                lookahead: params.lookahead,
+                gamma: params.gamma,
+                v_max: params.v_max,
+                omega_max: params.omega_max,
+            },
+            input.pose,
+            nominal,
+            self.escape_direction,
+            input.neighbours,
+            input.walls,
+            &mut self.escaped,
+        );
+        self.escape_direction = escape.map(|e| e.direction);
+        let escaping = escape.is_some();
+        let nominal = escape.map_or(nominal, |e| e.command);
+        let untouched = SafetyOutput {
+            intervened: escaping,
+            ..untouched
+        };
         self.set_limits(params, input);
         let z_nominal = [nominal.v_ref, l * nominal.omega_ref];
         let reach = self.reach();
@@ -280,6 +327,12 @@ impl SafetyFilter {
             intervened: true,
             feasible: false,
         }
+    }
+
+    /// Per neighbour of the last call: whether it was escaped
+    /// ([`crate::evasion`]).
+    pub fn escaped(&self) -> &[bool] {
+        &self.escaped
     }
 
     /// The last call's constraints, `(n, b)` meaning n·z ≥ b with
@@ -372,7 +425,10 @@ impl SafetyFilter {
             }
         };
         let radius = params.safe_distance + l;
-        for j in input.neighbours {
+        for (k, j) in input.neighbours.iter().enumerate() {
+            if self.escaped.get(k) == Some(&true) {
+                continue;
+            }
             let delta = [l - j.offset[0], -j.offset[1]];
             let distance = delta[0].hypot(delta[1]);
             if !(distance > 1e-9 && distance.is_finite()) {
@@ -389,7 +445,12 @@ impl SafetyFilter {
             push(n, b, !j.cooperative, &mut self.barriers);
         }
         let [x, y, theta] = input.pose;
+        // An escape's plan stops at the walls already; their barriers, on
+        // the point ahead of the axle, would hold a robot at a wall from
+        // turning to run along it.
+        let escaping = self.escape_direction.is_some();
         if let Some(walls) = input.walls
+            && !escaping
             && x.is_finite()
             && y.is_finite()
             && theta.is_finite()
@@ -543,6 +604,8 @@ mod tests {
         Neighbour {
             offset,
             velocity: [0.0, 0.0],
+            motion: [0.0, 0.0],
+            trusted: true,
             cooperative: true,
         }
     }
@@ -634,8 +697,12 @@ mod tests {
     #[test]
     fn the_output_is_the_exact_optimum_within_the_limits() {
         // Against dense sampling: no command that meets every constraint is
-        // closer to the nominal one (in the metric of q's velocity).
-        let p = on();
+        // closer to the nominal one (in the metric of q's velocity). The
+        // barriers' problem alone: no escape replacing the nominal command.
+        let p = SafetyParams {
+            escape_horizon: 0.0,
+            ..on()
+        };
         let l = p.lookahead;
         let mut filter = SafetyFilter::new();
         let mut rng = ChaCha8Rng::seed_from_u64(0x0971);
@@ -644,9 +711,12 @@ mod tests {
             let neighbours: Vec<Neighbour> = (0..rng.random_range(0..=6))
                 .map(|_| {
                     let (r, b) = (rng.random_range(0.2..0.5), rng.random_range(-PI..PI));
+                    let velocity = [rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1)];
                     Neighbour {
                         offset: [r * b.cos(), r * b.sin()],
-                        velocity: [rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1)],
+                        velocity,
+                        motion: velocity,
+                        trusted: false,
                         cooperative: rng.random_bool(0.5),
                     }
                 })
@@ -719,12 +789,15 @@ mod tests {
     ) -> Neighbour {
         let (c, s) = (me[2].cos(), me[2].sin());
         let (dx, dy) = (other[0] - me[0], other[1] - me[1]);
+        let velocity = [
+            c * velocity[0] + s * velocity[1],
+            -s * velocity[0] + c * velocity[1],
+        ];
         Neighbour {
             offset: [c * dx + s * dy, -s * dx + c * dy],
-            velocity: [
-                c * velocity[0] + s * velocity[1],
-                -s * velocity[0] + c * velocity[1],
-            ],
+            velocity,
+            motion: velocity,
+            trusted: cooperative,
             cooperative,
         }
     }
@@ -778,11 +851,17 @@ mod tests {
         // A cooperating neighbour ahead, a robot not counted on closing in
         // from behind faster than the barriers allow: not every barrier can
         // be met. The one to the robot that does not cooperate gives three
-        // times as much as the one the neighbour counts on.
-        let p = on();
+        // times as much as the one the neighbour counts on. (The barriers
+        // alone: the escape would drive off sideways.)
+        let p = SafetyParams {
+            escape_horizon: 0.0,
+            ..on()
+        };
         let coming = Neighbour {
             offset: [-0.24, 0.0],
             velocity: [0.1, 0.0],
+            motion: [0.1, 0.0],
+            trusted: false,
             cooperative: false,
         };
         let neighbours = [cooperative([0.24, 0.0]), coming];
@@ -811,9 +890,8 @@ mod tests {
     fn a_non_cooperating_robot_driving_at_us_is_escaped() {
         // Robot 0 wants to stay put, facing across the intruder's path; the
         // intruder drives straight through where robot 0 stands, at 0.2 m/s.
-        let p = on();
         let dt = 0.05;
-        let run = |cooperative: bool| {
+        let run = |p: SafetyParams, cooperative: bool| {
             let mut me = [1.5, 1.5, FRAC_PI_2];
             let mut intruder = [2.5, 1.5, PI];
             let mut previous = Command::STOP;
@@ -840,11 +918,100 @@ mod tests {
             }
             closest
         };
-        let escaped = run(false);
+        let p = on();
+        let barriers_only = SafetyParams {
+            escape_horizon: 0.0,
+            ..p
+        };
+        let escaped = run(barriers_only, false);
         assert!(escaped >= p.safe_distance - 1e-3, "{escaped}");
         // Meeting it halfway is not enough: it does not take its half.
-        let halfway = run(true);
+        let halfway = run(barriers_only, true);
         assert!(halfway < p.safe_distance - 0.02, "{halfway}");
+        // The escape sees that it does not, counted on or not, and gets
+        // further out of its way than the barriers alone.
+        for cooperative in [false, true] {
+            let escaped_early = run(p, cooperative);
+            assert!(escaped_early > escaped + 0.02, "{escaped_early} {escaped}");
+        }
+    }
+
+    /// Robot 0 stands still, facing `facing`, at `me`; an intruder not
+    /// counted on drives from `from` at 0.15 m/s through where it stands
+    /// and on for 4 s. The closest the two come.
+    fn intruded(p: &SafetyParams, me: [f64; 2], facing: f64, from: [f64; 2]) -> f64 {
+        let dt = 0.05;
+        let heading = (me[1] - from[1]).atan2(me[0] - from[0]);
+        let mut me = [me[0], me[1], facing];
+        let mut intruder = [from[0], from[1], heading];
+        let mut previous = Command::STOP;
+        let mut filter = SafetyFilter::new();
+        let mut closest = f64::INFINITY;
+        let speed = 0.15;
+        for _ in 0..((4.0 + distance(me, intruder) / speed) / dt) as usize {
+            let velocity = [speed * intruder[2].cos(), speed * intruder[2].sin()];
+            let sensed = distance(me, intruder) < 0.5;
+            let neighbour = [seen_from(me, intruder, velocity, false)];
+            let input = SafetyInput {
+                previous,
+                ..input(Command::STOP, me, if sensed { &neighbour } else { &[] })
+            };
+            previous = filter.filter(p, &input).command;
+            drive(&mut me, previous, dt);
+            // The intruder stops at the walls too.
+            let mut next = intruder;
+            drive(
+                &mut next,
+                Command {
+                    v_ref: speed,
+                    omega_ref: 0.0,
+                },
+                dt,
+            );
+            if next[0] > ARENA.x_min
+                && next[0] < ARENA.x_max
+                && next[1] > ARENA.y_min
+                && next[1] < ARENA.y_max
+            {
+                intruder = next;
+            }
+            closest = closest.min(distance(me, intruder));
+        }
+        closest
+    }
+
+    #[test]
+    fn a_robot_at_a_wall_or_in_a_corner_escapes_one_driving_at_it() {
+        let p = on();
+        let (top, right) = (ARENA.y_max, ARENA.x_max);
+        let mut worst = (f64::INFINITY, String::new());
+        for facing in (0..8).map(|k| k as f64 * PI / 4.0) {
+            for (place, me) in [
+                ("open", [1.5, 1.5]),
+                // As close as the wall's barrier lets a robot facing it
+                // come, and a little further off.
+                ("wall", [1.5, top - 0.04]),
+                ("near wall", [1.5, top - 0.1]),
+                ("corner", [right - 0.04, top - 0.04]),
+                ("near corner", [right - 0.1, top - 0.1]),
+            ] {
+                for angle in [-100.0f64, -135.0, -160.0, -45.0, 0.0, 180.0] {
+                    let a = angle.to_radians();
+                    let from = [me[0] + 0.6 * a.cos(), me[1] + 0.6 * a.sin()];
+                    if from[1] > top || from[0] > right {
+                        continue;
+                    }
+                    let closest = intruded(&p, me, facing, from);
+                    if closest < worst.0 {
+                        worst = (
+                            closest,
+                            format!("{place}, facing {facing:.2}, from {angle}°"),
+                        );
+                    }
+                }
+            }
+        }
+        assert!(worst.0 > 2.0 * 0.08 + 0.02, "{worst:?}");
     }
 
     #[test]

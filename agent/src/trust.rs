@@ -124,6 +124,9 @@ pub struct PeerEvidence {
     pub check: Check,
     /// Closing in faster than a robot keeping the safety barrier can.
     pub endangering: bool,
+    /// Coming on, faster than a robot keeping its half of the barrier may,
+    /// at this robot while it escapes from it ([`crate::evidence::chases`]).
+    pub chasing: bool,
     /// Its reported trust row contradicts what this robot senses.
     pub vote_lie: bool,
     /// A near miss: sensed closer than 3·r_robot while breaking, or having
@@ -142,6 +145,7 @@ impl PeerEvidence {
         observed: false,
         check: Check::Unchecked,
         endangering: false,
+        chasing: false,
         vote_lie: false,
         near_miss: false,
         standing: false,
@@ -149,7 +153,7 @@ impl PeerEvidence {
 
     /// Whether this tick's evidence is an incident against the peer.
     pub fn incident(&self) -> bool {
-        self.check == Check::Lie || self.endangering || self.vote_lie
+        self.check == Check::Lie || self.endangering || self.chasing || self.vote_lie
     }
 }
 
@@ -157,7 +161,7 @@ impl PeerEvidence {
 /// p ≠ `self_index`:
 ///
 /// ```text
-/// t_ip ← sat[ V_ip + λ1·g_ip − λ2·exp(−r_ip²/(2 r_min²))·[near miss or danger] − π_danger·[danger] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
+/// t_ip ← sat[ V_ip + λ1·g_ip − λ2·exp(−r_ip²/(2 r_min²))·[near miss or danger] − π_danger·[danger] − π_chase·[chase] − π_lie·[lie] − π_vote·[vote lie] − λ6·max(0, −p_ip) ]
 /// ```
 ///
 /// * V_ip is the W-MSR vote over t_ip and the rows `heard`: the `cfg.f` highest of the votes above t_ip and the `f` lowest
@@ -230,7 +234,7 @@ pub fn update_trust_robust(
         let v = trimmed_vote(old, p, heard, weights, kept, cfg.f);
         // What this robot senses outranks what it hears: the vote cannot
         // raise a suspect, nor a peer endangering it right now.
-        let firsthand = suspect[p] || e.endangering || e.near_miss;
+        let firsthand = suspect[p] || e.endangering || e.chasing || e.near_miss;
         let vote = if firsthand { v.min(old) } else { v };
         let growth = if !suspect[p] || e.check == Check::Held {
             params.lambda1
@@ -247,6 +251,7 @@ pub fn update_trust_robust(
         let penalty = cfg.lie_penalty * f64::from(u8::from(e.check == Check::Lie))
             + near
             + cfg.danger_penalty * f64::from(u8::from(e.endangering))
+            + cfg.chase_penalty * f64::from(u8::from(e.chasing))
             + cfg.vote_penalty * f64::from(u8::from(e.vote_lie))
             + unpredictable(p);
         trust[p] = sat(vote + growth - penalty, old);

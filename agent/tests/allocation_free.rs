@@ -130,6 +130,8 @@ fn the_safety_filter_allocates_nothing_once_sized() {
             Neighbour {
                 offset: [0.22 * a.cos(), 0.22 * a.sin()],
                 velocity: [0.05, -0.02],
+                motion: [0.05, -0.02],
+                trusted: k % 2 == 0,
                 cooperative: k % 2 == 0,
             }
         })

@@ -70,6 +70,8 @@ fn crowd_into_the_centre(n: usize, seed: u64, ticks: u64) -> (usize, f64, usize)
             neighbours.extend(scan.detections(i).iter().map(|d| Neighbour {
                 offset: d.offset(),
                 velocity: [0.0, 0.0],
+                motion: [0.0, 0.0],
+                trusted: true,
                 cooperative: true,
             }));
             let out = filters[i].filter(

@@ -202,6 +202,10 @@ pub struct TrustConfig {
     pub danger_penalty: f64,
     /// Allowance over that barrier speed for noise and lag (m/s).
     pub danger_margin: f64,
+    /// Trust lost per tick in which a sensed peer this robot is escaping
+    /// from keeps coming at it faster than a robot keeping its half of the
+    /// barrier may (it chases a robot getting out of its way).
+    pub chase_penalty: f64,
     /// Trust lost per tick heard while a voter's trust row disagrees with
     /// what this robot senses for most of the peers both can judge.
     pub vote_penalty: f64,
@@ -218,6 +222,7 @@ impl Default for TrustConfig {
             lie_penalty: 0.5,
             danger_penalty: 0.0,
             danger_margin: 0.05,
+            chase_penalty: 0.5,
             vote_penalty: 0.2,
             unresponsive_s: 1.5,
         }

@@ -113,6 +113,7 @@ impl Scenario {
         v.positive(&["trust", "lie_tolerance"], tc.lie_tolerance);
         v.non_negative(&["trust", "lie_penalty"], tc.lie_penalty);
         v.non_negative(&["trust", "danger_penalty"], tc.danger_penalty);
+        v.non_negative(&["trust", "chase_penalty"], tc.chase_penalty);
         v.non_negative(&["trust", "danger_margin"], tc.danger_margin);
         v.non_negative(&["trust", "vote_penalty"], tc.vote_penalty);
         v.positive(&["trust", "unresponsive_s"], tc.unresponsive_s);
