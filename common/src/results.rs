@@ -91,7 +91,8 @@ pub struct Summary {
     #[serde(default)]
     pub rejoin_ticks: Vec<u64>,
     /// Ticks, summed over the agents, in which the safety layer changed a
-    /// command to keep a barrier (0 with the safety layer off).
+    /// command to keep a barrier or to escape a robot coming at it (0 with
+    /// the safety layer off).
     #[serde(default)]
     pub safety_interventions: u64,
     /// `swarm run`: this run's files in /dev/shm and /tmp/iceoryx2 when the
