@@ -372,6 +372,25 @@ mod tests {
     }
 
     #[test]
+    fn a_peer_coming_on_faster_than_its_share_of_the_barrier_chases() {
+        let b = Barrier {
+            safe_distance: 0.2,
+            lookahead: 0.03,
+            gamma: 3.0,
+        };
+        // 0.35 m ahead (+x), its half of the barrier about 0.15 m/s there.
+        let half = b.half_speed(0.35);
+        assert!(chases([0.35, 0.0], [-(half + 0.05), 0.0], &b, 1.0, 0.02));
+        // Within the allowance.
+        assert!(!chases([0.35, 0.0], [-(half + 0.01), 0.0], &b, 1.0, 0.02));
+        // Taking the whole barrier, it may come at twice its half.
+        assert!(!chases([0.35, 0.0], [-(half + 0.05), 0.0], &b, 2.0, 0.02));
+        // Passing across, or driving away, is not chasing.
+        assert!(!chases([0.35, 0.0], [0.0, 0.3], &b, 1.0, 0.02));
+        assert!(!chases([0.35, 0.0], [0.2, 0.0], &b, 1.0, 0.02));
+    }
+
+    #[test]
     fn a_robot_is_fleeing_only_from_one_that_comes_at_it() {
         // The chaser 0.3 m behind (−x), coming at 0.2 m/s; the runner moving on.
         assert!(flees([0.0, 0.0], [0.1, 0.0], [-0.3, 0.0], [0.2, 0.0], 0.4));

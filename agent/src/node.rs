@@ -948,6 +948,8 @@ impl Agent {
         }
         self.reported_trust.set(me, &self.trust);
 
+        // Set again by the safety layer's escape, when it runs.
+        self.escaping_from.fill(false);
         let command = if self.waiting_for_fix {
             Command::STOP
         } else {
@@ -1728,8 +1730,14 @@ impl Agent {
                             .flatten()
                             .all(|m| evidence::chases(offset, m, &barrier, share, allowance))
                     });
-                self.chase_ticks[j] = if chasing { self.chase_ticks[j] + 1 } else { 0 };
+                self.chase_ticks[j] = if chasing {
+                    self.chase_ticks[j].saturating_add(1)
+                } else {
+                    0
+                };
                 e.chasing = self.chase_ticks[j] >= CHASE_TICKS;
+            } else {
+                self.chase_ticks[j] = 0;
             }
         }
         for (ticks, e) in self.chase_ticks.iter_mut().zip(&self.evidence) {
@@ -1928,7 +1936,6 @@ impl Agent {
         if out.intervened {
             self.stats.safety_interventions += 1;
         }
-        self.escaping_from.fill(false);
         for (&(j, _), &escaped) in self.sensed.iter().zip(self.safety.escaped()) {
             self.escaping_from[j] = escaped;
         }

@@ -231,6 +231,10 @@ impl SafetyFilter {
         };
         let l = params.lookahead;
         let nominal = input.nominal;
+        // Nothing escaped unless this call escapes (below).
+        self.escaped.clear();
+        self.escaped.resize(input.neighbours.len(), false);
+        let previous_escape = self.escape_direction.take();
         if !params.enabled || l.is_nan() || l <= 0.0 {
             return untouched;
         }
@@ -252,7 +256,7 @@ impl SafetyFilter {
             },
             input.pose,
             nominal,
-            self.escape_direction,
+            previous_escape,
             input.neighbours,
             input.walls,
             &mut self.escaped,
@@ -447,7 +451,8 @@ impl SafetyFilter {
         let [x, y, theta] = input.pose;
         // An escape's plan stops at the walls already; their barriers, on
         // the point ahead of the axle, would hold a robot at a wall from
-        // turning to run along it.
+        // turning to run along it. (So an escaping robot may touch a wall
+        // as it turns: the point ahead swings by up to v_max/(2·ω_max).)
         let escaping = self.escape_direction.is_some();
         if let Some(walls) = input.walls
             && !escaping

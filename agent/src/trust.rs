@@ -784,6 +784,18 @@ mod tests {
             "{}",
             run(danger)
         );
+        // Chasing a robot that escapes it: the chase penalty, and the vote
+        // cannot lift it (no proximity charge: no near miss).
+        let chase = PeerEvidence {
+            chasing: true,
+            ..crowding
+        };
+        assert!(cfg.chase_penalty > 0.0);
+        assert!(
+            close(run(chase), 0.5 + 0.01 - cfg.chase_penalty),
+            "{}",
+            run(chase)
+        );
     }
 
     #[test]

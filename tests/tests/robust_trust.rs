@@ -185,7 +185,7 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
 #[test]
 fn the_default_scenario_keeps_its_fig_59_story_and_honest_robots_never_touch() {
     // Over seeds 1–20 (README, "What the default scenario shows").
-    let mut endangered_in_time = 0;
+    let (mut endangering, mut endangered_in_time) = (0, 0);
     let mut touched = Vec::new();
     for seed in 1..=20 {
         let dir = Scratch::new(&format!("robust-fig56-{seed}"));
@@ -220,13 +220,22 @@ fn the_default_scenario_keeps_its_fig_59_story_and_honest_robots_never_touch() {
             "seed {seed}"
         );
         assert!(lowest_honest_trust(&s) > 0.9, "seed {seed}");
-        endangered_in_time +=
-            u32::from(d["endangered_caught_within_1s"] == d["observers_endangered"]);
+        if u(&d["observers_endangered"]) > 0 {
+            endangering += 1;
+            endangered_in_time +=
+                u32::from(d["endangered_caught_within_1s"] == d["observers_endangered"]);
+        }
     }
-    // Measured: 19 of 20.
-    assert!(endangered_in_time >= 18, "{endangered_in_time} of 20 seeds");
+    // Most robots get out of its way before a near miss: it endangers a
+    // robot on 3 of these seeds; on all but one (13: 1 of 2) every robot it
+    // endangered distrusted it within 1 s.
+    assert!(endangering >= 1, "it endangers nobody on any seed");
+    assert!(
+        endangered_in_time + 1 >= endangering,
+        "{endangered_in_time} of {endangering} seeds"
+    );
     // The forced robot reaches a robot that could not get out of its way on
-    // 1 of these seeds (14), 3 of seeds 1–40 and 17 of 1–100 (README).
+    // 1 of these seeds (14), 3 of seeds 1–40 and 16 of 1–100 (README).
     assert!(
         touched.len() <= 2,
         "contact with the forced robot on seeds {touched:?}"
