@@ -371,11 +371,13 @@ pub struct Agent {
     stats: AgentStats,
     /// Per peer: this robot escaped from it at its last step.
     escaping_from: Vec<bool>,
-    /// Per peer: the motion its latest claim gave, and that claim's tick.
-    /// Between claims the estimate moves on as the field predicts, which
-    /// a robot driven past the field does not follow.
+    /// Per peer: its estimate's motion on the tick its latest claim came
+    /// in, and that tick. (The claim moved on one tick by eq 183, which
+    /// bends v and ω towards the field's command; between claims the
+    /// estimate moves on further as the field predicts, which a robot
+    /// driven past the field does not follow.)
     claimed_motion: Vec<Option<(u64, [f64; 2])>>,
-    /// Per peer: |ω| of its latest claim, and that claim's tick.
+    /// Per peer: |ω| of its estimate on that tick, likewise.
     claimed_turn: Vec<Option<(u64, f64)>>,
     /// Per peer: the last tick this robot sent it its state.
     last_sent: Vec<Option<u64>>,

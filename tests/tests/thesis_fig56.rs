@@ -244,15 +244,21 @@ fn trust_reduces_the_near_misses_with_robot_1_on_most_seeds() {
 fn robot_1_is_caught_by_every_robot_it_endangers_and_forgiven_by_the_end() {
     let d = &fig56().summary.detection[0];
     assert_eq!(d.id, 1);
-    // Robust trust (the default): the robots it came within 3·r_robot of
-    // distrust it within 1 s; the trimmed vote keeps one robot's distrust
-    // from spreading to those it never came near (measured: 2 of 4 caught).
-    assert!(d.observers_endangered >= 2, "{d:?}");
+    // The safety layer's escape gets the honest robots out of its way:
+    // none comes within 3·r_robot of it (measured: 0; 3 before the
+    // escape), and any that does distrusts it within 1 s.
+    assert!(d.observers_endangered <= 1, "{d:?}");
     assert_eq!(
         d.endangered_caught_within_1s, d.observers_endangered,
         "{d:?}"
     );
-    assert!(d.caught >= d.observers_endangered, "{d:?}");
+    // Robust trust (the default) still catches it: robot 2, which it keeps
+    // coming at while robot 2 escapes it (the chase); the trimmed vote
+    // keeps that distrust from spreading to those it never came at
+    // (measured: 1 of 4 caught).
+    let robot_2 = d.first_negative_tick.iter().find(|o| o.observer == 2);
+    assert!(robot_2.is_some_and(|o| o.tick.is_some()), "{d:?}");
+    assert!(d.caught >= d.observers_endangered.max(1), "{d:?}");
     assert_eq!(
         d.distrusted_at_end, 0,
         "and forgave it after it rejoined: {d:?}"
