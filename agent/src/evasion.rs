@@ -23,6 +23,7 @@
 //! barriers to the robots escaped and to the walls, which the plan has
 //! already seen further ahead than they can ([`crate::safety`]).
 
+use crate::evidence::Barrier;
 use crate::safety::{Bounds, Neighbour};
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use swarm_common::Command;
@@ -75,6 +76,27 @@ struct Motion {
     turn_s: f64,
 }
 
+/// A sensed neighbour as the escape sees it, in world axes: where it is,
+/// how it moves, when it stops at a wall (s), and how much closer than the
+/// safe distance an escape may plan to come to it (m). Worked out once per
+/// call, not at every step of every candidate.
+#[derive(Clone, Copy, Debug, Default)]
+struct Seen {
+    at: [f64; 2],
+    velocity: [f64; 2],
+    stops_after: f64,
+    allowance: f64,
+}
+
+/// The escape's working space, kept between calls so that nothing
+/// allocates once it has seen the largest neighbourhood.
+#[derive(Clone, Debug, Default)]
+pub struct EscapeScratch {
+    /// Per neighbour of the last call: escaped (see [`escape`]).
+    pub threats: Vec<bool>,
+    seen: Vec<Seen>,
+}
+
 /// An escape: the command, and the direction (world, rad) the robot is to
 /// move in.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -83,8 +105,8 @@ pub struct Escape {
     pub direction: f64,
 }
 
-/// The escape, if one is needed; `threats` is set to which neighbours it
-/// escapes (all false without one). `pose` is the robot's `[x, y, θ]`,
+/// The escape, if one is needed; `scratch.threats` is set to which
+/// neighbours it escapes (all false without one). `pose` is the robot's `[x, y, θ]`,
 /// neighbours in its frame; `previous` the direction of last tick's
 /// escape, kept among equally good ones so that the robot does not turn
 /// back and forth between them.
@@ -95,8 +117,9 @@ pub fn escape(
     previous: Option<f64>,
     neighbours: &[Neighbour],
     walls: Option<Bounds>,
-    threats: &mut Vec<bool>,
+    scratch: &mut EscapeScratch,
 ) -> Option<Escape> {
+    let EscapeScratch { threats, seen } = scratch;
     threats.clear();
     threats.resize(neighbours.len(), false);
     let [x, y, theta] = pose;
@@ -110,14 +133,18 @@ pub fn escape(
         velocity: to_world([nominal.v_ref, 0.0]),
         turn_s: 0.0,
     };
-    let reach = params.safe_distance + params.lookahead;
+    let barrier = Barrier {
+        safe_distance: params.safe_distance,
+        lookahead: params.lookahead,
+        gamma: params.gamma,
+    };
     // Coming at this robot: not counted on, or not keeping its half. One
     // passing by or driving away is not escaped (were it, the robot would
     // flee on after the danger and into its neighbours).
     let coming = |j: &Neighbour| {
         let d = j.offset[0].hypot(j.offset[1]);
         let approach = -(j.offset[0] * j.motion[0] + j.offset[1] * j.motion[1]) / d.max(1e-9);
-        let half = params.gamma * (d * d - reach * reach) / (4.0 * d.max(1e-3));
+        let half = barrier.half_speed(d);
         approach > MOVING && (!j.trusted || approach > half.max(0.0))
     };
     // A cooperating neighbour that is not coming at it gives way too.
@@ -128,9 +155,24 @@ pub fn escape(
             0.0
         }
     };
-    for (threat, j) in threats.iter_mut().zip(neighbours) {
-        *threat = coming(j)
-            && clearance(params, [x, y], planned, &[*j], &to_world, walls, |_| 0.0) < params.margin;
+    seen.clear();
+    seen.extend(neighbours.iter().map(|j| {
+        let o = to_world(j.offset);
+        let velocity = to_world(j.motion);
+        let at = [x + o[0], y + o[1]];
+        Seen {
+            at,
+            velocity,
+            stops_after: walls.map_or(f64::INFINITY, |b| room_along(b, at, velocity)),
+            allowance: allowance(j),
+        }
+    }));
+    for ((threat, j), sighting) in threats.iter_mut().zip(neighbours).zip(seen.iter()) {
+        let alone = Seen {
+            allowance: 0.0,
+            ..*sighting
+        };
+        *threat = coming(j) && clearance(params, [x, y], planned, &[alone], walls) < params.margin;
     }
     if !threats.contains(&true) {
         return None;
@@ -138,15 +180,7 @@ pub fn escape(
     // (clearance, cost, direction, heading, backward)
     let mut best: Option<(f64, f64, f64, f64, bool)> = None;
     let mut consider = |direction: f64, heading: f64, backward: bool, motion: Motion| {
-        let kept = clearance(
-            params,
-            [x, y],
-            motion,
-            neighbours,
-            &to_world,
-            walls,
-            allowance,
-        );
+        let kept = clearance(params, [x, y], motion, seen, walls);
         let cost = match previous {
             Some(previous) => wrap(direction - previous).abs(),
             None => {
@@ -190,15 +224,7 @@ pub fn escape(
         );
     }
     let (kept, _, direction, heading, backward) = best?;
-    let kept_planned = clearance(
-        params,
-        [x, y],
-        planned,
-        neighbours,
-        &to_world,
-        walls,
-        allowance,
-    );
+    let kept_planned = clearance(params, [x, y], planned, seen, walls);
     if kept <= kept_planned + EQUAL_CLEARANCE {
         threats.fill(false);
         return None;
@@ -215,16 +241,14 @@ pub fn escape(
 }
 
 /// The smallest clearance beyond the safe distance that `motion` keeps to
-/// `neighbours` over the horizon (m), each one's `allowance` added, the
-/// robot and its neighbours stopping at the walls.
+/// `seen` over the horizon (m), each one's allowance added, the robot and
+/// its neighbours stopping at the walls.
 fn clearance(
     params: &EscapeParams,
     at: [f64; 2],
     motion: Motion,
-    neighbours: &[Neighbour],
-    to_world: &impl Fn([f64; 2]) -> [f64; 2],
+    seen: &[Seen],
     walls: Option<Bounds>,
-    allowance: impl Fn(&Neighbour) -> f64,
 ) -> f64 {
     let room = walls.map_or(f64::INFINITY, |b| room_along(b, at, motion.velocity));
     let steps = (params.horizon / STEP_S).ceil() as usize;
@@ -236,14 +260,10 @@ fn clearance(
             at[0] + motion.velocity[0] * moving,
             at[1] + motion.velocity[1] * moving,
         ];
-        for j in neighbours {
-            let o = to_world(j.offset);
-            let w = to_world(j.motion);
-            let from = [at[0] + o[0], at[1] + o[1]];
-            let t_j = walls.map_or(t, |b| t.min(room_along(b, from, w)));
-            let there = [from[0] + w[0] * t_j, from[1] + w[1] * t_j];
-            let d =
-                (me[0] - there[0]).hypot(me[1] - there[1]) - params.safe_distance + allowance(j);
+        for j in seen {
+            let t_j = t.min(j.stops_after);
+            let there = [j.at[0] + j.velocity[0] * t_j, j.at[1] + j.velocity[1] * t_j];
+            let d = (me[0] - there[0]).hypot(me[1] - there[1]) - params.safe_distance + j.allowance;
             kept = kept.min(d);
         }
     }
@@ -306,7 +326,7 @@ mod tests {
         nominal: Command,
         neighbours: &[Neighbour],
     ) -> (Option<Escape>, Vec<bool>) {
-        let mut threats = Vec::new();
+        let mut scratch = EscapeScratch::default();
         let out = escape(
             &params(),
             pose,
@@ -314,9 +334,9 @@ mod tests {
             None,
             neighbours,
             Some(OPEN),
-            &mut threats,
+            &mut scratch,
         );
-        (out, threats)
+        (out, scratch.threats)
     }
 
     #[test]
@@ -334,7 +354,7 @@ mod tests {
         assert_eq!(threats, [false; 3]);
         // Off: no escape even from one driving straight at it.
         let coming = [neighbour([0.0, 0.4], [0.0, -0.15], false)];
-        let mut threats = Vec::new();
+        let mut scratch = EscapeScratch::default();
         let off = EscapeParams {
             horizon: 0.0,
             ..params()
@@ -347,7 +367,7 @@ mod tests {
                 None,
                 &coming,
                 Some(OPEN),
-                &mut threats
+                &mut scratch
             )
             .is_none()
         );
@@ -401,7 +421,7 @@ mod tests {
         // taken last tick is kept.
         let pose = [1.5, 1.5, 0.0];
         let coming = [neighbour([0.0, 0.45], [0.0, -0.15], false)];
-        let mut threats = Vec::new();
+        let mut scratch = EscapeScratch::default();
         for previous in [0.0, PI] {
             let out = escape(
                 &params(),
@@ -410,7 +430,7 @@ mod tests {
                 Some(previous),
                 &coming,
                 Some(OPEN),
-                &mut threats,
+                &mut scratch,
             )
             .expect("an escape");
             assert!(

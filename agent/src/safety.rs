@@ -43,7 +43,7 @@
 //! not cooperate ([`YIELD_WEIGHT`]), so the command is the least unsafe one
 //! the robot can drive; the output says so.
 
-use crate::evasion::{self, EscapeParams};
+use crate::evasion::{self, EscapeParams, EscapeScratch};
 use swarm_common::Command;
 
 /// The filter's tuning and the robot's limits.
@@ -210,10 +210,11 @@ pub struct SafetyFilter {
     clipped: Vec<[f64; 2]>,
     /// The direction of last call's escape, if it escaped.
     escape_direction: Option<f64>,
-    /// Per neighbour: escaped this call. The escape plans past such a
+    /// The escape's working space; its `threats`, per neighbour: escaped
+    /// this call. The escape plans past such a
     /// robot over seconds where the barrier sees only this instant (and
     /// held it in the intruder's path); its barrier is left out.
-    escaped: Vec<bool>,
+    escape: EscapeScratch,
 }
 
 impl SafetyFilter {
@@ -232,8 +233,8 @@ impl SafetyFilter {
         let l = params.lookahead;
         let nominal = input.nominal;
         // Nothing escaped unless this call escapes (below).
-        self.escaped.clear();
-        self.escaped.resize(input.neighbours.len(), false);
+        self.escape.threats.clear();
+        self.escape.threats.resize(input.neighbours.len(), false);
         let previous_escape = self.escape_direction.take();
         if !params.enabled || l.is_nan() || l <= 0.0 {
             return untouched;
@@ -259,7 +260,7 @@ impl SafetyFilter {
             previous_escape,
             input.neighbours,
             input.walls,
-            &mut self.escaped,
+            &mut self.escape,
         );
         self.escape_direction = escape.map(|e| e.direction);
         let escaping = escape.is_some();
@@ -336,7 +337,7 @@ impl SafetyFilter {
     /// Per neighbour of the last call: whether it was escaped
     /// ([`crate::evasion`]).
     pub fn escaped(&self) -> &[bool] {
-        &self.escaped
+        &self.escape.threats
     }
 
     /// The last call's constraints, `(n, b)` meaning n·z ≥ b with
@@ -430,7 +431,7 @@ impl SafetyFilter {
         };
         let radius = params.safe_distance + l;
         for (k, j) in input.neighbours.iter().enumerate() {
-            if self.escaped.get(k) == Some(&true) {
+            if self.escape.threats.get(k) == Some(&true) {
                 continue;
             }
             let delta = [l - j.offset[0], -j.offset[1]];
