@@ -371,14 +371,12 @@ pub struct Agent {
     stats: AgentStats,
     /// Per peer: this robot escaped from it at its last step.
     escaping_from: Vec<bool>,
-    /// Per peer: its estimate's motion on the tick its latest claim came
-    /// in, and that tick. (The claim moved on one tick by eq 183, which
-    /// bends v and ω towards the field's command; between claims the
-    /// estimate moves on further as the field predicts, which a robot
-    /// driven past the field does not follow.)
-    claimed_motion: Vec<Option<(u64, [f64; 2])>>,
-    /// Per peer: |ω| of its estimate on that tick, likewise.
-    claimed_turn: Vec<Option<(u64, f64)>>,
+    /// Per peer: its estimate on the tick its latest claim came in, and
+    /// that tick. (The claim moved on one tick by eq 183, which bends v and
+    /// ω towards the field's command; between claims the estimate moves on
+    /// further as the field predicts, which a robot driven past the field
+    /// does not follow.)
+    last_claim: Vec<Option<(u64, RobotState)>>,
     /// Per peer: the last tick this robot sent it its state.
     last_sent: Vec<Option<u64>>,
     /// Per sensed peer: ticks in a row it has come on at this robot while
@@ -487,8 +485,7 @@ impl Agent {
             last_danger: vec![None; n],
             sensed_velocity: vec![None; n],
             escaping_from: vec![false; n],
-            claimed_motion: vec![None; n],
-            claimed_turn: vec![None; n],
+            last_claim: vec![None; n],
             last_sent: vec![None; n],
             chase_ticks: vec![0; n],
             unanswered: vec![None; n],
@@ -809,9 +806,7 @@ impl Agent {
             self.gather_near();
         }
         for &p in heard {
-            let s = self.estimates[p];
-            self.claimed_motion[p] = Some((tick, [s.v * s.theta.cos(), s.v * s.theta.sin()]));
-            self.claimed_turn[p] = Some((tick, s.omega.abs()));
+            self.last_claim[p] = Some((tick, self.estimates[p]));
         }
         // A restarted agent's own estimate is stale until its first fix, and
         // every sensed position is placed from it: no evidence until then.
@@ -1638,7 +1633,7 @@ impl Agent {
         let me = self.config.index;
         let own = self.estimates[me];
         let own_at = [own.x, own.y];
-        let velocity = |s: &RobotState| [s.v * s.theta.cos(), s.v * s.theta.sin()];
+        let velocity = RobotState::ground_velocity;
         let own_velocity = velocity(&own);
         let cfg = &self.config.trust;
         let detections = sensors.proximity.detections();
@@ -1714,20 +1709,20 @@ impl Agent {
                 // turns. The allowance covers noise and, as a robot keeps
                 // its barrier for the point ahead of its axle, the l·|ω|
                 // its centre may come on faster while it turns.
-                let claim = self.claimed_motion[j].zip(self.claimed_turn[j]).filter(
-                    |((t, _), (_, turn))| {
-                        tick - t <= COOPERATION_TICKS && *turn <= CHASE_STEADY_TURN
-                    },
-                );
+                let claim = self.last_claim[j]
+                    .filter(|(t, s)| {
+                        tick - t <= COOPERATION_TICKS && s.omega.abs() <= CHASE_STEADY_TURN
+                    })
+                    .map(|(_, s)| s);
                 // A peer this robot has not sent its state to lately does
                 // not count on it and may take the whole barrier: come on
                 // at up to twice its half while this robot stands.
                 let counts_on_me = self.last_sent[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
                 let share = if counts_on_me { 1.0 } else { 2.0 };
                 let chasing = self.escaping_from[j]
-                    && claim.is_some_and(|((_, claimed), (_, turn))| {
-                        let allowance = CHASE_ALLOWANCE + safety.lookahead * turn;
-                        [Some(claimed), track.velocity()]
+                    && claim.is_some_and(|claimed| {
+                        let allowance = CHASE_ALLOWANCE + safety.lookahead * claimed.omega.abs();
+                        [Some(claimed.ground_velocity()), track.velocity()]
                             .into_iter()
                             .flatten()
                             .all(|m| evidence::chases(offset, m, &barrier, share, allowance))
@@ -1752,7 +1747,7 @@ impl Agent {
         // Only sensed peers endanger, and what chases one within
         // FLEEING_RANGE·D_s is within the radio's reach.
         let motion = |q: usize| {
-            known_motion(&self.sensed_velocity, &self.claimed_motion, q, tick)
+            known_motion(&self.sensed_velocity, &self.last_claim, q, tick)
                 .unwrap_or_else(|| velocity(&self.estimates[q]))
         };
         for k in 0..self.sensed.len() {
@@ -1863,8 +1858,7 @@ impl Agent {
     fn approach(&self, j: usize) -> (f64, f64) {
         let me = self.config.index;
         let (own, peer) = (self.estimates[me], self.estimates[j]);
-        let velocity = |s: &RobotState| [s.v * s.theta.cos(), s.v * s.theta.sin()];
-        let (vo, vp) = (velocity(&own), velocity(&peer));
+        let (vo, vp) = (own.ground_velocity(), peer.ground_velocity());
         let offset = [peer.x - own.x, peer.y - own.y];
         let closing = links::closing_speed(offset, [vp[0] - vo[0], vp[1] - vo[1]]);
         let distance = self
@@ -1893,21 +1887,18 @@ impl Agent {
             // Its velocity over the ground, in this robot's axes. (The
             // board's track in its place, for robots not heard this tick,
             // let the forced robot touch one on the default scenario, seed 15.)
-            let (wx, wy) = (peer.v * peer.theta.cos(), peer.v * peer.theta.sin());
-            let velocity = [cos * wx + sin * wy, -sin * wx + cos * wy];
-            let velocity = if velocity.iter().all(|v| v.is_finite()) {
-                velocity
-            } else {
-                [0.0; 2]
-            };
+            let rotate = |[wx, wy]: [f64; 2]| [cos * wx + sin * wy, -sin * wx + cos * wy];
+            let finite = |v: [f64; 2]| v.iter().all(|c| c.is_finite());
+            let velocity = Some(rotate(peer.ground_velocity()))
+                .filter(|&v| finite(v))
+                .unwrap_or([0.0; 2]);
             let recent = self.last_heard[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
             // Robust trust: one caught, or not keeping its half of the
             // barrier right now, is not counted on, whatever its trust.
             let doubted = self.config.robust_trust() && (self.suspect[j] || self.uncooperative[j]);
-            let rotate = |[wx, wy]: [f64; 2]| [cos * wx + sin * wy, -sin * wx + cos * wy];
-            let motion = known_motion(&self.sensed_velocity, &self.claimed_motion, j, tick)
+            let motion = known_motion(&self.sensed_velocity, &self.last_claim, j, tick)
                 .map(rotate)
-                .filter(|m| m.iter().all(|v| v.is_finite()))
+                .filter(|&m| finite(m))
                 .unwrap_or([0.0; 2]);
             self.neighbours.push(Neighbour {
                 offset: d.offset(),
@@ -2120,13 +2111,15 @@ fn judge_tick(sent: u64, tick: u64, fresh_from: u64) -> Result<(), Untimely> {
 /// robot driven past the field does not follow.
 fn known_motion(
     sensed: &[Option<[f64; 2]>],
-    claimed: &[Option<(u64, [f64; 2])>],
+    claims: &[Option<(u64, RobotState)>],
     q: usize,
     tick: u64,
 ) -> Option<[f64; 2]> {
-    sensed[q].or(claimed[q]
-        .filter(|(t, _)| tick - t <= COOPERATION_TICKS)
-        .map(|(_, m)| m))
+    sensed[q].or_else(|| {
+        claims[q]
+            .filter(|(t, _)| tick - t <= COOPERATION_TICKS)
+            .map(|(_, s)| s.ground_velocity())
+    })
 }
 
 #[cfg(test)]

@@ -49,6 +49,11 @@ impl RobotState {
         }
     }
 
+    /// Its velocity over the ground, `[ẋ, ẏ]` (m/s).
+    pub fn ground_velocity(&self) -> [f64; 2] {
+        [self.v * self.theta.cos(), self.v * self.theta.sin()]
+    }
+
     pub fn distance_to(&self, other: &RobotState) -> f64 {
         (self.x - other.x).hypot(self.y - other.y)
     }
