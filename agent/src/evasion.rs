@@ -23,7 +23,7 @@
 //! barriers to the robots escaped and to the walls, which the plan has
 //! already seen further ahead than they can ([`crate::safety`]).
 
-use crate::evidence::Barrier;
+use crate::evidence::{Barrier, approach_speed};
 use crate::safety::{Bounds, Neighbour};
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use swarm_common::Command;
@@ -143,7 +143,7 @@ pub fn escape(
     // flee on after the danger and into its neighbours).
     let coming = |j: &Neighbour| {
         let d = j.offset[0].hypot(j.offset[1]);
-        let approach = -(j.offset[0] * j.motion[0] + j.offset[1] * j.motion[1]) / d.max(1e-9);
+        let approach = approach_speed(j.offset, j.motion);
         let half = barrier.half_speed(d);
         approach > MOVING && (!j.trusted || approach > half.max(0.0))
     };

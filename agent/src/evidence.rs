@@ -120,8 +120,14 @@ pub fn chases(
     if !(d.is_finite() && d > 0.0) {
         return false;
     }
-    let peer_approach = -(peer_velocity[0] * offset[0] + peer_velocity[1] * offset[1]) / d;
-    peer_approach > share * barrier.half_speed(d).max(0.0) + margin
+    approach_speed(offset, peer_velocity) > share * barrier.half_speed(d).max(0.0) + margin
+}
+
+/// How fast a peer at `offset` (its position minus this robot's) moving at
+/// `velocity` comes towards this robot (m/s; negative: moving away). NaN at
+/// zero offset.
+pub fn approach_speed(offset: [f64; 2], velocity: [f64; 2]) -> f64 {
+    -(offset[0] * velocity[0] + offset[1] * velocity[1]) / offset[0].hypot(offset[1])
 }
 
 /// Whether a robot at `runner` (velocity `runner_velocity`) flees one at
