@@ -135,9 +135,8 @@ pub struct LocalField {
     /// With sensing, whether the peers out of radio reach (and not heard
     /// lately) are predicted with this field too; if not they coast
     /// (`node.rs`, `select_predicted`), which makes a step cost what the
-    /// neighbourhood holds. On by default: with the cut, the default
-    /// scenario's forced robot touched an honest robot on seeds 3, 8 and
-    /// 9 of 1–10 (none without).
+    /// neighbourhood holds. On by default (the scenario key
+    /// `scaling.predict_out_of_reach`; docs/model.md has the figures).
     pub predict_out_of_reach: bool,
 }
 

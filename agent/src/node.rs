@@ -193,6 +193,7 @@ impl AgentConfig {
         if self.scaling.local_field {
             FieldVariant::Local(LocalField {
                 attraction_radius: self.params.r_vis,
+                predict_out_of_reach: self.scaling.predict_out_of_reach,
                 ..LocalField::default()
             })
         } else {
@@ -2707,8 +2708,8 @@ mod tests {
 
     /// With sensing, the local field predicts the peers in radio reach and
     /// lets a peer out of reach coast to a stop along its heading (yaw rate
-    /// dropped); the thesis, and the local field without sensing, predict
-    /// both with the field.
+    /// dropped); the local field without sensing, or with
+    /// `predict_out_of_reach` (the default), predicts both with the field.
     #[test]
     fn peers_out_of_reach_cruise_and_peers_in_reach_are_predicted_with_the_field() {
         let s = Scenario::grid(50, 1).unwrap();
@@ -2722,11 +2723,15 @@ mod tests {
             }
         };
         let near_id = s.robots[near].id;
-        let mut a = Agent::new(AgentConfig::from_scenario(&s, 1).unwrap());
-        match &mut a.field_variant {
-            FieldVariant::Local(l) => l.predict_out_of_reach = false,
-            FieldVariant::Thesis => panic!("the local field is on by default"),
-        }
+        let cut = Scaling {
+            predict_out_of_reach: false,
+            ..s.scaling.clone()
+        };
+        let mut a = Agent::new(AgentConfig {
+            scaling: cut,
+            ..AgentConfig::from_scenario(&s, 1).unwrap()
+        });
+        assert!(matches!(a.field_variant, FieldVariant::Local(l) if !l.predict_out_of_reach));
         for i in [near, far] {
             a.estimates[i] = moving(i);
         }
@@ -2757,7 +2762,8 @@ mod tests {
             trust: TrustConfig::thesis(),
             ..AgentConfig::from_scenario(&s, 1).unwrap()
         };
-        for mut other in [agent(&s, 1), Agent::new(unsensing)] {
+        for config in [unsensing, AgentConfig::from_scenario(&s, 1).unwrap()] {
+            let mut other = Agent::new(config);
             for i in [near, far] {
                 other.estimates[i] = moving(i);
             }

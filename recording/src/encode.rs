@@ -25,6 +25,20 @@ use crate::{SNAPSHOT_ENCODING, SNAPSHOT_TOPIC, log_time_ns};
 /// left out and `/agent/ID/trust` carries them at the agent's keyframes.
 pub const STATUS_ROWS_MAX_AGENTS: usize = 20;
 
+/// At most about this many agents' `/agent/ID/estimate` and `/agent/ID/status`
+/// are written a tick: with N agents each writes every ⌈N / 20⌉-th tick
+/// (agent index i at the ticks with tick mod R = i mod R), so those
+/// channels cost O(1) a tick. A message costs some 50 bytes of MCAP record
+/// and index besides its data: at 200 robots, every agent every tick was
+/// a fifth of the file. The snapshot has every agent every tick.
+pub const AGENT_TOPICS_PER_TICK: usize = 20;
+
+/// The ticks between two messages of one agent's estimate and status
+/// channels in a swarm of `n_agents` (see [`AGENT_TOPICS_PER_TICK`]).
+pub fn agent_topic_every(n_agents: usize) -> u64 {
+    n_agents.div_ceil(AGENT_TOPICS_PER_TICK).max(1) as u64
+}
+
 /// Frame id of the arena (x right, y up, z out of the floor, metres).
 const WORLD_FRAME: &str = "world";
 /// Frame id of the overhead camera's images.
@@ -126,11 +140,13 @@ const ESTIMATES: usize = 5;
 
 impl TickEncoder {
     /// `keyframe_every`: see [`RecordOptions`](crate::RecordOptions).
-    pub fn new(info: &RunInfo, keyframe_every: u64) -> Self {
+    pub fn new(info: &RunInfo, keyframe_every: Option<u64>) -> Self {
         let ids = info.scenario.agent_ids();
+        let keyframe_every =
+            keyframe_every.unwrap_or_else(|| crate::default_keyframe_every(ids.len()));
         Self {
             channels: channel_specs(&ids),
-            rows: RowMemory::new(&ids, keyframe_every),
+            rows: RowMemory::new(&ids, keyframe_every, info.scenario.params.lambda3),
             leader: info.scenario.leader_id(),
             dt: info.scenario.dt,
             r_robot: info.scenario.params.r_robot,
@@ -207,6 +223,7 @@ impl TickEncoder {
         let stamp = Some(timestamp(self.messages.time));
         self.rows.plan(snap);
         let status_rows = n <= STATUS_ROWS_MAX_AGENTS;
+        let agent_topic_every = agent_topic_every(n);
 
         let transforms = FrameTransforms {
             transforms: self
@@ -218,8 +235,8 @@ impl TickEncoder {
                     parent_frame_id: WORLD_FRAME.into(),
                     child_frame_id: robot_frame(*id),
                     translation: Some(Vector3 {
-                        x: s.x,
-                        y: s.y,
+                        x: for_viewers(s.x),
+                        y: for_viewers(s.y),
                         z: 0.0,
                     }),
                     rotation: Some(yaw(s.theta)),
@@ -239,15 +256,17 @@ impl TickEncoder {
             let Some(agent) = &snap.agents[i] else {
                 continue;
             };
-            let estimate = PoseInFrame {
-                timestamp: stamp,
-                frame_id: WORLD_FRAME.into(),
-                pose: Some(pose(&agent.estimate)),
-            };
-            let (estimate_channel, status_channel) = (self.estimate(i), self.status(i));
-            self.messages.push_proto(estimate_channel, &estimate)?;
-            let status = Status::new(snap.tick, agent, &snap.truth[i], status_rows);
-            self.messages.push_json(status_channel, &status)?;
+            if snap.tick % agent_topic_every == i as u64 % agent_topic_every {
+                let estimate = PoseInFrame {
+                    timestamp: stamp,
+                    frame_id: WORLD_FRAME.into(),
+                    pose: Some(pose(&agent.estimate)),
+                };
+                let (estimate_channel, status_channel) = (self.estimate(i), self.status(i));
+                self.messages.push_proto(estimate_channel, &estimate)?;
+                let status = Status::new(snap.tick, agent, &snap.truth[i], status_rows);
+                self.messages.push_json(status_channel, &status)?;
+            }
             if self.rows.is_keyframe(i) {
                 let rows = TrustRows {
                     predictability: &agent.predictability,
@@ -364,8 +383,8 @@ impl TickEncoder {
                 if let Some(j) = self.ids.iter().position(|id| id == to) {
                     for s in [&snap.truth[i], &snap.truth[j]] {
                         points.push(Point3 {
-                            x: s.x,
-                            y: s.y,
+                            x: for_viewers(s.x),
+                            y: for_viewers(s.y),
                             z: r,
                         });
                     }
@@ -481,22 +500,40 @@ pub(crate) fn timestamp(ns: u64) -> Timestamp {
     Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
 }
 
-/// Rotation by `theta` about +z.
+/// What the protobuf viewer channels' poses are rounded to: 2⁻²⁰ (about
+/// 1 µm and 1 µrad; recording/README.md, "Precision").
+pub const VIEWER_RESOLUTION: f64 = 1.0 / (1u64 << 20) as f64;
+
+/// `x` rounded to a multiple of [`VIEWER_RESOLUTION`]. Such an f64 has its
+/// low 28 mantissa bits zero, which zstd stores in about 40 % of the bytes
+/// of an exact one; exact values are in the snapshot.
+pub fn for_viewers(x: f64) -> f64 {
+    // Both operations are exact (a power of two), only the rounding is not.
+    (x / VIEWER_RESOLUTION).round() * VIEWER_RESOLUTION
+}
+
+/// `x` rounded to 6 decimals, for the JSON status: a short number in the
+/// text, where a multiple of 2⁻²⁰ would print with up to 20 digits.
+pub fn for_json(x: f64) -> f64 {
+    (x * 1e6).round() / 1e6
+}
+
+/// Rotation by `theta` about +z, its components rounded for viewers.
 fn yaw(theta: f64) -> Quaternion {
     let (s, c) = (theta / 2.0).sin_cos();
     Quaternion {
         x: 0.0,
         y: 0.0,
-        z: s,
-        w: c,
+        z: for_viewers(s),
+        w: for_viewers(c),
     }
 }
 
 fn pose(s: &RobotState) -> Pose {
     Pose {
         position: Some(Vector3 {
-            x: s.x,
-            y: s.y,
+            x: for_viewers(s.x),
+            y: for_viewers(s.y),
             z: 0.0,
         }),
         orientation: Some(yaw(s.theta)),
@@ -581,15 +618,15 @@ impl<'a> Status<'a> {
             asked: &a.asked,
             counters: &a.counters,
             estimate: StateJson {
-                omega: s.omega,
-                theta: s.theta,
-                v: s.v,
-                x: s.x,
-                y: s.y,
+                omega: for_json(s.omega),
+                theta: for_json(s.theta),
+                v: for_json(s.v),
+                x: for_json(s.x),
+                y: for_json(s.y),
             },
             hops: a.hops,
             mode: &a.mode,
-            position_error_m: s.distance_to(truth),
+            position_error_m: for_json(s.distance_to(truth)),
             predictability: rows.then_some(&a.predictability[..]),
             sent_to: &a.sent_to,
             tick,

@@ -25,7 +25,10 @@ mod reader;
 mod snapshot;
 mod writer;
 
-pub use encode::STATUS_ROWS_MAX_AGENTS;
+pub use encode::{
+    AGENT_TOPICS_PER_TICK, STATUS_ROWS_MAX_AGENTS, VIEWER_RESOLUTION, agent_topic_every, for_json,
+    for_viewers,
+};
 pub use error::RecordingError;
 pub use reader::{Recording, read, read_info};
 pub use writer::{Outputs, RecordOptions, Recorder};
@@ -40,9 +43,15 @@ pub const RECORDING_FILE: &str = "recording.mcap";
 /// Version of the layout described in `recording/README.md`; bumped when a
 /// reader of the old layout could no longer read a new file. Format 3
 /// writes the snapshot's O(N) per-agent rows whole only at keyframes and
-/// their changed entries in between (see `snapshot.rs`); [`read`] still
-/// reads format 1 and 2 files.
-pub const FORMAT_VERSION: &str = "3";
+/// their changed entries in between (see `snapshot.rs`); format 4 writes
+/// the predictability entries that took eq 180's decay by index only and
+/// rounds the viewer channels' poses (recording/README.md). [`read`] still
+/// reads format 1 to 3 files.
+pub const FORMAT_VERSION: &str = "4";
+
+/// An older layout, still read: every decayed predictability entry written
+/// with its value (a format-4 snapshot without decayed entries).
+const FORMAT_VERSION_3: &str = "3";
 
 /// An older layout, still read: every row whole in every snapshot, as
 /// typed arrays.
@@ -51,8 +60,17 @@ const FORMAT_VERSION_2: &str = "2";
 /// The first layout, still read: the snapshot as plain serde → CBOR.
 const FORMAT_VERSION_1: &str = "1";
 
-/// Default of [`RecordOptions::keyframe_every`]: 5 s at dt = 0.05 s.
-pub const DEFAULT_KEYFRAME_EVERY: u64 = 100;
+/// The shortest default of [`RecordOptions::keyframe_every`]: 5 s at
+/// dt = 0.05 s.
+pub const MIN_KEYFRAME_EVERY: u64 = 100;
+
+/// The default of [`RecordOptions::keyframe_every`] for `n_agents` agents:
+/// max(100, 2·n) ticks. A keyframe holds 7·n floats and every agent writes
+/// one per interval, so keyframes cost about 28·n bytes a tick: they grow
+/// with n, not n².
+pub fn default_keyframe_every(n_agents: usize) -> u64 {
+    MIN_KEYFRAME_EVERY.max(2 * n_agents as u64)
+}
 
 /// Topic of the lossless per-tick snapshot.
 pub const SNAPSHOT_TOPIC: &str = "/swarm/snapshot";

@@ -3,8 +3,8 @@
 use crate::error::RecordingError;
 use crate::snapshot::RowReader;
 use crate::{
-    FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, METADATA_NAME, SNAPSHOT_ENCODING,
-    SNAPSHOT_TOPIC,
+    FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, FORMAT_VERSION_3, METADATA_NAME,
+    SNAPSHOT_ENCODING, SNAPSHOT_TOPIC,
 };
 use mcap::parse_record;
 use mcap::records::{Metadata, Record};
@@ -138,7 +138,7 @@ fn scan(
         LinearReaderOptions::default()
             .with_skip_end_magic(cut_off)
             .with_prevalidate_chunk_crcs(true)
-            // Chunks close at about 1 MiB (plus one message); the limit only
+            // Chunks close at about 4 MiB (plus one message); the limit only
             // stops damaged length fields from allocating gigabytes.
             .with_record_length_limit(256 << 20),
     );
@@ -183,7 +183,14 @@ fn decode_format_1(data: &[u8]) -> Result<TickSnapshot, String> {
 
 fn parse_metadata(path: &Path, m: &Metadata) -> Result<RunInfo, RecordingError> {
     let format = m.metadata.get("format").map(String::as_str).unwrap_or("");
-    if ![FORMAT_VERSION, FORMAT_VERSION_2, FORMAT_VERSION_1].contains(&format) {
+    if ![
+        FORMAT_VERSION,
+        FORMAT_VERSION_3,
+        FORMAT_VERSION_2,
+        FORMAT_VERSION_1,
+    ]
+    .contains(&format)
+    {
         return Err(RecordingError::UnsupportedFormat {
             path: path.into(),
             found: format!("{format:?}"),

@@ -1,4 +1,4 @@
-//! The `/swarm/snapshot` message layout (format 3; format 2 still read).
+//! The `/swarm/snapshot` message layout (format 4; formats 2 and 3 still read).
 //!
 //! CBOR through serde, with the field names of [`TickSnapshot`] and
 //! [`AgentSnapshot`]. Each agent's O(N) rows (`trust`, `predictability`,
@@ -12,7 +12,11 @@
 //! `predictability` entries whose bits changed since the agent's previous
 //! message, as (`trust_at` indices, `trust` values) pairs; peer estimates,
 //! which every agent's prediction moves on every tick, go only into
-//! keyframes. [`RowReader`] rebuilds the full trust and predictability rows
+//! keyframes. Format 4 adds `predictability_decayed_at`: the indices of the
+//! predictability entries that took eq 180's decay step (see [`decayed`]),
+//! which are most of the changes in a large swarm (a robot hears from a few
+//! peers a tick; every other entry above −1 decays), written without their
+//! values. [`RowReader`] rebuilds the full trust and predictability rows
 //! of every tick exactly; a read-back agent's `peer_estimates` is empty on
 //! its ticks without a keyframe.
 //!
@@ -55,17 +59,21 @@ pub(crate) struct RowMemory {
     keyframes: Vec<bool>,
     /// The tick `keyframes` was planned for.
     planned: Option<u64>,
+    /// Eq 180's decay of a predictability entry without data (λ3).
+    predictability_decay: f64,
 }
 
 impl RowMemory {
-    /// `keyframe_every` 0 is taken as 1 (every tick a keyframe).
-    pub fn new(ids: &[AgentId], keyframe_every: u64) -> Self {
+    /// `keyframe_every` 0 is taken as 1 (every tick a keyframe);
+    /// `predictability_decay` is the scenario's λ3.
+    pub fn new(ids: &[AgentId], keyframe_every: u64, predictability_decay: f64) -> Self {
         Self {
             keyframe_every: keyframe_every.max(1),
             ids: ids.to_vec(),
             last: vec![None; ids.len()],
             keyframes: vec![false; ids.len()],
             planned: None,
+            predictability_decay,
         }
     }
 
@@ -126,7 +134,7 @@ impl RowMemory {
     }
 }
 
-/// Encodes `snap` (format 3) at the end of `out`, with the keyframes
+/// Encodes `snap` (format 4) at the end of `out`, with the keyframes
 /// `memory` planned for it (planned here if they were not), and remembers
 /// its rows.
 pub(crate) fn encode(
@@ -161,7 +169,9 @@ pub(crate) fn encode(
             .enumerate()
             .map(|(i, a)| {
                 a.as_ref().map(|a| match &memory.last[i] {
-                    Some(last) if !memory.keyframes[i] => AgentOut::changes(a, last),
+                    Some(last) if !memory.keyframes[i] => {
+                        AgentOut::changes(a, last, memory.predictability_decay)
+                    }
                     _ => AgentOut::keyframe(a),
                 })
             })
@@ -252,6 +262,11 @@ struct AgentOut<'a> {
     predictability: F64Array,
     #[serde(skip_serializing_if = "Option::is_none")]
     predictability_at: Option<U32Array>,
+    /// Entries that took the decay step, with the step (format 4).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    predictability_decayed_at: Option<U32Array>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    predictability_decay: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     peer_estimates: Option<F64Array>,
     asked: &'a [AgentId],
@@ -274,15 +289,20 @@ impl<'a> AgentOut<'a> {
     }
 
     /// The entries of `a`'s rows whose bits differ from `last` (same
-    /// lengths: `RowMemory::plan` makes a keyframe otherwise).
-    fn changes(a: &'a AgentSnapshot, last: &Rows) -> Self {
-        let (trust_at, trust) = changed(&a.trust, &last.trust);
-        let (predictability_at, predictability) = changed(&a.predictability, &last.predictability);
+    /// lengths: `RowMemory::plan` makes a keyframe otherwise), the
+    /// predictability entries that took the step `decay` by their index
+    /// only.
+    fn changes(a: &'a AgentSnapshot, last: &Rows, decay: f64) -> Self {
+        let trust = changed(&a.trust, &last.trust, None);
+        let predictability = changed(&a.predictability, &last.predictability, Some(decay));
+        let decayed = !predictability.decayed_at.0.is_empty();
         AgentOut {
-            trust,
-            trust_at: Some(trust_at),
-            predictability,
-            predictability_at: Some(predictability_at),
+            trust: trust.values,
+            trust_at: Some(trust.at),
+            predictability: predictability.values,
+            predictability_at: Some(predictability.at),
+            predictability_decayed_at: decayed.then_some(predictability.decayed_at),
+            predictability_decay: decayed.then_some(decay),
             peer_estimates: None,
             keyframe: false,
             ..AgentOut::keyframe_fields(a)
@@ -314,6 +334,8 @@ impl<'a> AgentOut<'a> {
             trust_at: None,
             predictability: TypedArray(Vec::new()),
             predictability_at: None,
+            predictability_decayed_at: None,
+            predictability_decay: None,
             peer_estimates: None,
             asked,
             sent_to,
@@ -322,16 +344,43 @@ impl<'a> AgentOut<'a> {
     }
 }
 
-/// The indices and values of `row`'s entries whose bits differ from `last`.
-fn changed(row: &[f64], last: &[f64]) -> (U32Array, F64Array) {
-    let (mut at, mut values) = (Vec::new(), Vec::new());
+/// A predictability entry after eq 180's step without data, as the agent
+/// computes it; the writer and the reader share it, so an entry written as
+/// decayed is rebuilt with the same bits.
+fn decayed(old: f64, decay: f64) -> f64 {
+    (old - decay).clamp(-1.0, 1.0)
+}
+
+/// The entries of a row whose bits differ from the last message's.
+struct Changes {
+    /// Indices of the entries set to `values`.
+    at: U32Array,
+    values: F64Array,
+    /// Indices of the entries that equal [`decayed`] of their last value.
+    decayed_at: U32Array,
+}
+
+/// The entries of `row` whose bits differ from `last`; with a `decay`,
+/// those equal to [`decayed`] of their last value go by index only.
+fn changed(row: &[f64], last: &[f64], decay: Option<f64>) -> Changes {
+    let (mut at, mut values, mut decayed_at) = (Vec::new(), Vec::new(), Vec::new());
     for (j, (new, old)) in row.iter().zip(last).enumerate() {
-        if new.to_bits() != old.to_bits() {
-            at.extend_from_slice(&(j as u32).to_le_bytes());
+        if new.to_bits() == old.to_bits() {
+            continue;
+        }
+        let index = (j as u32).to_le_bytes();
+        if decay.is_some_and(|d| decayed(*old, d).to_bits() == new.to_bits()) {
+            decayed_at.extend_from_slice(&index);
+        } else {
+            at.extend_from_slice(&index);
             values.extend_from_slice(&new.to_le_bytes());
         }
     }
-    (TypedArray(at), TypedArray(values))
+    Changes {
+        at: TypedArray(at),
+        values: TypedArray(values),
+        decayed_at: TypedArray(decayed_at),
+    }
 }
 
 /// A format-2 message has no `keyframe` field: every row in it is full.
@@ -353,6 +402,10 @@ struct AgentIn {
     #[serde(default)]
     predictability_at: Option<U32Array>,
     #[serde(default)]
+    predictability_decayed_at: Option<U32Array>,
+    #[serde(default)]
+    predictability_decay: Option<f64>,
+    #[serde(default)]
     peer_estimates: Option<F64Array>,
     asked: Vec<AgentId>,
     sent_to: Vec<AgentId>,
@@ -364,7 +417,10 @@ impl AgentIn {
     /// previous message), which it then updates.
     fn into_snapshot(self, last: &mut Option<Rows>) -> Result<AgentSnapshot, String> {
         let rows = if self.keyframe {
-            if self.trust_at.is_some() || self.predictability_at.is_some() {
+            if self.trust_at.is_some()
+                || self.predictability_at.is_some()
+                || self.predictability_decayed_at.is_some()
+            {
                 return Err("a keyframe with row changes".into());
             }
             if self.peer_estimates.is_none() {
@@ -389,6 +445,11 @@ impl AgentIn {
                 &self.predictability,
                 "predictability",
             )?;
+            match (self.predictability_decayed_at, self.predictability_decay) {
+                (None, None) => {}
+                (Some(at), Some(decay)) => apply_decay(&mut rows.predictability, &at, decay)?,
+                _ => return Err("decayed predictability without its step or indices".into()),
+            }
             rows
         };
         let peers = match self.peer_estimates {
@@ -441,6 +502,18 @@ fn apply(row: &mut [f64], at: &U32Array, values: &F64Array, what: &str) -> Resul
     for (&j, v) in at.iter().zip(values) {
         *row.get_mut(j as usize)
             .ok_or_else(|| format!("{what} index {j} is outside the row of {len}"))? = v;
+    }
+    Ok(())
+}
+
+/// Sets `row[j] = decayed(row[j], decay)` for every j in `at`.
+fn apply_decay(row: &mut [f64], at: &U32Array, decay: f64) -> Result<(), String> {
+    let len = row.len();
+    for j in at.to_u32s("decayed predictability")? {
+        let entry = row.get_mut(j as usize).ok_or_else(|| {
+            format!("decayed predictability index {j} is outside the row of {len}")
+        })?;
+        *entry = decayed(*entry, decay);
     }
     Ok(())
 }
@@ -551,9 +624,15 @@ mod tests {
     use super::*;
     use swarm_common::results::EventRecord;
 
+    /// λ3 of the rows below.
+    const DECAY: f64 = 0.01;
+
     /// Three agents; agent index 1 is missing at ticks 3 and 4, and
     /// restarted (an event) at tick 8 without a gap.
     fn tick(t: u64) -> TickSnapshot {
+        // Predictability entry 1 decays by DECAY a tick until it is held
+        // at −1 (from tick 7); entry 2 changes otherwise every third tick.
+        let quiet = (0..t).fold(-0.93, |p: f64, _| decayed(p, DECAY));
         let agent = |i: usize| AgentSnapshot {
             // Entry 2 changes at every tick, entry 0 never; entry 1 flips
             // between 0.0 and -0.0 (equal, but not the same bits).
@@ -562,7 +641,7 @@ mod tests {
                 if t % 2 == 0 { 0.0 } else { -0.0 },
                 0.5 - t as f64 * 0.01,
             ],
-            predictability: vec![-1.0, -1.0, (t / 3) as f64 * 0.1 - 0.5 + i as f64 * 0.01],
+            predictability: vec![-1.0, quiet, (t / 3) as f64 * 0.1 - 0.5 + i as f64 * 0.01],
             peer_estimates: (0..3)
                 .map(|j| RobotState::at_rest(t as f64, j as f64, i as f64))
                 .collect(),
@@ -588,7 +667,12 @@ mod tests {
     /// Writes ticks 0..ticks with keyframes every `k`; returns each
     /// message and which agents it keyframed.
     fn write(ticks: u64, k: u64) -> Vec<(Vec<u8>, Vec<bool>)> {
-        let mut memory = RowMemory::new(&[1, 2, 3], k);
+        write_decaying(ticks, k, DECAY)
+    }
+
+    /// [`write`] with the writer's decay step `decay`.
+    fn write_decaying(ticks: u64, k: u64, decay: f64) -> Vec<(Vec<u8>, Vec<bool>)> {
+        let mut memory = RowMemory::new(&[1, 2, 3], k, decay);
         (0..ticks)
             .map(|t| {
                 let snap = tick(t);
@@ -603,7 +687,7 @@ mod tests {
 
     #[test]
     fn encoding_without_a_plan_plans_the_tick_itself() {
-        let mut memory = RowMemory::new(&[1, 2, 3], 5);
+        let mut memory = RowMemory::new(&[1, 2, 3], 5, DECAY);
         let unplanned: Vec<Vec<u8>> = (0..12)
             .map(|t| {
                 let mut out = Vec::new();
@@ -632,7 +716,64 @@ mod tests {
 
     #[test]
     fn the_rows_are_rebuilt_exactly_and_peer_estimates_kept_at_keyframes() {
+        // Decay 0 is the format-3 layout: every changed entry with its value.
+        for decay in [DECAY, 0.0] {
+            rows_are_rebuilt_exactly(&write_decaying(12, 5, decay));
+        }
+        // Changes are the changed entries (two, and the sign flip), not the
+        // rows: tick 9 (no keyframe) is smaller than tick 10 (one).
         let messages = write(12, 5);
+        assert!(messages[9].0.len() < messages[10].0.len());
+    }
+
+    #[test]
+    fn decayed_entries_are_written_by_their_index_only() {
+        // Agent index 0 at tick 4 (no keyframe): entry 1 decayed, nothing
+        // else in its predictability row changed.
+        let agent_0 = |bytes: &[u8]| -> Vec<(String, ciborium::Value)> {
+            let tick: ciborium::Value = ciborium::from_reader(bytes).unwrap();
+            let agents = tick.into_map().unwrap().into_iter();
+            let (_, agents) = agents
+                .into_iter()
+                .find(|(k, _)| k.as_text() == Some("agents"))
+                .unwrap();
+            let first = agents.into_array().unwrap().remove(0).into_map().unwrap();
+            first
+                .into_iter()
+                .map(|(k, v)| (k.into_text().unwrap(), v))
+                .collect()
+        };
+        let field = |fields: &[(String, ciborium::Value)], name: &str| {
+            fields
+                .iter()
+                .find(|(k, _)| k == name)
+                .map(|(_, v)| match v {
+                    ciborium::Value::Tag(_, bytes) => bytes.as_bytes().unwrap().clone(),
+                    other => panic!("{name}: {other:?}"),
+                })
+        };
+        let with = agent_0(&write(12, 5)[4].0);
+        assert_eq!(
+            field(&with, "predictability_decayed_at"),
+            Some(1u32.to_le_bytes().to_vec())
+        );
+        assert_eq!(field(&with, "predictability_at"), Some(Vec::new()));
+        assert_eq!(field(&with, "predictability"), Some(Vec::new()));
+        // Without a decay step (format 3's layout) the entry and its value.
+        let without = agent_0(&write_decaying(12, 5, 0.0)[4].0);
+        assert_eq!(field(&without, "predictability_decayed_at"), None);
+        assert_eq!(
+            field(&without, "predictability_at"),
+            Some(1u32.to_le_bytes().to_vec())
+        );
+        let quiet_at_4 = (0..4).fold(-0.93, |p: f64, _| decayed(p, DECAY));
+        assert_eq!(
+            field(&without, "predictability"),
+            Some(quiet_at_4.to_le_bytes().to_vec())
+        );
+    }
+
+    fn rows_are_rebuilt_exactly(messages: &[(Vec<u8>, Vec<bool>)]) {
         let mut reader = RowReader::default();
         for (t, (bytes, keyframes)) in messages.iter().enumerate() {
             let back = decode(bytes, &mut reader).unwrap();
@@ -660,9 +801,6 @@ mod tests {
                 }
             }
         }
-        // Changes are the changed entries (two, and the sign flip), not the
-        // rows: tick 9 (no keyframe) is smaller than tick 10 (one).
-        assert!(messages[9].0.len() < messages[10].0.len());
     }
 
     #[test]
@@ -721,7 +859,7 @@ mod properties {
 
     /// A keyframe (tick 0) and a message of changes (tick 1).
     fn encoded() -> [Vec<u8>; 2] {
-        let mut memory = RowMemory::new(&[1, 2, 3], 100);
+        let mut memory = RowMemory::new(&[1, 2, 3], 100, 0.01);
         let mut reader = RowReader::default();
         [snap(0, 0.5), snap(1, 0.25)].map(|s| {
             let mut out = Vec::new();

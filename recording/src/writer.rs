@@ -26,8 +26,10 @@ pub struct RecordOptions {
     /// Every agent writes its whole trust, predictability and peer-estimate
     /// rows once in this many ticks (and at its first report after a gap or
     /// a restart), only the changed entries in between (recording/README.md,
-    /// "Rows"); 1 writes them every tick.
-    pub keyframe_every: u64,
+    /// "Rows"); 1 writes them every tick. None (the default):
+    /// [`default_keyframe_every`](crate::default_keyframe_every) of the
+    /// swarm's size.
+    pub keyframe_every: Option<u64>,
 }
 
 impl Default for RecordOptions {
@@ -35,7 +37,7 @@ impl Default for RecordOptions {
         Self {
             frame_every: 20,
             flush_interval: Duration::from_secs(1),
-            keyframe_every: crate::DEFAULT_KEYFRAME_EVERY,
+            keyframe_every: None,
         }
     }
 }
@@ -293,6 +295,9 @@ impl FileOutput {
 
 pub(crate) type McapWriter = mcap::Writer<BufWriter<File>>;
 
+/// Uncompressed bytes after which a chunk closes.
+const CHUNK_SIZE: u64 = 4 << 20;
+
 /// Creates (truncates) `path` as an MCAP file the way every recording of
 /// this crate is written.
 pub(crate) fn create_mcap(path: &Path) -> Result<McapWriter, RecordingError> {
@@ -314,6 +319,10 @@ pub(crate) fn create_mcap(path: &Path) -> Result<McapWriter, RecordingError> {
         // default (3): level 1 costs a third less on camera frames but
         // makes them half as large again.
         .compression_threads(0)
+        // 4 MiB: at 200 robots a tick is about 0.3 MB before compression,
+        // and a larger window finds the repeats between ticks (about 4 %
+        // smaller than 1 MiB chunks; durability is the flush interval's).
+        .chunk_size(Some(CHUNK_SIZE))
         .create(BufWriter::new(file))
         .map_err(|source| RecordingError::Write {
             path: path.into(),

@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 use swarm_common::snapshot::FrameView;
-use swarm_recording::{RecordOptions, Recorder};
+use swarm_recording::{RecordOptions, Recorder, VIEWER_RESOLUTION, for_viewers};
 
 const TICKS: u64 = 20;
 const FRAME_EVERY: u64 = 4;
@@ -64,7 +64,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
             frame_every: FRAME_EVERY,
             // Several chunks, so the reader has to join them.
             flush_interval: Duration::ZERO,
-            keyframe_every: 5,
+            keyframe_every: Some(5),
         },
     )
     .unwrap();
@@ -207,23 +207,29 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
         let want = &snaps[tick as usize].truth;
         assert_eq!(poses.len(), want.len());
         for (p, s) in poses.iter().zip(want) {
-            // Positions are f64 in the schema: exact.
+            // Positions are rounded to the viewer resolution, exactly.
             assert_eq!(
                 p["x"].as_f64().unwrap().to_bits(),
-                s.x.to_bits(),
+                for_viewers(s.x).to_bits(),
                 "tick {tick}"
             );
             assert_eq!(
                 p["y"].as_f64().unwrap().to_bits(),
-                s.y.to_bits(),
+                for_viewers(s.y).to_bits(),
                 "tick {tick}"
             );
+            assert!((p["x"].as_f64().unwrap() - s.x).abs() <= VIEWER_RESOLUTION / 2.0);
             assert_eq!(p["z"].as_f64().unwrap(), 0.0);
-            // Heading goes through a quaternion: exact up to rounding.
+            // Heading goes through a quaternion whose components are
+            // rounded: within a few times the resolution.
             let yaw = p["yaw"].as_f64().unwrap();
             let d = (yaw - s.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
                 - std::f64::consts::PI;
-            assert!(d.abs() < 1e-12, "tick {tick}: yaw {yaw} vs θ {}", s.theta);
+            assert!(
+                d.abs() < 4.0 * VIEWER_RESOLUTION,
+                "tick {tick}: yaw {yaw} vs θ {}",
+                s.theta
+            );
         }
     }
 
@@ -232,8 +238,8 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
         for msg in report["estimates"][estimate].as_array().unwrap() {
             let tick = tick_of(&msg["log_time"]) as usize;
             let want = snaps[tick].agents[i].as_ref().unwrap().estimate;
-            assert_eq!(msg["pose"]["x"].as_f64().unwrap(), want.x);
-            assert_eq!(msg["pose"]["y"].as_f64().unwrap(), want.y);
+            assert_eq!(msg["pose"]["x"].as_f64().unwrap(), for_viewers(want.x));
+            assert_eq!(msg["pose"]["y"].as_f64().unwrap(), for_viewers(want.y));
         }
     }
 
@@ -292,7 +298,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
     let meta = &report["metadata"]["swarm"];
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["mode"], "sim");
-    assert_eq!(meta["format"], "3");
+    assert_eq!(meta["format"], "4");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
     let scenario: swarm_common::scenario::Scenario =
         toml::from_str(meta["scenario_toml"].as_str().unwrap()).unwrap();

@@ -78,7 +78,7 @@ fn options(frame_every: u64) -> RecordOptions {
     RecordOptions {
         frame_every,
         flush_interval: Duration::from_secs(3600),
-        keyframe_every: 1,
+        keyframe_every: Some(1),
     }
 }
 
@@ -134,7 +134,7 @@ fn read_gives_back_exactly_what_was_written() {
     let meta = swarm_metadata(&path);
     let from_toml: Scenario = toml::from_str(&meta["scenario_toml"]).unwrap();
     assert_eq!(from_toml, info.scenario);
-    assert_eq!(meta["format"], "3");
+    assert_eq!(meta["format"], "4");
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
 }
@@ -271,7 +271,7 @@ fn the_flush_interval_bounds_what_a_crash_loses() {
     let every_tick = RecordOptions {
         frame_every: 3,
         flush_interval: Duration::ZERO,
-        keyframe_every: 1,
+        keyframe_every: Some(1),
     };
     let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
     std::mem::forget(rec);
@@ -298,7 +298,7 @@ fn a_file_cut_anywhere_reads_as_a_prefix_or_fails_clearly() {
     let every_tick = RecordOptions {
         frame_every: 3,
         flush_interval: Duration::ZERO,
-        keyframe_every: 1,
+        keyframe_every: Some(1),
     };
     let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
     rec.finish().unwrap();
@@ -508,7 +508,7 @@ fn rows_are_rebuilt_exactly_between_keyframes() {
     let info = common::info(3);
     let path = tmp("keyframes.mcap");
     let options = RecordOptions {
-        keyframe_every: 4,
+        keyframe_every: Some(4),
         ..options(0)
     };
     let (rec, snaps) = write_ticks(&path, &info, options, 0..TICKS, None);
@@ -592,7 +592,7 @@ fn the_snapshot_grows_with_the_changes_not_the_rows() {
             &path,
             &info,
             RecordOptions {
-                keyframe_every,
+                keyframe_every: Some(keyframe_every),
                 ..options(0)
             },
         )

@@ -17,6 +17,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use swarm_common::results::AgentCounters;
+use swarm_recording::for_viewers;
 use swarm_tests::{Scratch, assert_nothing_left, binary, unique_run_id, wait_for};
 
 /// A process of the test, ended by pid if the test fails before it exits.
@@ -298,11 +299,24 @@ fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
     );
 
     // The ticks every per-tick channel was subscribed for (subscriptions
-    // start one by one; the server's stop may cut the last tick short).
+    // start one by one, the agents' own channels among them, which a
+    // loaded machine may reach a tick later; the server's stop may cut
+    // the last tick short).
     let per_tick = ["/tf", "/truth", "/scene", "/links", "/swarm/snapshot"];
+    let agent_topics: Vec<String> = ids
+        .iter()
+        .flat_map(|id| {
+            [
+                format!("/agent/{id}/estimate"),
+                format!("/agent/{id}/status"),
+            ]
+        })
+        .collect();
     let first = per_tick
         .iter()
-        .map(|t| tick_of(&messages(t)[0]))
+        .copied()
+        .chain(agent_topics.iter().map(String::as_str))
+        .filter_map(|t| messages(t).first().map(tick_of))
         .max()
         .unwrap();
     let last = per_tick
@@ -320,19 +334,24 @@ fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
     };
     let file: BTreeMap<u64, _> = recording.ticks.iter().map(|s| (s.tick, s)).collect();
 
-    // Poses equal to the file's, exactly.
+    // Poses equal to the file's exact ones, rounded for viewers.
     for (tick, m) in window("/truth") {
         let poses = m["msg"]["poses"].as_array().unwrap();
         let truth = &file[&tick].truth;
         assert_eq!(poses.len(), truth.len());
         for (p, s) in poses.iter().zip(truth) {
-            assert_eq!(num(&p["position"]["x"]), s.x, "x at tick {tick}");
-            assert_eq!(num(&p["position"]["y"]), s.y, "y at tick {tick}");
-            let z = num(&p["orientation"]["z"]);
-            assert!(
-                (z - (s.theta / 2.0).sin()).abs() < 1e-12,
-                "heading at {tick}"
+            assert_eq!(
+                num(&p["position"]["x"]),
+                for_viewers(s.x),
+                "x at tick {tick}"
             );
+            assert_eq!(
+                num(&p["position"]["y"]),
+                for_viewers(s.y),
+                "y at tick {tick}"
+            );
+            let z = num(&p["orientation"]["z"]);
+            assert_eq!(z, for_viewers((s.theta / 2.0).sin()), "heading at {tick}");
         }
     }
 

@@ -8,6 +8,7 @@ use std::path::Path;
 use std::process::Command;
 use swarm_common::RobotState;
 use swarm_common::scenario::{Event, EventKind, Scenario};
+use swarm_recording::{VIEWER_RESOLUTION, for_viewers};
 use swarm_tests::{Scratch, read_summary, swarm, unique_run_id};
 
 fn ok(o: std::process::Output) {
@@ -150,18 +151,19 @@ fn an_independent_reader_sees_the_true_poses_of_a_sim_run() {
         for (i, pose) in msg["poses"].as_array().unwrap().iter().enumerate() {
             assert_eq!(
                 pose["x"].as_f64(),
-                Some(expected[i].x),
+                Some(for_viewers(expected[i].x)),
                 "tick {k} robot {i}"
             );
             assert_eq!(
                 pose["y"].as_f64(),
-                Some(expected[i].y),
+                Some(for_viewers(expected[i].y)),
                 "tick {k} robot {i}"
             );
             let yaw_error =
                 swarm_common::angle::wrap(pose["yaw"].as_f64().unwrap() - expected[i].theta);
+            // The quaternion's components are rounded for viewers.
             assert!(
-                yaw_error.abs() < 1e-9,
+                yaw_error.abs() < 4.0 * VIEWER_RESOLUTION,
                 "tick {k} robot {i} yaw off by {yaw_error}"
             );
         }

@@ -32,7 +32,7 @@ fn scenario() -> Scenario {
 fn run(scenario: &Scenario, dir: &Scratch, keyframe_every: u64) -> (RunInfo, Vec<TickSnapshot>) {
     let info = RunInfo::new("recording-rows", RunMode::Sim, scenario);
     let options = RecordOptions {
-        keyframe_every,
+        keyframe_every: Some(keyframe_every),
         ..RecordOptions::default()
     };
     let mut rec = Recorder::create(&dir.join("recording.mcap"), &info, options).unwrap();

@@ -77,6 +77,19 @@ fn thesis_only_is_the_thesis_and_collides_at_20() {
     let on = sim("scaling-on-run", &[]);
     assert_eq!(keys["ground_truth_sha256"], flag["ground_truth_sha256"]);
     assert_ne!(on["ground_truth_sha256"], flag["ground_truth_sha256"]);
+
+    // The prediction cut is a key of its own and reaches the agents.
+    let mut table = toml::Table::try_from(&base).unwrap();
+    let scaling = table["scaling"].as_table_mut().unwrap();
+    assert_eq!(scaling["predict_out_of_reach"], toml::Value::Boolean(true));
+    scaling.insert("predict_out_of_reach".into(), toml::Value::Boolean(false));
+    let cut_file = dir.join("cut.toml");
+    std::fs::write(&cut_file, toml::to_string(&table).unwrap()).unwrap();
+    let cut = sim(
+        "scaling-cut-run",
+        &["--scenario", cut_file.to_str().unwrap()],
+    );
+    assert_ne!(cut["ground_truth_sha256"], on["ground_truth_sha256"]);
 }
 
 /// The default scenario's story holds with the additions on, and the forced

@@ -134,6 +134,11 @@ pub struct Scaling {
     pub local_field: bool,
     /// Nearer and faster-approaching peers first in eq 193.
     pub neighbour_links: bool,
+    /// With `sensing` and `local_field`, whether every peer is predicted
+    /// with the field each tick (eq 183), or only those in radio reach or
+    /// heard from lately, the others coasting: then a step costs what the
+    /// neighbourhood holds, not what the swarm does (docs/model.md).
+    pub predict_out_of_reach: bool,
 }
 
 impl Default for Scaling {
@@ -148,6 +153,7 @@ impl Default for Scaling {
             safe_distance: 0.2,
             local_field: true,
             neighbour_links: true,
+            predict_out_of_reach: true,
         }
     }
 }
