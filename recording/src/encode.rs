@@ -27,7 +27,8 @@ pub const STATUS_ROWS_MAX_AGENTS: usize = 20;
 
 /// At most about this many agents' `/agent/ID/estimate` and `/agent/ID/status`
 /// are written a tick: with N agents each writes every ⌈N / 20⌉-th tick
-/// (agent index i at the ticks with tick mod R = i mod R), so those
+/// (agent index i at the ticks with tick mod R = i mod R, and at its
+/// keyframes: a first report, a restart, a rejoin), so those
 /// channels cost O(1) a tick. A message costs some 50 bytes of MCAP record
 /// and index besides its data: at 200 robots, every agent every tick was
 /// a fifth of the file. The snapshot has every agent every tick.
@@ -256,7 +257,11 @@ impl TickEncoder {
             let Some(agent) = &snap.agents[i] else {
                 continue;
             };
-            if snap.tick % agent_topic_every == i as u64 % agent_topic_every {
+            // At its keyframes too: a first report, a restart or a rejoin
+            // reaches viewers at once.
+            if snap.tick % agent_topic_every == i as u64 % agent_topic_every
+                || self.rows.is_keyframe(i)
+            {
                 let estimate = PoseInFrame {
                     timestamp: stamp,
                     frame_id: WORLD_FRAME.into(),
@@ -501,21 +506,33 @@ pub(crate) fn timestamp(ns: u64) -> Timestamp {
 }
 
 /// What the protobuf viewer channels' poses are rounded to: 2⁻²⁰ (about
-/// 1 µm and 1 µrad; recording/README.md, "Precision").
+/// 1 µm; recording/README.md, "Precision").
 pub const VIEWER_RESOLUTION: f64 = 1.0 / (1u64 << 20) as f64;
 
-/// `x` rounded to a multiple of [`VIEWER_RESOLUTION`]. Such an f64 has its
-/// low 28 mantissa bits zero, which zstd stores in about 40 % of the bytes
-/// of an exact one; exact values are in the snapshot.
+/// `x` rounded to a multiple of [`VIEWER_RESOLUTION`]. Below 32 in
+/// magnitude (every position and quaternion component in an arena) such
+/// an f64 has its low 28 mantissa bits zero, which zstd stores in about
+/// 40 % of the bytes of an exact one; exact values are in the snapshot.
+/// Values of 2³² or more (a diverged estimate), infinities and NaN pass
+/// unchanged, and −0 comes out as 0.
 pub fn for_viewers(x: f64) -> f64 {
-    // Both operations are exact (a power of two), only the rounding is not.
-    (x / VIEWER_RESOLUTION).round() * VIEWER_RESOLUTION
+    if x.is_nan() || x.abs() >= 4294967296.0 {
+        return x;
+    }
+    // Exact operations (a power of two) but for the rounding; + 0.0 turns
+    // a rounded −0 into 0.
+    (x / VIEWER_RESOLUTION).round() * VIEWER_RESOLUTION + 0.0
 }
 
 /// `x` rounded to 6 decimals, for the JSON status: a short number in the
 /// text, where a multiple of 2⁻²⁰ would print with up to 20 digits.
+/// Values of 10⁹ or more in magnitude pass unchanged (x·10⁶ could
+/// overflow into a JSON `null`).
 pub fn for_json(x: f64) -> f64 {
-    (x * 1e6).round() / 1e6
+    if x.is_nan() || x.abs() >= 1e9 {
+        return x;
+    }
+    (x * 1e6).round() / 1e6 + 0.0
 }
 
 /// Rotation by `theta` about +z, its components rounded for viewers.
@@ -674,5 +691,88 @@ fn links_json<'a>(ids: &[AgentId], snap: &'a TickSnapshot) -> Links<'a> {
         requests,
         states,
         tick: snap.tick,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_common::scenario::Scenario;
+    use swarm_common::snapshot::RunMode;
+
+    #[test]
+    fn viewer_rounding_is_to_the_resolution_and_leaves_what_cannot_be_rounded() {
+        let low_bits = (1u64 << 28) - 1;
+        for x in [
+            0.0,
+            1e-7,
+            -3.3e-7,
+            0.123456789,
+            -2.5,
+            7.777777777,
+            31.9999999,
+            -1234.5678,
+        ] {
+            let r = for_viewers(x);
+            let steps = r / VIEWER_RESOLUTION;
+            assert_eq!(steps, steps.round(), "{x}");
+            assert!((r - x).abs() <= VIEWER_RESOLUTION / 2.0, "{x}");
+            if x.abs() < 32.0 {
+                assert_eq!(r.to_bits() & low_bits, 0, "{x}");
+            }
+        }
+        assert_eq!(for_viewers(-1e-9).to_bits(), 0.0f64.to_bits(), "no −0");
+        for x in [1e303, -5e9, f64::INFINITY] {
+            assert_eq!(for_viewers(x), x);
+            assert_eq!(for_json(x), x);
+        }
+        assert!(for_viewers(f64::NAN).is_nan() && for_json(f64::NAN).is_nan());
+        assert_eq!(for_json(0.1234567), 0.123457);
+        assert_eq!(for_json(-2.0000004).to_string(), "-2");
+        assert_eq!(for_json(-1e-9).to_bits(), 0.0f64.to_bits(), "no −0");
+    }
+
+    /// 41 agents: each writes its estimate and status every third tick, in
+    /// turn, and at its keyframes (all at the first report, index t at
+    /// tick t with keyframes every 1000 ticks).
+    #[test]
+    fn above_20_agents_each_writes_its_estimate_and_status_in_turn() {
+        let n = 41;
+        let scenario = Scenario::grid(n, 1).unwrap();
+        let info = RunInfo::new("agent-topics", RunMode::Sim, &scenario);
+        let mut encoder = TickEncoder::new(&info, Some(1000));
+        assert_eq!(agent_topic_every(n), 3);
+        for tick in 0..7u64 {
+            let agent = AgentSnapshot {
+                trust: vec![1.0; n],
+                predictability: vec![0.0; n],
+                peer_estimates: vec![RobotState::default(); n],
+                ..Default::default()
+            };
+            let snap = TickSnapshot {
+                tick,
+                time_s: tick as f64 * 0.05,
+                truth: vec![RobotState::default(); n],
+                agents: vec![Some(agent); n],
+                events: Vec::new(),
+                contacts: Vec::new(),
+            };
+            let messages = encoder.tick(&snap).unwrap();
+            let of = |first: usize| -> Vec<usize> {
+                let mut agents: Vec<usize> = messages
+                    .iter()
+                    .map(|(channel, _)| channel)
+                    .filter(|c| (first..first + n).contains(c))
+                    .map(|c| c - first)
+                    .collect();
+                agents.sort_unstable();
+                agents
+            };
+            let want: Vec<usize> = (0..n)
+                .filter(|&i| tick == 0 || i as u64 % 3 == tick % 3 || i as u64 == tick)
+                .collect();
+            assert_eq!(of(ESTIMATES), want, "estimates at tick {tick}");
+            assert_eq!(of(ESTIMATES + n), want, "statuses at tick {tick}");
+        }
     }
 }

@@ -190,7 +190,7 @@ pub(crate) struct RowReader {
     last: Vec<Option<Rows>>,
 }
 
-/// Decodes one format-2 or format-3 snapshot, the next of the file; the
+/// Decodes one format-2, 3 or 4 snapshot, the next of the file; the
 /// whole of `data` must be used.
 pub(crate) fn decode(data: &[u8], rows: &mut RowReader) -> Result<TickSnapshot, String> {
     let mut rest = data;
@@ -369,7 +369,10 @@ fn changed(row: &[f64], last: &[f64], decay: Option<f64>) -> Changes {
             continue;
         }
         let index = (j as u32).to_le_bytes();
-        if decay.is_some_and(|d| decayed(*old, d).to_bits() == new.to_bits()) {
+        // Finite only: NaN arithmetic has no portable bits, and a reader in
+        // another language may clamp a NaN differently.
+        let finite = old.is_finite() && new.is_finite();
+        if finite && decay.is_some_and(|d| decayed(*old, d).to_bits() == new.to_bits()) {
             decayed_at.extend_from_slice(&index);
         } else {
             at.extend_from_slice(&index);
@@ -420,6 +423,7 @@ impl AgentIn {
             if self.trust_at.is_some()
                 || self.predictability_at.is_some()
                 || self.predictability_decayed_at.is_some()
+                || self.predictability_decay.is_some()
             {
                 return Err("a keyframe with row changes".into());
             }
@@ -447,7 +451,10 @@ impl AgentIn {
             )?;
             match (self.predictability_decayed_at, self.predictability_decay) {
                 (None, None) => {}
-                (Some(at), Some(decay)) => apply_decay(&mut rows.predictability, &at, decay)?,
+                (Some(at), Some(decay)) => {
+                    let set = predictability_at.to_u32s("predictability")?;
+                    apply_decay(&mut rows.predictability, &at, decay, &set)?
+                }
                 _ => return Err("decayed predictability without its step or indices".into()),
             }
             rows
@@ -506,12 +513,21 @@ fn apply(row: &mut [f64], at: &U32Array, values: &F64Array, what: &str) -> Resul
     Ok(())
 }
 
-/// Sets `row[j] = decayed(row[j], decay)` for every j in `at`.
-fn apply_decay(row: &mut [f64], at: &U32Array, decay: f64) -> Result<(), String> {
+/// Sets `row[j] = decayed(row[j], decay)` for every j in `at`, which must
+/// increase and share no index with `set` (the entries given a value):
+/// the writer lists each changed entry once.
+fn apply_decay(row: &mut [f64], at: &U32Array, decay: f64, set: &[u32]) -> Result<(), String> {
     let len = row.len();
-    for j in at.to_u32s("decayed predictability")? {
+    let at = at.to_u32s("predictability_decayed")?;
+    if at.windows(2).any(|w| w[0] >= w[1]) {
+        return Err("predictability_decayed_at does not increase".into());
+    }
+    for j in at {
+        if set.binary_search(&j).is_ok() {
+            return Err(format!("predictability entry {j} is both set and decayed"));
+        }
         let entry = row.get_mut(j as usize).ok_or_else(|| {
-            format!("decayed predictability index {j} is outside the row of {len}")
+            format!("predictability_decayed_at index {j} is outside the row of {len}")
         })?;
         *entry = decayed(*entry, decay);
     }
@@ -773,6 +789,90 @@ mod tests {
         );
     }
 
+    /// An agent's changes with `decayed_at` decayed by `decay` and `set`
+    /// set to 0.2, read on rows of 0.5.
+    fn read_changes(
+        keyframe: bool,
+        set: &[u32],
+        decayed_at: Option<&[u32]>,
+        decay: Option<f64>,
+    ) -> Result<Vec<f64>, String> {
+        let indices = |at: &[u32]| TypedArray(at.iter().flat_map(|j| j.to_le_bytes()).collect());
+        let message = AgentIn {
+            mode: None,
+            estimate: RobotState::default(),
+            hops: 0,
+            keyframe,
+            trust: TypedArray(Vec::new()),
+            trust_at: (!keyframe).then(|| indices(&[])),
+            predictability: F64Array::from_iter(set.iter().map(|_| 0.2)),
+            predictability_at: (!keyframe).then(|| indices(set)),
+            predictability_decayed_at: decayed_at.map(indices),
+            predictability_decay: decay,
+            peer_estimates: keyframe.then(|| TypedArray(Vec::new())),
+            asked: Vec::new(),
+            sent_to: Vec::new(),
+            counters: AgentCounters::default(),
+        };
+        let mut last = Some(Rows {
+            trust: Vec::new(),
+            predictability: vec![0.5; 3],
+        });
+        message.into_snapshot(&mut last).map(|a| a.predictability)
+    }
+
+    #[test]
+    fn decayed_entries_are_checked_on_reading() {
+        let down = decayed(0.5, DECAY);
+        assert_eq!(
+            read_changes(false, &[1], Some(&[0, 2]), Some(DECAY)),
+            Ok(vec![down, 0.2, down])
+        );
+        let refused = |e: Result<Vec<f64>, String>, what: &str| {
+            let e = e.unwrap_err();
+            assert!(e.contains(what), "{e}");
+        };
+        refused(
+            read_changes(false, &[], Some(&[1]), None),
+            "without its step",
+        );
+        refused(
+            read_changes(false, &[], None, Some(DECAY)),
+            "without its step",
+        );
+        refused(
+            read_changes(false, &[], Some(&[3]), Some(DECAY)),
+            "outside the row",
+        );
+        refused(
+            read_changes(false, &[], Some(&[2, 1]), Some(DECAY)),
+            "does not increase",
+        );
+        refused(
+            read_changes(false, &[], Some(&[1, 1]), Some(DECAY)),
+            "does not increase",
+        );
+        refused(
+            read_changes(false, &[1], Some(&[1]), Some(DECAY)),
+            "both set and decayed",
+        );
+        refused(
+            read_changes(true, &[], None, Some(DECAY)),
+            "a keyframe with row changes",
+        );
+    }
+
+    #[test]
+    fn non_finite_entries_are_written_with_their_values() {
+        // decayed(∞) is 1: the step would rebuild it, but only finite
+        // entries go by index.
+        assert_eq!(decayed(f64::INFINITY, DECAY), 1.0);
+        let changes = changed(&[1.0, 0.25], &[f64::INFINITY, 0.25], Some(DECAY));
+        assert!(changes.decayed_at.0.is_empty());
+        assert_eq!(changes.at.0, 0u32.to_le_bytes());
+        assert_eq!(changes.values.0, 1.0f64.to_le_bytes());
+    }
+
     fn rows_are_rebuilt_exactly(messages: &[(Vec<u8>, Vec<bool>)]) {
         let mut reader = RowReader::default();
         for (t, (bytes, keyframes)) in messages.iter().enumerate() {
@@ -842,7 +942,10 @@ mod properties {
             agents: vec![
                 Some(AgentSnapshot {
                     trust: vec![1.0, trust_1, -0.25],
-                    predictability: vec![0.0, 0.5, 1.0],
+                    // Tick 1's entries decayed: the fuzzing reaches them.
+                    predictability: [0.0, 0.5, 1.0]
+                        .map(|p| if tick == 0 { p } else { decayed(p, 0.01) })
+                        .to_vec(),
                     peer_estimates: vec![RobotState::at_rest(1.0, 2.0, 0.5); 3],
                     asked: vec![2],
                     sent_to: vec![3],

@@ -702,3 +702,49 @@ fn format_2_files_still_read() {
     assert!(back.complete);
     assert_eq!(back.ticks, snaps);
 }
+
+#[test]
+fn format_3_files_still_read() {
+    // Format 3 wrote every changed entry with its value: what the writer
+    // does when no entry took a decay step (λ3 = 0). Its snapshots, under a
+    // format-3 metadata record, read back as written.
+    let mut info = common::info(3);
+    info.scenario.params.lambda3 = 0.0;
+    let path = tmp("format3-source.mcap");
+    let keyframes = RecordOptions {
+        keyframe_every: Some(4),
+        ..options(4)
+    };
+    let (rec, snaps) = write_ticks(&path, &info, keyframes, 0..TICKS, None);
+    rec.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let messages: Vec<Vec<u8>> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == "/swarm/snapshot")
+        .map(|m| m.data.into_owned())
+        .collect();
+    assert_eq!(messages.len(), snaps.len());
+    let old = tmp("format3.mcap");
+    write_old_format(&old, &info, "3", &snaps, |snap| {
+        messages[snap.tick as usize].clone()
+    });
+    let back = read(&old).unwrap();
+    assert_eq!(back.ticks, read(&path).unwrap().ticks);
+    assert_eq!(swarm_metadata(&old)["format"], "3");
+    // Changes were written (not only keyframes), and rebuilt exactly.
+    assert!(back.ticks.iter().any(|t| {
+        t.agents[0]
+            .as_ref()
+            .is_some_and(|a| a.peer_estimates.is_empty())
+    }));
+    for (b, w) in back.ticks.iter().zip(&snaps) {
+        for (b, w) in b.agents.iter().zip(&w.agents) {
+            assert_eq!(b.as_ref().map(|a| &a.trust), w.as_ref().map(|a| &a.trust));
+            assert_eq!(
+                b.as_ref().map(|a| &a.predictability),
+                w.as_ref().map(|a| &a.predictability)
+            );
+        }
+    }
+}

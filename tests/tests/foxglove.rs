@@ -312,13 +312,24 @@ fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
             ]
         })
         .collect();
-    let first = per_tick
-        .iter()
-        .copied()
-        .chain(agent_topics.iter().map(String::as_str))
-        .filter_map(|t| messages(t).first().map(tick_of))
-        .max()
-        .unwrap();
+    let first_of = |topics: &mut dyn Iterator<Item = &str>| {
+        topics
+            .filter_map(|t| messages(t).first().map(tick_of))
+            .max()
+            .unwrap()
+    };
+    let first = first_of(
+        &mut per_tick
+            .iter()
+            .copied()
+            .chain(agent_topics.iter().map(String::as_str)),
+    );
+    // Subscribed late by a tick or two, not missing for long.
+    let per_tick_first = first_of(&mut per_tick.iter().copied());
+    assert!(
+        first <= per_tick_first + 3,
+        "agents' channels from tick {first}, the rest from {per_tick_first}"
+    );
     let last = per_tick
         .iter()
         .map(|t| tick_of(messages(t).last().unwrap()))

@@ -1,4 +1,4 @@
-//! A format-3 recording keeps an agent's rows whole only at its keyframes and
+//! A recording (format 3 and later) keeps an agent's rows whole only at its keyframes and
 //! their changes in between: read back, a real run's trust and
 //! predictability rows are exactly those of the run's own snapshots on every
 //! tick, and the report drawn from the file is the report drawn from the

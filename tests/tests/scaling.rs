@@ -90,6 +90,14 @@ fn thesis_only_is_the_thesis_and_collides_at_20() {
         &["--scenario", cut_file.to_str().unwrap()],
     );
     assert_ne!(cut["ground_truth_sha256"], on["ground_truth_sha256"]);
+    // The file without the change is the built-in run: the key made it.
+    let base_file = dir.join("base.toml");
+    std::fs::write(&base_file, toml::to_string(&base).unwrap()).unwrap();
+    let unchanged = sim(
+        "scaling-base-run",
+        &["--scenario", base_file.to_str().unwrap()],
+    );
+    assert_eq!(unchanged["ground_truth_sha256"], on["ground_truth_sha256"]);
 }
 
 /// The default scenario's story holds with the additions on, and the forced
