@@ -2778,13 +2778,10 @@ mod tests {
     /// unknown gets one more than this robot's count.
     #[test]
     fn with_sensing_the_hop_bound_follows_the_radio_reach() {
-        let s = Scenario::grid(50, 1).unwrap();
+        let mut s = Scenario::grid(50, 1).unwrap();
+        s.scaling.predict_out_of_reach = false;
         let mut a = Agent::new(AgentConfig::from_scenario(&s, 10).unwrap());
-        match &mut a.field_variant {
-            FieldVariant::Local(l) => l.predict_out_of_reach = false,
-            FieldVariant::Thesis => panic!("the local field is on by default"),
-        }
-        a.reach_bounded = true;
+        assert!(a.reach_bounded);
         let cap = s.params.hops_cap;
         let me = a.config.index;
         // Counts as if the start graph were unknown but for robot 3 (index 2).
