@@ -44,8 +44,9 @@ pub const RECORDING_FILE: &str = "recording.mcap";
 /// reader of the old layout could no longer read a new file. Format 3
 /// writes the snapshot's O(N) per-agent rows whole only at keyframes and
 /// their changed entries in between (see `snapshot.rs`); format 4 writes
-/// the predictability entries that took eq 180's decay by index only and
-/// rounds the viewer channels' poses (recording/README.md). [`read`] still
+/// the predictability entries that took eq 180's decay by index only,
+/// rounds the viewer channels' poses and writes a large swarm's per-agent
+/// channels in turn (recording/README.md). [`read`] still
 /// reads format 1 to 3 files.
 pub const FORMAT_VERSION: &str = "4";
 
