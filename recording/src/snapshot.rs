@@ -295,14 +295,14 @@ impl<'a> AgentOut<'a> {
     fn changes(a: &'a AgentSnapshot, last: &Rows, decay: f64) -> Self {
         let trust = changed(&a.trust, &last.trust, None);
         let predictability = changed(&a.predictability, &last.predictability, Some(decay));
-        let decayed = !predictability.decayed_at.0.is_empty();
+        let any_decayed = !predictability.decayed_at.0.is_empty();
         AgentOut {
             trust: trust.values,
             trust_at: Some(trust.at),
             predictability: predictability.values,
             predictability_at: Some(predictability.at),
-            predictability_decayed_at: decayed.then_some(predictability.decayed_at),
-            predictability_decay: decayed.then_some(decay),
+            predictability_decayed_at: any_decayed.then_some(predictability.decayed_at),
+            predictability_decay: any_decayed.then_some(decay),
             peer_estimates: None,
             keyframe: false,
             ..AgentOut::keyframe_fields(a)
@@ -442,19 +442,22 @@ impl AgentIn {
             else {
                 return Err("changes without their indices".into());
             };
-            apply(&mut rows.trust, &trust_at, &self.trust, "trust")?;
+            apply(
+                &mut rows.trust,
+                &trust_at.to_u32s("trust")?,
+                &self.trust,
+                "trust",
+            )?;
+            let set = predictability_at.to_u32s("predictability")?;
             apply(
                 &mut rows.predictability,
-                &predictability_at,
+                &set,
                 &self.predictability,
                 "predictability",
             )?;
             match (self.predictability_decayed_at, self.predictability_decay) {
                 (None, None) => {}
-                (Some(at), Some(decay)) => {
-                    let set = predictability_at.to_u32s("predictability")?;
-                    apply_decay(&mut rows.predictability, &at, decay, &set)?
-                }
+                (Some(at), Some(decay)) => apply_decay(&mut rows.predictability, &at, decay, &set)?,
                 _ => return Err("decayed predictability without its step or indices".into()),
             }
             rows
@@ -495,8 +498,7 @@ impl AgentIn {
 }
 
 /// Sets `row[at[k]] = values[k]` for every k.
-fn apply(row: &mut [f64], at: &U32Array, values: &F64Array, what: &str) -> Result<(), String> {
-    let at = at.to_u32s(what)?;
+fn apply(row: &mut [f64], at: &[u32], values: &F64Array, what: &str) -> Result<(), String> {
     let values = values.to_f64s(what)?;
     if at.len() != values.len() {
         return Err(format!(

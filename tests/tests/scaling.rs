@@ -63,40 +63,35 @@ fn thesis_only_is_the_thesis_and_collides_at_20() {
     assert_eq!(count(&thesis, "safety_interventions"), 0);
 
     let dir = Scratch::new("scaling-keys");
-    let file = dir.join("grid.toml");
-    // The built-in scenario with the keys off equals --thesis-only on it.
+    // Runs the built-in scenario with `[scaling]` changed by `change`,
+    // written to a file.
     let base = swarm_common::scenario::Scenario::thesis_fig56();
-    let mut table = toml::Table::try_from(&base).unwrap();
-    let scaling = table["scaling"].as_table_mut().unwrap();
-    for key in ["sensing", "safety", "local_field", "neighbour_links"] {
-        scaling.insert(key.into(), toml::Value::Boolean(false));
-    }
-    std::fs::write(&file, toml::to_string(&table).unwrap()).unwrap();
-    let keys = sim("scaling-keys-run", &["--scenario", file.to_str().unwrap()]);
+    let with_scaling = |name: &str, change: &dyn Fn(&mut toml::Table)| {
+        let mut table = toml::Table::try_from(&base).unwrap();
+        change(table["scaling"].as_table_mut().unwrap());
+        let file = dir.join(&format!("{name}.toml"));
+        std::fs::write(&file, toml::to_string(&table).unwrap()).unwrap();
+        sim(name, &["--scenario", file.to_str().unwrap()])
+    };
+    // The built-in scenario with the keys off equals --thesis-only on it.
+    let keys = with_scaling("scaling-keys-run", &|scaling| {
+        for key in ["sensing", "safety", "local_field", "neighbour_links"] {
+            scaling.insert(key.into(), toml::Value::Boolean(false));
+        }
+    });
     let flag = sim("scaling-flag-run", &["--thesis-only"]);
     let on = sim("scaling-on-run", &[]);
     assert_eq!(keys["ground_truth_sha256"], flag["ground_truth_sha256"]);
     assert_ne!(on["ground_truth_sha256"], flag["ground_truth_sha256"]);
 
     // The prediction cut is a key of its own and reaches the agents.
-    let mut table = toml::Table::try_from(&base).unwrap();
-    let scaling = table["scaling"].as_table_mut().unwrap();
-    assert_eq!(scaling["predict_out_of_reach"], toml::Value::Boolean(true));
-    scaling.insert("predict_out_of_reach".into(), toml::Value::Boolean(false));
-    let cut_file = dir.join("cut.toml");
-    std::fs::write(&cut_file, toml::to_string(&table).unwrap()).unwrap();
-    let cut = sim(
-        "scaling-cut-run",
-        &["--scenario", cut_file.to_str().unwrap()],
-    );
+    let cut = with_scaling("scaling-cut-run", &|scaling| {
+        assert_eq!(scaling["predict_out_of_reach"], toml::Value::Boolean(true));
+        scaling.insert("predict_out_of_reach".into(), toml::Value::Boolean(false));
+    });
     assert_ne!(cut["ground_truth_sha256"], on["ground_truth_sha256"]);
     // The file without the change is the built-in run: the key made it.
-    let base_file = dir.join("base.toml");
-    std::fs::write(&base_file, toml::to_string(&base).unwrap()).unwrap();
-    let unchanged = sim(
-        "scaling-base-run",
-        &["--scenario", base_file.to_str().unwrap()],
-    );
+    let unchanged = with_scaling("scaling-base-run", &|_| {});
     assert_eq!(unchanged["ground_truth_sha256"], on["ground_truth_sha256"]);
 }
 
