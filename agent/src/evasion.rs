@@ -97,6 +97,16 @@ pub struct EscapeScratch {
     seen: Vec<Seen>,
 }
 
+impl EscapeScratch {
+    /// Scratch that holds `neighbours` without growing.
+    pub fn for_neighbours(neighbours: usize) -> Self {
+        Self {
+            threats: Vec::with_capacity(neighbours),
+            seen: Vec::with_capacity(neighbours),
+        }
+    }
+}
+
 /// An escape: the command, and the direction (world, rad) the robot is to
 /// move in.
 #[derive(Clone, Copy, Debug, PartialEq)]

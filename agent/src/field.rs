@@ -300,6 +300,18 @@ impl PeerGrid {
         Self::default()
     }
 
+    /// A grid with room for `n` nodes, which never allocates for up to that
+    /// many.
+    pub fn for_nodes(n: usize) -> Self {
+        Self {
+            cell_start: Vec::with_capacity(CELLS_PER_NODE * n.max(1) + 1),
+            items: Vec::with_capacity(n),
+            members: Vec::with_capacity(n),
+            cell_of: Vec::with_capacity(n),
+            ..Self::default()
+        }
+    }
+
     /// Files every finite position into cells at least `cell` wide.
     pub fn rebuild(&mut self, positions: &[[f64; 2]], cell: f64) {
         self.members.clear();

@@ -109,6 +109,8 @@ impl HopSearch {
         self.seen.clear();
         self.seen.resize(n, false);
         self.queue.clear();
+        // Each node is queued at most once: sized for all, it never grows.
+        self.queue.reserve(n);
         self.seen[leader] = true;
         self.hops[leader] = 0;
         self.queue.push_back((leader, 0));

@@ -206,6 +206,18 @@ pub struct ChoiceScratch {
     degree: Vec<usize>,
 }
 
+impl ChoiceScratch {
+    /// Scratch for choices among up to `n` nodes, which never grows.
+    pub fn for_nodes(n: usize) -> Self {
+        Self {
+            scored: Vec::with_capacity(n),
+            ranked: Vec::with_capacity(n),
+            turns: Vec::with_capacity(n),
+            degree: Vec::with_capacity(n),
+        }
+    }
+}
+
 /// IN choice (b_i*): candidates `(index, in_score)` from [`in_score`], cost
 /// `c`, limit `d_max_in`. Returns the indices to ask, ascending.
 pub fn choose_in(params: &Params, candidates: &[(usize, f64)]) -> Vec<usize> {

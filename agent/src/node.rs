@@ -451,6 +451,24 @@ struct StepScratch {
     spare_rows: Vec<Vec<f64>>,
 }
 
+impl StepScratch {
+    /// Lists for a swarm of `n`, which never grow: no peer is in one twice.
+    fn for_swarm(n: usize) -> Self {
+        Self {
+            askers: Vec::with_capacity(n),
+            heard: Vec::with_capacity(n),
+            accepted: Vec::with_capacity(n),
+            visible: Vec::with_capacity(n),
+            candidates: Vec::with_capacity(n),
+            ask: Vec::with_capacity(n),
+            answer: Vec::with_capacity(n),
+            waited: Vec::with_capacity(n),
+            choice: links::ChoiceScratch::for_nodes(n),
+            spare_rows: Vec::new(),
+        }
+    }
+}
+
 impl Agent {
     pub fn new(config: AgentConfig) -> Self {
         let n = config.agent_ids.len();
@@ -507,7 +525,7 @@ impl Agent {
             field_variant: config.field_variant(),
             link_utility: config.link_utility(),
             safety_params: config.safety_params(),
-            safety: SafetyFilter::new(),
+            safety: SafetyFilter::for_neighbours(swarm_common::MAX_DETECTIONS),
             positions: vec![[0.0; 2]; n],
             positions_synced: false,
             controls: vec![Command::STOP; n],
@@ -519,7 +537,7 @@ impl Agent {
             verdicts: vec![Verdict::Unknown; n],
             uncooperative: vec![false; n],
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
-            grid: PeerGrid::new(),
+            grid: PeerGrid::for_nodes(n),
             predicted: vec![false; n],
             cruise: vec![Cruise::default(); n],
             members: Vec::with_capacity(n),
@@ -530,7 +548,7 @@ impl Agent {
             heard_lately: Vec::with_capacity(
                 2 * (PREDICT_HEARD_TICKS as usize + 1) * config.params.d_max_in as usize,
             ),
-            scratch: StepScratch::default(),
+            scratch: StepScratch::for_swarm(n),
             config,
         }
     }
@@ -712,8 +730,10 @@ impl Agent {
     }
 
     /// [`Self::step`] into `out`, reusing its buffers (its messages' trust
-    /// rows too) when the caller keeps `out`. Not yet allocation-free in
-    /// steady state: some lists still grow (BENCHMARKS.md).
+    /// rows too) when the caller keeps `out`. Allocation-free in steady
+    /// state (`agent/tests/allocation_free.rs`): the lists are sized for the
+    /// swarm when the agent is made; only the reported trust rows grow,
+    /// when it hears from more peers than the radio reaches at once.
     pub fn step_into(&mut self, input: &AgentInput<'_>, out: &mut AgentOutput) {
         let mut scratch = std::mem::take(&mut self.scratch);
         self.step_with(input, &mut scratch, out);

@@ -197,7 +197,7 @@ const YIELD_WEIGHT: f64 = 3.0;
 const RELAX_STEPS: usize = 30;
 
 /// The filter's scratch space: nothing allocates once it has seen the
-/// largest neighbourhood.
+/// largest neighbourhood, or from the start when made [`Self::for_neighbours`].
 #[derive(Clone, Debug, Default)]
 pub struct SafetyFilter {
     /// This call's allowed V and ω ranges (speed, rate and acceleration).
@@ -220,6 +220,24 @@ pub struct SafetyFilter {
 impl SafetyFilter {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A filter whose scratch already holds `neighbours` neighbours and the
+    /// walls, so that it never allocates for up to that many.
+    pub fn for_neighbours(neighbours: usize) -> Self {
+        // The speed box, the rim-speed limits and the walls.
+        const HARD: usize = 8;
+        const WALLS: usize = 4;
+        let planes = HARD + WALLS + neighbours;
+        Self {
+            hard: Vec::with_capacity(HARD),
+            barriers: Vec::with_capacity(WALLS + neighbours),
+            // Each clip adds at most one vertex to the speed box's four.
+            polygon: Vec::with_capacity(4 + planes),
+            clipped: Vec::with_capacity(4 + planes),
+            escape: EscapeScratch::for_neighbours(neighbours),
+            ..Self::default()
+        }
     }
 
     /// The command closest to `input.nominal` (in the metric of q's

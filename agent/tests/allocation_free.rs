@@ -1,15 +1,18 @@
-//! The pure parts of issue 10 do not allocate in steady state: the safety
-//! filter, the local field over a peer grid, and proximity sensing, each
-//! counted with a counting allocator once its buffers have been sized.
+//! Issue 10's agent step does not allocate in steady state: the whole
+//! `Agent::step_into`, and its pure parts (the safety filter, the local
+//! field over a peer grid) and the world's proximity sensing, each counted
+//! with a counting allocator once its buffers have been sized.
 
 use agent::field::{LocalField, PeerGrid, local_field_force_near};
+use agent::node::{Agent, AgentConfig, AgentInput, AgentOutput};
 use agent::safety::{Bounds, Neighbour, SafetyFilter, SafetyInput, SafetyParams};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use swarm_common::scenario::{Params, Scenario};
-use swarm_common::{Command, RobotState};
+use swarm_common::{Command, Fix, FixCandidate, PeerState, Request, RobotState};
+use world::host::SwarmHost;
 use world::proximity::{ProximityConfig, ProximityScan};
 
 /// Counts this thread's allocations (tests run on parallel threads).
@@ -170,4 +173,92 @@ fn the_safety_filter_allocates_nothing_once_sized() {
     let counted = allocations_during(|| interventions = run(&mut filter));
     assert!(interventions > 50, "{interventions}");
     assert_eq!(counted, 0);
+}
+
+/// A whole agent step: `Agent::step_into` on a 50-robot grid driven by the
+/// world's host (its sensors, proximity and radio reach), a camera fix for
+/// the lit robot from the truth, and every message delivered (copied, as a
+/// transport does). Only the agents' steps are counted, after a warm-up in
+/// which their buffers are sized; with every peer predicted (the default)
+/// and with the prediction bounded by the reach.
+#[test]
+fn the_agent_step_allocates_nothing_in_steady_state() {
+    for predict_out_of_reach in [true, false] {
+        let mut scenario = Scenario::grid(50, 3).expect("grid scenario");
+        scenario.scaling.predict_out_of_reach = predict_out_of_reach;
+        let (counted, messages, moved) = steady_state_allocations(&scenario, 200, 200);
+        let what = format!("predict_out_of_reach {predict_out_of_reach}");
+        // The swarm talked and moved while counted.
+        assert!(messages > 200 * 50, "{what}: {messages} messages");
+        assert!(moved > 0.3, "{what}: the leader moved {moved} m");
+        assert_eq!(counted, 0, "{what}: allocations in 200 ticks of 50 agents");
+    }
+}
+
+/// Runs `scenario` for `warm_up` + `counted_ticks` ticks; returns the
+/// allocations of the agents' steps over the last `counted_ticks`, the
+/// messages they sent then, and how far the leader moved.
+fn steady_state_allocations(
+    scenario: &Scenario,
+    warm_up: u64,
+    counted_ticks: u64,
+) -> (u64, usize, f64) {
+    let mut host = SwarmHost::new(scenario);
+    let ids = host.ids().to_vec();
+    let n = ids.len();
+    let mut agents: Vec<Agent> = ids
+        .iter()
+        .map(|&id| Agent::new(AgentConfig::from_scenario(scenario, id).expect("its id")))
+        .collect();
+    let mut outputs = vec![AgentOutput::default(); n];
+    let mut states: Vec<Vec<PeerState>> = vec![Vec::new(); n];
+    let mut requests: Vec<Vec<Request>> = vec![Vec::new(); n];
+    let (mut counted, mut messages) = (0, 0);
+    let mut fix = None;
+    for _ in 0..warm_up + counted_ticks {
+        host.begin_tick();
+        let tick = host.tick();
+        let sensors = host.sensors();
+        for (i, agent) in agents.iter_mut().enumerate() {
+            let input = AgentInput {
+                tick,
+                sensors: sensors[i],
+                fix: fix.filter(|f: &Fix| f.robot == ids[i]),
+                states: &states[i],
+                requests: &requests[i],
+            };
+            let during = allocations_during(|| agent.step_into(&input, &mut outputs[i]));
+            if tick >= warm_up {
+                counted += during;
+                messages += outputs[i].states.len() + outputs[i].requests.len();
+            }
+        }
+        // This tick's frame: the lit robot's fix arrives with the next tick.
+        let lit = host.lit();
+        let at = host.world().states()[host.index_of(lit).expect("a robot")];
+        let spot = FixCandidate {
+            x: at.x,
+            y: at.y,
+            quality: 100.0,
+        };
+        fix = Fix::new(tick, lit, &[spot]);
+        states.iter_mut().for_each(Vec::clear);
+        requests.iter_mut().for_each(Vec::clear);
+        for (i, out) in outputs.iter().enumerate() {
+            for m in &out.states {
+                states[host.index_of(m.to).expect("a robot")].push(m.clone());
+            }
+            for r in &out.requests {
+                requests[host.index_of(r.to).expect("a robot")].push(*r);
+            }
+            host.answer(i, out.command, agents[i].snapshot(tick));
+        }
+        // In sender-id order, as the runner gives them.
+        states.iter_mut().for_each(|s| s.sort_by_key(|m| m.from));
+        requests.iter_mut().for_each(|r| r.sort_by_key(|m| m.from));
+        host.end_tick(false);
+    }
+    let [x, y, _] = scenario.robots[0].start;
+    let moved = host.world().states()[0].distance_to(&RobotState::at_rest(x, y, 0.0));
+    (counted, messages, moved)
 }
