@@ -23,7 +23,7 @@ use camera_localizer::Localizer;
 use swarm_common::camera::Camera;
 use swarm_common::scenario::{EventKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{FrameView, TickSnapshot};
-use swarm_common::{Fix, RobotState};
+use swarm_common::{Fix, RobotState, SensorPacket};
 use world::World;
 use world::host::SwarmHost;
 
@@ -85,6 +85,12 @@ pub struct Sim {
     /// Who is alive this tick (a copy the agents' threads read).
     alive: Vec<bool>,
     threads: usize,
+    /// The last step's sensor packets and the fixes its agents took (for
+    /// the recording's sensor channels).
+    sensors: Vec<SensorPacket>,
+    fixes_taken: Vec<Fix>,
+    /// The fix delivered at the end of the last step, taken at this one.
+    fix_delivered: Option<Fix>,
 }
 
 impl Sim {
@@ -118,6 +124,9 @@ impl Sim {
             snapshot: None,
             stepped: (0..runners_len).map(|_| None).collect(),
             alive: Vec::new(),
+            sensors: Vec::new(),
+            fixes_taken: Vec::new(),
+            fix_delivered: None,
             threads: match options.threads {
                 0 => std::thread::available_parallelism().map_or(1, usize::from),
                 n => n,
@@ -129,6 +138,14 @@ impl Sim {
 
     pub fn tick(&self) -> u64 {
         self.host.tick()
+    }
+
+    /// What the last step gave its agents: every robot's sensor packet, the
+    /// fixes taken, and who was alive (for [`Recorder::record_sensors`]).
+    ///
+    /// [`Recorder::record_sensors`]: swarm_recording::Recorder::record_sensors
+    pub fn sensors_given(&self) -> (&[SensorPacket], &[Fix], &[bool]) {
+        (&self.sensors, &self.fixes_taken, &self.alive)
     }
 
     pub fn agents(&self) -> impl ExactSizeIterator<Item = &Agent> {
@@ -241,8 +258,12 @@ impl Sim {
         let tick = self.tick();
         self.host.begin_tick();
         self.faults();
+        self.fixes_taken.clear();
+        self.fixes_taken.extend(self.fix_delivered.take());
+        self.host.keep_fixes_taken(&mut self.fixes_taken);
         let sensors = self.host.sensors();
         let fix = self.step_agents(tick, &sensors);
+        self.sensors = sensors;
         for i in 0..self.runners.len() {
             let Some(stepped) = self.stepped[i].take() else {
                 continue;
@@ -273,6 +294,7 @@ impl Sim {
             && self.host.is_alive(j)
         {
             self.runners[j].deliver_fix(f);
+            self.fix_delivered = Some(f);
         }
         self.snapshot = self.host.end_tick(self.options.snapshots);
         if let Some(t) = self.trace.as_mut() {

@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::ops::Range;
 use swarm_common::results::{AgentCounters, EventKind};
 use swarm_common::snapshot::{AgentSnapshot, FrameView, RunInfo, TickSnapshot};
-use swarm_common::{AgentId, RobotState};
+use swarm_common::{AgentId, Fix, RobotState, SensorPacket};
 
 use crate::snapshot::RowMemory;
 use crate::{SNAPSHOT_ENCODING, SNAPSHOT_TOPIC, log_time_ns};
@@ -126,12 +126,15 @@ pub(crate) struct TickEncoder {
     channels: Vec<ChannelSpec>,
     rows: RowMemory,
     messages: Messages,
+    /// Whether the per-agent sensor channels are declared (after the
+    /// others, so those keep their ids).
+    sensors: bool,
 }
 
 // Channel indices; the per-agent channels follow CAMERA in `agent_ids`
 // order, estimates first, then statuses, then LINKS and SNAPSHOT, then the
 // per-agent trust channels (added with format 3, so the others keep their
-// ids).
+// ids), then, when recorded, the per-agent sensor channels.
 const TF: usize = 0;
 const TRUTH: usize = 1;
 const SCENE: usize = 2;
@@ -140,13 +143,28 @@ const CAMERA: usize = 4;
 const ESTIMATES: usize = 5;
 
 impl TickEncoder {
-    /// `keyframe_every`: see [`RecordOptions`](crate::RecordOptions).
-    pub fn new(info: &RunInfo, keyframe_every: Option<u64>) -> Self {
+    /// `keyframe_every` and `sensors`: see [`RecordOptions`](crate::RecordOptions).
+    pub fn new(info: &RunInfo, keyframe_every: Option<u64>, sensors: bool) -> Self {
         let ids = info.scenario.agent_ids();
         let keyframe_every =
             keyframe_every.unwrap_or_else(|| crate::default_keyframe_every(ids.len()));
+        let mut channels = channel_specs(&ids);
+        if sensors {
+            let schema = json_schema_of::<SensorRecord>();
+            channels.extend(ids.iter().map(|id| ChannelSpec {
+                topic: format!("/agent/{id}/sensors"),
+                message_encoding: "json",
+                schema: Some(foxglove::Schema::new(
+                    "swarm.AgentSensors",
+                    "jsonschema",
+                    schema.as_bytes().to_vec(),
+                )),
+                metadata: BTreeMap::new(),
+            }));
+        }
         Self {
-            channels: channel_specs(&ids),
+            channels,
+            sensors,
             rows: RowMemory::new(&ids, keyframe_every, info.scenario.params.lambda3),
             leader: info.scenario.leader_id(),
             dt: info.scenario.dt,
@@ -181,6 +199,48 @@ impl TickEncoder {
 
     fn trust(&self, i: usize) -> usize {
         self.snapshot() + 1 + i
+    }
+
+    fn sensor_channel(&self, i: usize) -> usize {
+        self.trust(self.ids.len()) + i
+    }
+
+    /// The `/agent/ID/sensors` messages of `tick`: each live agent's
+    /// (`alive`, in `agent_ids` order) sensor packet and the camera fix it
+    /// is given at this tick, if `fixes` holds one for its robot (the fixes
+    /// of the frame before). Nothing when the channels are not declared.
+    pub fn sensors(
+        &mut self,
+        tick: u64,
+        packets: &[SensorPacket],
+        fixes: &[Fix],
+        alive: &[bool],
+    ) -> Result<&Messages, EncodeError> {
+        self.messages.start(tick, self.dt);
+        if !self.sensors {
+            return Ok(&self.messages);
+        }
+        if packets.len() != self.ids.len() || alive.len() != self.ids.len() {
+            return Err(EncodeError::BadInput(format!(
+                "tick {tick} has {} sensor packets and {} liveness flags for {} robots",
+                packets.len(),
+                alive.len(),
+                self.ids.len()
+            )));
+        }
+        let time_s = tick as f64 * self.dt;
+        for (i, packet) in packets.iter().enumerate() {
+            if !alive[i] {
+                continue;
+            }
+            // A restarted localizer may publish a frame's fix twice: the
+            // newest counts, as for the agent.
+            let fix = fixes.iter().rev().find(|f| f.robot == self.ids[i]);
+            let record = SensorRecord::new(time_s, packet, fix);
+            let channel = self.sensor_channel(i);
+            self.messages.push_json(channel, &record)?;
+        }
+        Ok(&self.messages)
     }
 
     /// The /camera message of `frame`.
@@ -652,6 +712,99 @@ impl<'a> Status<'a> {
     }
 }
 
+/// What one robot's agent was given at one tick: the world's sensor packet
+/// and the camera fix (recording/README.md, "Sensors"). Exact: serde_json
+/// writes the shortest decimal that reads back as the same f64.
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "swarm.AgentSensors")]
+struct SensorRecord<'a> {
+    /// Longitudinal acceleration in the body frame (m/s²).
+    accel: f64,
+    /// The camera fix taken at this tick (of the frame of the tick before),
+    /// or null.
+    fix: Option<FixJson>,
+    /// Yaw rate (rad/s).
+    gyro: f64,
+    /// Robots the radio reaches (true distance within r_vis), nearest first.
+    in_reach: &'a [AgentId],
+    /// The proximity board's detections, nearest first.
+    proximity: Vec<DetectionJson>,
+    /// The robot.
+    robot: AgentId,
+    /// The tick the packet is of.
+    tick: u64,
+    /// Simulated time of the tick (s).
+    time_s: f64,
+    /// Left wheel angular speed from the quantised encoder (rad/s).
+    wheel_left: f64,
+    /// Right wheel angular speed from the quantised encoder (rad/s).
+    wheel_right: f64,
+}
+
+impl<'a> SensorRecord<'a> {
+    fn new(time_s: f64, p: &'a SensorPacket, fix: Option<&'a Fix>) -> Self {
+        Self {
+            accel: p.accel,
+            fix: fix.map(|f| FixJson {
+                candidates: f
+                    .candidates()
+                    .iter()
+                    .map(|c| SpotJson {
+                        quality: c.quality,
+                        x: c.x,
+                        y: c.y,
+                    })
+                    .collect(),
+                frame_tick: f.tick,
+            }),
+            gyro: p.gyro,
+            in_reach: p.in_reach.ids(),
+            proximity: (p.proximity.detections().iter())
+                .map(|d| DetectionJson {
+                    bearing: d.bearing,
+                    id: d.id,
+                    range: d.range,
+                })
+                .collect(),
+            robot: p.robot,
+            tick: p.tick,
+            time_s,
+            wheel_left: p.wheel_left,
+            wheel_right: p.wheel_right,
+        }
+    }
+}
+
+/// A camera fix: the frame's bright spots, brightest first (the agent picks
+/// the one that is its LED).
+#[derive(Serialize, JsonSchema)]
+#[schemars(inline)]
+struct FixJson {
+    candidates: Vec<SpotJson>,
+    /// The tick of the frame it was found in.
+    frame_tick: u64,
+}
+
+/// One bright spot, back-projected to the LED plane (m); quality is its
+/// background-subtracted peak brightness.
+#[derive(Serialize, JsonSchema)]
+#[schemars(inline)]
+struct SpotJson {
+    quality: f64,
+    x: f64,
+    y: f64,
+}
+
+/// One robot the proximity board sees: its id, centre-to-centre range (m)
+/// and bearing from the heading, counter-clockwise (rad).
+#[derive(Serialize, JsonSchema)]
+#[schemars(inline)]
+struct DetectionJson {
+    bearing: f64,
+    id: AgentId,
+    range: f64,
+}
+
 // Alphabetical, as above; inlined, as the hand-written schemas had it.
 /// The agent's EKF estimate.
 #[derive(Serialize, JsonSchema)]
@@ -740,7 +893,7 @@ mod tests {
         let n = 41;
         let scenario = Scenario::grid(n, 1).unwrap();
         let info = RunInfo::new("agent-topics", RunMode::Sim, &scenario);
-        let mut encoder = TickEncoder::new(&info, Some(1000));
+        let mut encoder = TickEncoder::new(&info, Some(1000), false);
         assert_eq!(agent_topic_every(n), 3);
         for tick in 0..7u64 {
             let agent = AgentSnapshot {

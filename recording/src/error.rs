@@ -41,6 +41,13 @@ pub enum RecordingError {
         log_time_ns: u64,
         what: String,
     },
+    #[error("{}: {topic} message (log time {log_time_ns} ns) cannot be decoded: {what}", path.display())]
+    BadSensors {
+        path: PathBuf,
+        topic: String,
+        log_time_ns: u64,
+        what: String,
+    },
     #[error("{}: writing MCAP", path.display())]
     Write {
         path: PathBuf,

@@ -1,11 +1,12 @@
 //! A run's `recording.mcap`: written tick by tick by [`Recorder`], read back
 //! losslessly by [`read`] (for `swarm report`) and [`read_info`] (for
-//! `swarm sim --from`).
+//! `swarm sim --from`); [`read_sensors`] reads the agents' inputs when the
+//! run recorded them (`--record-sensors`).
 //!
 //! The file is plain MCAP with zstd-compressed chunks. Standard tools see the
 //! Foxglove well-known schemas (protobuf) and JSON channels; the swarm tool
-//! itself reads only the `swarm` metadata record and the `/swarm/snapshot`
-//! channel, which carries every
+//! itself reads the `swarm` metadata record, the `/swarm/snapshot`
+//! channel and, when asked, `/agent/ID/sensors`. The snapshot carries every
 //! [`TickSnapshot`](swarm_common::snapshot::TickSnapshot) bit for bit,
 //! except that an agent's peer estimates are kept only at its keyframes
 //! (every [`RecordOptions::keyframe_every`] ticks). Every channel, schema
@@ -30,7 +31,7 @@ pub use encode::{
     for_viewers,
 };
 pub use error::RecordingError;
-pub use reader::{Recording, read, read_info};
+pub use reader::{Recording, SensorSample, read, read_info, read_sensors};
 pub use writer::{Outputs, RecordOptions, Recorder};
 
 /// Name of the MCAP metadata record that holds the

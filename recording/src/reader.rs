@@ -13,6 +13,7 @@ use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 use swarm_common::snapshot::{RunInfo, TickSnapshot};
+use swarm_common::{AgentId, Detection, Fix, FixCandidate, InReach, Proximity, SensorPacket};
 
 /// A recording as read back.
 #[derive(Clone, Debug, PartialEq)]
@@ -86,6 +87,82 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
         // a byte or a few: not complete.
         complete: footer && !cut_off,
     })
+}
+
+/// What one agent was given at one tick, as `/agent/ID/sensors` recorded
+/// it ([`RecordOptions::sensors`](crate::RecordOptions::sensors)): the
+/// world's sensor packet and the camera fix it took, bit for bit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorSample {
+    /// Its tick is the sample's.
+    pub packet: SensorPacket,
+    pub fix: Option<Fix>,
+}
+
+/// The JSON of `/agent/ID/sensors` (see `encode.rs`).
+#[derive(serde::Deserialize)]
+struct SensorJson {
+    accel: f64,
+    fix: Option<FixJson>,
+    gyro: f64,
+    in_reach: Vec<AgentId>,
+    proximity: Vec<Detection>,
+    robot: AgentId,
+    tick: u64,
+    wheel_left: f64,
+    wheel_right: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct FixJson {
+    candidates: Vec<FixCandidate>,
+    frame_tick: u64,
+}
+
+/// Reads every `/agent/ID/sensors` message, in the order written (tick by
+/// tick, robots in `agent_ids` order); empty if the run did not record them.
+pub fn read_sensors(path: &Path) -> Result<Vec<SensorSample>, RecordingError> {
+    let mut channels = std::collections::HashMap::new();
+    let mut samples = Vec::new();
+    scan(path, |record| {
+        match record {
+            Record::Channel(c)
+                if c.topic.starts_with("/agent/") && c.topic.ends_with("/sensors") =>
+            {
+                channels.insert(c.id, c.topic.clone());
+            }
+            Record::Message { header, data } => {
+                let Some(topic) = channels.get(&header.channel_id) else {
+                    return Ok(Flow::Continue);
+                };
+                let json: SensorJson =
+                    serde_json::from_slice(&data).map_err(|e| RecordingError::BadSensors {
+                        path: path.into(),
+                        topic: topic.clone(),
+                        log_time_ns: header.log_time,
+                        what: e.to_string(),
+                    })?;
+                samples.push(SensorSample {
+                    packet: SensorPacket {
+                        tick: json.tick,
+                        robot: json.robot,
+                        accel: json.accel,
+                        gyro: json.gyro,
+                        wheel_left: json.wheel_left,
+                        wheel_right: json.wheel_right,
+                        proximity: Proximity::new(&json.proximity),
+                        in_reach: InReach::new(json.in_reach),
+                    },
+                    fix: json
+                        .fix
+                        .and_then(|f| Fix::new(f.frame_tick, json.robot, &f.candidates)),
+                });
+            }
+            _ => {}
+        }
+        Ok(Flow::Continue)
+    })?;
+    Ok(samples)
 }
 
 /// Reads only the run's metadata (it is the first record after the header,

@@ -13,6 +13,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use swarm_common::snapshot::{FrameView, RunInfo, TickSnapshot};
+use swarm_common::{Fix, SensorPacket};
 
 /// How much to record.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -30,6 +31,11 @@ pub struct RecordOptions {
     /// [`default_keyframe_every`](crate::default_keyframe_every) of the
     /// swarm's size.
     pub keyframe_every: Option<u64>,
+    /// Record every agent's sensor packet and camera fix, each tick, on
+    /// `/agent/ID/sensors` (recording/README.md, "Sensors"). Off by default:
+    /// noisy sensor values do not compress; at 200 robots the file is 1.8
+    /// times as large.
+    pub sensors: bool,
 }
 
 impl Default for RecordOptions {
@@ -38,6 +44,7 @@ impl Default for RecordOptions {
             frame_every: 20,
             flush_interval: Duration::from_secs(1),
             keyframe_every: None,
+            sensors: false,
         }
     }
 }
@@ -85,7 +92,7 @@ impl Recorder {
         info: &RunInfo,
         options: RecordOptions,
     ) -> Result<Recorder, RecordingError> {
-        let encoder = TickEncoder::new(info, options.keyframe_every);
+        let encoder = TickEncoder::new(info, options.keyframe_every, options.sensors);
         let file = FileOutput::create(path, info, &encoder)?;
         Ok(Recorder {
             encoder,
@@ -102,7 +109,7 @@ impl Recorder {
         info: &RunInfo,
         options: RecordOptions,
     ) -> Result<Option<Recorder>, RecordingError> {
-        let encoder = TickEncoder::new(info, options.keyframe_every);
+        let encoder = TickEncoder::new(info, options.keyframe_every, options.sensors);
         let file = match &outputs.file {
             Some(path) => Some(FileOutput::create(path, info, &encoder)?),
             None => None,
@@ -144,6 +151,32 @@ impl Recorder {
             return Ok(());
         }
         let messages = match self.encoder.frame(frame) {
+            Ok(messages) => messages,
+            Err(e) => return Err(input_error(&self.file, &self.live, e)),
+        };
+        send(&mut self.file, &self.live, messages)
+    }
+
+    /// Whether [`record_sensors`](Self::record_sensors) records
+    /// ([`RecordOptions::sensors`]).
+    pub fn records_sensors(&self) -> bool {
+        self.options.sensors
+    }
+
+    /// Records what each live agent (`alive`, in `agent_ids` order) is given
+    /// at `tick`: its sensor packet and the camera fix among `fixes` for its
+    /// robot, if [`RecordOptions::sensors`] is on; otherwise does nothing.
+    pub fn record_sensors(
+        &mut self,
+        tick: u64,
+        packets: &[SensorPacket],
+        fixes: &[Fix],
+        alive: &[bool],
+    ) -> Result<(), RecordingError> {
+        if !self.options.sensors {
+            return Ok(());
+        }
+        let messages = match self.encoder.sensors(tick, packets, fixes, alive) {
             Ok(messages) => messages,
             Err(e) => return Err(input_error(&self.file, &self.live, e)),
         };

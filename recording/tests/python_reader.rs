@@ -65,6 +65,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
             // Several chunks, so the reader has to join them.
             flush_interval: Duration::ZERO,
             keyframe_every: Some(5),
+            sensors: false,
         },
     )
     .unwrap();

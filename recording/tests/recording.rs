@@ -79,6 +79,7 @@ fn options(frame_every: u64) -> RecordOptions {
         frame_every,
         flush_interval: Duration::from_secs(3600),
         keyframe_every: Some(1),
+        sensors: false,
     }
 }
 
@@ -272,6 +273,7 @@ fn the_flush_interval_bounds_what_a_crash_loses() {
         frame_every: 3,
         flush_interval: Duration::ZERO,
         keyframe_every: Some(1),
+        sensors: false,
     };
     let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
     std::mem::forget(rec);
@@ -299,6 +301,7 @@ fn a_file_cut_anywhere_reads_as_a_prefix_or_fails_clearly() {
         frame_every: 3,
         flush_interval: Duration::ZERO,
         keyframe_every: Some(1),
+        sensors: false,
     };
     let (rec, snaps) = write_ticks(&path, &info, every_tick, 0..TICKS, None);
     rec.finish().unwrap();

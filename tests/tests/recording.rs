@@ -306,14 +306,15 @@ fn a_recording_reproduces_its_run() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"));
 }
 
-#[test]
-fn a_lockstep_recording_equals_the_sim_recording_tick_for_tick() {
-    let [sim_dir, run_dir] = ["rec-eq-sim", "rec-eq-run"].map(Scratch::new);
-    let flags = ["--duration", "4", "--kill", "3@1", "--restart", "3@2"];
+/// `flags` (with `--quiet` and `--out`) as a `swarm sim` and as a
+/// lockstep `swarm run`; their run directories.
+fn sim_and_lockstep(name: &str, flags: &[&str]) -> [Scratch; 2] {
+    let dirs = [format!("{name}-sim"), format!("{name}-run")].map(|d| Scratch::new(&d));
+    let [sim_dir, run_dir] = &dirs;
     let mut args = vec!["sim", "--quiet", "--out", sim_dir.path().to_str().unwrap()];
     args.extend(flags);
     ok(swarm(&args));
-    let run_id = unique_run_id("rec-eq");
+    let run_id = unique_run_id(name);
     let mut args = vec![
         "run",
         "--quiet",
@@ -324,6 +325,13 @@ fn a_lockstep_recording_equals_the_sim_recording_tick_for_tick() {
     ];
     args.extend(flags);
     ok(swarm(&args));
+    dirs
+}
+
+#[test]
+fn a_lockstep_recording_equals_the_sim_recording_tick_for_tick() {
+    let flags = ["--duration", "4", "--kill", "3@1", "--restart", "3@2"];
+    let [sim_dir, run_dir] = sim_and_lockstep("rec-eq", &flags);
     let sim = swarm_recording::read(&sim_dir.join("recording.mcap")).unwrap();
     let run = swarm_recording::read(&run_dir.join("recording.mcap")).unwrap();
     assert!(sim.complete && run.complete);
@@ -340,4 +348,81 @@ fn a_lockstep_recording_equals_the_sim_recording_tick_for_tick() {
         dead.agents[2].is_none(),
         "agent 3 is dead between 1 s and 2 s"
     );
+}
+
+/// `--record-sensors`: what every agent was given (sensor packet, camera
+/// fix) is on `/agent/ID/sensors`, the same in `swarm sim` and lockstep
+/// `swarm run` (with a kill and a restart), and it is exactly what the EKF
+/// saw: an agent fed only those packets and fixes, tick by tick, ends every
+/// tick on the recorded estimate, bit for bit.
+#[test]
+fn the_recorded_sensors_are_what_each_ekf_saw() {
+    // Back at tick 43: robot 3 was lit in frame 42, whose fix its new
+    // process cannot have.
+    let flags = [
+        "--record-sensors",
+        "--duration",
+        "4",
+        "--kill",
+        "3@1",
+        "--restart",
+        "3@2.15",
+    ];
+    let [sim_dir, run_dir] = sim_and_lockstep("sensors", &flags);
+    let sim_sensors = swarm_recording::read_sensors(&sim_dir.join("recording.mcap")).unwrap();
+    let run_sensors = swarm_recording::read_sensors(&run_dir.join("recording.mcap")).unwrap();
+    // Five robots for 80 ticks, robot 3 dead for 23 of them.
+    assert_eq!(sim_sensors.len(), 5 * 80 - 23);
+    assert_eq!(run_sensors, sim_sensors);
+    let robot_3 = |tick: u64| {
+        sim_sensors
+            .iter()
+            .find(|s| s.packet.robot == 3 && s.packet.tick == tick)
+    };
+    // Lit in every fifth frame (2, 7, ...): its fixes come a tick later ...
+    assert_eq!(robot_3(13).and_then(|s| s.fix).map(|f| f.tick), Some(12));
+    // ... but not the one of the frame before it came back.
+    assert!(robot_3(42).is_none());
+    assert_eq!(robot_3(43).map(|s| s.fix), Some(None));
+
+    // Replay every robot but the restarted one (which resumed from its
+    // checkpoint).
+    let file = sim_dir.join("recording.mcap");
+    let recording = swarm_recording::read(&file).unwrap();
+    let sensors = sim_sensors;
+    let scenario = &recording.info.scenario;
+    let ids = scenario.agent_ids();
+    let mut detections = 0;
+    for (i, &id) in ids.iter().enumerate().filter(|&(_, &id)| id != 3) {
+        let (mut fixes, mut steps) = (0, 0);
+        let config = agent::node::AgentConfig::from_scenario(scenario, id).unwrap();
+        let mut replayed = agent::node::Agent::new(config);
+        let mine = sensors.iter().filter(|s| s.packet.robot == id);
+        for (sample, tick) in mine.zip(&recording.ticks) {
+            assert_eq!(sample.packet.tick, tick.tick);
+            steps += 1;
+            fixes += usize::from(sample.fix.is_some());
+            detections += sample.packet.proximity.detections().len();
+            replayed.step(&agent::node::AgentInput {
+                tick: sample.packet.tick,
+                sensors: sample.packet,
+                fix: sample.fix,
+                states: &[],
+                requests: &[],
+            });
+            let recorded = tick.agents[i].as_ref().unwrap().estimate;
+            let bits = |s: RobotState| [s.x, s.y, s.theta, s.v, s.omega].map(f64::to_bits);
+            assert_eq!(
+                bits(replayed.estimate()),
+                bits(recorded),
+                "robot {id}, tick {}",
+                sample.packet.tick
+            );
+        }
+        assert_eq!(steps, recording.ticks.len(), "robot {id}");
+        // Lit in every fifth frame: fixes were among what it replayed.
+        assert!(fixes >= 10, "robot {id}: {fixes} fixes");
+    }
+    // Robots near each other sensed each other.
+    assert!(detections > 0);
 }

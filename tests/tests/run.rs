@@ -399,8 +399,8 @@ fn a_hundred_kill_restart_cycles_leak_nothing_and_all_rejoin() {
         assert_eq!(s["agent_failures"], serde_json::json!([]));
         files_at_end.push(s["shm_files"][1].as_u64().unwrap());
     }
-    // Links formed during the run add files either way (measured: 272 at the
-    // start, 296 at the end, with or without restarts); a leak of one file
+    // Links formed during the run add files either way (measured: 276 at the
+    // start, 300 at the end, with or without restarts); a leak of one file
     // per cycle would add 100.
     assert!(
         files_at_end[1] <= files_at_end[0] + 8,

@@ -27,8 +27,8 @@ use crate::names;
 use crate::services::{Ctx, InboxService, Ipc, PortService, Provenance};
 use crate::tick::TickWaiter;
 use crate::wire::{
-    CommandHeader, InboxHeader, InboxMessage, SensorsHeader, WIRE_VERSION, WireFix, WirePeerRow,
-    WireSensor, decode_sensors, peer_rows,
+    CommandHeader, InboxHeader, InboxMessage, SensorsHeader, WireFix, WirePeerRow, WireSensor,
+    decode_sensors, peer_rows,
 };
 
 /// How long sends to a peer whose inbox publisher could not be created fail
@@ -228,27 +228,8 @@ impl<S: PortService> AgentPorts<S> {
     /// (oldest first; `tick` is the frame's tick). Fixes for other robots
     /// and "no fix" answers are skipped.
     pub fn fixes(&self) -> Result<Vec<Fix>, ReceiveError> {
-        let mut out = Vec::new();
-        loop {
-            let sample = match self.fix.receive() {
-                Ok(Some(s)) => s,
-                Ok(None) => break,
-                Err(e) => {
-                    return Err(
-                        self.recv_err(names::fix(&self.ctx.run), ReceiveErrorKind::Receive(e))
-                    );
-                }
-            };
-            let w = sample.payload();
-            if w.version != WIRE_VERSION {
-                self.dropped.fetch_add(1, Ordering::Relaxed);
-            } else if w.robot == self.me
-                && let Some(f) = w.to_fix()
-            {
-                out.push(f);
-            }
-        }
-        Ok(out)
+        self.ctx
+            .drain_fixes(&self.fix, &self.dropped, |robot| robot == self.me)
     }
 
     /// Drains this agent's inbox, appending states and requests (oldest

@@ -5,7 +5,8 @@
 //! structs, one per role, whose methods speak the domain types of
 //! `swarm-common`:
 //!
-//! - [`WorldPorts`]: sensors, frames, tick/stop out; done and commands in;
+//! - [`WorldPorts`]: sensors, frames, tick/stop out; done, commands and
+//!   (for the recording) fixes in;
 //! - [`AgentPorts`]: tick, sensors, fixes, inbox in; states, requests,
 //!   command, done out;
 //! - [`LocalizerPorts`]: tick and frames in; fixes and done out.

@@ -13,7 +13,7 @@
 //! |--------------------|-----------:|------------:|------:|-------:|
 //! | sensors            | 1          | n + 2       | n + 4 | 2      |
 //! | frame              | 1          | 1 + 2       | 4     | 1      |
-//! | fix                | 1          | n + 2       | n + 4 | 4      |
+//! | fix                | 1          | n + 1 + 2   | n + 4 | 4      |
 //! | clock              | 1          | n + 1 + 2   | n + 4 | 2      |
 //! | agent/{id}/inbox   | n + 2      | 1 + 2       | n + 4 | 4      |
 //! | agent/{id}/command | **1**      | 1 + 2       | 4     | 4      |
@@ -41,20 +41,22 @@ use std::sync::Mutex;
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use swarm_common::AgentId;
+use std::sync::atomic::{AtomicU64, Ordering};
 use swarm_common::scenario::MAX_AGENTS;
+use swarm_common::{AgentId, Fix};
 
-use crate::error::{CreateError, CreateErrorKind};
+use crate::error::{CreateError, CreateErrorKind, ReceiveError, ReceiveErrorKind};
 use crate::messages::HELLO_EVENT;
 use crate::names;
 use crate::run::{RunId, iceoryx_config};
 use crate::wire::{
-    CommandHeader, FrameWireHeader, InboxHeader, SensorsHeader, WireClock, WireFix, WirePeerRow,
-    WireSensor,
+    CommandHeader, FrameWireHeader, InboxHeader, SensorsHeader, WIRE_VERSION, WireClock, WireFix,
+    WirePeerRow, WireSensor,
 };
 
 /// The iceoryx2 service variant every port uses. Its ports are `Send`
@@ -147,7 +149,8 @@ fn frame_settings() -> PubSub {
 fn fix_settings(n: usize) -> PubSub {
     PubSub {
         publishers: 1,
-        subscribers: n + SPARE,
+        // The agents, and the world, which records what each was given.
+        subscribers: n + 1 + SPARE,
         nodes: n + 2 + SPARE,
         buffer: 4,
     }
@@ -350,6 +353,41 @@ impl<S: PortService> Ctx<S> {
 
     pub fn fix(&self) -> Result<FixService<S>, CreateError> {
         self.open_plain(&names::fix(&self.run), fix_settings(self.n()))
+    }
+
+    /// Drains a subscriber of the fix service: the valid fixes of the
+    /// robots `wanted` says yes to, oldest first (`tick` is the frame's);
+    /// "no fix" answers are skipped, samples of another wire version
+    /// counted in `dropped`.
+    pub fn drain_fixes(
+        &self,
+        subscriber: &Subscriber<S, WireFix, ()>,
+        dropped: &AtomicU64,
+        wanted: impl Fn(AgentId) -> bool,
+    ) -> Result<Vec<Fix>, ReceiveError> {
+        let mut out = Vec::new();
+        loop {
+            let sample = match subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => {
+                    return Err(ReceiveError {
+                        node: self.node_name.clone(),
+                        service: names::fix(&self.run),
+                        kind: ReceiveErrorKind::Receive(e),
+                    });
+                }
+            };
+            let w = sample.payload();
+            if w.version != WIRE_VERSION {
+                dropped.fetch_add(1, Ordering::Relaxed);
+            } else if wanted(w.robot)
+                && let Some(f) = w.to_fix()
+            {
+                out.push(f);
+            }
+        }
+        Ok(out)
     }
 
     pub fn clock(&self) -> Result<ClockService<S>, CreateError> {

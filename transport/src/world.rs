@@ -1,5 +1,6 @@
 //! The world's ports: it publishes sensors, frames and the clock, wakes
-//! everyone with `tick`, waits for `done`, and drains every agent's commands.
+//! everyone with `tick`, waits for `done`, and drains every agent's commands
+//! (and, to record what each agent was given, the localizer's fixes).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -11,7 +12,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use swarm_common::linkfault::LiveLinks;
-use swarm_common::{AgentId, SensorPacket};
+use swarm_common::{AgentId, Fix, SensorPacket};
 
 use crate::answers::AnswerCount;
 use crate::error::{
@@ -21,7 +22,8 @@ use crate::messages::{CommandReport, Done, HELLO_EVENT, ModeControl, STOP_EVENT,
 use crate::names;
 use crate::services::{CommandService, Ctx, Ipc, PortService, Provenance, sensors_preallocation};
 use crate::wire::{
-    CommandHeader, FrameWireHeader, SensorsHeader, WIRE_VERSION, WireClock, WirePeerRow, WireSensor,
+    CommandHeader, FrameWireHeader, SensorsHeader, WIRE_VERSION, WireClock, WireFix, WirePeerRow,
+    WireSensor,
 };
 
 struct CommandPort<S: PortService> {
@@ -46,6 +48,8 @@ pub struct WorldPorts<S: PortService = Ipc> {
     clock: Publisher<S, WireClock, ()>,
     tick: Notifier<S>,
     done: Listener<S>,
+    /// The localizer's fixes, as the agents get them (for the recording).
+    fix: Subscriber<S, WireFix, ()>,
     answers: AnswerCount,
     commands: Vec<CommandPort<S>>,
     last_tick: AtomicU64,
@@ -91,6 +95,11 @@ impl<S: PortService> WorldPorts<S> {
         let clock = ctx.plain_publisher(&ctx.clock()?, &names::clock(run))?;
         let tick = ctx.notifier(&ctx.tick()?, &names::tick(run))?;
         let done = ctx.listener(&ctx.done()?, &names::done(run))?;
+        let fix = ctx
+            .fix()?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ctx.err(&names::fix(run), CreateErrorKind::Subscriber(e)))?;
         // Before the hello: whoever answers a tick finds the count.
         let answers = AnswerCount::create::<S>(run).map_err(|m| CreateError {
             node: ctx.node_name.clone(),
@@ -130,6 +139,7 @@ impl<S: PortService> WorldPorts<S> {
             clock,
             tick,
             done,
+            fix,
             answers,
             commands,
             last_tick: AtomicU64::new(0),
@@ -270,6 +280,13 @@ impl<S: PortService> WorldPorts<S> {
         })?;
         self.last_tick.store(tick, Ordering::Relaxed);
         self.notify(TICK_EVENT)
+    }
+
+    /// Drains the fix service: every valid fix the localizer published
+    /// since the last call (for any robot), oldest first. In lockstep,
+    /// called as a tick starts, these are the fixes the agents take at it.
+    pub fn fixes(&self) -> Result<Vec<Fix>, ReceiveError> {
+        self.ctx.drain_fixes(&self.fix, &self.dropped, |_| true)
     }
 
     /// Whether the localizer has answered `tick` announced with

@@ -26,7 +26,7 @@ use swarm_common::results::{
 };
 use swarm_common::scenario::{EventKind as ScheduledKind, ProcessKind, Scenario, Target};
 use swarm_common::snapshot::{AgentSnapshot, TickSnapshot};
-use swarm_common::{AgentId, Command, FrameHeader, RobotState, SensorPacket};
+use swarm_common::{AgentId, Command, Fix, FrameHeader, RobotState, SensorPacket};
 
 /// An unknown robot id reached the host (a caller bug or a bad `swarm ctl` id).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
@@ -344,6 +344,19 @@ impl SwarmHost {
         self.set_alive(t, true)?;
         self.record(EventKind::Restart, t, None);
         Ok(())
+    }
+
+    /// Keeps of `fixes` (the fixes that have come in since the last tick)
+    /// those that an agent takes at this one: of the frame before (an agent
+    /// takes no other), for a robot whose agent is alive and was not started
+    /// again at this tick (a new process missed what came before).
+    pub fn keep_fixes_taken(&self, fixes: &mut Vec<Fix>) {
+        fixes.retain(|f| {
+            f.tick + 1 == self.tick
+                && self.index_of(f.robot).is_ok_and(|i| {
+                    self.alive[i] && self.rejoining[i].is_none_or(|(since, _)| since != self.tick)
+                })
+        });
     }
 
     /// Every robot's sensor packet for this tick (noise drawn once per

@@ -95,6 +95,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Have the world write `OUT/recording.mcap`.
     pub record: bool,
+    /// With `record`: the agents' sensor channels too.
+    pub record_sensors: bool,
     /// Have the world serve the live view on this address.
     pub view: Option<std::net::SocketAddr>,
     /// Have the world serve the recording's channels to Foxglove here.
@@ -309,6 +311,9 @@ fn start(
     ]);
     if options.record {
         world_args.push("--record".into());
+        if options.record_sensors {
+            world_args.push("--record-sensors".into());
+        }
     }
     if let Some(addr) = options.view {
         world_args.extend(["--view".into(), addr.to_string()]);

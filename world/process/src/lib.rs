@@ -62,6 +62,9 @@ pub struct Args {
     /// Write OUT/recording.mcap.
     #[arg(long)]
     pub record: bool,
+    /// With --record: every agent's sensor packet and camera fix too.
+    #[arg(long, requires = "record")]
+    pub record_sensors: bool,
     /// Serve the live view on this address (its URL goes to the launcher).
     #[arg(long, value_name = "ADDR")]
     pub view: Option<std::net::SocketAddr>,
@@ -109,7 +112,11 @@ pub fn run(args: &Args) -> Result<()> {
         file: args.record.then(|| args.out.join(RECORDING_FILE)),
         foxglove: args.foxglove,
     };
-    let recorder = Recorder::open(&outputs, &info, RecordOptions::default())?;
+    let record_options = RecordOptions {
+        sensors: args.record_sensors,
+        ..RecordOptions::default()
+    };
+    let recorder = Recorder::open(&outputs, &info, record_options)?;
     if let Some(addr) = recorder.as_ref().and_then(Recorder::foxglove_addr) {
         tracing::info!("foxglove: ws://{addr}");
     }
@@ -321,6 +328,14 @@ impl Driver<'_> {
         let sensors = self.host.sensors();
         self.ports
             .publish_sensors(tick, &sensors, &self.s.controls, &self.s.live_links)?;
+        if let Some(r) = self.recorder.as_mut().filter(|r| r.records_sensors()) {
+            // The fixes of the last frame: in lockstep all are in, as the
+            // localizer answered the last tick; the agents take them now.
+            // (Realtime: those that have reached the world by now.)
+            let mut fixes = self.ports.fixes()?;
+            self.host.keep_fixes_taken(&mut fixes);
+            r.record_sensors(tick, &sensors, &fixes, self.host.alive())?;
+        }
         let lit = self.host.lit();
         let cam = &self.host.scenario().camera;
         let (width, height) = (cam.width_px, cam.height_px);
