@@ -114,6 +114,10 @@ pub struct Summary {
     /// Wall-clock length of the run (s) and its speed as a multiple of real time.
     pub wall_time_s: f64,
     pub speed_x_realtime: f64,
+    /// `swarm run`: the world's wall-clock time from its first tick to its
+    /// last (s), without the start-up that `wall_time_s` includes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ticking_wall_time_s: Option<f64>,
 }
 
 /// One supervised process's record, for the summary.
@@ -1021,6 +1025,7 @@ impl Collector {
             } else {
                 0.0
             },
+            ticking_wall_time_s: None,
         }
     }
 }

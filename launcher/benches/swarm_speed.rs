@@ -14,7 +14,7 @@ use std::time::Instant;
 use swarm_common::results::{Summary, read_json};
 use swarm_common::scenario::Scenario;
 
-fn swarm_run(n: usize, duration: f64, mode: &str, dir: &Path) -> (Summary, Summary) {
+fn swarm_run(n: usize, duration: f64, mode: &str, dir: &Path) -> Summary {
     let _ = std::fs::remove_dir_all(dir);
     let run_id = format!("bench-{mode}-{n}-{}", std::process::id());
     let status = Command::new(swarm_tests::binary("swarm"))
@@ -39,9 +39,7 @@ fn swarm_run(n: usize, duration: f64, mode: &str, dir: &Path) -> (Summary, Summa
         "swarm run failed; logs in {}",
         dir.join("logs").display()
     );
-    let total: Summary = read_json(&dir.join("summary.json")).expect("summary.json");
-    let world: Summary = read_json(&dir.join("world-summary.json")).expect("world-summary.json");
-    (total, world)
+    read_json(&dir.join("summary.json")).expect("summary.json")
 }
 
 fn main() {
@@ -57,20 +55,25 @@ fn main() {
         let started = Instant::now();
         let reference = sim::run(&scenario, SimOptions::default(), |_, _| {}).summary;
         let sim_speed = duration / started.elapsed().as_secs_f64();
-        let (total, world) = swarm_run(
+        let total = swarm_run(
             n,
             duration,
             "lockstep",
             &scratch.join(format!("lockstep-{n}")),
         );
-        let wakeups = world.world_wakeups.map_or("-".to_string(), |w| {
-            format!("{:.2}", w as f64 / world.ticks.max(1) as f64)
+        let wakeups = total.world_wakeups.map_or("-".to_string(), |w| {
+            format!("{:.2}", w as f64 / total.ticks.max(1) as f64)
         });
+        // The ticks alone: the world's time from its first tick to its last.
+        let ticking = total
+            .ticking_wall_time_s
+            .expect("a swarm run's summary has it");
+        let ticks_speed = duration / ticking;
         println!(
             "{n:>5} {sim_speed:>9.0}x {:>15.0}x {:>17.0}x {:>9.2}x {wakeups:>14} {:>12}",
-            world.speed_x_realtime,
+            ticks_speed,
             total.speed_x_realtime,
-            sim_speed / world.speed_x_realtime,
+            sim_speed / ticks_speed,
             total.ground_truth_sha256 == reference.ground_truth_sha256
         );
     }
@@ -81,7 +84,7 @@ fn main() {
         .split(',')
         .filter_map(|s| s.trim().parse::<usize>().ok())
     {
-        let (total, _) = swarm_run(n, 10.0, "realtime", &scratch.join(format!("realtime-{n}")));
+        let total = swarm_run(n, 10.0, "realtime", &scratch.join(format!("realtime-{n}")));
         let slots = (n as u64 * total.ticks).max(1);
         println!(
             "{n:>5} {:>16} {:>9.2}%",

@@ -10,14 +10,13 @@ use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 
 /// What a run writes in its output directory.
-pub const RUN_OUTPUTS: [&str; 8] = [
+pub const RUN_OUTPUTS: [&str; 7] = [
     "scenario.toml",
     "summary.json",
     "recording.mcap",
     "report",
     "logs",
     "checkpoints",
-    "world-summary.json",
     // `swarm sim --view`'s (`swarm run` tells `swarm ctl status`).
     "view-url",
 ];

@@ -43,6 +43,7 @@ use std::sync::mpsc;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 use swarm_common::AgentId;
 use swarm_common::linkfault::LinkOverride;
+use swarm_common::results::Summary;
 use swarm_common::scenario::{MisbehaviourMode, ProcessKind, Target};
 use swarm_common::snapshot::LiveStatus;
 
@@ -159,6 +160,8 @@ pub enum FromWorld {
         seq: u64,
         result: Result<String, String>,
     },
+    /// The run's results, once, after the last tick (the world exits next).
+    Summary(Box<Summary>),
 }
 
 /// Longest message accepted: a status of 512 agents (their trust tables)

@@ -9,7 +9,7 @@
 //! `ctl_bridge` answers `swarm ctl` or forwards a request to the world.
 
 use crate::ctl::{AgentStatus, CtlRequest, ProcessStatus, Reply, Status};
-use crate::summary::{self, Summary};
+use crate::summary::Summary;
 use crate::supervise::{Decision, Supervisor};
 use anyhow::{Context, Result, bail};
 use std::fs::File;
@@ -239,9 +239,6 @@ const CTL_TIMEOUT: Duration = Duration::from_secs(45);
 /// not a process quitting early.
 const CLEAN_EXIT_GRACE: Duration = Duration::from_secs(2);
 
-/// The world's results, in the run directory, read when it has ended.
-const WORLD_SUMMARY: &str = "world-summary.json";
-
 /// Longest wait of the loop for an event: the timers (restarts due, ctl
 /// deadlines, the stall watch, the clean-exit grace) and Ctrl-C are
 /// looked at at least this often.
@@ -262,7 +259,6 @@ fn start(
     let text = toml::to_string(scenario).context("serialise the scenario")?;
     std::fs::write(&scenario_path, text)
         .with_context(|| format!("write {}", scenario_path.display()))?;
-    let _ = std::fs::remove_file(options.out.join(WORLD_SUMMARY));
 
     let run_id = options.run_id.as_str().to_string();
     let scenario_arg = scenario_path.display().to_string();
@@ -576,14 +572,14 @@ fn superseded_bridge(swarm: &Swarm, k: usize) -> bool {
 
 /// After the world's end: reads what it still said, answers the `swarm
 /// ctl` requests still waiting, and waits for the other processes to exit
-/// before their files go.
+/// before their files go. Returns the world's results, if it sent them.
 fn wind_down(
     mut l: Launcher,
     mut swarm: Swarm,
     mut cleaner: Cleaner,
     ctl_server: crate::ctl::Server,
     options: &RunOptions,
-) {
+) -> Option<Box<Summary>> {
     l.progress.clear();
     if options.progress && transport::logging::PROGRESS_LINE_SHOWN.swap(false, Ordering::Relaxed) {
         eprint!("\r\x1b[2K");
@@ -608,6 +604,7 @@ fn wind_down(
     // Before the run's files go: it may be removing some of them.
     cleaner.cancel();
     drop(swarm);
+    l.world.summary
 }
 
 /// Runs `scenario` as separate processes and returns its summary.
@@ -616,7 +613,6 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     let (events_tx, events) = mpsc::channel();
     let server = crate::ctl::Server::bind(&options.ctl_socket, events_tx.clone(), Event::Ctl)?;
     let (mut swarm, launcher_end) = start(scenario, options, events, events_tx)?;
-    let world_summary = options.out.join(WORLD_SUMMARY);
     let run_id = options.run_id.as_str();
     let mut l = Launcher {
         scenario,
@@ -719,14 +715,16 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             l.show_status_line();
         }
     }
-    wind_down(l, swarm, cleaner, server, options);
-
-    let mut summary: Summary = summary::read_json(&world_summary)
-        .with_context(|| format!("read the world's results {}", world_summary.display()))?;
+    let Some(mut summary) = wind_down(l, swarm, cleaner, server, options) else {
+        bail!(
+            "the world ended without sending the run's results (its log is in {})",
+            options.out.join("logs").display()
+        );
+    };
     summary.agent_failures = ends.agent_failures;
     summary.supervision = ends.supervisor.records().to_vec();
 
     summary.wall_time_s = started.elapsed().as_secs_f64();
     summary.speed_x_realtime = summary.ticks as f64 * summary.dt / summary.wall_time_s.max(1e-9);
-    Ok(summary)
+    Ok(*summary)
 }

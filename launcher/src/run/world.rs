@@ -23,6 +23,8 @@ pub(super) struct WorldSeen {
     pub(super) view_url: Option<String>,
     /// Its channel has ended (the world exited or died).
     pub(super) closed: bool,
+    /// The run's results ([`FromWorld::Summary`]), sent before it exits.
+    pub(super) summary: Option<Box<Summary>>,
 }
 
 impl WorldSeen {
@@ -35,6 +37,7 @@ impl WorldSeen {
                 + Duration::from_secs_f64(2.0 * scenario.supervision.hang_timeout),
             view_url: None,
             closed: false,
+            summary: None,
         }
     }
 
@@ -161,6 +164,7 @@ impl Launcher<'_> {
                 let _ = self.to_world.send(ToWorld::Carried { seq, result });
             }
             Ok(FromWorld::Done { seq, result }) => self.asked.answered(seq, result),
+            Ok(FromWorld::Summary(summary)) => self.world.summary = Some(summary),
             Err(e) if !e.is_fatal() => tracing::warn!("from the world: {e}"),
             Err(e) => {
                 tracing::debug!("the world's channel ended: {e}");

@@ -12,8 +12,8 @@
 //!
 //! What a tick means is the [`SwarmHost`]'s, the same as in `swarm sim`;
 //! this loop only feeds it from the ports and the wall clock (its statistics
-//! come from the telemetry the agents send with their commands) and writes
-//! the summary to `DIR/world-summary.json` for the launcher.
+//! come from the telemetry the agents send with their commands) and sends
+//! the summary to the launcher over the control channel.
 
 use anyhow::{Context, Result, bail};
 use std::collections::VecDeque;
@@ -53,7 +53,7 @@ pub struct Args {
     pub scenario: PathBuf,
     #[arg(long, value_parser = parse_mode, default_value = "lockstep")]
     pub mode: RunMode,
-    /// Where world-summary.json goes.
+    /// The run's directory (the recording goes there).
     #[arg(long)]
     pub out: PathBuf,
     /// How long to wait for every process to be ready (s).
@@ -182,13 +182,14 @@ pub fn run(args: &Args) -> Result<()> {
     summary.invalid_telemetry = d.invalid_telemetry;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
     summary.world_wakeups = Some(d.ports.wakeups());
+    summary.ticking_wall_time_s = Some(summary.wall_time_s);
     if let Some(r) = d.recorder {
         r.finish()?;
     }
     if let Some(v) = d.view {
         v.shutdown();
     }
-    swarm_common::results::write_json(&args.out.join("world-summary.json"), &summary)?;
+    d.s.channel.send(FromWorld::Summary(Box::new(summary)))?;
     Ok(())
 }
 
