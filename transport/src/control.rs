@@ -165,7 +165,8 @@ pub enum FromWorld {
 }
 
 /// Longest message accepted: a status of 512 agents (their trust tables)
-/// is a few MB.
+/// is a few MB; the results of `MAX_AGENTS` = 1024 (two N × N trust tables
+/// as JSON numbers of about 19 characters) some 40 MB.
 pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
 /// What reading the channel can end in, besides a message.
