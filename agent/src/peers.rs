@@ -49,9 +49,9 @@ impl ReportedRows {
     pub fn new(n: usize) -> Self {
         Self {
             slot: vec![NEVER_HEARD; n],
-            // Room for the rows of as many peers as the radio reaches at
-            // once: the step does not allocate until it has heard from more
-            // (then the room doubles).
+            // Room for MAX_IN_REACH rows (the agent's own among them), as
+            // many as the radio reaches peers at once: the step does not
+            // allocate until it has heard from more (then the room doubles).
             rows: Vec::with_capacity(n.min(swarm_common::MAX_IN_REACH) * n),
             initial: vec![1.0; n],
         }
