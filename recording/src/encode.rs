@@ -148,22 +148,8 @@ impl TickEncoder {
         let ids = info.scenario.agent_ids();
         let keyframe_every =
             keyframe_every.unwrap_or_else(|| crate::default_keyframe_every(ids.len()));
-        let mut channels = channel_specs(&ids);
-        if sensors {
-            let schema = json_schema_of::<SensorRecord>();
-            channels.extend(ids.iter().map(|id| ChannelSpec {
-                topic: format!("/agent/{id}/sensors"),
-                message_encoding: "json",
-                schema: Some(foxglove::Schema::new(
-                    "swarm.AgentSensors",
-                    "jsonschema",
-                    schema.as_bytes().to_vec(),
-                )),
-                metadata: BTreeMap::new(),
-            }));
-        }
         Self {
-            channels,
+            channels: channel_specs(&ids, sensors),
             sensors,
             rows: RowMemory::new(&ids, keyframe_every, info.scenario.params.lambda3),
             leader: info.scenario.leader_id(),
@@ -482,8 +468,9 @@ impl TickEncoder {
 }
 
 /// Every channel in the order of the indices above, which is the order the
-/// file has always declared them in (so its bytes are unchanged).
-fn channel_specs(ids: &[AgentId]) -> Vec<ChannelSpec> {
+/// file has always declared them in (so its bytes are unchanged); the
+/// sensor channels last, when `sensors`.
+fn channel_specs(ids: &[AgentId], sensors: bool) -> Vec<ChannelSpec> {
     fn proto<T: Encode>(topic: impl Into<String>) -> ChannelSpec {
         ChannelSpec {
             topic: topic.into(),
@@ -543,6 +530,16 @@ fn channel_specs(ids: &[AgentId]) -> Vec<ChannelSpec> {
             &trust_schema,
         )
     }));
+    if sensors {
+        let sensors_schema = json_schema_of::<SensorRecord>();
+        specs.extend(ids.iter().map(|id| {
+            json(
+                format!("/agent/{id}/sensors"),
+                "swarm.AgentSensors",
+                &sensors_schema,
+            )
+        }));
+    }
     specs
 }
 

@@ -329,13 +329,18 @@ impl Driver<'_> {
         let sensors = self.host.sensors();
         self.ports
             .publish_sensors(tick, &sensors, &self.s.controls, &self.s.live_links)?;
-        if let Some(r) = self.recorder.as_mut().filter(|r| r.records_sensors()) {
-            // The fixes of the last frame: in lockstep all are in, as the
-            // localizer answered the last tick; the agents take them now.
-            // (Realtime: those that have reached the world by now.)
-            let mut fixes = self.ports.fixes()?;
+        // The fixes of the last frame, taken before this tick's can come in:
+        // in lockstep all are in, as the localizer answered the last tick;
+        // the agents take them now. (Realtime: those that have reached the
+        // world by now.)
+        let records_sensors = self
+            .recorder
+            .as_ref()
+            .is_some_and(Recorder::records_sensors);
+        let mut fixes = Vec::new();
+        if records_sensors {
+            fixes = self.ports.fixes()?;
             self.host.keep_fixes_taken(&mut fixes);
-            r.record_sensors(tick, &sensors, &fixes, self.host.alive())?;
         }
         let lit = self.host.lit();
         let cam = &self.host.scenario().camera;
@@ -370,6 +375,10 @@ impl Driver<'_> {
             if std::mem::take(answered) {
                 *since = announced;
             }
+        }
+        // Written while the agents step.
+        if let Some(r) = self.recorder.as_mut().filter(|_| records_sensors) {
+            r.record_sensors(tick, &sensors, &fixes, self.host.alive())?;
         }
         Ok(())
     }
