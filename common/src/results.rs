@@ -95,7 +95,7 @@ pub struct Summary {
     /// the safety layer off).
     #[serde(default)]
     pub safety_interventions: u64,
-    /// `swarm run`: this run's files in /dev/shm and /tmp/iceoryx2 when the
+    /// `swarm run`: this run's files in /dev/shm (and /dev/shm/iceoryx2) when the
     /// swarm started ticking and after its last tick, every process still up
     /// (equal unless something leaks, e.g. over many restarts).
     #[serde(default)]
@@ -1068,6 +1068,93 @@ pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result
     tmp.persist(path).map(drop).map_err(|e| e.error)
 }
 
+/// A file that is rewritten often and must always be whole for a reader:
+/// each [`Self::write`] puts the bytes into a spare file beside it
+/// (`NAME.spare`) and swaps the two names in one step (`renameat2` with
+/// `RENAME_EXCHANGE`), so the spare then holds the previous version and is
+/// overwritten next time. After the first two writes no file is created or
+/// deleted: creating one a write, as [`write_atomically`] does, cost an
+/// agent about half a millisecond on ext4, every 20 ticks, on the tick's
+/// critical path. Where the file system cannot exchange names, each write
+/// is a [`write_atomically`].
+///
+/// A reader must not hold the file open across writes (it would read the
+/// spare being overwritten); a restarted agent reads its checkpoint after
+/// its predecessor is gone, so none does.
+#[derive(Debug)]
+pub struct RewrittenFile {
+    path: std::path::PathBuf,
+    spare: std::path::PathBuf,
+    exchange: bool,
+}
+
+impl RewrittenFile {
+    pub fn new(path: impl Into<std::path::PathBuf>) -> Self {
+        let path = path.into();
+        let mut spare = path.clone().into_os_string();
+        spare.push(".spare");
+        Self {
+            path,
+            spare: spare.into(),
+            exchange: true,
+        }
+    }
+
+    pub fn path(&self) -> &std::path::Path {
+        &self.path
+    }
+
+    /// Replaces the file's contents with `bytes`, atomically for a reader
+    /// that opens it by name. Creates the directory if needed.
+    pub fn write(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        use std::io::Write;
+        use std::os::unix::fs::OpenOptionsExt;
+        if !self.exchange {
+            return write_atomically(&self.path, bytes);
+        }
+        if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        let open = || {
+            std::fs::OpenOptions::new()
+                .write(true)
+                .create(true)
+                .truncate(true)
+                .custom_flags(libc::O_NOFOLLOW)
+                .open(&self.spare)
+        };
+        let spare = match open() {
+            // Not through a symlink someone planted at the spare's name:
+            // the link goes, what it points to stays.
+            Err(e) if e.raw_os_error() == Some(libc::ELOOP) => {
+                std::fs::remove_file(&self.spare)?;
+                open()
+            }
+            other => other,
+        };
+        spare?.write_all(bytes)?;
+        let cwd = rustix::fs::CWD;
+        let swapped = rustix::fs::renameat_with(
+            cwd,
+            &self.spare,
+            cwd,
+            &self.path,
+            rustix::fs::RenameFlags::EXCHANGE,
+        );
+        match swapped {
+            Ok(()) => Ok(()),
+            // The first write: nothing to swap with yet.
+            Err(rustix::io::Errno::NOENT) => std::fs::rename(&self.spare, &self.path),
+            Err(rustix::io::Errno::INVAL | rustix::io::Errno::NOSYS) => {
+                self.exchange = false;
+                let _ = std::fs::remove_file(&self.spare);
+                write_atomically(&self.path, bytes)
+            }
+            Err(e) => Err(e.into()),
+        }
+    }
+}
+
 /// Writes `value` as pretty JSON to `path` with [`write_atomically`].
 pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> std::io::Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
@@ -1115,6 +1202,50 @@ mod tests {
 
     /// The temporary name is not predictable: a symlink planted where the
     /// old fixed name (`.NAME.tmp`) was is neither followed nor replaced.
+    #[test]
+    fn a_rewritten_file_swaps_two_files_and_creates_no_third() {
+        use std::os::unix::fs::MetadataExt;
+        let dir = scratch("rewritten");
+        let path = dir.join("agent-3.bin");
+        let mut file = RewrittenFile::new(&path);
+        let mut inodes = std::collections::BTreeSet::new();
+        for k in 0..6u8 {
+            let bytes = vec![k; 10 + usize::from(k)];
+            file.write(&bytes).unwrap();
+            assert_eq!(std::fs::read(&path).unwrap(), bytes, "write {k}");
+            inodes.insert(std::fs::metadata(&path).unwrap().ino());
+        }
+        assert_eq!(
+            inodes.len(),
+            2,
+            "the file and its spare, swapped: {inodes:?}"
+        );
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["agent-3.bin", "agent-3.bin.spare"]);
+        assert_eq!(
+            std::fs::read(dir.join("agent-3.bin.spare")).unwrap(),
+            vec![4u8; 14]
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_rewritten_file_does_not_write_through_a_planted_symlink() {
+        let dir = scratch("rewritten-symlink");
+        let victim = dir.join("victim");
+        std::fs::write(&victim, "keep").unwrap();
+        let path = dir.join("agent-1.bin");
+        std::os::unix::fs::symlink(&victim, dir.join("agent-1.bin.spare")).unwrap();
+        RewrittenFile::new(&path).write(b"checkpoint").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"checkpoint");
+        assert_eq!(std::fs::read(&victim).unwrap(), b"keep");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn an_atomic_write_does_not_follow_a_planted_symlink() {
         let dir = scratch("symlink");

@@ -55,7 +55,7 @@ pub struct AgentPorts<S: PortService = Ipc> {
     /// Publishers into peers' inboxes, created on the first send to a peer.
     peers: HashMap<AgentId, Publisher<S, [f64], InboxHeader>>,
     /// Peers whose publisher could not be created, and when to try again:
-    /// creating one costs about 2 ms, too much to repeat on every send while
+    /// creating one costs a millisecond or more, too much to repeat on every send while
     /// a peer's inbox stays unreachable (e.g. its slots taken).
     unreachable: HashMap<AgentId, Instant>,
     command: Publisher<S, [WirePeerRow], CommandHeader>,
@@ -73,8 +73,8 @@ impl AgentPorts {
 
     /// [`AgentPorts::create`], trying again for up to `wait` while `me`'s
     /// command slot is taken. A restarted agent can start while its dead
-    /// predecessor's node is still being cleaned up (the launcher's cleaner
-    /// and iceoryx2's own clean-up at node creation race for it), and the
+    /// predecessor's node is still being cleaned up (by the launcher's
+    /// cleaner, which runs after the kill, not before the restart), and the
     /// slot is free a moment later. Dead nodes are cleaned between attempts;
     /// a live holder keeps the slot, so a second live process claiming `me`
     /// still fails, after `wait`.
@@ -278,7 +278,7 @@ impl<S: PortService> AgentPorts<S> {
     }
 
     /// Opens the publisher into `to`'s inbox now rather than on the first
-    /// send (opening costs about 2 ms; done before the run starts for the
+    /// send (opening costs 1–3 ms; done before the run starts for the
     /// peers an agent is likely to talk to, it does not cost a deadline).
     pub fn connect_peer(&mut self, to: AgentId) -> Result<(), SendError> {
         self.peer(to).map(|_| ())

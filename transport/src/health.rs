@@ -5,8 +5,9 @@
 //! monitor lock is gone), but its ports keep counting against the services'
 //! limits until someone removes them. The launcher should call
 //! [`cleanup_dead_nodes`] after it kills or loses a process and before it
-//! restarts one. (Creating a node also cleans dead nodes, iceoryx2's default,
-//! which this crate keeps; the explicit call makes it visible and reportable.)
+//! restarts one, and a restarted process whose single-writer slot a dead
+//! node still holds calls it between its attempts. (iceoryx2's own clean-up
+//! at every node creation is off: see [`crate::iceoryx_config`].)
 //!
 //! Never delete some of a live service's files (iceoryx2 issue #601): the
 //! only deletion here, [`remove_run_files`], removes *all* of a run's files,
@@ -199,6 +200,12 @@ pub fn remove_run_files(run: &RunId) -> io::Result<usize> {
 /// [`PeerWatch::MAX_INTERVAL`]): a lookup reads every node of the run, and
 /// 200 agents each looking 202 nodes up every second, while an overloaded
 /// world was slow to tick, made the world slower still (ticks of 40 s).
+///
+/// Before the first tick the world is silent by design, waiting for every
+/// process of the swarm to be ready: the first lookup comes only after
+/// [`PeerWatch::START_SILENCE`]. Looking it up after the ordinary silence
+/// made 200 agents starting on 2 cores read the run's nodes about 600 times
+/// (each time every node's files, TOML included), about half the start-up.
 #[derive(Debug)]
 pub struct PeerWatch {
     silence: std::time::Duration,
@@ -210,10 +217,14 @@ impl PeerWatch {
     /// The longest wait between two lookups of a silent peer.
     pub const MAX_INTERVAL: std::time::Duration = std::time::Duration::from_secs(16);
 
+    /// How long a peer not heard from yet may be silent before it is
+    /// looked up.
+    pub const START_SILENCE: std::time::Duration = std::time::Duration::from_secs(10);
+
     pub fn new(silence: std::time::Duration) -> Self {
         Self {
             silence,
-            interval: silence,
+            interval: silence.max(Self::START_SILENCE),
             last_heard: std::time::Instant::now(),
         }
     }

@@ -43,6 +43,24 @@ impl LocalizerPorts {
     ) -> Result<Self, CreateError> {
         Self::create_with_service(run, ids, frame_width, frame_height)
     }
+
+    /// [`LocalizerPorts::create`], trying again for up to `wait` while the
+    /// fix publisher's single slot is taken: a restarted localizer can start
+    /// before its dead predecessor's node is cleaned up (dead nodes are
+    /// cleaned between attempts; a live holder keeps the slot).
+    pub fn create_waiting_for_role(
+        run: &crate::RunId,
+        ids: &[AgentId],
+        frame_width: u32,
+        frame_height: u32,
+        wait: std::time::Duration,
+    ) -> Result<Self, CreateError> {
+        crate::agent::retry_while_role_taken(
+            wait,
+            || Self::create(run, ids, frame_width, frame_height),
+            || drop(crate::health::cleanup_dead_nodes(run)),
+        )
+    }
 }
 
 impl<S: PortService> LocalizerPorts<S> {

@@ -447,6 +447,11 @@ impl WorldSide {
     /// first sign of life). `ids` is the scenario's agent list, `remote`
     /// the agents behind the bridge.
     pub fn create(run: &RunId, ids: &[AgentId], remote: &[AgentId]) -> Result<Self, CreateError> {
+        // A bridge started again finds its dead predecessor's ports still
+        // counted against the services' limits (new nodes do not clean up
+        // dead ones: see `iceoryx_config`). A failed clean-up shows as the
+        // limit error below.
+        let _ = crate::health::cleanup_dead_nodes(run);
         let ctx = Ctx::new(run, BRIDGE_NODE.to_string(), ids)?;
         check_split(ids, remote).map_err(|m| ctx.invalid(m))?;
         let clock = ctx
@@ -890,6 +895,10 @@ impl AgentSide {
     /// Creates the node `world` of this host and its ports; `remote` are
     /// the agents on this host.
     pub fn create(run: &RunId, ids: &[AgentId], remote: &[AgentId]) -> Result<Self, CreateError> {
+        // A bridge started again takes the world's single-writer ports
+        // (clock, tick, sensors), which its dead predecessor's node still
+        // holds until it is cleaned up (see `WorldSide::create`).
+        let _ = crate::health::cleanup_dead_nodes(run);
         let ctx = Ctx::new(run, names::WORLD_NODE.to_string(), ids)?;
         check_split(ids, remote).map_err(|m| ctx.invalid(m))?;
         let sensors = ctx.slice_publisher(

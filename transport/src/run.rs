@@ -3,7 +3,7 @@
 //! Isolation between runs rests on two things: every service name starts with
 //! `swarm/{run_id}/` (see [`crate::names`]), and every file iceoryx2 creates
 //! lives under a per-run `global.prefix` (in `/dev/shm`) and a per-run root
-//! path (under `/tmp/iceoryx2/`). The second makes "delete everything this
+//! path (under `/dev/shm/iceoryx2/`). The second makes "delete everything this
 //! run left behind" ([`crate::health::remove_run_files`]) a plain directory
 //! and prefix removal that cannot touch another run.
 //!
@@ -28,8 +28,13 @@ use iceoryx2::prelude::*;
 /// Longest accepted run id.
 pub const RUN_ID_MAX_LEN: usize = 40;
 
-/// Where every run's iceoryx2 root directory is created.
-pub const RUNS_ROOT: &str = "/tmp/iceoryx2";
+/// Where every run's iceoryx2 root directory is created: on the tmpfs of
+/// `/dev/shm` rather than iceoryx2's default `/tmp/iceoryx2`, because
+/// iceoryx2 creates and syncs several files there for every port. On the
+/// ext4 disk of these machines, opening an inbox publisher took 6–13 ms
+/// while 20 agents started (0.6–2.7 ms on tmpfs), and a 20-agent lockstep
+/// run ticked about a third slower.
+pub const RUNS_ROOT: &str = "/dev/shm/iceoryx2";
 
 /// Where POSIX shared memory objects appear on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
@@ -258,8 +263,13 @@ pub fn init_iceoryx_logging() {
 /// - per-run `global.prefix` and root path (isolation, safe file removal);
 /// - `cleanup_dead_nodes_on_open = false`: the default scans every node on
 ///   every service open, which made an N = 100 start 4.6x slower; dead nodes
-///   are cleaned when a node is created (iceoryx2's default, kept) and by
-///   [`crate::health::cleanup_dead_nodes`];
+///   are cleaned by [`crate::health::cleanup_dead_nodes`] (the launcher
+///   after a kill or a loss, and a restarted agent whose role a dead node
+///   still holds);
+/// - `node.cleanup_dead_nodes_on_creation = false` (default true): every
+///   new node read all of the run's nodes, each a few files and a TOML
+///   parse, so starting N processes cost O(N²); with 200 agents on 2 cores
+///   that was about 5 of the 13 s of the start-up;
 /// - `creation_timeout` [`SERVICE_CREATION_TIMEOUT`] (default 1 s): how long
 ///   opening a service another process is still creating may take; on an
 ///   overloaded machine (200 agents on 2 cores) creation took longer, and an
@@ -290,6 +300,7 @@ pub fn iceoryx_config(run: &RunId) -> Config {
     config.global.service.cleanup_dead_nodes_on_open = false;
     config.global.creation_timeout = SERVICE_CREATION_TIMEOUT;
     config.global.node.cleanup_dead_nodes_on_destruction = false;
+    config.global.node.cleanup_dead_nodes_on_creation = false;
     config
         .defaults
         .publish_subscribe

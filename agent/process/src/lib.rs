@@ -18,6 +18,7 @@ use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 use swarm_common::linkfault::LiveLinks;
+use swarm_common::results::RewrittenFile;
 use swarm_common::scenario::Scenario;
 use swarm_common::{AgentId, PeerState, Request};
 use transport::{AgentPorts, ModeControl, RunId, SendError, Wake};
@@ -78,10 +79,11 @@ pub fn run(args: &Args) -> Result<()> {
             tracing::warn!(agent = args.id, peer = ids[j], "cannot connect: {e}");
         }
     }
-    let checkpoint_path = args
+    let mut checkpoint_file = args
         .checkpoint_dir
         .as_ref()
-        .map(|d| d.join(format!("agent-{}.bin", args.id)));
+        .map(|d| RewrittenFile::new(d.join(format!("agent-{}.bin", args.id))));
+    let checkpoint_path = checkpoint_file.as_ref().map(|f| f.path().to_path_buf());
     let agent = match args.restart_tick {
         None => Agent::new(config),
         Some(tick) => {
@@ -182,11 +184,11 @@ pub fn run(args: &Args) -> Result<()> {
         }
         stepped.report.counters.send_failures = sends.failures;
         ports.send_command(tick, stepped.output.command, &stepped.report)?;
-        if let Some(path) = checkpoint_path.as_ref()
+        if let Some(file) = checkpoint_file.as_mut()
             && let Some(checkpoint) = runner.due_checkpoint()
         {
-            swarm_common::results::write_atomically(path, &checkpoint.encode())
-                .with_context(|| format!("write checkpoint {}", path.display()))?;
+            file.write(&checkpoint.encode())
+                .with_context(|| format!("write checkpoint {}", file.path().display()))?;
         }
         ports.notify_done()?;
     }

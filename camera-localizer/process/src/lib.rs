@@ -29,13 +29,22 @@ const POLL: Duration = Duration::from_millis(100);
 /// Silence from the world after which its process is looked for.
 const WORLD_SILENCE: Duration = Duration::from_secs(1);
 
+/// How long a restarted localizer waits for its fix publisher's slot while
+/// the node of a dead predecessor is being cleaned up.
+const ROLE_WAIT: Duration = Duration::from_secs(3);
+
 pub fn run(args: &Args) -> Result<()> {
     let stop = transport::stop_on_signals().context("install signal handlers")?;
     let scenario = Scenario::load(&args.scenario)?;
     let run_id = RunId::new(&args.run_id)?;
     let cam = &scenario.camera;
-    let ports =
-        LocalizerPorts::create(&run_id, &scenario.agent_ids(), cam.width_px, cam.height_px)?;
+    let ports = LocalizerPorts::create_waiting_for_role(
+        &run_id,
+        &scenario.agent_ids(),
+        cam.width_px,
+        cam.height_px,
+        ROLE_WAIT,
+    )?;
     let localizer = Localizer::new(Camera::new(
         scenario.camera.clone(),
         scenario.arena.center(),
