@@ -4,6 +4,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -28,6 +29,7 @@ pub struct LocalizerPorts<S: PortService = Ipc> {
     height: u32,
     tick: TickWaiter<S>,
     frame: Subscriber<S, [u8], FrameWireHeader>,
+    frame_ready: Listener<S>,
     fix: Publisher<S, WireFix, ()>,
     dropped: AtomicU64,
 }
@@ -83,6 +85,7 @@ impl<S: PortService> LocalizerPorts<S> {
             .subscriber_builder()
             .create()
             .map_err(|e| ctx.err(&names::frame(run), CreateErrorKind::Subscriber(e)))?;
+        let frame_ready = ctx.listener(&ctx.frame_ready()?, &names::frame_ready(run))?;
         let fix = ctx.plain_publisher(&ctx.fix()?, &names::fix(run))?;
         Ok(Self {
             ctx,
@@ -90,6 +93,7 @@ impl<S: PortService> LocalizerPorts<S> {
             height: frame_height,
             tick,
             frame,
+            frame_ready,
             fix,
             dropped: AtomicU64::new(0),
         })
@@ -98,6 +102,22 @@ impl<S: PortService> LocalizerPorts<S> {
     /// See [`crate::AgentPorts::wait_tick`].
     pub fn wait_tick(&self, timeout: Duration) -> Result<Wake, ReceiveError> {
         self.tick.wait(timeout, &self.dropped)
+    }
+
+    /// Waits up to `timeout` for the world's word that a frame is in (the
+    /// world publishes a tick's frame after announcing the tick); then
+    /// [`Self::with_frame`] finds it. False if no word came.
+    pub fn wait_frame(&self, timeout: Duration) -> Result<bool, ReceiveError> {
+        let mut woken = false;
+        match crate::tick::wait_at_most(&self.frame_ready, |_| woken = true, timeout) {
+            // A signal for the process: the caller looks at its own flag.
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(woken),
+            Err(e) => Err(ReceiveError {
+                node: self.ctx.node_name.clone(),
+                service: names::frame_ready(&self.ctx.run),
+                kind: ReceiveErrorKind::Wait(e),
+            }),
+        }
     }
 
     /// Takes the newest frame (older unread ones are released) and hands its

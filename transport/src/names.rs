@@ -28,6 +28,12 @@ pub fn frame(run: &RunId) -> String {
     format!("swarm/{run}/frame")
 }
 
+/// Wakes the localizer once the frame of the tick just announced is in
+/// shared memory: the world renders it while the agents step.
+pub fn frame_ready(run: &RunId) -> String {
+    format!("swarm/{run}/frame-ready")
+}
+
 pub fn fix(run: &RunId) -> String {
     format!("swarm/{run}/fix")
 }

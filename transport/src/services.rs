@@ -184,6 +184,15 @@ fn command_settings() -> PubSub {
     }
 }
 
+fn frame_ready_settings() -> Event {
+    Event {
+        notifiers: 1,
+        listeners: 1 + SPARE,
+        nodes: 2 + SPARE,
+        max_event_id: 0,
+    }
+}
+
 fn tick_settings(n: usize) -> Event {
     Event {
         notifiers: 1,
@@ -349,6 +358,10 @@ impl<S: PortService> Ctx<S> {
 
     pub fn frame(&self) -> Result<FrameService<S>, CreateError> {
         self.open_slice(&names::frame(&self.run), frame_settings())
+    }
+
+    pub fn frame_ready(&self) -> Result<EventFactory<S>, CreateError> {
+        self.open_event(&names::frame_ready(&self.run), frame_ready_settings())
     }
 
     pub fn fix(&self) -> Result<FixService<S>, CreateError> {

@@ -45,6 +45,7 @@ pub struct WorldPorts<S: PortService = Ipc> {
     height: u32,
     sensors: Publisher<S, [WireSensor], SensorsHeader>,
     frame: Publisher<S, [u8], FrameWireHeader>,
+    frame_ready: Notifier<S>,
     clock: Publisher<S, WireClock, ()>,
     tick: Notifier<S>,
     done: Listener<S>,
@@ -92,6 +93,7 @@ impl<S: PortService> WorldPorts<S> {
             sensors_preallocation(),
         )?;
         let frame = ctx.slice_publisher(&ctx.frame()?, &names::frame(run), pixels, None)?;
+        let frame_ready = ctx.notifier(&ctx.frame_ready()?, &names::frame_ready(run))?;
         let clock = ctx.plain_publisher(&ctx.clock()?, &names::clock(run))?;
         let tick = ctx.notifier(&ctx.tick()?, &names::tick(run))?;
         let done = ctx.listener(&ctx.done()?, &names::done(run))?;
@@ -136,6 +138,7 @@ impl<S: PortService> WorldPorts<S> {
             height: frame_height,
             sensors,
             frame,
+            frame_ready,
             clock,
             tick,
             done,
@@ -207,6 +210,8 @@ impl<S: PortService> WorldPorts<S> {
     /// frame into them in place, and sends them: the pixels are never copied
     /// or serialised. The buffer is zeroed first, because handing out
     /// uninitialised memory as `&mut [u8]` would be undefined behaviour.
+    /// Then wakes the localizer (`frame-ready`): the frame of a tick is
+    /// published after the tick is announced, while the agents step.
     pub fn publish_frame(
         &self,
         tick: u64,
@@ -233,6 +238,9 @@ impl<S: PortService> WorldPorts<S> {
         sample
             .send()
             .map_err(|e| self.send_err(name(), SendErrorKind::Send(e)))?;
+        self.frame_ready.notify().map_err(|e| {
+            self.send_err(names::frame_ready(&self.ctx.run), SendErrorKind::Notify(e))
+        })?;
         Ok(())
     }
 

@@ -406,3 +406,37 @@ fn waits_with_no_time_left_return_at_once() {
     );
     assert!(started.elapsed() < Duration::from_secs(2));
 }
+
+/// The world renders a tick's frame after announcing the tick: the
+/// localizer, woken by the tick, finds no frame yet and is woken again by
+/// `frame-ready` when it is in.
+#[test]
+fn the_localizer_is_woken_for_a_frame_published_after_the_tick() {
+    let t = TestRun::new("frame-ready");
+    let world = WorldPorts::create(&t.run, &IDS, W, H).unwrap();
+    let loc = LocalizerPorts::create(&t.run, &IDS, W, H).unwrap();
+    assert!(
+        !loc.wait_frame(Duration::ZERO).unwrap(),
+        "no word before any frame"
+    );
+    world.notify_tick(1).unwrap();
+    assert_eq!(loc.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
+    assert_eq!(loc.with_frame(|h, _| h.tick).unwrap(), None, "not yet");
+    thread::scope(|s| {
+        s.spawn(|| {
+            thread::sleep(Duration::from_millis(50));
+            world.publish_frame(1, 3, |px| px.fill(7)).unwrap();
+        });
+        let started = Instant::now();
+        assert!(loc.wait_frame(DEADLINE).unwrap(), "woken for the frame");
+        assert!(
+            started.elapsed() >= Duration::from_millis(40),
+            "not before it"
+        );
+    });
+    assert_eq!(
+        loc.with_frame(|h, px| (h.tick, h.lit_robot, px[0]))
+            .unwrap(),
+        Some((1, 3, 7))
+    );
+}

@@ -54,8 +54,11 @@ pub fn run(args: &Args) -> Result<()> {
     let mut last_frame = None;
     let mut world_watch = transport::PeerWatch::new(WORLD_SILENCE);
     while !stop.load(Ordering::Relaxed) {
-        match ports.wait_tick(POLL)? {
-            Wake::Tick(_) => world_watch.heard(),
+        let announced = match ports.wait_tick(POLL)? {
+            Wake::Tick(t) => {
+                world_watch.heard();
+                t
+            }
             Wake::Stop => break,
             Wake::Timeout => {
                 if world_watch.is_gone(&run_id, transport::names::WORLD_NODE)? {
@@ -64,16 +67,34 @@ pub fn run(args: &Args) -> Result<()> {
                 }
                 continue;
             }
-        }
-        let Some((tick, robot, fix)) = ports.with_frame(|header, pixels| {
-            (
-                header.tick,
-                header.lit_robot,
-                localizer.locate(header, pixels),
-            )
-        })?
-        else {
-            continue;
+        };
+        // The world renders a tick's frame after announcing the tick, while
+        // the agents step: wait for it (an older frame left over is skipped).
+        let located = loop {
+            let located = ports.with_frame(|header, pixels| {
+                (header.tick >= announced).then(|| {
+                    (
+                        header.tick,
+                        header.lit_robot,
+                        localizer.locate(header, pixels),
+                    )
+                })
+            })?;
+            if let Some(located) = located.flatten() {
+                break Some(located);
+            }
+            if stop.load(Ordering::Relaxed) {
+                break None;
+            }
+            if !ports.wait_frame(POLL)?
+                && world_watch.is_gone(&run_id, transport::names::WORLD_NODE)?
+            {
+                tracing::warn!(last_frame, "the world is gone; stopping");
+                break None;
+            }
+        };
+        let Some((tick, robot, fix)) = located else {
+            break;
         };
         if last_frame.is_some_and(|t| tick <= t) {
             continue;

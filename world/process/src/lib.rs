@@ -1,6 +1,7 @@
-//! The world process: each tick it publishes every robot's sensor packet and
-//! a camera frame rendered in place into shared memory, announces the tick,
-//! collects the agents' commands, and advances the physics.
+//! The world process: each tick it publishes every robot's sensor packet,
+//! announces the tick, renders the camera frame in place into shared memory
+//! while the agents step (and wakes the localizer for it), collects the
+//! agents' commands, and advances the physics.
 //!
 //! - `lockstep`: the tick advances when every live agent has sent its command
 //!   for it and the localizer has finished its frame; an agent whose process
@@ -342,6 +343,16 @@ impl Driver<'_> {
             fixes = self.ports.fixes()?;
             self.host.keep_fixes_taken(&mut fixes);
         }
+        // Only the answer that completes the tick wakes the world.
+        let agents = (0..self.host.ids().len())
+            .filter(|&i| self.host.is_alive(i))
+            .count();
+        self.ports
+            .notify_tick_awaiting(tick, self.host.localizer_alive(), agents)?;
+        let announced = Instant::now();
+        // Rendered while the agents step (their fixes are of the frame
+        // before); the localizer waits for it. Before the announcement, it
+        // held up every agent for about a third of a millisecond a tick.
         let lit = self.host.lit();
         let cam = &self.host.scenario().camera;
         let (width, height) = (cam.width_px, cam.height_px);
@@ -360,13 +371,6 @@ impl Driver<'_> {
             }
         })?;
         frame_recorded?;
-        // Only the answer that completes the tick wakes the world.
-        let agents = (0..self.host.ids().len())
-            .filter(|&i| self.host.is_alive(i))
-            .count();
-        self.ports
-            .notify_tick_awaiting(tick, self.host.localizer_alive(), agents)?;
-        let announced = Instant::now();
         for (since, answered) in self
             .last_answer
             .iter_mut()
