@@ -118,6 +118,10 @@ pub struct Summary {
     /// last (s), without the start-up that `wall_time_s` includes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ticking_wall_time_s: Option<f64>,
+    /// `swarm run`: wall-clock time from the launch to the world's first
+    /// tick (s): every process started and ready.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub startup_wall_time_s: Option<f64>,
 }
 
 /// One supervised process's record, for the summary.
@@ -1026,6 +1030,7 @@ impl Collector {
                 0.0
             },
             ticking_wall_time_s: None,
+            startup_wall_time_s: None,
         }
     }
 }

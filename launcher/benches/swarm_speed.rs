@@ -2,7 +2,8 @@
 //! - lockstep ticks per second (as a multiple of real time) for N = 5, 20,
 //!   100 agents vs `swarm sim` on the same scenario, the lockstep tick's
 //!   cost as a multiple of sim's, and how often the world was woken per tick;
-//! - realtime mode at 20 Hz: deadline misses for growing N.
+//! - realtime mode at 20 Hz: deadline misses and the start-up (launch to
+//!   first tick) for growing N.
 //!
 //! `cargo bench -p launcher --bench swarm_speed` (builds the process
 //! binaries first). `SWARM_BENCH_REALTIME=50,100,200` picks the realtime sizes.
@@ -79,7 +80,10 @@ fn main() {
     }
     let sizes = std::env::var("SWARM_BENCH_REALTIME").unwrap_or_else(|_| "20,50,100,200".into());
     println!("\nrealtime at 20 Hz, 10 s");
-    println!("{:>5} {:>16} {:>10}", "N", "deadline misses", "rate");
+    println!(
+        "{:>5} {:>16} {:>10} {:>14}",
+        "N", "deadline misses", "rate", "start-up (s)"
+    );
     for n in sizes
         .split(',')
         .filter_map(|s| s.trim().parse::<usize>().ok())
@@ -87,9 +91,12 @@ fn main() {
         let total = swarm_run(n, 10.0, "realtime", &scratch.join(format!("realtime-{n}")));
         let slots = (n as u64 * total.ticks).max(1);
         println!(
-            "{n:>5} {:>16} {:>9.2}%",
+            "{n:>5} {:>16} {:>9.2}% {:>14.1}",
             total.deadline_misses,
-            100.0 * total.deadline_misses as f64 / slots as f64
+            100.0 * total.deadline_misses as f64 / slots as f64,
+            total
+                .startup_wall_time_s
+                .expect("a swarm run's summary has it")
         );
     }
     let _ = std::fs::remove_dir_all(&scratch);

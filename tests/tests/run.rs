@@ -65,6 +65,22 @@ fn lockstep_run_reproduces_sim_with_20_agents() {
         "the transport is transparent"
     );
     assert_eq!(run["messages"], sim["messages"]);
+    // The run's wall time splits into the start-up, the ticks and the end.
+    let secs = |key: &str| {
+        run[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key}: {run:#}"))
+    };
+    let (startup, ticking) = (secs("startup_wall_time_s"), secs("ticking_wall_time_s"));
+    assert!(
+        startup > 0.0 && ticking > 0.0 && startup + ticking <= secs("wall_time_s"),
+        "start-up {startup} s, ticking {ticking} s, all {} s",
+        secs("wall_time_s")
+    );
+    assert!(
+        sim.get("startup_wall_time_s").is_none(),
+        "sim starts no process"
+    );
 }
 
 #[test]

@@ -715,6 +715,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             l.show_status_line();
         }
     }
+    let ready_at = l.world.ready_at;
     let Some(mut summary) = wind_down(l, swarm, cleaner, server, options) else {
         bail!(
             "the world ended without sending the run's results (its log is in {})",
@@ -725,6 +726,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     summary.supervision = ends.supervisor.records().to_vec();
 
     summary.wall_time_s = started.elapsed().as_secs_f64();
+    summary.startup_wall_time_s = ready_at.map(|t| (t - started).as_secs_f64());
     summary.speed_x_realtime = summary.ticks as f64 * summary.dt / summary.wall_time_s.max(1e-9);
     Ok(*summary)
 }

@@ -12,6 +12,8 @@ pub(super) const WORLD_STALL_GRACE: Duration = Duration::from_secs(30);
 pub(super) struct WorldSeen {
     /// Every process is up and the world ticks ([`FromWorld::Ready`]).
     pub(super) ticking: bool,
+    /// When it said so first.
+    pub(super) ready_at: Option<Instant>,
     /// Its last [`FromWorld::Status`].
     pub(super) status: Option<LiveStatus>,
     /// When it last showed progress (ready, or a status after a tick): the
@@ -31,6 +33,7 @@ impl WorldSeen {
     pub(super) fn new(scenario: &Scenario) -> Self {
         Self {
             ticking: false,
+            ready_at: None,
             status: None,
             progressed_at: Instant::now(),
             stall_limit: WORLD_STALL_GRACE
@@ -139,6 +142,7 @@ impl Launcher<'_> {
         match message {
             Ok(FromWorld::Ready) => {
                 self.world.ticking = true;
+                self.world.ready_at.get_or_insert(now);
                 self.world.progressed_at = now;
             }
             Ok(FromWorld::ViewUrl(url)) => {
