@@ -95,7 +95,7 @@ pub struct Summary {
     /// the safety layer off).
     #[serde(default)]
     pub safety_interventions: u64,
-    /// `swarm run`: this run's files in /dev/shm (and /dev/shm/iceoryx2) when the
+    /// `swarm run`: this run's files in /dev/shm (and /dev/shm/iox2) when the
     /// swarm started ticking and after its last tick, every process still up
     /// (equal unless something leaks, e.g. over many restarts).
     #[serde(default)]
@@ -1120,24 +1120,37 @@ impl RewrittenFile {
         if let Some(dir) = self.path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
-        let open = || {
+        // Never through something planted at the spare's name: a symlink
+        // is not followed (O_NOFOLLOW), a FIFO does not block (O_NONBLOCK),
+        // and anything but a plain file of its own (a FIFO, a hard link to
+        // another file) is replaced by a new file before a byte is written.
+        let open = |create_new: bool| {
             std::fs::OpenOptions::new()
                 .write(true)
-                .create(true)
-                .truncate(true)
-                .custom_flags(libc::O_NOFOLLOW)
+                .create(!create_new)
+                .create_new(create_new)
+                .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
                 .open(&self.spare)
         };
-        let spare = match open() {
-            // Not through a symlink someone planted at the spare's name:
-            // the link goes, what it points to stays.
-            Err(e) if e.raw_os_error() == Some(libc::ELOOP) => {
-                std::fs::remove_file(&self.spare)?;
-                open()
-            }
-            other => other,
+        let own_plain_file = |f: &std::fs::File| {
+            use std::os::unix::fs::MetadataExt;
+            f.metadata().is_ok_and(|m| m.is_file() && m.nlink() == 1)
         };
-        spare?.write_all(bytes)?;
+        let spare = match open(false) {
+            Ok(f) if own_plain_file(&f) => f,
+            Ok(_) => {
+                std::fs::remove_file(&self.spare)?;
+                open(true)?
+            }
+            // A symlink (ELOOP), a FIFO nobody reads (ENXIO).
+            Err(e) if matches!(e.raw_os_error(), Some(libc::ELOOP | libc::ENXIO)) => {
+                std::fs::remove_file(&self.spare)?;
+                open(true)?
+            }
+            Err(e) => return Err(e),
+        };
+        spare.set_len(0)?;
+        (&spare).write_all(bytes)?;
         let cwd = rustix::fs::CWD;
         let swapped = rustix::fs::renameat_with(
             cwd,
@@ -1150,12 +1163,12 @@ impl RewrittenFile {
             Ok(()) => Ok(()),
             // The first write: nothing to swap with yet.
             Err(rustix::io::Errno::NOENT) => std::fs::rename(&self.spare, &self.path),
-            Err(rustix::io::Errno::INVAL | rustix::io::Errno::NOSYS) => {
+            // The file system (or a seccomp filter) cannot exchange names.
+            Err(_) => {
                 self.exchange = false;
                 let _ = std::fs::remove_file(&self.spare);
                 write_atomically(&self.path, bytes)
             }
-            Err(e) => Err(e.into()),
         }
     }
 }
@@ -1205,8 +1218,6 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
-    /// The temporary name is not predictable: a symlink planted where the
-    /// old fixed name (`.NAME.tmp`) was is neither followed nor replaced.
     #[test]
     fn a_rewritten_file_swaps_two_files_and_creates_no_third() {
         use std::os::unix::fs::MetadataExt;
@@ -1251,6 +1262,29 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
+    #[test]
+    fn a_rewritten_file_neither_writes_into_a_hard_link_nor_waits_on_a_fifo() {
+        let dir = scratch("rewritten-planted");
+        let victim = dir.join("victim");
+        std::fs::write(&victim, "keep").unwrap();
+        let linked = dir.join("agent-1.bin");
+        std::fs::hard_link(&victim, dir.join("agent-1.bin.spare")).unwrap();
+        RewrittenFile::new(&linked).write(b"one").unwrap();
+        assert_eq!(std::fs::read(&linked).unwrap(), b"one");
+        assert_eq!(std::fs::read(&victim).unwrap(), b"keep");
+
+        let fifo = dir.join("agent-2.bin.spare");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        if made.is_ok_and(|s| s.success()) {
+            let path = dir.join("agent-2.bin");
+            RewrittenFile::new(&path).write(b"two").unwrap();
+            assert_eq!(std::fs::read(&path).unwrap(), b"two");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The temporary name is not predictable: a symlink planted where the
+    /// old fixed name (`.NAME.tmp`) was is neither followed nor replaced.
     #[test]
     fn an_atomic_write_does_not_follow_a_planted_symlink() {
         let dir = scratch("symlink");

@@ -97,7 +97,7 @@ pub fn prepare(dir: &Path, force: bool, scenario_text: &str) -> Result<(), OutEr
     file.write_all(scenario_text.as_bytes()).map_err(io(&path))
 }
 
-/// A checkpoint file's name (`agent-ID.bin`, or its temporary twin).
+/// A checkpoint file's name (`agent-ID.bin`, or its spare `agent-ID.bin.spare`).
 fn is_checkpoint_file(name: &str) -> bool {
     name.strip_prefix("agent-")
         .and_then(|rest| rest.split_once(".bin"))
@@ -200,6 +200,16 @@ mod tests {
             std::fs::read_to_string(s.0.join("scenario.toml")).unwrap(),
             "second"
         );
+    }
+
+    #[test]
+    fn checkpoints_and_their_spares_are_run_files() {
+        for ours in ["agent-3.bin", "agent-3.bin.spare", "agent-1024.bin"] {
+            assert!(is_checkpoint_file(ours), "{ours}");
+        }
+        for theirs in ["agent-.bin", "agent-x.bin", "thesis.tex", "3.bin"] {
+            assert!(!is_checkpoint_file(theirs), "{theirs}");
+        }
     }
 
     #[test]

@@ -3,10 +3,11 @@
 //!
 //! A SIGKILLed process cannot clean up: its node shows as dead at once (its
 //! monitor lock is gone), but its ports keep counting against the services'
-//! limits until someone removes them. The launcher should call
-//! [`cleanup_dead_nodes`] after it kills or loses a process and before it
-//! restarts one, and a restarted process whose single-writer slot a dead
-//! node still holds calls it between its attempts. (iceoryx2's own clean-up
+//! limits until someone removes them. The launcher calls
+//! [`cleanup_dead_nodes`] after each kill it carries out (on a thread of
+//! its own, not before the restart), the world before it creates its
+//! ports, and a restarted process whose single-writer slot a dead node
+//! still holds calls it between its attempts. (iceoryx2's own clean-up
 //! at every node creation is off: see [`crate::iceoryx_config`].)
 //!
 //! Never delete some of a live service's files (iceoryx2 issue #601): the

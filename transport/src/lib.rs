@@ -20,19 +20,22 @@
 //!
 //! # Protocol of a tick
 //!
-//! 1. world: `publish_sensors`, `publish_frame`, then
-//!    `notify_tick_awaiting(k, localizer, agents)` (or `notify_tick(k)`);
+//! 1. world: `publish_sensors`, then `notify_tick_awaiting(k, localizer,
+//!    agents)` (or `notify_tick(k)`), then `publish_frame`, which renders
+//!    the frame while the agents step and notifies `frame-ready`;
 //! 2. agents and localizer: `wait_tick` wakes them (one wake per tick), they
-//!    read with `sensors`, `fixes`, `inbox` or `with_frame`, send with
-//!    `send_state`, `send_request`, `send_command` or `publish_fix`, then
-//!    `notify_done`, which is counted in one shared word: only the answer
-//!    that completes the tick notifies (with `notify_tick`, every one does);
+//!    read with `sensors`, `fixes`, `inbox` or `with_frame` (the localizer
+//!    waits for frame k with `wait_frame`), send with `send_state`,
+//!    `send_request`, `send_command` or `publish_fix`, then `notify_done`,
+//!    which is counted in one shared word: only the answer that completes
+//!    the tick notifies (with `notify_tick`, every one does);
 //! 3. world: `wait_done` (woken once per tick), `receive_commands`, until
 //!    everyone alive answered.
 //!
-//! Pub/sub wakes nobody; only the two events (`tick`, `done`) do. Everything
-//! a process reads in step 2 was published before the notification that woke
-//! it, so nothing is missed and nothing depends on process scheduling.
+//! Pub/sub wakes nobody; only the events (`tick`, `frame-ready`, `done`)
+//! do. Everything a process reads in step 2 was published before the
+//! notification that woke it (for the frame, `frame-ready`), so nothing is
+//! missed and nothing depends on process scheduling.
 //!
 //! # Start-up
 //!

@@ -896,9 +896,17 @@ impl AgentSide {
     /// the agents on this host.
     pub fn create(run: &RunId, ids: &[AgentId], remote: &[AgentId]) -> Result<Self, CreateError> {
         // A bridge started again takes the world's single-writer ports
-        // (clock, tick, sensors), which its dead predecessor's node still
-        // holds until it is cleaned up (see `WorldSide::create`).
-        let _ = crate::health::cleanup_dead_nodes(run);
+        // (sensors, fix, clock, tick), which its dead predecessor's node
+        // still holds until it is cleaned up (new nodes do not clean up dead
+        // ones: see `iceoryx_config`), by us between attempts or by anyone.
+        crate::agent::retry_while_role_taken(
+            ROLE_WAIT,
+            || Self::create_once(run, ids, remote),
+            || drop(crate::health::cleanup_dead_nodes(run)),
+        )
+    }
+
+    fn create_once(run: &RunId, ids: &[AgentId], remote: &[AgentId]) -> Result<Self, CreateError> {
         let ctx = Ctx::new(run, names::WORLD_NODE.to_string(), ids)?;
         check_split(ids, remote).map_err(|m| ctx.invalid(m))?;
         let sensors = ctx.slice_publisher(

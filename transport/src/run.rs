@@ -3,7 +3,7 @@
 //! Isolation between runs rests on two things: every service name starts with
 //! `swarm/{run_id}/` (see [`crate::names`]), and every file iceoryx2 creates
 //! lives under a per-run `global.prefix` (in `/dev/shm`) and a per-run root
-//! path (under `/dev/shm/iceoryx2/`). The second makes "delete everything this
+//! path (under `/dev/shm/iox2/`). The second makes "delete everything this
 //! run left behind" ([`crate::health::remove_run_files`]) a plain directory
 //! and prefix removal that cannot touch another run.
 //!
@@ -33,8 +33,9 @@ pub const RUN_ID_MAX_LEN: usize = 40;
 /// iceoryx2 creates and syncs several files there for every port. On the
 /// ext4 disk of these machines, opening an inbox publisher took 6–13 ms
 /// while 20 agents started (0.6–2.7 ms on tmpfs), and a 20-agent lockstep
-/// run ticked about a third slower.
-pub const RUNS_ROOT: &str = "/dev/shm/iceoryx2";
+/// run ticked about a third slower. As short as `/tmp/iceoryx2`, for the
+/// socket paths below.
+pub const RUNS_ROOT: &str = "/dev/shm/iox2";
 
 /// Where POSIX shared memory objects appear on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
@@ -264,8 +265,9 @@ pub fn init_iceoryx_logging() {
 /// - `cleanup_dead_nodes_on_open = false`: the default scans every node on
 ///   every service open, which made an N = 100 start 4.6x slower; dead nodes
 ///   are cleaned by [`crate::health::cleanup_dead_nodes`] (the launcher
-///   after a kill or a loss, and a restarted agent whose role a dead node
-///   still holds);
+///   after a kill it carries out, the world before it creates its ports,
+///   and a restarted agent, localizer or bridge whose single-writer slot a
+///   dead node still holds);
 /// - `node.cleanup_dead_nodes_on_creation = false` (default true): every
 ///   new node read all of the run's nodes, each a few files and a TOML
 ///   parse, so starting N processes cost O(N²); with 200 agents on 2 cores

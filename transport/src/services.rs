@@ -21,6 +21,7 @@
 //! | event | notifiers | listeners | nodes | max event id |
 //! |-------|----------:|----------:|------:|-------------:|
 //! | tick  | 1         | n + 1 + 2 | n + 4 | 2            |
+//! | frame-ready | 1   | 1 + 2     | 4     | 0            |
 //! | done  | n + 1 + 2 | 1 + 2     | n + 4 | n            |
 //!
 //! - Single-writer services allow one publisher, so a second process that

@@ -68,6 +68,12 @@ pub fn run(args: &Args) -> Result<()> {
                 continue;
             }
         };
+        if last_frame.is_some_and(|f| f >= announced) {
+            // Realtime: this tick's frame came in (and its fix went out)
+            // before its announcement was read.
+            ports.notify_done()?;
+            continue;
+        }
         // The world renders a tick's frame after announcing the tick, while
         // the agents step: wait for it (an older frame left over is skipped).
         let located = loop {

@@ -579,6 +579,7 @@ fn wind_down(
     mut cleaner: Cleaner,
     ctl_server: crate::ctl::Server,
     options: &RunOptions,
+    started: Instant,
 ) -> Option<Box<Summary>> {
     l.progress.clear();
     if options.progress && transport::logging::PROGRESS_LINE_SHOWN.swap(false, Ordering::Relaxed) {
@@ -604,7 +605,10 @@ fn wind_down(
     // Before the run's files go: it may be removing some of them.
     cleaner.cancel();
     drop(swarm);
-    l.world.summary
+    let mut summary = l.world.summary?;
+    // Read here: a `Ready` can still have been queued above.
+    summary.startup_wall_time_s = l.world.ready_at.map(|t| (t - started).as_secs_f64());
+    Some(summary)
 }
 
 /// Runs `scenario` as separate processes and returns its summary.
@@ -715,8 +719,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
             l.show_status_line();
         }
     }
-    let ready_at = l.world.ready_at;
-    let Some(mut summary) = wind_down(l, swarm, cleaner, server, options) else {
+    let Some(mut summary) = wind_down(l, swarm, cleaner, server, options, started) else {
         bail!(
             "the world ended without sending the run's results (its log is in {})",
             options.out.join("logs").display()
@@ -726,7 +729,6 @@ pub fn run(scenario: &Scenario, options: &RunOptions, interrupted: &AtomicBool) 
     summary.supervision = ends.supervisor.records().to_vec();
 
     summary.wall_time_s = started.elapsed().as_secs_f64();
-    summary.startup_wall_time_s = ready_at.map(|t| (t - started).as_secs_f64());
     summary.speed_x_realtime = summary.ticks as f64 * summary.dt / summary.wall_time_s.max(1e-9);
     Ok(*summary)
 }

@@ -90,6 +90,12 @@ pub fn run(args: &Args) -> Result<()> {
     let n = ids.len();
     let channel = Channel::open(args.control_fd)?;
     let cam = &scenario.camera;
+    // A run id used again after its launcher was killed: the dead world's
+    // node still holds the single-writer ports (sensors, frame, clock,
+    // tick), and new nodes do not clean up dead ones (`iceoryx_config`).
+    if let Err(e) = transport::cleanup_dead_nodes(&run_id) {
+        tracing::warn!("cannot clean up the run's dead nodes: {e}");
+    }
     let ports = WorldPorts::create(&run_id, &ids, cam.width_px, cam.height_px)?;
     wait_until_ready(
         &ports,
@@ -324,7 +330,8 @@ impl Driver<'_> {
         Ok(Flow::Continue)
     }
 
-    /// Publishes this tick's sensors and frame, and announces the tick.
+    /// Publishes this tick's sensors, announces the tick, then renders and
+    /// publishes its frame.
     fn publish(&mut self) -> Result<()> {
         let tick = self.host.tick();
         let sensors = self.host.sensors();
