@@ -1078,10 +1078,12 @@ pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result
 /// (`NAME.spare`) and swaps the two names in one step (`renameat2` with
 /// `RENAME_EXCHANGE`), so the spare then holds the previous version and is
 /// overwritten next time. After the first two writes no file is created or
-/// deleted: creating one a write, as [`write_atomically`] does, cost an
-/// agent about half a millisecond on ext4, every 20 ticks, on the tick's
-/// critical path. Where the file system cannot exchange names, each write
-/// is a [`write_atomically`].
+/// deleted. Creating one a write, as [`write_atomically`] does, allocates
+/// an inode on the disk each time, on the tick's critical path: in a
+/// 20-agent lockstep run, with the run directory on ext4, that made the
+/// ticks 5–20 % slower than with it on tmpfs (BENCHMARKS.md). Where the
+/// exchange fails (a file system or filter that refuses it), each write is
+/// a [`write_atomically`].
 ///
 /// A reader must not hold the file open across writes (it would read the
 /// spare being overwritten); a restarted agent reads its checkpoint after
@@ -1149,8 +1151,10 @@ impl RewrittenFile {
             }
             Err(e) => return Err(e),
         };
-        spare.set_len(0)?;
+        // Over the old bytes, then cut to length: truncating to zero first
+        // freed and reallocated the blocks on ext4 (a journal write).
         (&spare).write_all(bytes)?;
+        spare.set_len(bytes.len() as u64)?;
         let cwd = rustix::fs::CWD;
         let swapped = rustix::fs::renameat_with(
             cwd,
@@ -1246,6 +1250,11 @@ mod tests {
             std::fs::read(dir.join("agent-3.bin.spare")).unwrap(),
             vec![4u8; 14]
         );
+        // Shorter than what the spare held: nothing of it is left over.
+        for short in [b"abc", b"xyz"] {
+            file.write(short).unwrap();
+            assert_eq!(std::fs::read(&path).unwrap(), short);
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
