@@ -55,8 +55,9 @@ pub struct AgentPorts<S: PortService = Ipc> {
     /// Publishers into peers' inboxes, created on the first send to a peer.
     peers: HashMap<AgentId, Publisher<S, [f64], InboxHeader>>,
     /// Peers whose publisher could not be created, and when to try again:
-    /// creating one costs a millisecond or more, too much to repeat on every send while
-    /// a peer's inbox stays unreachable (e.g. its slots taken).
+    /// creating one costs a millisecond or more, too much to repeat on
+    /// every send while a peer's inbox stays unreachable (e.g. its slots
+    /// taken).
     unreachable: HashMap<AgentId, Instant>,
     command: Publisher<S, [WirePeerRow], CommandHeader>,
     dropped: AtomicU64,
