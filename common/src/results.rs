@@ -1140,16 +1140,15 @@ impl RewrittenFile {
         };
         let spare = match open(false) {
             Ok(f) if own_plain_file(&f) => f,
-            Ok(_) => {
+            // Other than a symlink (ELOOP) or a FIFO nobody reads (ENXIO).
+            Err(e) if !matches!(e.raw_os_error(), Some(libc::ELOOP | libc::ENXIO)) => {
+                return Err(e);
+            }
+            // Something planted there: replaced by a new file.
+            _ => {
                 std::fs::remove_file(&self.spare)?;
                 open(true)?
             }
-            // A symlink (ELOOP), a FIFO nobody reads (ENXIO).
-            Err(e) if matches!(e.raw_os_error(), Some(libc::ELOOP | libc::ENXIO)) => {
-                std::fs::remove_file(&self.spare)?;
-                open(true)?
-            }
-            Err(e) => return Err(e),
         };
         // Over the old bytes, then cut to length: truncating to zero first
         // freed and reallocated the blocks on ext4 (a journal write).

@@ -85,18 +85,26 @@ impl AgentPorts {
         ids: &[AgentId],
         wait: Duration,
     ) -> Result<Self, CreateError> {
-        retry_while_role_taken(
-            wait,
-            || Self::create(run, me, ids),
-            // A clean-up that fails shows as the role still taken.
-            || drop(crate::health::cleanup_dead_nodes(run)),
-        )
+        take_role(run, wait, || Self::create(run, me, ids))
     }
 }
 
 /// Pause between two attempts to take a role: creating the ports costs a few
 /// milliseconds, a node's clean-up tens.
 const ROLE_RETRY_PAUSE: Duration = Duration::from_millis(50);
+
+/// [`retry_while_role_taken`] for a process taking a role in `run`: dead
+/// nodes are cleaned up between attempts (a failed clean-up shows as the
+/// role still taken).
+pub(crate) fn take_role<T>(
+    run: &crate::RunId,
+    wait: Duration,
+    create: impl FnMut() -> Result<T, CreateError>,
+) -> Result<T, CreateError> {
+    retry_while_role_taken(wait, create, || {
+        drop(crate::health::cleanup_dead_nodes(run))
+    })
+}
 
 pub(crate) fn retry_while_role_taken<T>(
     wait: Duration,

@@ -57,11 +57,9 @@ impl LocalizerPorts {
         frame_height: u32,
         wait: std::time::Duration,
     ) -> Result<Self, CreateError> {
-        crate::agent::retry_while_role_taken(
-            wait,
-            || Self::create(run, ids, frame_width, frame_height),
-            || drop(crate::health::cleanup_dead_nodes(run)),
-        )
+        crate::agent::take_role(run, wait, || {
+            Self::create(run, ids, frame_width, frame_height)
+        })
     }
 }
 

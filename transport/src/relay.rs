@@ -363,30 +363,22 @@ impl StandIn {
     /// command slot: dead nodes are cleaned up and the slot asked for again,
     /// as a restarted agent does.
     fn create(run: &RunId, agent: AgentId, ids: &[AgentId]) -> Result<Self, CreateError> {
-        crate::agent::retry_while_role_taken(
-            ROLE_WAIT,
-            || {
-                let c = Ctx::new(run, names::agent_node(agent), ids)?;
-                let index = c.index_of(agent).expect("checked by check_split");
-                let done = c.notifier(&c.done()?, &names::done(run))?;
-                let command = c.slice_publisher(
-                    &c.command(agent)?,
-                    &names::command(run, agent),
-                    c.n(),
-                    None,
-                )?;
-                Ok(StandIn {
-                    ctx: c,
-                    agent,
-                    done_id: Done::Agent(index),
-                    done,
-                    command,
-                    peers: HashMap::new(),
-                    ready: false,
-                })
-            },
-            || drop(crate::health::cleanup_dead_nodes(run)),
-        )
+        crate::agent::take_role(run, ROLE_WAIT, || {
+            let c = Ctx::new(run, names::agent_node(agent), ids)?;
+            let index = c.index_of(agent).expect("checked by check_split");
+            let done = c.notifier(&c.done()?, &names::done(run))?;
+            let command =
+                c.slice_publisher(&c.command(agent)?, &names::command(run, agent), c.n(), None)?;
+            Ok(StandIn {
+                ctx: c,
+                agent,
+                done_id: Done::Agent(index),
+                done,
+                command,
+                peers: HashMap::new(),
+                ready: false,
+            })
+        })
     }
 }
 
@@ -899,11 +891,7 @@ impl AgentSide {
         // (sensors, fix, clock, tick), which its dead predecessor's node
         // still holds until it is cleaned up (new nodes do not clean up dead
         // ones: see `iceoryx_config`), by us between attempts or by anyone.
-        crate::agent::retry_while_role_taken(
-            ROLE_WAIT,
-            || Self::create_once(run, ids, remote),
-            || drop(crate::health::cleanup_dead_nodes(run)),
-        )
+        crate::agent::take_role(run, ROLE_WAIT, || Self::create_once(run, ids, remote))
     }
 
     fn create_once(run: &RunId, ids: &[AgentId], remote: &[AgentId]) -> Result<Self, CreateError> {
