@@ -110,12 +110,13 @@ fn record(run: &Run, path: &Path, frame_every: u64) -> Duration {
     start.elapsed()
 }
 
-/// Whether `back` is `written` as a recording keeps it: everything, the
-/// peer estimates only where `back` has them (keyframes).
+/// Whether `back` is `written` as a recording keeps it: everything (its
+/// robot states rounded), the peer estimates only where `back` has them
+/// (keyframes).
 fn same_but_peer_estimates(back: &[TickSnapshot], written: &[TickSnapshot]) -> bool {
     back.len() == written.len()
         && back.iter().zip(written).all(|(b, w)| {
-            let mut w = w.clone();
+            let mut w = swarm_recording::as_recorded(w);
             for (b, w) in b.agents.iter().zip(&mut w.agents) {
                 if let (Some(b), Some(w)) = (b, w) {
                     if b.peer_estimates.is_empty() {

@@ -6,8 +6,8 @@
 use foxglove::Encode;
 use foxglove::messages::{
     ArrowPrimitive, Color, CylinderPrimitive, FrameTransform, FrameTransforms, LinePrimitive, Log,
-    Point3, Pose, PoseInFrame, PosesInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate,
-    TextPrimitive, Timestamp, Vector3, line_primitive, log,
+    Point3, Pose, PoseInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate, TextPrimitive,
+    Timestamp, Vector3, line_primitive, log,
 };
 use schemars::{JsonSchema, Schema, SchemaGenerator, json_schema};
 use serde::Serialize;
@@ -133,14 +133,13 @@ pub(crate) struct TickEncoder {
 
 // Channel indices; the per-agent channels follow CAMERA in `agent_ids`
 // order, estimates first, then statuses, then LINKS and SNAPSHOT, then the
-// per-agent trust channels (added with format 3, so the others keep their
-// ids), then, when recorded, the per-agent sensor channels.
+// per-agent trust channels, then, when recorded, the per-agent sensor
+// channels.
 const TF: usize = 0;
-const TRUTH: usize = 1;
-const SCENE: usize = 2;
-const EVENTS: usize = 3;
-const CAMERA: usize = 4;
-const ESTIMATES: usize = 5;
+const SCENE: usize = 1;
+const EVENTS: usize = 2;
+const CAMERA: usize = 3;
+const ESTIMATES: usize = 4;
 
 impl TickEncoder {
     /// `keyframe_every` and `sensors`: see [`RecordOptions`](crate::RecordOptions).
@@ -255,7 +254,7 @@ impl TickEncoder {
         Ok(&self.messages)
     }
 
-    /// Every channel's message of one tick, the lossless snapshot last.
+    /// Every channel's message of one tick, the snapshot last.
     pub fn tick(&mut self, snap: &TickSnapshot) -> Result<&Messages, EncodeError> {
         let n = self.ids.len();
         if snap.truth.len() != n || snap.agents.len() != n {
@@ -291,13 +290,6 @@ impl TickEncoder {
                 .collect(),
         };
         self.messages.push_proto(TF, &transforms)?;
-
-        let truth = PosesInFrame {
-            timestamp: stamp,
-            frame_id: WORLD_FRAME.into(),
-            poses: snap.truth.iter().map(pose).collect(),
-        };
-        self.messages.push_proto(TRUTH, &truth)?;
 
         for i in 0..n {
             let Some(agent) = &snap.agents[i] else {
@@ -491,7 +483,6 @@ fn channel_specs(ids: &[AgentId], sensors: bool) -> Vec<ChannelSpec> {
     };
     let mut specs = vec![
         proto::<FrameTransforms>("/tf"),
-        proto::<PosesInFrame>("/truth"),
         proto::<SceneUpdate>("/scene"),
         proto::<Log>("/events"),
         proto::<RawImage>("/camera"),
@@ -562,23 +553,62 @@ pub(crate) fn timestamp(ns: u64) -> Timestamp {
     Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
 }
 
-/// What the protobuf viewer channels' poses are rounded to: 2⁻²⁰ (about
-/// 1 µm; recording/README.md, "Precision").
-pub const VIEWER_RESOLUTION: f64 = 1.0 / (1u64 << 20) as f64;
+/// What poses are rounded to in the recording, the snapshot's and the
+/// viewer channels': 2⁻²⁰ (about 1 µm and 1 µrad; recording/README.md,
+/// "Precision").
+pub const POSE_RESOLUTION: f64 = 1.0 / (1u64 << 20) as f64;
 
-/// `x` rounded to a multiple of [`VIEWER_RESOLUTION`]. Below 32 in
-/// magnitude (every position and quaternion component in an arena) such
-/// an f64 has its low 28 mantissa bits zero, which zstd stores in about
-/// 40 % of the bytes of an exact one; exact values are in the snapshot.
+/// `x` rounded to a multiple of [`POSE_RESOLUTION`], as the snapshot holds
+/// a pose's components (format 5). Below 32 in magnitude (every position,
+/// heading and speed in an arena) such an f64 has its low 28 mantissa bits
+/// zero, which zstd stores in about half the bytes of an exact one.
 /// Values of 2³² or more (a diverged estimate), infinities and NaN pass
-/// unchanged, and −0 comes out as 0.
-pub fn for_viewers(x: f64) -> f64 {
+/// unchanged; a zero keeps its sign.
+pub fn to_pose_resolution(x: f64) -> f64 {
     if x.is_nan() || x.abs() >= 4294967296.0 {
         return x;
     }
-    // Exact operations (a power of two) but for the rounding; + 0.0 turns
-    // a rounded −0 into 0.
-    (x / VIEWER_RESOLUTION).round() * VIEWER_RESOLUTION + 0.0
+    // Exact operations (a power of two) but for the rounding.
+    (x / POSE_RESOLUTION).round() * POSE_RESOLUTION
+}
+
+/// A robot state as the snapshot records it: every component through
+/// [`to_pose_resolution`].
+pub fn recorded_state(s: &RobotState) -> RobotState {
+    let RobotState {
+        x,
+        y,
+        theta,
+        v,
+        omega,
+    } = *s;
+    RobotState {
+        x: to_pose_resolution(x),
+        y: to_pose_resolution(y),
+        theta: to_pose_resolution(theta),
+        v: to_pose_resolution(v),
+        omega: to_pose_resolution(omega),
+    }
+}
+
+/// `snap` as a recording holds it (and [`read`](crate::read) gives it
+/// back, peer estimates at keyframes): every robot state through
+/// [`recorded_state`], the rest as it is.
+pub fn as_recorded(snap: &TickSnapshot) -> TickSnapshot {
+    let states = |s: &[RobotState]| -> Vec<RobotState> { s.iter().map(recorded_state).collect() };
+    let mut out = snap.clone();
+    out.truth = states(&snap.truth);
+    for a in out.agents.iter_mut().flatten() {
+        a.estimate = recorded_state(&a.estimate);
+        a.peer_estimates = states(&a.peer_estimates);
+    }
+    out
+}
+
+/// `x` for the protobuf viewer channels: [`to_pose_resolution`], and −0
+/// comes out as 0.
+pub fn for_viewers(x: f64) -> f64 {
+    to_pose_resolution(x) + 0.0
 }
 
 /// `x` rounded to 6 decimals, for the JSON status: a short number in the
@@ -864,9 +894,9 @@ mod tests {
             -1234.5678,
         ] {
             let r = for_viewers(x);
-            let steps = r / VIEWER_RESOLUTION;
+            let steps = r / POSE_RESOLUTION;
             assert_eq!(steps, steps.round(), "{x}");
-            assert!((r - x).abs() <= VIEWER_RESOLUTION / 2.0, "{x}");
+            assert!((r - x).abs() <= POSE_RESOLUTION / 2.0, "{x}");
             if x.abs() < 32.0 {
                 assert_eq!(r.to_bits() & low_bits, 0, "{x}");
             }

@@ -1,5 +1,5 @@
 //! A run's `recording.mcap`: written tick by tick by [`Recorder`], read back
-//! losslessly by [`read`] (for `swarm report`) and [`read_info`] (for
+//! by [`read`] (for `swarm report`) and [`read_info`] (for
 //! `swarm sim --from`); [`read_sensors`] reads the agents' inputs when the
 //! run recorded them (`--record-sensors`).
 //!
@@ -8,9 +8,12 @@
 //! itself reads the `swarm` metadata record, the `/swarm/snapshot`
 //! channel and, when asked, `/agent/ID/sensors`. The snapshot carries every
 //! [`TickSnapshot`](swarm_common::snapshot::TickSnapshot) bit for bit,
-//! except that an agent's peer estimates are kept only at its keyframes
-//! (every [`RecordOptions::keyframe_every`] ticks). Every channel, schema
-//! and metadata key is listed in `recording/README.md`.
+//! except that its robot states (the truth, each agent's estimate and peer
+//! estimates) are rounded to [`POSE_RESOLUTION`] ([`recorded_state`]; the
+//! exact run is `swarm sim --from` away) and an agent's peer estimates are
+//! kept only at its keyframes (every [`RecordOptions::keyframe_every`]
+//! ticks). Every channel, schema and metadata key is listed in
+//! `recording/README.md`.
 //!
 //! The same channels can be served live to Foxglove (its WebSocket
 //! protocol) by the same [`Recorder`], from the same bytes.
@@ -27,8 +30,8 @@ mod snapshot;
 mod writer;
 
 pub use encode::{
-    AGENT_TOPICS_PER_TICK, STATUS_ROWS_MAX_AGENTS, VIEWER_RESOLUTION, agent_topic_every, for_json,
-    for_viewers,
+    AGENT_TOPICS_PER_TICK, POSE_RESOLUTION, STATUS_ROWS_MAX_AGENTS, agent_topic_every, as_recorded,
+    for_json, for_viewers, recorded_state, to_pose_resolution,
 };
 pub use error::RecordingError;
 pub use reader::{Recording, SensorSample, read, read_info, read_sensors};
@@ -42,14 +45,21 @@ pub const METADATA_NAME: &str = "swarm";
 pub const RECORDING_FILE: &str = "recording.mcap";
 
 /// Version of the layout described in `recording/README.md`; bumped when a
-/// reader of the old layout could no longer read a new file. Format 3
+/// reader of the old layout could no longer read a new file, or would take
+/// its values for what they are not. Format 3
 /// writes the snapshot's O(N) per-agent rows whole only at keyframes and
 /// their changed entries in between (see `snapshot.rs`); format 4 writes
 /// the predictability entries that took eq 180's decay by index only,
 /// rounds the viewer channels' poses and writes a large swarm's per-agent
-/// channels in turn (recording/README.md). [`read`] still
-/// reads format 1 to 3 files.
-pub const FORMAT_VERSION: &str = "4";
+/// channels in turn (recording/README.md); format 5 rounds the
+/// snapshot's robot states too, writes an agent's counters between its
+/// keyframes as differences and drops `/truth` (the poses of `/tf`).
+/// [`read`] still reads format 1 to 4 files.
+pub const FORMAT_VERSION: &str = "5";
+
+/// An older layout, still read: the snapshot's robot states exact, its
+/// counters whole in every message.
+const FORMAT_VERSION_4: &str = "4";
 
 /// An older layout, still read: every decayed predictability entry written
 /// with its value (a format-4 snapshot without decayed entries).
@@ -74,7 +84,7 @@ pub fn default_keyframe_every(n_agents: usize) -> u64 {
     MIN_KEYFRAME_EVERY.max(2 * n_agents as u64)
 }
 
-/// Topic of the lossless per-tick snapshot.
+/// Topic of the per-tick snapshot (exact but for its rounded robot states).
 pub const SNAPSHOT_TOPIC: &str = "/swarm/snapshot";
 
 /// Message encoding of [`SNAPSHOT_TOPIC`]: the snapshot serialised with serde

@@ -3,8 +3,8 @@
 use crate::error::RecordingError;
 use crate::snapshot::RowReader;
 use crate::{
-    FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, FORMAT_VERSION_3, METADATA_NAME,
-    SNAPSHOT_ENCODING, SNAPSHOT_TOPIC,
+    FORMAT_VERSION, FORMAT_VERSION_1, FORMAT_VERSION_2, FORMAT_VERSION_3, FORMAT_VERSION_4,
+    METADATA_NAME, SNAPSHOT_ENCODING, SNAPSHOT_TOPIC,
 };
 use mcap::parse_record;
 use mcap::records::{Metadata, Record};
@@ -262,6 +262,7 @@ fn parse_metadata(path: &Path, m: &Metadata) -> Result<RunInfo, RecordingError> 
     let format = m.metadata.get("format").map(String::as_str).unwrap_or("");
     if ![
         FORMAT_VERSION,
+        FORMAT_VERSION_4,
         FORMAT_VERSION_3,
         FORMAT_VERSION_2,
         FORMAT_VERSION_1,

@@ -1,4 +1,4 @@
-//! The `/swarm/snapshot` message layout (format 4; formats 2 and 3 still read).
+//! The `/swarm/snapshot` message layout (format 5; formats 2 to 4 still read).
 //!
 //! CBOR through serde, with the field names of [`TickSnapshot`] and
 //! [`AgentSnapshot`]. Each agent's O(N) rows (`trust`, `predictability`,
@@ -18,7 +18,11 @@
 //! peers a tick; every other entry above −1 decays), written without their
 //! values. [`RowReader`] rebuilds the full trust and predictability rows
 //! of every tick exactly; a read-back agent's `peer_estimates` is empty on
-//! its ticks without a keyframe.
+//! its ticks without a keyframe. Format 5 rounds the robot states (truth,
+//! estimate, peer estimates) with [`recorded_state`] (an exact f64
+//! position is nearly incompressible, and at 200 robots those states were
+//! a third of the file), and writes an agent's counters whole only at its
+//! keyframes and otherwise as differences (`counters_delta`).
 //!
 //! A format-2 message is a format-3 keyframe without the `keyframe` field,
 //! so both decode through the same mirror structs. The mirror structs below
@@ -33,6 +37,8 @@ use swarm_common::scenario::Target;
 use swarm_common::snapshot::{AgentSnapshot, TickSnapshot};
 use swarm_common::{AgentId, RobotState};
 
+use crate::encode::{recorded_state, to_pose_resolution};
+
 /// CBOR tag of a typed array of little-endian binary64 (RFC 8746).
 const F64_LE: u64 = 86;
 
@@ -42,11 +48,13 @@ const U32_LE: u64 = 70;
 /// Floats per robot state in `peer_estimates`.
 const STATE_LEN: usize = 5;
 
-/// One agent's trust and predictability rows as last written or read.
+/// One agent's trust and predictability rows and counters as last
+/// written or read.
 #[derive(Clone, Debug, Default, PartialEq)]
 struct Rows {
     trust: Vec<f64>,
     predictability: Vec<f64>,
+    counters: AgentCounters,
 }
 
 /// What the writer remembers between ticks: each agent's rows as last
@@ -122,11 +130,13 @@ impl RowMemory {
                 (Some(a), Some(rows)) => {
                     rows.trust.clone_from(&a.trust);
                     rows.predictability.clone_from(&a.predictability);
+                    rows.counters = a.counters;
                 }
                 (Some(a), last) => {
                     *last = Some(Rows {
                         trust: a.trust.clone(),
                         predictability: a.predictability.clone(),
+                        counters: a.counters,
                     })
                 }
             }
@@ -163,7 +173,7 @@ pub(crate) fn encode(
     let wire = TickOut {
         tick: *tick,
         time_s: *time_s,
-        truth,
+        truth: RecordedStates(truth),
         agents: agents
             .iter()
             .enumerate()
@@ -232,7 +242,7 @@ pub(crate) fn decode(data: &[u8], rows: &mut RowReader) -> Result<TickSnapshot, 
 struct TickOut<'a> {
     tick: u64,
     time_s: f64,
-    truth: &'a [RobotState],
+    truth: RecordedStates<'a>,
     agents: Vec<Option<AgentOut<'a>>>,
     events: &'a [EventRecord],
     contacts: &'a [(AgentId, AgentId)],
@@ -248,10 +258,19 @@ struct TickIn {
     contacts: Vec<(AgentId, AgentId)>,
 }
 
+/// States written as [`recorded_state`] gives them, without a copy.
+struct RecordedStates<'a>(&'a [RobotState]);
+
+impl Serialize for RecordedStates<'_> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_seq(self.0.iter().map(recorded_state))
+    }
+}
+
 #[derive(Serialize)]
 struct AgentOut<'a> {
     mode: &'a Option<String>,
-    estimate: &'a RobotState,
+    estimate: RobotState,
     hops: u32,
     /// Full rows and peer estimates; otherwise changes only.
     keyframe: bool,
@@ -271,7 +290,13 @@ struct AgentOut<'a> {
     peer_estimates: Option<F64Array>,
     asked: &'a [AgentId],
     sent_to: &'a [AgentId],
-    counters: &'a AgentCounters,
+    /// Whole at a keyframe.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    counters: Option<&'a AgentCounters>,
+    /// Otherwise each counter's difference from the agent's previous
+    /// message, modulo 2⁶⁴ (format 5): a few counts a tick, one byte each.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    counters_delta: Option<[u64; AgentCounters::COUNT]>,
 }
 
 impl<'a> AgentOut<'a> {
@@ -282,7 +307,8 @@ impl<'a> AgentOut<'a> {
             peer_estimates: Some(F64Array::from_iter(
                 a.peer_estimates
                     .iter()
-                    .flat_map(|s| [s.x, s.y, s.theta, s.v, s.omega]),
+                    .flat_map(|s| [s.x, s.y, s.theta, s.v, s.omega])
+                    .map(to_pose_resolution),
             )),
             ..AgentOut::keyframe_fields(a)
         }
@@ -305,6 +331,8 @@ impl<'a> AgentOut<'a> {
             predictability_decay: any_decayed.then_some(decay),
             peer_estimates: None,
             keyframe: false,
+            counters: None,
+            counters_delta: Some(counters_delta(&last.counters, &a.counters)),
             ..AgentOut::keyframe_fields(a)
         }
     }
@@ -327,7 +355,7 @@ impl<'a> AgentOut<'a> {
         } = a;
         AgentOut {
             mode,
-            estimate,
+            estimate: recorded_state(estimate),
             hops: *hops,
             keyframe: true,
             trust: TypedArray(Vec::new()),
@@ -339,9 +367,19 @@ impl<'a> AgentOut<'a> {
             peer_estimates: None,
             asked,
             sent_to,
-            counters,
+            counters: Some(counters),
+            counters_delta: None,
         }
     }
+}
+
+/// `new − old` per counter, modulo 2⁶⁴ (a restart's reset included).
+fn counters_delta(old: &AgentCounters, new: &AgentCounters) -> [u64; AgentCounters::COUNT] {
+    let (old, mut new) = (old.to_array(), new.to_array());
+    for (n, o) in new.iter_mut().zip(old) {
+        *n = n.wrapping_sub(o);
+    }
+    new
 }
 
 /// A predictability entry after eq 180's step without data, as the agent
@@ -412,7 +450,11 @@ struct AgentIn {
     peer_estimates: Option<F64Array>,
     asked: Vec<AgentId>,
     sent_to: Vec<AgentId>,
-    counters: AgentCounters,
+    /// Absent from format-5 changes.
+    #[serde(default)]
+    counters: Option<AgentCounters>,
+    #[serde(default)]
+    counters_delta: Option<Vec<u64>>,
 }
 
 impl AgentIn {
@@ -424,15 +466,20 @@ impl AgentIn {
                 || self.predictability_at.is_some()
                 || self.predictability_decayed_at.is_some()
                 || self.predictability_decay.is_some()
+                || self.counters_delta.is_some()
             {
                 return Err("a keyframe with row changes".into());
             }
             if self.peer_estimates.is_none() {
                 return Err("a keyframe without peer estimates".into());
             }
+            let Some(counters) = self.counters else {
+                return Err("a keyframe without counters".into());
+            };
             Rows {
                 trust: self.trust.to_f64s("trust")?,
                 predictability: self.predictability.to_f64s("predictability")?,
+                counters,
             }
         } else {
             let Some(mut rows) = last.take() else {
@@ -460,6 +507,12 @@ impl AgentIn {
                 (Some(at), Some(decay)) => apply_decay(&mut rows.predictability, &at, decay, &set)?,
                 _ => return Err("decayed predictability without its step or indices".into()),
             }
+            // Whole counters in a change: formats 3 and 4.
+            rows.counters = match (self.counters, self.counters_delta) {
+                (Some(counters), None) => counters,
+                (None, Some(delta)) => add_delta(&rows.counters, &delta)?,
+                _ => return Err("changes need either counters or their delta".into()),
+            };
             rows
         };
         let peers = match self.peer_estimates {
@@ -490,11 +543,27 @@ impl AgentIn {
                 .collect(),
             asked: self.asked,
             sent_to: self.sent_to,
-            counters: self.counters,
+            counters: rows.counters,
         };
         *last = Some(rows);
         Ok(snapshot)
     }
+}
+
+/// `old + delta` per counter, modulo 2⁶⁴ (undoes [`counters_delta`]).
+fn add_delta(old: &AgentCounters, delta: &[u64]) -> Result<AgentCounters, String> {
+    let mut sum = old.to_array();
+    if delta.len() != sum.len() {
+        return Err(format!(
+            "{} counter deltas for {} counters",
+            delta.len(),
+            sum.len()
+        ));
+    }
+    for (s, d) in sum.iter_mut().zip(delta) {
+        *s = s.wrapping_add(*d);
+    }
+    Ok(AgentCounters::from_array(sum))
 }
 
 /// Sets `row[at[k]] = values[k]` for every k.
@@ -748,19 +817,6 @@ mod tests {
     fn decayed_entries_are_written_by_their_index_only() {
         // Agent index 0 at tick 4 (no keyframe): entry 1 decayed, nothing
         // else in its predictability row changed.
-        let agent_0 = |bytes: &[u8]| -> Vec<(String, ciborium::Value)> {
-            let tick: ciborium::Value = ciborium::from_reader(bytes).unwrap();
-            let agents = tick.into_map().unwrap().into_iter();
-            let (_, agents) = agents
-                .into_iter()
-                .find(|(k, _)| k.as_text() == Some("agents"))
-                .unwrap();
-            let first = agents.into_array().unwrap().remove(0).into_map().unwrap();
-            first
-                .into_iter()
-                .map(|(k, v)| (k.into_text().unwrap(), v))
-                .collect()
-        };
         let field = |fields: &[(String, ciborium::Value)], name: &str| {
             fields
                 .iter()
@@ -814,13 +870,119 @@ mod tests {
             peer_estimates: keyframe.then(|| TypedArray(Vec::new())),
             asked: Vec::new(),
             sent_to: Vec::new(),
-            counters: AgentCounters::default(),
+            counters: Some(AgentCounters::default()),
+            counters_delta: None,
         };
         let mut last = Some(Rows {
             trust: Vec::new(),
             predictability: vec![0.5; 3],
+            counters: AgentCounters::default(),
         });
         message.into_snapshot(&mut last).map(|a| a.predictability)
+    }
+
+    /// The fields of the first agent of an encoded tick.
+    fn agent_0(bytes: &[u8]) -> Vec<(String, ciborium::Value)> {
+        let tick: ciborium::Value = ciborium::from_reader(bytes).unwrap();
+        let agents = tick.into_map().unwrap().into_iter();
+        let (_, agents) = agents
+            .into_iter()
+            .find(|(k, _)| k.as_text() == Some("agents"))
+            .unwrap();
+        let first = agents.into_array().unwrap().remove(0).into_map().unwrap();
+        first
+            .into_iter()
+            .map(|(k, v)| (k.into_text().unwrap(), v))
+            .collect()
+    }
+
+    #[test]
+    fn counters_between_keyframes_are_their_differences() {
+        let ids = [1, 2, 3];
+        let mut memory = RowMemory::new(&ids, 100, 0.0);
+        let mut reader = RowReader::default();
+        let mut counters = AgentCounters {
+            states_sent: 7,
+            ekf_errors: u64::MAX,
+            ..Default::default()
+        };
+        for t in 0..4 {
+            let mut snap = tick(t);
+            // One up, one wrapping past 2⁶⁴, and a reset at tick 3.
+            counters.states_sent += 2;
+            counters.ekf_errors = counters.ekf_errors.wrapping_add(1);
+            if t == 3 {
+                counters = AgentCounters::default();
+            }
+            for a in snap.agents.iter_mut().flatten() {
+                a.counters = counters;
+            }
+            let mut out = Vec::new();
+            encode(&snap, &mut memory, &mut out).unwrap();
+            let agent = agent_0(&out);
+            let field = |name: &str| agent.iter().find(|(k, _)| k == name).map(|(_, v)| v);
+            assert_eq!(field("counters").is_some(), t == 0, "tick {t}");
+            if t > 0 {
+                // Small differences, and the wrap and the reset as such.
+                let delta: Vec<u64> = field("counters_delta")
+                    .unwrap()
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| u64::try_from(v.as_integer().unwrap()).unwrap())
+                    .collect();
+                let mut want = [0; AgentCounters::COUNT];
+                if t < 3 {
+                    want[0] = 2;
+                    want[8] = 1;
+                } else {
+                    want[0] = 0u64.wrapping_sub(7 + 2 * 3);
+                    want[8] = 0u64.wrapping_sub(2);
+                }
+                assert_eq!(delta, want, "tick {t}");
+            }
+            let back = decode(&out, &mut reader).unwrap();
+            for a in back.agents.iter().flatten() {
+                assert_eq!(a.counters, counters, "tick {t}");
+            }
+        }
+        // A change with neither is refused, and one with both.
+        for (counters, counters_delta) in [
+            (None, None),
+            (
+                Some(AgentCounters::default()),
+                Some(vec![0; AgentCounters::COUNT]),
+            ),
+        ] {
+            let message = AgentIn {
+                counters,
+                counters_delta,
+                ..changes_in()
+            };
+            let mut last = Some(Rows::default());
+            assert!(message.into_snapshot(&mut last).is_err());
+        }
+    }
+
+    /// An empty change of an agent, counters unchanged.
+    fn changes_in() -> AgentIn {
+        AgentIn {
+            mode: None,
+            estimate: RobotState::default(),
+            hops: 0,
+            keyframe: false,
+            trust: TypedArray(Vec::new()),
+            trust_at: Some(TypedArray(Vec::new())),
+            predictability: TypedArray(Vec::new()),
+            predictability_at: Some(TypedArray(Vec::new())),
+            predictability_decayed_at: None,
+            predictability_decay: None,
+            peer_estimates: None,
+            asked: Vec::new(),
+            sent_to: Vec::new(),
+            counters: None,
+            counters_delta: Some(vec![0; AgentCounters::COUNT]),
+        }
     }
 
     #[test]

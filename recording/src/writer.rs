@@ -183,7 +183,7 @@ impl Recorder {
         send(&mut self.file, &self.live, messages)
     }
 
-    /// Records one tick: the lossless snapshot and every viewer channel.
+    /// Records one tick: the snapshot and every viewer channel.
     pub fn record(&mut self, snap: &TickSnapshot) -> Result<(), RecordingError> {
         let messages = match self.encoder.tick(snap) {
             Ok(messages) => messages,

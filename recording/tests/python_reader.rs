@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 use swarm_common::snapshot::FrameView;
-use swarm_recording::{RecordOptions, Recorder, VIEWER_RESOLUTION, for_viewers};
+use swarm_recording::{POSE_RESOLUTION, RecordOptions, Recorder, for_viewers};
 
 const TICKS: u64 = 20;
 const FRAME_EVERY: u64 = 4;
@@ -105,7 +105,6 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
         .collect();
     let mut expected = vec![
         ("/tf", Some("foxglove.FrameTransforms"), "protobuf"),
-        ("/truth", Some("foxglove.PosesInFrame"), "protobuf"),
         ("/scene", Some("foxglove.SceneUpdate"), "protobuf"),
         ("/events", Some("foxglove.Log"), "protobuf"),
         ("/camera", Some("foxglove.RawImage"), "protobuf"),
@@ -159,7 +158,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
         t
     };
     let all: Vec<u64> = (0..TICKS).collect();
-    for topic in ["/tf", "/truth", "/scene", "/links", "/swarm/snapshot"] {
+    for topic in ["/tf", "/scene", "/links", "/swarm/snapshot"] {
         assert_eq!(ticks_of(topic), all, "{topic}");
     }
     let alive = |i: usize| -> Vec<u64> {
@@ -196,18 +195,19 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
         .collect();
     assert_eq!(ticks_of("/events"), event_ticks);
 
-    // Decoded truth poses equal the ground truth written.
+    // Decoded /tf transforms are the ground truth written, world → robot.
     let truth = report["truth"].as_array().unwrap();
     assert_eq!(truth.len(), TICKS as usize);
     for msg in truth {
         let tick = tick_of(&msg["log_time"]);
-        assert_eq!(msg["timestamp"], msg["log_time"]);
         assert_eq!(msg["publish_time"], msg["log_time"]);
-        assert_eq!(msg["frame_id"], "world");
-        let poses = msg["poses"].as_array().unwrap();
+        let poses = msg["transforms"].as_array().unwrap();
         let want = &snaps[tick as usize].truth;
         assert_eq!(poses.len(), want.len());
-        for (p, s) in poses.iter().zip(want) {
+        for ((p, s), id) in poses.iter().zip(want).zip(&ids) {
+            assert_eq!(p["timestamp"], msg["log_time"]);
+            assert_eq!(p["parent_frame_id"], "world");
+            assert_eq!(p["child_frame_id"], format!("robot_{id}"));
             // Positions are rounded to the viewer resolution, exactly.
             assert_eq!(
                 p["x"].as_f64().unwrap().to_bits(),
@@ -219,7 +219,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
                 for_viewers(s.y).to_bits(),
                 "tick {tick}"
             );
-            assert!((p["x"].as_f64().unwrap() - s.x).abs() <= VIEWER_RESOLUTION / 2.0);
+            assert!((p["x"].as_f64().unwrap() - s.x).abs() <= POSE_RESOLUTION / 2.0);
             assert_eq!(p["z"].as_f64().unwrap(), 0.0);
             // Heading goes through a quaternion whose components are
             // rounded: within a few times the resolution.
@@ -227,7 +227,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
             let d = (yaw - s.theta + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
                 - std::f64::consts::PI;
             assert!(
-                d.abs() < 4.0 * VIEWER_RESOLUTION,
+                d.abs() < 4.0 * POSE_RESOLUTION,
                 "tick {tick}: yaw {yaw} vs θ {}",
                 s.theta
             );
@@ -299,7 +299,7 @@ fn an_independent_reader_sees_the_channels_poses_and_metadata() {
     let meta = &report["metadata"]["swarm"];
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["mode"], "sim");
-    assert_eq!(meta["format"], "4");
+    assert_eq!(meta["format"], "5");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
     let scenario: swarm_common::scenario::Scenario =
         toml::from_str(meta["scenario_toml"].as_str().unwrap()).unwrap();

@@ -6,8 +6,8 @@
 
 Prints one JSON object: header, channels (topic, schema name and encoding,
 message encoding, message count, count from the summary statistics),
-metadata records, the decoded poses of /truth and /agent/*/estimate per
-message, the /events log lines, the /camera image headers with a byte sum,
+metadata records, the decoded true poses of /tf and the poses of
+/agent/*/estimate per message, the /events log lines, the /camera image headers with a byte sum,
 and the decoded JSON of /links and /agent/*/status.
 
 Exit status 3 means the Python packages are missing (the message says how to
@@ -36,6 +36,23 @@ def pose(p):
         "x": p.position.x,
         "y": p.position.y,
         "z": p.position.z,
+        "qx": q.x,
+        "qy": q.y,
+        "qz": q.z,
+        "qw": q.w,
+        "yaw": 2.0 * math.atan2(q.z, q.w),
+    }
+
+
+def transform(t):
+    q = t.rotation
+    return {
+        "timestamp": stamp_ns(t.timestamp),
+        "parent_frame_id": t.parent_frame_id,
+        "child_frame_id": t.child_frame_id,
+        "x": t.translation.x,
+        "y": t.translation.y,
+        "z": t.translation.z,
         "qx": q.x,
         "qy": q.y,
         "qz": q.z,
@@ -98,10 +115,8 @@ def main(path):
                 continue
             topic = channel.topic
             entry = {"log_time": message.log_time, "publish_time": message.publish_time}
-            if topic == "/truth":
-                entry["timestamp"] = stamp_ns(msg.timestamp)
-                entry["frame_id"] = msg.frame_id
-                entry["poses"] = [pose(p) for p in msg.poses]
+            if topic == "/tf":
+                entry["transforms"] = [transform(t) for t in msg.transforms]
                 truth.append(entry)
             elif topic.startswith("/agent/") and topic.endswith("/estimate"):
                 entry["frame_id"] = msg.frame_id

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use swarm_common::scenario::Scenario;
 use swarm_common::snapshot::{FrameView, RunInfo, TickSnapshot};
-use swarm_recording::{RecordOptions, Recorder, RecordingError, read, read_info};
+use swarm_recording::{POSE_RESOLUTION, RecordOptions, Recorder, RecordingError, read, read_info};
 
 const TICKS: u64 = 12;
 const W: u32 = 32;
@@ -44,7 +44,8 @@ fn tmp(name: &str) -> TmpFile {
 }
 
 /// Writes `ticks` ticks (with a frame offered on every tick) and returns
-/// the recorder unfinished.
+/// the recorder unfinished, with the snapshots as the file holds them
+/// (robot states rounded).
 fn write_ticks(
     path: &Path,
     info: &RunInfo,
@@ -66,7 +67,7 @@ fn write_ticks(
         .unwrap();
         let snap = common::snapshot(info, tick);
         rec.record(&snap).unwrap();
-        snaps.push(snap);
+        snaps.push(swarm_recording::as_recorded(&snap));
     }
     (rec, snaps)
 }
@@ -131,11 +132,33 @@ fn read_gives_back_exactly_what_was_written() {
     assert!(back.ticks[0].truth[0].v.is_sign_negative());
     assert_eq!(read_info(&path).unwrap(), info);
 
+    // The states were rounded to the resolution, no further.
+    let exact: Vec<TickSnapshot> = (0..TICKS).map(|t| common::snapshot(&info, t)).collect();
+    let states = |s: &TickSnapshot| {
+        let mut all = s.truth.clone();
+        for a in s.agents.iter().flatten() {
+            all.push(a.estimate);
+            all.extend(&a.peer_estimates);
+        }
+        all.into_iter()
+            .flat_map(|r| [r.x, r.y, r.theta, r.v, r.omega])
+            .collect::<Vec<f64>>()
+    };
+    let mut rounded = 0;
+    for (b, w) in back.ticks.iter().zip(&exact) {
+        for (b, w) in states(b).into_iter().zip(states(w)) {
+            assert!((b - w).abs() <= POSE_RESOLUTION / 2.0, "{b} for {w}");
+            assert_eq!(b / POSE_RESOLUTION, (b / POSE_RESOLUTION).round(), "{b}");
+            rounded += usize::from(b != w);
+        }
+    }
+    assert!(rounded > 0, "the test data has states off the resolution");
+
     // The TOML and JSON in the metadata each reproduce the scenario.
     let meta = swarm_metadata(&path);
     let from_toml: Scenario = toml::from_str(&meta["scenario_toml"]).unwrap();
     assert_eq!(from_toml, info.scenario);
-    assert_eq!(meta["format"], "4");
+    assert_eq!(meta["format"], "5");
     assert_eq!(meta["run_id"], "test-run");
     assert_eq!(meta["agent_ids"], "[1,2,3]");
 }

@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use swarm_common::results::AgentCounters;
-use swarm_recording::for_viewers;
+use swarm_recording::{POSE_RESOLUTION, for_viewers};
 use swarm_tests::{Scratch, assert_nothing_left, binary, unique_run_id, wait_for};
 
 /// A process of the test, ended by pid if the test fails before it exits.
@@ -231,7 +231,6 @@ fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
     // The channels and schemas of recording/README.md, nothing else.
     let mut expected: BTreeSet<(String, &str, &str)> = [
         ("/tf", "protobuf", "foxglove.FrameTransforms"),
-        ("/truth", "protobuf", "foxglove.PosesInFrame"),
         ("/scene", "protobuf", "foxglove.SceneUpdate"),
         ("/events", "protobuf", "foxglove.Log"),
         ("/camera", "protobuf", "foxglove.RawImage"),
@@ -302,7 +301,7 @@ fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
     // start one by one, the agents' own channels among them, which a
     // loaded machine may reach a tick later; the server's stop may cut
     // the last tick short).
-    let per_tick = ["/tf", "/truth", "/scene", "/links", "/swarm/snapshot"];
+    let per_tick = ["/tf", "/scene", "/links", "/swarm/snapshot"];
     let agent_topics: Vec<String> = ids
         .iter()
         .flat_map(|id| {
@@ -345,24 +344,23 @@ fn check_live(report: &std::process::Output, out: &std::path::Path) -> Live {
     };
     let file: BTreeMap<u64, _> = recording.ticks.iter().map(|s| (s.tick, s)).collect();
 
-    // Poses equal to the file's exact ones, rounded for viewers.
-    for (tick, m) in window("/truth") {
-        let poses = m["msg"]["poses"].as_array().unwrap();
+    // True poses equal to the file's (both rounded to the resolution; the
+    // heading goes through a rounded quaternion of the exact one).
+    for (tick, m) in window("/tf") {
+        let transforms = m["msg"]["transforms"].as_array().unwrap();
         let truth = &file[&tick].truth;
-        assert_eq!(poses.len(), truth.len());
-        for (p, s) in poses.iter().zip(truth) {
-            assert_eq!(
-                num(&p["position"]["x"]),
-                for_viewers(s.x),
-                "x at tick {tick}"
+        assert_eq!(transforms.len(), truth.len());
+        for ((t, s), id) in transforms.iter().zip(truth).zip(&ids) {
+            assert_eq!(t["childFrameId"], format!("robot_{id}"), "tick {tick}");
+            let p = &t["translation"];
+            assert_eq!(num(&p["x"]), for_viewers(s.x), "x at tick {tick}");
+            assert_eq!(num(&p["y"]), for_viewers(s.y), "y at tick {tick}");
+            let z = num(&t["rotation"]["z"]);
+            assert!(
+                (z - (s.theta / 2.0).sin()).abs() <= POSE_RESOLUTION,
+                "heading at {tick}: {z} against θ {}",
+                s.theta
             );
-            assert_eq!(
-                num(&p["position"]["y"]),
-                for_viewers(s.y),
-                "y at tick {tick}"
-            );
-            let z = num(&p["orientation"]["z"]);
-            assert_eq!(z, for_viewers((s.theta / 2.0).sin()), "heading at {tick}");
         }
     }
 

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::Command;
 use swarm_common::RobotState;
 use swarm_common::scenario::{Event, EventKind, Scenario};
-use swarm_recording::{VIEWER_RESOLUTION, for_viewers};
+use swarm_recording::{POSE_RESOLUTION, for_viewers};
 use swarm_tests::{Scratch, read_summary, swarm, unique_run_id};
 
 fn ok(o: std::process::Output) {
@@ -75,7 +75,6 @@ fn an_independent_reader_sees_the_true_poses_of_a_sim_run() {
     let ids = scenario.agent_ids();
     for (topic, schema) in [
         ("/tf", "foxglove.FrameTransforms"),
-        ("/truth", "foxglove.PosesInFrame"),
         ("/scene", "foxglove.SceneUpdate"),
         ("/events", "foxglove.Log"),
         ("/camera", "foxglove.RawImage"),
@@ -113,7 +112,6 @@ fn an_independent_reader_sees_the_true_poses_of_a_sim_run() {
         "{events:?}"
     );
     assert!(events[2].0.contains("rejoin"), "{events:?}");
-    assert_eq!(channel(&report, "/truth")["message_count"], ticks);
     assert_eq!(channel(&report, "/tf")["message_count"], ticks);
     assert_eq!(
         channel(&report, "/camera")["message_count"],
@@ -147,8 +145,12 @@ fn an_independent_reader_sees_the_true_poses_of_a_sim_run() {
     assert_eq!(truth.len(), ticks);
     for (k, msg) in truth.iter().enumerate() {
         let expected = if k == 0 { &starts } else { &trace.truth[k - 1] };
-        assert_eq!(msg["timestamp"], (k as u64) * 50_000_000, "sim time stamps");
-        for (i, pose) in msg["poses"].as_array().unwrap().iter().enumerate() {
+        for (i, pose) in msg["transforms"].as_array().unwrap().iter().enumerate() {
+            assert_eq!(
+                pose["timestamp"],
+                (k as u64) * 50_000_000,
+                "sim time stamps"
+            );
             assert_eq!(
                 pose["x"].as_f64(),
                 Some(for_viewers(expected[i].x)),
@@ -163,7 +165,7 @@ fn an_independent_reader_sees_the_true_poses_of_a_sim_run() {
                 swarm_common::angle::wrap(pose["yaw"].as_f64().unwrap() - expected[i].theta);
             // The quaternion's components are rounded for viewers.
             assert!(
-                yaw_error.abs() < 4.0 * VIEWER_RESOLUTION,
+                yaw_error.abs() < 4.0 * POSE_RESOLUTION,
                 "tick {k} robot {i} yaw off by {yaw_error}"
             );
         }
@@ -410,10 +412,11 @@ fn the_recorded_sensors_are_what_each_ekf_saw() {
                 states: &[],
                 requests: &[],
             });
+            // The replayed estimate, rounded as the snapshot rounds it.
             let recorded = tick.agents[i].as_ref().unwrap().estimate;
             let bits = |s: RobotState| [s.x, s.y, s.theta, s.v, s.omega].map(f64::to_bits);
             assert_eq!(
-                bits(replayed.estimate()),
+                bits(swarm_recording::recorded_state(&replayed.estimate())),
                 bits(recorded),
                 "robot {id}, tick {}",
                 sample.packet.tick

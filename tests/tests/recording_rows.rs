@@ -66,7 +66,8 @@ fn a_real_run_reads_back_with_its_rows_and_draws_the_same_report() {
     assert_eq!(back.ticks.len(), ticks.len());
     let bits = |row: &[f64]| row.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     let (mut keyframes, mut between, mut trust_changed) = (0, 0, 0);
-    for (k, (b, w)) in back.ticks.iter().zip(&ticks).enumerate() {
+    let recorded: Vec<_> = ticks.iter().map(swarm_recording::as_recorded).collect();
+    for (k, (b, w)) in back.ticks.iter().zip(&recorded).enumerate() {
         assert_eq!((b.tick, &b.truth, &b.events), (w.tick, &w.truth, &w.events));
         for (i, (b, w)) in b.agents.iter().zip(&w.agents).enumerate() {
             let (Some(b), Some(w)) = (b, w) else {
@@ -83,7 +84,7 @@ fn a_real_run_reads_back_with_its_rows_and_draws_the_same_report() {
                 assert_eq!(b.peer_estimates, w.peer_estimates, "tick {k} agent {i}");
             }
             if k > 0 {
-                let before = ticks[k - 1].agents[i].as_ref();
+                let before = recorded[k - 1].agents[i].as_ref();
                 trust_changed += usize::from(before.is_some_and(|p| p.trust != w.trust));
             }
         }
@@ -107,8 +108,10 @@ fn a_real_run_reads_back_with_its_rows_and_draws_the_same_report() {
     let from_file =
         swarm_report::write_report(&dir.join("from-file"), &back.info, &back.ticks, &options)
             .unwrap();
+    // Drawn from the run's states as recorded: the plots' autoscaled axes
+    // can move a pixel with a micrometre.
     let from_run =
-        swarm_report::write_report(&dir.join("from-run"), &info, &ticks, &options).unwrap();
+        swarm_report::write_report(&dir.join("from-run"), &info, &recorded, &options).unwrap();
     assert_eq!(from_file.len(), from_run.len());
     assert!(
         from_file
