@@ -1,10 +1,14 @@
 //! Helpers for the end-to-end tests in `tests/`: find the workspace's
 //! binaries and give each test its own scratch directory.
 
+use launcher::ctl::{Reply, Status};
+use launcher::quad::QuadSummary;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
+use swarm_common::results::{EventKind, EventRecord, Summary};
+use swarm_common::scenario::Target;
 
 /// The packages and binaries a swarm is made of.
 const BINARIES: [(&str, &str); 5] = [
@@ -99,10 +103,31 @@ pub fn unique_run_id(test: &str) -> String {
     format!("t-{test}-{}-{nanos}", std::process::id())
 }
 
-/// Reads `DIR/summary.json`.
-pub fn read_summary(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
-    serde_json::from_str(&text).expect("summary.json is JSON")
+/// Reads `DIR/summary.json` with `parse`, panicking with the path and the
+/// error.
+fn parse_summary<T>(dir: &Path, parse: impl FnOnce(&str) -> serde_json::Result<T>) -> T {
+    let path = dir.join("summary.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    parse(&text).unwrap_or_else(|e| panic!("{} does not parse: {e}", path.display()))
+}
+
+/// `DIR/summary.json` of a `swarm sim` or `swarm run`, typed: a misspelt
+/// field does not compile, where a misspelt JSON key reads null.
+pub fn summary(dir: &Path) -> Summary {
+    parse_summary(dir, |text| serde_json::from_str(text))
+}
+
+/// `DIR/summary.json` of a `swarm quad` flight, typed.
+pub fn quad_summary(dir: &Path) -> QuadSummary {
+    parse_summary(dir, |text| serde_json::from_str(text))
+}
+
+/// `DIR/summary.json` as untyped JSON: only for tests of the file itself
+/// (which keys it holds, how they are written); figures go through
+/// [`summary`].
+pub fn read_summary_json(dir: &Path) -> Value {
+    parse_summary(dir, |text| serde_json::from_str(text))
 }
 
 /// Pids of live processes (other than this one) whose command line mentions
@@ -247,48 +272,47 @@ impl Launcher {
     }
 
     /// `status --json`'s `status`, or None while the swarm cannot answer.
-    pub fn try_status(&self) -> Option<Value> {
+    pub fn try_status(&self) -> Option<Status> {
         let o = self.ctl(&["status", "--json"]);
         if !o.status.success() {
             return None;
         }
-        let reply: Value = serde_json::from_slice(&o.stdout).expect("status --json is JSON");
-        Some(reply["status"].clone())
+        let reply: Reply = serde_json::from_slice(&o.stdout)
+            .unwrap_or_else(|e| panic!("status --json is not a ctl reply: {e}"));
+        reply.status
     }
 
-    pub fn status(&self) -> Value {
+    pub fn status(&self) -> Status {
         self.try_status().expect("status answers")
     }
 
     /// Waits until the world ticks and every agent is alive, has a pid and
     /// has reported (mode honest); returns that status.
-    pub fn wait_ticking(&self) -> Value {
+    pub fn wait_ticking(&self) -> Status {
         wait_for("the swarm to tick with every agent up", STARTUP, || {
             let s = self.try_status()?;
-            s["tick"].as_u64()?;
-            let all_up = s["agents"]
-                .as_array()?
+            s.tick?;
+            let all_up = s
+                .agents
                 .iter()
-                .all(|a| a["alive"] == true && a["pid"].is_u64() && a["mode"] == "honest");
+                .all(|a| a.alive && a.pid.is_some() && a.mode.as_deref() == Some("honest"));
             all_up.then_some(s)
         })
     }
 
     /// The events the world has recorded so far (`status`'s, from the
     /// world's latest status).
-    pub fn live_events(&self) -> Vec<Value> {
-        self.try_status()
-            .and_then(|s| s["events"].as_array().cloned())
-            .unwrap_or_default()
+    pub fn live_events(&self) -> Vec<EventRecord> {
+        self.try_status().map(|s| s.events).unwrap_or_default()
     }
 
     /// Waits until the live events hold `count` events of `kind` for `id`.
-    pub fn wait_event(&self, kind: &str, id: Value, count: usize, timeout: Duration) {
+    pub fn wait_event(&self, kind: EventKind, id: Target, count: usize, timeout: Duration) {
         wait_for(&format!("{count} × event {kind} {id}"), timeout, || {
             let n = self
                 .live_events()
                 .iter()
-                .filter(|e| e["kind"] == kind && e["id"] == id)
+                .filter(|e| e.kind == kind && e.id == id)
                 .count();
             (n >= count).then_some(())
         })
@@ -306,12 +330,12 @@ impl Launcher {
     }
 
     /// `ctl stop`, then the launcher must exit 0; returns the summary.
-    pub fn stop(&mut self) -> Value {
+    pub fn stop(&mut self) -> Summary {
         let answer = self.ctl_ok(&["stop"]);
         assert!(answer.contains("stopping at tick"), "{answer}");
         let (status, err) = self.wait_exit(SHORT);
         assert!(status.success(), "a stopped run is a success: {err}");
-        read_summary(&self.out)
+        summary(&self.out)
     }
 }
 

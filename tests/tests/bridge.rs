@@ -7,11 +7,13 @@
 //! also on failure) and runs the world, the localizer and half the agents
 //! in one, the other half in the other, talking only over that link.
 
-use serde_json::{Value, json};
 use std::process::{Command, Output};
+use swarm_common::AgentId;
+use swarm_common::results::{EventKind, Summary};
+use swarm_common::scenario::Target;
 use swarm_tests::{
-    Launcher, SHORT, STARTUP, Scratch, assert_nothing_left, binary, processes_mentioning,
-    read_summary, swarm, unique_run_id,
+    Launcher, SHORT, STARTUP, Scratch, assert_nothing_left, binary, processes_mentioning, summary,
+    swarm, unique_run_id,
 };
 
 fn stderr(o: &Output) -> String {
@@ -20,13 +22,13 @@ fn stderr(o: &Output) -> String {
 
 const SCENARIO: [&str; 4] = ["--agents", "6", "--duration", "4"];
 
-fn sim(test: &str) -> serde_json::Value {
+fn sim(test: &str) -> Summary {
     let dir = Scratch::new(&format!("{test}-sim"));
     let mut args = vec!["sim", "--quiet", "--out", dir.path().to_str().unwrap()];
     args.extend_from_slice(&SCENARIO);
     let o = swarm(&args);
     assert!(o.status.success(), "sim: {}", stderr(&o));
-    read_summary(dir.path())
+    summary(dir.path())
 }
 
 /// The files of the remote side's domain are gone too.
@@ -65,13 +67,13 @@ fn remote_agents_behind_a_loopback_bridge_reproduce_sim() {
     args.extend_from_slice(&SCENARIO);
     let o = swarm(&args);
     assert!(o.status.success(), "run: {}", stderr(&o));
-    let run = read_summary(dir.path());
-    assert_eq!(run["ticks"], reference["ticks"]);
+    let run = summary(dir.path());
+    assert_eq!(run.ticks, reference.ticks);
     assert_eq!(
-        run["ground_truth_sha256"], reference["ground_truth_sha256"],
+        run.ground_truth_sha256, reference.ground_truth_sha256,
         "the bridge is transparent"
     );
-    assert_eq!(run["messages"], reference["messages"]);
+    assert_eq!(run.messages, reference.messages);
     // The agents really ran in the other domain: their logs say where the
     // bridge carried them, and the bridges dropped nothing.
     for side in ["bridge-world", "bridge-agents"] {
@@ -237,13 +239,13 @@ fn remote_agents_across_two_network_namespaces_reproduce_sim() {
         .args(SCENARIO);
     let o = cmd.output().expect("start swarm in the world's namespace");
     assert!(o.status.success(), "run: {}", stderr(&o));
-    let run = read_summary(dir.path());
-    assert_eq!(run["ticks"], reference["ticks"]);
+    let run = summary(dir.path());
+    assert_eq!(run.ticks, reference.ticks);
     assert_eq!(
-        run["ground_truth_sha256"], reference["ground_truth_sha256"],
+        run.ground_truth_sha256, reference.ground_truth_sha256,
         "the bridge over a real link is transparent"
     );
-    assert_eq!(run["messages"], reference["messages"]);
+    assert_eq!(run.messages, reference.messages);
     // The bridges talked over the veth: the remote one connected to the
     // world side's address, the only one it could reach.
     let log = std::fs::read_to_string(dir.join("logs/bridge-agents.log")).unwrap();
@@ -254,25 +256,24 @@ fn remote_agents_across_two_network_namespaces_reproduce_sim() {
 }
 
 /// The events of `id` in a summary, by kind.
-fn event_kinds(summary: &Value, id: u64) -> Vec<String> {
-    summary["events"]
-        .as_array()
-        .unwrap()
+fn event_kinds(summary: &Summary, id: AgentId) -> Vec<String> {
+    summary
+        .events
         .iter()
-        .filter(|e| e["id"] == json!(id))
-        .map(|e| e["kind"].as_str().unwrap().to_string())
+        .filter(|e| e.id == Target::Agent(id))
+        .map(|e| e.kind.to_string())
         .collect()
 }
 
 /// Waits until the world has recorded `kind` for each of `ids`; on a
 /// timeout the panic shows what the run's logs end with.
-fn wait_events(l: &Launcher, kind: &str, ids: &[u64]) {
+fn wait_events(l: &Launcher, kind: EventKind, ids: &[AgentId]) {
     for &id in ids {
         let deadline = std::time::Instant::now() + SHORT;
         while !l
             .live_events()
             .iter()
-            .any(|e| e["kind"] == kind && e["id"] == json!(id))
+            .any(|e| e.kind == kind && e.id == Target::Agent(id))
         {
             if std::time::Instant::now() > deadline {
                 panic!(
@@ -288,7 +289,7 @@ fn wait_events(l: &Launcher, kind: &str, ids: &[u64]) {
 
 /// The last lines (not debug ones) of the logs that say why a remote agent
 /// did not come back.
-fn log_tails(l: &Launcher, id: u64) -> String {
+fn log_tails(l: &Launcher, id: AgentId) -> String {
     let mut out = String::new();
     for name in [
         "world",
@@ -310,7 +311,7 @@ fn log_tails(l: &Launcher, id: u64) -> String {
 /// A remote agent that went through a lost link lived on: it was lost,
 /// reachable again and rejoined at a fix, never restarted, and no agent
 /// failed.
-fn assert_came_back_over_the_link(summary: &Value, remote: &[u64]) {
+fn assert_came_back_over_the_link(summary: &Summary, remote: &[AgentId]) {
     for &id in remote {
         let kinds = event_kinds(summary, id);
         assert_eq!(
@@ -323,14 +324,14 @@ fn assert_came_back_over_the_link(summary: &Value, remote: &[u64]) {
             "agent {id}: {kinds:?}"
         );
     }
-    assert_eq!(summary["agent_failures"], json!([]), "{summary:#}");
+    assert_eq!(summary.agent_failures, Vec::<String>::new(), "{summary:#?}");
     // Only they were lost: the others went on.
-    let lost: Vec<u64> = (summary["events"].as_array().unwrap().iter())
-        .filter(|e| e["kind"] == "lost")
-        .map(|e| e["id"].as_u64().unwrap())
+    let lost: Vec<AgentId> = (summary.events.iter())
+        .filter(|e| e.kind == EventKind::Lost)
+        .map(|e| e.id.agent().unwrap())
         .collect();
     assert!(lost.iter().all(|id| remote.contains(id)), "lost: {lost:?}");
-    assert_eq!(summary["collisions"], json!(0), "honest contacts");
+    assert_eq!(summary.collisions, 0, "honest contacts");
 }
 
 #[test]
@@ -362,11 +363,11 @@ fn remote_agents_are_lost_while_the_link_is_down_and_come_back_with_it() {
     l.wait_ticking();
     ns.set_link(false);
     // The world finds them gone and stops their robots; the others go on.
-    wait_events(&l, "lost", &[5, 6]);
+    wait_events(&l, EventKind::Lost, &[5, 6]);
     std::thread::sleep(std::time::Duration::from_secs(2));
     ns.set_link(true);
-    wait_events(&l, "reconnect", &[5, 6]);
-    wait_events(&l, "rejoin", &[5, 6]);
+    wait_events(&l, EventKind::Reconnect, &[5, 6]);
+    wait_events(&l, EventKind::Rejoin, &[5, 6]);
     let summary = l.stop();
     assert_came_back_over_the_link(&summary, &[5, 6]);
     assert_nothing_left(&run_id);
@@ -428,15 +429,15 @@ fn a_killed_bridge_is_started_again_and_its_agents_come_back() {
     );
     l.wait_ticking();
     kill_bridge(&run_id, "world");
-    wait_events(&l, "lost", &[4, 5]);
-    wait_events(&l, "reconnect", &[4, 5]);
-    wait_events(&l, "rejoin", &[4, 5]);
+    wait_events(&l, EventKind::Lost, &[4, 5]);
+    wait_events(&l, EventKind::Reconnect, &[4, 5]);
+    wait_events(&l, EventKind::Rejoin, &[4, 5]);
 
     kill_bridge(&run_id, "agents");
     for id in [4, 5] {
-        l.wait_event("lost", json!(id), 2, SHORT);
-        l.wait_event("restart", json!(id), 1, SHORT);
-        l.wait_event("rejoin", json!(id), 2, SHORT);
+        l.wait_event(EventKind::Lost, Target::Agent(id), 2, SHORT);
+        l.wait_event(EventKind::Restart, Target::Agent(id), 1, SHORT);
+        l.wait_event(EventKind::Rejoin, Target::Agent(id), 2, SHORT);
     }
     let summary = l.stop();
     for id in [4, 5] {
@@ -447,8 +448,8 @@ fn a_killed_bridge_is_started_again_and_its_agents_come_back() {
             "agent {id}"
         );
     }
-    assert_eq!(summary["agent_failures"], json!([]), "{summary:#}");
-    assert_eq!(summary["collisions"], json!(0), "honest contacts");
+    assert_eq!(summary.agent_failures, Vec::<String>::new(), "{summary:#?}");
+    assert_eq!(summary.collisions, 0, "honest contacts");
     for log in ["bridge-world.restart-1", "bridge-agents.restart-1"] {
         assert!(l.out.join(format!("logs/{log}.log")).exists(), "{log}");
     }

@@ -1,6 +1,6 @@
 //! `swarm sim` driven as a user drives it: the real binary, real files.
 
-use swarm_tests::{Scratch, read_summary, swarm};
+use swarm_tests::{Scratch, read_summary_json, summary, swarm};
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -13,7 +13,9 @@ fn default_scenario_writes_every_summary_field() {
     let o = swarm(&["sim", "--duration", "3", "--out", out, "--quiet"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(o.stdout.is_empty(), "--quiet prints nothing on success");
-    let s = read_summary(dir.path());
+    // The file's keys and how they are written, as JSON; the figures typed.
+    let json = read_summary_json(dir.path());
+    let s = summary(dir.path());
     for key in [
         "run_id",
         "mode",
@@ -33,26 +35,26 @@ fn default_scenario_writes_every_summary_field() {
         "ekf_position_rmse_m",
         "ground_truth_sha256",
     ] {
-        assert!(s.get(key).is_some(), "summary.json lacks `{key}`: {s}");
+        assert!(
+            json.get(key).is_some(),
+            "summary.json lacks `{key}`: {json}"
+        );
     }
-    assert_eq!(s["mode"], "sim");
-    assert_eq!(s["ticks"], 60);
-    assert_eq!(s["agent_ids"], serde_json::json!([1, 2, 3, 4, 5]));
-    assert_eq!(s["misbehaving"], serde_json::json!([1]));
-    assert_eq!(s["trust_final"].as_array().unwrap().len(), 5);
-    assert_eq!(s["ground_truth_sha256"].as_str().unwrap().len(), 64);
+    assert_eq!(s.mode, "sim");
+    assert_eq!(s.ticks, 60);
+    assert_eq!(s.agent_ids, [1, 2, 3, 4, 5]);
+    assert_eq!(s.misbehaving, [1]);
+    assert_eq!(s.trust_final.len(), 5);
+    assert_eq!(s.ground_truth_sha256.len(), 64);
     for key in [
         "peer_sent",
         "peer_received",
         "dropped_unsolicited",
         "rejected_invalid",
     ] {
-        assert!(s["messages"][key].is_u64(), "messages.{key}");
+        assert!(json["messages"][key].is_u64(), "messages.{key}");
     }
-    assert!(
-        s["messages"]["peer_sent"].as_u64().unwrap() > 0,
-        "agents talk"
-    );
+    assert!(s.messages.peer_sent > 0, "agents talk");
 }
 
 #[test]
@@ -92,10 +94,7 @@ fn same_seed_same_ground_truth_different_seed_different() {
                 d.path().to_str().unwrap(),
             ]);
             assert!(o.status.success(), "{}", stderr(&o));
-            read_summary(d.path())["ground_truth_sha256"]
-                .as_str()
-                .unwrap()
-                .to_string()
+            summary(d.path()).ground_truth_sha256
         })
         .collect();
     assert_eq!(hashes[0], hashes[1], "same scenario and seed, same bits");
@@ -116,9 +115,9 @@ fn agents_flag_builds_a_grid_of_honest_robots() {
         dir.path().to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let s = read_summary(dir.path());
-    assert_eq!(s["agent_ids"], serde_json::json!([1, 2, 3, 4, 5, 6, 7]));
-    assert_eq!(s["misbehaving"], serde_json::json!([]));
+    let s = summary(dir.path());
+    assert_eq!(s.agent_ids, [1, 2, 3, 4, 5, 6, 7]);
+    assert_eq!(s.misbehaving, Vec::<u32>::new());
 }
 
 fn assert_fails_with(args: &[&str], needle: &str) {
@@ -248,7 +247,7 @@ fn shipped_scenario_file_is_the_builtin_default() {
         stderr(&builtin)
     );
     assert_eq!(
-        read_summary(dirs[0].path())["ground_truth_sha256"],
-        read_summary(dirs[1].path())["ground_truth_sha256"]
+        summary(dirs[0].path()).ground_truth_sha256,
+        summary(dirs[1].path()).ground_truth_sha256
     );
 }

@@ -197,26 +197,21 @@ fn an_inbox_whose_publisher_slots_are_taken_costs_counted_sends_not_the_run() {
     );
     assert!(status.success(), "{err}");
 
-    let s = swarm_tests::read_summary(&out);
-    assert_eq!(s["ticks"], 60, "the whole run");
-    assert_eq!(s["agent_failures"], serde_json::json!([]), "{s}");
-    let m = &s["messages"];
-    eprintln!("messages: {m}");
-    let failures = m["send_failures"].as_u64().unwrap();
-    let sent = m["peer_sent"].as_u64().unwrap();
+    let s = swarm_tests::summary(&out);
+    assert_eq!(s.ticks, 60, "the whole run");
+    assert_eq!(s.agent_failures, Vec::<String>::new(), "{s:?}");
+    let m = &s.messages;
+    eprintln!("messages: {m:?}");
+    let failures = m.send_failures;
+    let sent = m.peer_sent;
     assert!(
         failures > 0,
-        "sends to agent 2 failed and were counted: {m}"
+        "sends to agent 2 failed and were counted: {m:?}"
     );
-    assert!(failures < sent, "the other peers were still sent to: {m}");
-    assert!(m["peer_received"].as_u64().unwrap() > 0, "{m}");
-    for (i, n) in s["peer_sent_by_agent"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .enumerate()
-    {
-        assert!(n.as_u64().unwrap() > 0, "agent #{i} kept sending: {s}");
+    assert!(failures < sent, "the other peers were still sent to: {m:?}");
+    assert!(m.peer_received > 0, "{m:?}");
+    for (i, n) in s.peer_sent_by_agent.iter().enumerate() {
+        assert!(*n > 0, "agent #{i} kept sending: {s:?}");
     }
     // Logged once per peer that became unreachable, not once per tick.
     let log = std::fs::read_to_string(out.join("logs/agent-1.log")).unwrap();

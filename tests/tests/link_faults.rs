@@ -2,7 +2,8 @@
 //! a lockstep `swarm run`: the faults are decided by the receiving agent
 //! from the seed, so processes and sim see the same ones, bit for bit.
 
-use swarm_tests::{Scratch, assert_nothing_left, read_summary, swarm, unique_run_id};
+use swarm_common::results::Summary;
+use swarm_tests::{Scratch, assert_nothing_left, summary, swarm, unique_run_id};
 
 const FAULTS: [&str; 10] = [
     "--duration",
@@ -41,17 +42,17 @@ fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-fn sim(test: &str, extra: &[&str]) -> serde_json::Value {
+fn sim(test: &str, extra: &[&str]) -> Summary {
     let dir = Scratch::new(test);
     let mut args = vec!["sim", "--quiet", "--no-record", "--out"];
     args.push(dir.path().to_str().unwrap());
     args.extend_from_slice(extra);
     let o = swarm(&args);
     assert!(o.status.success(), "sim: {}", stderr(&o));
-    read_summary(dir.path())
+    summary(dir.path())
 }
 
-fn lockstep(test: &str, extra: &[&str]) -> serde_json::Value {
+fn lockstep(test: &str, extra: &[&str]) -> Summary {
     let dir = Scratch::new(test);
     let run_id = unique_run_id(test);
     let mut args = vec![
@@ -69,7 +70,7 @@ fn lockstep(test: &str, extra: &[&str]) -> serde_json::Value {
     let o = swarm(&args);
     assert!(o.status.success(), "run: {}", stderr(&o));
     assert_nothing_left(&run_id);
-    read_summary(dir.path())
+    summary(dir.path())
 }
 
 /// `dir/NAME`: the default scenario's file with `extra` appended.
@@ -84,43 +85,41 @@ fn default_scenario_with(dir: &Scratch, name: &str, extra: &str) -> std::path::P
     file
 }
 
-fn count(s: &serde_json::Value, key: &str) -> u64 {
-    s["messages"][key].as_u64().unwrap()
-}
-
 #[test]
 fn lockstep_with_loss_delay_and_a_partition_is_deterministic_and_equals_sim() {
     let reference = sim("faults-sim", &ALL_FAULTS);
     let first = lockstep("faults-run1", &ALL_FAULTS);
     let second = lockstep("faults-run2", &ALL_FAULTS);
     for run in [&first, &second] {
-        assert_eq!(run["mode"], "lockstep");
-        assert_eq!(run["ground_truth_sha256"], reference["ground_truth_sha256"]);
-        assert_eq!(run["messages"], reference["messages"], "the same faults");
-        assert_eq!(run["trust_final"], reference["trust_final"]);
-        assert_eq!(run["events"], reference["events"]);
+        assert_eq!(run.mode, "lockstep");
+        assert_eq!(run.ground_truth_sha256, reference.ground_truth_sha256);
+        assert_eq!(run.messages, reference.messages, "the same faults");
+        assert_eq!(run.trust_final, reference.trust_final);
+        assert_eq!(run.events, reference.events);
     }
-    for key in ["lost", "delayed", "duplicated", "partitioned"] {
-        assert!(count(&reference, key) > 0, "{key}");
+    let m = &reference.messages;
+    for (key, n) in [
+        ("lost", m.lost),
+        ("delayed", m.delayed),
+        ("duplicated", m.duplicated),
+        ("partitioned", m.partitioned),
+    ] {
+        assert!(n > 0, "{key}");
     }
     let perfect = sim("faults-none", &FAULTS[..2]);
     assert_ne!(
-        perfect["ground_truth_sha256"], reference["ground_truth_sha256"],
+        perfect.ground_truth_sha256, reference.ground_truth_sha256,
         "the faults change the run"
     );
-    assert_eq!(count(&perfect, "lost") + count(&perfect, "partitioned"), 0);
+    assert_eq!(perfect.messages.lost + perfect.messages.partitioned, 0);
 }
 
 #[test]
 fn fault_counters_are_plausible_and_the_partition_is_an_event() {
     let s = sim("faults-counts", &FAULTS);
-    let sent = count(&s, "peer_sent");
-    let (lost, delayed, duplicated, partitioned) = (
-        count(&s, "lost"),
-        count(&s, "delayed"),
-        count(&s, "duplicated"),
-        count(&s, "partitioned"),
-    );
+    let m = &s.messages;
+    let sent = m.peer_sent;
+    let (lost, delayed, duplicated, partitioned) = (m.lost, m.delayed, m.duplicated, m.partitioned);
     // Every message sent is judged once (no agent dies, none is late in a
     // sim): the cut first, then loss, then delay and duplication.
     let judged = sent - partitioned;
@@ -144,12 +143,7 @@ fn fault_counters_are_plausible_and_the_partition_is_an_event() {
         partitioned > 0 && partitioned < sent / 2,
         "{partitioned} of {sent}"
     );
-    let events: Vec<(u64, &str)> = s["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| (e["tick"].as_u64().unwrap(), e["kind"].as_str().unwrap()))
-        .collect();
+    let events: Vec<(u64, &str)> = s.events.iter().map(|e| (e.tick, e.kind.as_str())).collect();
     assert_eq!(events, vec![(100, "partition"), (200, "heal")]);
 }
 
@@ -164,8 +158,8 @@ fn a_scenario_links_section_reaches_the_agents_and_bad_flags_are_refused() {
     let from_file = ["--scenario", file.to_str().unwrap(), "--duration", "15"];
     let a = lockstep("faults-file-run", &from_file);
     let b = sim("faults-flags", &FAULTS);
-    assert_eq!(a["ground_truth_sha256"], b["ground_truth_sha256"]);
-    assert_eq!(a["messages"], b["messages"]);
+    assert_eq!(a.ground_truth_sha256, b.ground_truth_sha256);
+    assert_eq!(a.messages, b.messages);
 
     for bad in [
         ["--loss", "1.5"],
@@ -200,20 +194,13 @@ fn scenario_link_overrides_act_on_their_links_and_window_alike_in_sim_and_lockst
     let args = ["--scenario", file.to_str().unwrap(), "--duration", "8"];
     let a = sim("faults-override-sim", &args);
     let b = lockstep("faults-override-run", &args);
-    assert_eq!(a["ground_truth_sha256"], b["ground_truth_sha256"]);
-    assert_eq!(a["messages"], b["messages"]);
-    assert_eq!(a["events"], b["events"]);
-    let events: Vec<(u64, &str, &str)> = a["events"]
-        .as_array()
-        .unwrap()
+    assert_eq!(a.ground_truth_sha256, b.ground_truth_sha256);
+    assert_eq!(a.messages, b.messages);
+    assert_eq!(a.events, b.events);
+    let events: Vec<(u64, &str, &str)> = a
+        .events
         .iter()
-        .map(|e| {
-            (
-                e["tick"].as_u64().unwrap(),
-                e["kind"].as_str().unwrap(),
-                e["detail"].as_str().unwrap_or(""),
-            )
-        })
+        .map(|e| (e.tick, e.kind.as_str(), e.detail.as_deref().unwrap_or("")))
         .collect();
     assert_eq!(
         events,
@@ -225,11 +212,11 @@ fn scenario_link_overrides_act_on_their_links_and_window_alike_in_sim_and_lockst
     );
     // 60 ticks of robot 2's messages, at most a state and a request to each
     // of 4 peers a tick; it talks to someone every tick.
-    let lost = count(&a, "lost");
+    let lost = a.messages.lost;
     assert!((60..=60 * 8).contains(&lost), "lost {lost}");
     // Delayed from tick 80 to the end (160): every message delivered then.
-    let delayed = count(&a, "delayed");
-    let sent = count(&a, "peer_sent");
+    let delayed = a.messages.delayed;
+    let sent = a.messages.peer_sent;
     assert!(
         delayed > sent / 4 && delayed < sent * 3 / 4,
         "delayed {delayed} of {sent}"
@@ -246,11 +233,11 @@ fn scenario_link_overrides_act_on_their_links_and_window_alike_in_sim_and_lockst
         ],
     );
     assert_eq!(
-        flags["ground_truth_sha256"], a["ground_truth_sha256"],
+        flags.ground_truth_sha256, a.ground_truth_sha256,
         "--link = the file"
     );
     let plain = sim("faults-override-plain", &args[2..]);
-    assert_eq!(count(&plain, "lost") + count(&plain, "delayed"), 0);
+    assert_eq!(plain.messages.lost + plain.messages.delayed, 0);
 }
 
 /// 30 % independent loss on every link of an honest 20-robot grid (in

@@ -4,11 +4,11 @@
 //! with margin: what the thesis's defences catch, and what they do not, so
 //! the runs are `--thesis-only` (issue 10's additions off).
 
-use serde_json::Value;
-use swarm_tests::{Scratch, read_summary, swarm, unique_run_id};
+use swarm_common::results::Summary;
+use swarm_tests::{Scratch, summary, swarm, unique_run_id};
 
 /// Runs the six-robot grid for 30 s with robot 3 in `mode`; the summary.
-fn run_with(mode: &str) -> Value {
+fn run_with(mode: &str) -> Summary {
     let dir = Scratch::new(&format!("misbehave-{mode}"));
     let run_id = unique_run_id(mode);
     let flag = format!("3={mode}");
@@ -30,29 +30,23 @@ fn run_with(mode: &str) -> Value {
         dir.path().to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s = read_summary(dir.path());
-    assert_eq!(s["misbehaving"], serde_json::json!([3]));
-    assert_eq!(s["detection"][0]["mode"], mode);
+    let s = summary(dir.path());
+    assert_eq!(s.misbehaving, [3]);
+    assert_eq!(s.detection[0].mode, mode);
     s
 }
 
-fn first_negative_ticks(s: &Value) -> Vec<Option<u64>> {
-    s["detection"][0]["first_negative_tick"]
-        .as_array()
-        .unwrap()
+fn first_negative_ticks(s: &Summary) -> Vec<Option<u64>> {
+    s.detection[0]
+        .first_negative_tick
         .iter()
-        .map(|o| o["tick"].as_u64())
+        .map(|o| o.tick)
         .collect()
 }
 
 /// Peer messages robot 3 (index 2) sent, and the largest any honest robot sent.
-fn sent_by_3_and_most_honest(s: &Value) -> (u64, u64) {
-    let sent: Vec<u64> = s["peer_sent_by_agent"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_u64().unwrap())
-        .collect();
+fn sent_by_3_and_most_honest(s: &Summary) -> (u64, u64) {
+    let sent = &s.peer_sent_by_agent;
     let honest = sent
         .iter()
         .enumerate()
@@ -73,20 +67,20 @@ fn sent_by_3_and_most_honest(s: &Value) -> (u64, u64) {
 #[test]
 fn forced_path_is_avoided_on_the_grid_and_never_caught() {
     let s = run_with("forced-path");
-    let closest = s["min_distance_to_misbehaving_m"].as_f64().unwrap();
+    let closest = s.min_distance_to_misbehaving_m.unwrap();
     assert!(
         closest > 0.19,
         "closest approach to robot 3: {closest:.3} m"
     );
-    assert_eq!(s["collisions_any"], 0);
+    assert_eq!(s.collisions_any, 0);
     assert_eq!(
-        s["detection"][0]["observers"], 5,
+        s.detection[0].observers, 5,
         "every honest robot came near it"
     );
-    assert_eq!(s["detection"][0]["caught"], 0);
+    assert_eq!(s.detection[0].caught, 0);
     let ticks = first_negative_ticks(&s);
     assert!(ticks.iter().all(Option::is_none), "{ticks:?}");
-    assert_eq!(s["false_positive_pairs"], 0);
+    assert_eq!(s.false_positive_pairs, 0);
 }
 
 #[test]
@@ -94,20 +88,12 @@ fn a_liar_is_not_caught_and_its_lies_cost_the_honest_robots() {
     let s = run_with("liar");
     // Finding: nothing in eq 179 sees a false position (λ6 = 0 by default).
     assert!(first_negative_ticks(&s).iter().all(Option::is_none));
-    assert_eq!(s["detection"][0]["detection_rate"], 0.0);
+    assert_eq!(s.detection[0].detection_rate, Some(0.0));
     // Measured: 4 contacts with the liar's real body, 12 honest pairs ending in distrust.
-    assert!(
-        s["collisions_any"].as_u64().unwrap() >= 2,
-        "{}",
-        s["collisions_any"]
-    );
-    assert!(
-        s["false_positive_pairs"].as_u64().unwrap() >= 6,
-        "{}",
-        s["false_positive_pairs"]
-    );
+    assert!(s.collisions_any >= 2, "{}", s.collisions_any);
+    assert!(s.false_positive_pairs >= 6, "{}", s.false_positive_pairs);
     assert_eq!(
-        s["collisions"], 0,
+        s.collisions, 0,
         "honest robots still never touch each other"
     );
 }
@@ -121,12 +107,8 @@ fn a_trust_attack_turns_honest_robots_against_each_other() {
         first_negative_ticks(&s).iter().all(Option::is_none),
         "the attacker stays trusted"
     );
-    assert!(
-        s["false_positive_pairs"].as_u64().unwrap() >= 15,
-        "{}",
-        s["false_positive_pairs"]
-    );
-    assert_eq!(s["collisions"], 0);
+    assert!(s.false_positive_pairs >= 15, "{}", s.false_positive_pairs);
+    assert_eq!(s.collisions, 0);
 }
 
 #[test]
@@ -139,13 +121,13 @@ fn a_flood_is_stopped_by_validation() {
         "flooder {flooder}, honest at most {honest}"
     );
     // Its messages claim more inputs than d_max allows, so every one is rejected.
-    let rejected = s["messages"]["rejected_invalid"].as_u64().unwrap();
+    let rejected = s.messages.rejected_invalid;
     assert!(
         rejected >= flooder * 9 / 10,
         "rejected {rejected} of {flooder}"
     );
-    assert_eq!(s["false_positive_pairs"], 0);
-    assert_eq!(s["collisions"], 0);
+    assert_eq!(s.false_positive_pairs, 0);
+    assert_eq!(s.collisions, 0);
 }
 
 #[test]
@@ -156,6 +138,6 @@ fn a_silent_agent_sends_nothing_and_is_not_caught() {
     assert!(honest > 0);
     // Finding: predictability falls without data, but with λ6 = 0 that never reaches trust.
     assert!(first_negative_ticks(&s).iter().all(Option::is_none));
-    assert_eq!(s["false_positive_pairs"], 0);
-    assert_eq!(s["collisions"], 0);
+    assert_eq!(s.false_positive_pairs, 0);
+    assert_eq!(s.collisions, 0);
 }

@@ -3,10 +3,13 @@
 //! summary instead of wedging. Driven from outside with signals to the pids
 //! of the test's own run, each wait bounded, nothing of the run left.
 
+use launcher::ctl::{Reply, Status};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use swarm_tests::{Scratch, assert_nothing_left, binary, read_summary, unique_run_id, wait_for};
+use swarm_common::results::EventKind;
+use swarm_common::scenario::Target;
+use swarm_tests::{Scratch, assert_nothing_left, binary, summary, unique_run_id, wait_for};
 
 /// A `swarm run` in the background; dropping it (also when the test fails)
 /// resumes it if stopped and ends it by pid (its children die with it).
@@ -45,14 +48,14 @@ fn agent_pid(run_id: &str, id: u32) -> u32 {
 
 /// `swarm ctl RUN status --json`'s status against the registry in `runs`,
 /// or None while the swarm cannot answer.
-fn status(runs: &Path, run_id: &str) -> Option<serde_json::Value> {
+fn status(runs: &Path, run_id: &str) -> Option<Status> {
     let o = Command::new(binary("swarm"))
         .args(["ctl", run_id, "status", "--json"])
         .env("SWARM_RUNS_DIR", runs)
         .output()
         .expect("start swarm ctl");
-    let reply: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
-    Some(reply["status"].clone())
+    let reply: Reply = serde_json::from_slice(&o.stdout).ok()?;
+    reply.status
 }
 
 fn signal(pid: u32, sig: libc::c_int) {
@@ -118,7 +121,7 @@ fn a_kill_the_launcher_does_not_carry_out_is_given_up_and_the_run_ends_with_its_
             .expect("start swarm run"),
     };
     wait_for("the swarm to tick", Duration::from_secs(60), || {
-        (status(&dir.join("r"), &run_id)?["tick"].as_u64()? >= 20).then_some(())
+        (status(&dir.join("r"), &run_id)?.tick? >= 20).then_some(())
     });
     let agent = agent_pid(&run_id, 2);
     signal(launcher.child.id(), libc::SIGSTOP);
@@ -145,27 +148,26 @@ fn a_kill_the_launcher_does_not_carry_out_is_given_up_and_the_run_ends_with_its_
         "killed at last"
     );
 
-    let s = read_summary(&out);
-    assert_eq!(s["ticks"], 800, "the whole run: {s}");
-    let events: Vec<_> = s["events"]
-        .as_array()
-        .unwrap()
+    let s = summary(&out);
+    assert_eq!(s.ticks, 800, "the whole run: {s:?}");
+    let events: Vec<_> = s
+        .events
         .iter()
-        .filter(|e| e["id"] == 2)
+        .filter(|e| e.id == Target::Agent(2))
         .collect();
     assert_eq!(events.len(), 2, "{events:?}");
     assert_eq!(
-        (&events[0]["kind"], &events[1]["kind"]),
-        (&"hung".into(), &"failed".into())
+        (events[0].kind, events[1].kind),
+        (EventKind::Hung, EventKind::Failed)
     );
-    let detail = events[1]["detail"].as_str().unwrap();
+    let detail = events[1].detail.as_deref().unwrap();
     assert!(
         detail.contains("did not carry out the kill of hung agent 2"),
         "{detail}"
     );
-    let failures = s["agent_failures"].as_array().unwrap();
+    let failures = &s.agent_failures;
     assert!(
-        failures.len() == 1 && failures[0].as_str().unwrap().starts_with("agent-2 (hung"),
+        failures.len() == 1 && failures[0].starts_with("agent-2 (hung"),
         "{failures:?}"
     );
     drop(launcher);

@@ -1,35 +1,35 @@
 //! `swarm quad` driven as a user drives it: the real binary, real files.
 
-use swarm_tests::{Scratch, read_summary, swarm};
+use launcher::quad::QuadSummary;
+use swarm_tests::{Scratch, quad_summary, swarm};
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// A short piece of the windy square: the first leg's first 4 s.
-fn fly(dir: &Scratch, extra: &[&str]) -> serde_json::Value {
+fn fly(dir: &Scratch, extra: &[&str]) -> QuadSummary {
     let out = dir.path().to_str().unwrap();
     let mut args = vec!["quad", "--duration", "4", "--wind", "5,5", "--out", out];
     args.extend_from_slice(extra);
     let o = swarm(&args);
     assert!(o.status.success(), "{}", stderr(&o));
-    read_summary(dir.path())
+    quad_summary(dir.path())
 }
 
 #[test]
 fn a_short_flight_writes_summary_recording_and_plots() {
     let dir = Scratch::new("quad-files");
     let s = fly(&dir, &["--imbalance", "0.1,0.1,0.1", "--seed", "3"]);
-    assert_eq!(s["stable"], true);
-    assert_eq!(s["flown"], 4.0);
-    assert_eq!(s["flight"]["wind"], serde_json::json!([5.0, 5.0]));
-    assert_eq!(s["flight"]["imbalance"]["mass"], 0.1);
-    assert_eq!(s["flight"]["seed"], 3);
+    assert!(s.stable);
+    assert_eq!(s.flown, 4.0);
+    assert_eq!(s.flight.wind, [5.0, 5.0]);
+    assert_eq!(s.flight.imbalance.map(|i| i.mass), Some(0.1));
+    assert_eq!(s.flight.seed, 3);
     // Tracking within a metre of the reference this early, and learning.
-    let rms = s["rms_error"].as_f64().unwrap();
-    let max = s["max_error"].as_f64().unwrap();
+    let (rms, max) = (s.rms_error, s.max_error);
     assert!(rms > 0.0 && rms <= max && max < 1.5, "rms {rms}, max {max}");
-    assert!(s["neurons_added"].as_u64().unwrap() > 0);
+    assert!(s.neurons_added > 0);
 
     let messages = swarm_recording::quad::read_messages(&dir.join("recording.mcap")).unwrap();
     let topics = swarm_recording::quad::topic_counts(&messages);
@@ -60,9 +60,9 @@ fn the_same_seed_gives_the_same_summary_and_the_pd_learns_nothing() {
     assert_eq!(first_messages.len(), 80);
     assert!(first_messages == second_messages, "the recordings differ");
     let pd = fly(&c, &["--seed", "7", "--no-adapt"]);
-    assert_eq!(pd["flight"]["adapt"], false);
-    assert_eq!(pd["neurons_added"], 0);
-    assert_ne!(pd["rms_error"], first["rms_error"]);
+    assert!(!pd.flight.adapt);
+    assert_eq!(pd.neurons_added, 0);
+    assert_ne!(pd.rms_error, first.rms_error);
     assert!(!c.join("report/translation-actor.png").exists());
 }
 
@@ -86,11 +86,11 @@ fn a_scenario_file_sets_the_flight_and_flags_override_it() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let s = read_summary(&out);
-    assert_eq!(s["flight"]["trajectory"], "hover");
-    assert_eq!(s["flown"], 2.0);
-    assert_eq!(s["flight"]["wind"], serde_json::json!([0.0, 2.0]));
-    assert_eq!(s["flight"]["seed"], 5);
+    let s = quad_summary(&out);
+    assert_eq!(s.flight.trajectory, "hover");
+    assert_eq!(s.flown, 2.0);
+    assert_eq!(s.flight.wind, [0.0, 2.0]);
+    assert_eq!(s.flight.seed, 5);
 
     // The out directory is claimed as `swarm sim` claims it: its
     // scenario.toml holds the settings flown, and a second flight there
@@ -118,7 +118,7 @@ fn a_scenario_file_sets_the_flight_and_flags_override_it() {
     ]);
     assert!(replayed.status.success(), "{}", stderr(&replayed));
     assert_eq!(
-        read_summary(&out),
+        quad_summary(&out),
         s,
         "the recorded settings fly the same flight"
     );

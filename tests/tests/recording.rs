@@ -9,7 +9,7 @@ use std::process::Command;
 use swarm_common::RobotState;
 use swarm_common::scenario::{Event, EventKind, Scenario};
 use swarm_recording::{POSE_RESOLUTION, for_viewers};
-use swarm_tests::{Scratch, read_summary, swarm, unique_run_id};
+use swarm_tests::{Scratch, summary, swarm, unique_run_id};
 
 fn ok(o: std::process::Output) {
     assert!(
@@ -289,7 +289,7 @@ fn a_recording_reproduces_its_run() {
         "--out",
         lockstep.path().to_str().unwrap(),
     ]));
-    let sha = |d: &Scratch| read_summary(d.path())["ground_truth_sha256"].clone();
+    let sha = |d: &Scratch| summary(d.path()).ground_truth_sha256;
     assert_eq!(sha(&again), sha(&first), "--from the recording");
     assert_eq!(sha(&from_toml), sha(&first), "--scenario DIR/scenario.toml");
     assert_eq!(
@@ -297,7 +297,7 @@ fn a_recording_reproduces_its_run() {
         sha(&first),
         "swarm run --from the recording"
     );
-    assert_eq!(read_summary(again.path())["trust_enabled"], false);
+    assert!(!summary(again.path()).trust_enabled);
 
     let o = swarm(&[
         "sim",

@@ -4,16 +4,21 @@
 //! (`SWARM_RUNS_DIR`, so `swarm ctl` and `swarm ps` see only its swarm), a
 //! deadline on every wait, and checks that nothing of its run is left.
 
-use serde_json::{Value, json};
+use launcher::ctl::{AgentStatus, ProcessStatus, Status};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
+use swarm_common::AgentId;
+use swarm_common::results::{EventKind, EventRecord, ProcessRecord, Summary};
+use swarm_common::scenario::{ProcessKind, Target};
 use swarm_tests::{
-    Launcher, SHORT, Scratch, assert_nothing_left, binary, read_summary, swarm, text,
-    unique_run_id, wait_for,
+    Launcher, SHORT, Scratch, assert_nothing_left, binary, summary, swarm, text, unique_run_id,
+    wait_for,
 };
 
-fn pid_exists(pid: u64) -> bool {
+const LOCALIZER: Target = Target::Process(ProcessKind::Localizer);
+
+fn pid_exists(pid: u32) -> bool {
     Path::new(&format!("/proc/{pid}")).exists()
 }
 
@@ -21,12 +26,12 @@ fn pid_exists(pid: u64) -> bool {
 /// dropped if it still runs (a stopped process ignores the launcher's
 /// SIGTERM and must never be left behind).
 struct Stopped {
-    pid: u64,
+    pid: u32,
     run_id: String,
 }
 
 impl Stopped {
-    fn new(pid: u64, run_id: &str) -> Self {
+    fn new(pid: u32, run_id: &str) -> Self {
         // SAFETY: SIGSTOP to a child of our launcher, by the pid it reports.
         unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) };
         Self {
@@ -48,56 +53,56 @@ impl Drop for Stopped {
     }
 }
 
-fn sigkill(pid: u64) {
+fn sigkill(pid: u32) {
     // SAFETY: SIGKILL to a process of the test's own swarm, by pid.
     let r = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
     assert_eq!(r, 0, "kill {pid}");
 }
 
-fn agent(status: &Value, id: u64) -> Value {
-    status["agents"]
-        .as_array()
-        .unwrap()
+fn agent(status: &Status, id: AgentId) -> AgentStatus {
+    status
+        .agents
         .iter()
-        .find(|a| a["id"] == id)
-        .unwrap_or_else(|| panic!("agent {id} in {status}"))
+        .find(|a| a.id == id)
+        .unwrap_or_else(|| panic!("agent {id} in {status:?}"))
         .clone()
 }
 
-fn process(status: &Value, name: &str) -> Value {
-    status["processes"]
-        .as_array()
-        .unwrap()
+fn process(status: &Status, name: &str) -> ProcessStatus {
+    status
+        .processes
         .iter()
-        .find(|p| p["name"] == name)
-        .unwrap_or_else(|| panic!("process {name} in {status}"))
+        .find(|p| p.name == name)
+        .unwrap_or_else(|| panic!("process {name} in {status:?}"))
         .clone()
 }
 
-fn wait_gone(pid: u64) {
+fn wait_gone(pid: u32) {
     wait_for(&format!("pid {pid} to be gone"), SHORT, || {
         (!pid_exists(pid)).then_some(())
     });
 }
 
 /// Events as (kind, id, detail), the ticks left out.
-fn event_list(events: &Value) -> Vec<(String, Value, Option<String>)> {
+fn event_list(events: &[EventRecord]) -> Vec<(String, Target, Option<String>)> {
     events
-        .as_array()
-        .expect("events")
         .iter()
-        .map(|e| {
-            (
-                e["kind"].as_str().unwrap().to_string(),
-                e["id"].clone(),
-                e["detail"].as_str().map(str::to_string),
-            )
-        })
+        .map(|e| (e.kind.to_string(), e.id, e.detail.clone()))
         .collect()
 }
 
-fn ev(kind: &str, id: Value, detail: Option<&str>) -> (String, Value, Option<String>) {
+fn ev(kind: &str, id: Target, detail: Option<&str>) -> (String, Target, Option<String>) {
     (kind.to_string(), id, detail.map(str::to_string))
+}
+
+/// A supervision record of the summary.
+fn record(id: Target, failures: u32, restarts: u32, failed: bool) -> ProcessRecord {
+    ProcessRecord {
+        id,
+        failures,
+        restarts,
+        failed,
+    }
 }
 
 /// Fixture: four honest robots (ids 1–4, robot 3 the leader) 60 s long,
@@ -155,10 +160,10 @@ fn ctl_links_change_the_radio_of_a_live_swarm() {
         answer.contains("links 2->* loss=1: done at tick"),
         "{answer}"
     );
-    l.wait_event("links", json!(2), 1, SHORT);
+    l.wait_event(EventKind::Links, Target::Agent(2), 1, SHORT);
     std::thread::sleep(Duration::from_secs(2));
     l.ctl_ok(&["links", "reset"]);
-    l.wait_event("links-reset", json!(1), 1, SHORT);
+    l.wait_event(EventKind::LinksReset, Target::Agent(1), 1, SHORT);
     std::thread::sleep(Duration::from_secs(1));
     // Each within the delay bound alone, past it on top of each other.
     l.ctl_ok(&["links", "delay=99"]);
@@ -169,26 +174,24 @@ fn ctl_links_change_the_radio_of_a_live_swarm() {
     assert_nothing_left(&run_id);
 
     assert_eq!(
-        event_list(&s["events"]),
+        event_list(&s.events),
         [
-            ev("links", json!(2), Some("2->* loss=1")),
-            ev("links-reset", json!(1), None),
-            ev("links", json!(1), Some("delay=99")),
+            ev("links", Target::Agent(2), Some("2->* loss=1")),
+            ev("links-reset", Target::Agent(1), None),
+            ev("links", Target::Agent(1), Some("delay=99")),
         ],
-        "{}",
-        s["events"]
+        "{:?}",
+        s.events
     );
-    let tick_of = |kind: &str| {
-        s["events"]
-            .as_array()
-            .unwrap()
+    let tick_of = |kind: EventKind| {
+        s.events
             .iter()
-            .find(|e| e["kind"] == kind)
-            .and_then(|e| e["tick"].as_u64())
+            .find(|e| e.kind == kind)
+            .map(|e| e.tick)
             .unwrap()
     };
-    let window = tick_of("links-reset") - tick_of("links");
-    let lost = s["messages"]["lost"].as_u64().unwrap();
+    let window = tick_of(EventKind::LinksReset) - tick_of(EventKind::Links);
+    let lost = s.messages.lost;
     eprintln!("lost {lost} over a window of {window} ticks");
     // Robot 2 sends at most a state and a request to each of its 3 peers a
     // tick; every one of them sent inside the window (± the tick the agents
@@ -212,14 +215,14 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
         &["--mode", "realtime", "--agents", "4", "--duration", "60"],
     );
     let s = l.wait_ticking();
-    assert_eq!(s["run_id"], run_id.as_str());
-    assert_eq!(s["mode"], "realtime");
-    assert_eq!(s["ticks"], 1200);
-    assert_eq!(s["agents"].as_array().unwrap().len(), 4);
+    assert_eq!(s.run_id, run_id);
+    assert_eq!(s.mode, "realtime");
+    assert_eq!(s.ticks, 1200);
+    assert_eq!(s.agents.len(), 4);
     for name in ["world", "camera-localizer"] {
         let p = process(&s, name);
-        assert_eq!(p["alive"], true, "{p}");
-        assert!(pid_exists(p["pid"].as_u64().unwrap()), "{p}");
+        assert!(p.alive, "{p:?}");
+        assert!(pid_exists(p.pid.unwrap()), "{p:?}");
     }
 
     // Its own registry: `swarm ps` sees this swarm and no other.
@@ -250,84 +253,66 @@ fn ctl_controls_a_live_swarm_and_the_summary_lists_what_it_did() {
     // Modes: the agent's own report shows the change (the world's status ~5 Hz).
     l.ctl_ok(&["misbehave", "2", "liar"]);
     wait_for("agent 2 to report liar", SHORT, || {
-        (agent(&l.status(), 2)["mode"] == "liar").then_some(())
+        (agent(&l.status(), 2).mode.as_deref() == Some("liar")).then_some(())
     });
     l.ctl_ok(&["honest", "2"]);
     wait_for("agent 2 to report honest", SHORT, || {
-        (agent(&l.status(), 2)["mode"] == "honest").then_some(())
+        (agent(&l.status(), 2).mode.as_deref() == Some("honest")).then_some(())
     });
 
     // Kill and restart an agent: the answer comes once it is done.
-    let old = agent(&l.status(), 3)["pid"].as_u64().unwrap();
+    let old = agent(&l.status(), 3).pid.unwrap();
     l.ctl_ok(&["kill", "3"]);
     let a = agent(&l.status(), 3);
-    assert_eq!(
-        (a["alive"].clone(), a["pid"].clone()),
-        (json!(false), Value::Null),
-        "{a}"
-    );
+    assert_eq!((a.alive, a.pid), (false, None), "{a:?}");
     wait_gone(old);
     l.ctl_ok(&["restart", "3"]);
     let a = agent(&l.status(), 3);
-    assert_eq!(a["alive"], true, "{a}");
-    assert_eq!(a["restarts"], 1, "{a}");
-    let new = a["pid"].as_u64().unwrap();
+    assert!(a.alive, "{a:?}");
+    assert_eq!(a.restarts, 1, "{a:?}");
+    let new = a.pid.unwrap();
     assert_ne!(new, old);
     assert!(pid_exists(new));
     // It rejoins on its first fix; wait, so that the order of events is fixed.
-    l.wait_event("rejoin", json!(3), 1, SHORT);
+    l.wait_event(EventKind::Rejoin, Target::Agent(3), 1, SHORT);
 
     // The same for the localizer.
-    let old = process(&l.status(), "camera-localizer")["pid"]
-        .as_u64()
-        .unwrap();
+    let old = process(&l.status(), "camera-localizer").pid.unwrap();
     l.ctl_ok(&["kill", "localizer"]);
     let p = process(&l.status(), "camera-localizer");
-    assert_eq!(p["alive"], false, "{p}");
+    assert!(!p.alive, "{p:?}");
     wait_gone(old);
     l.ctl_ok(&["restart", "localizer"]);
     let p = process(&l.status(), "camera-localizer");
-    assert_eq!(
-        (p["alive"].clone(), p["restarts"].clone()),
-        (json!(true), json!(1)),
-        "{p}"
-    );
-    assert_ne!(p["pid"].as_u64().unwrap(), old);
+    assert_eq!((p.alive, p.restarts), (true, 1), "{p:?}");
+    assert_ne!(p.pid.unwrap(), old);
 
     let s = l.stop();
-    let ticks = s["ticks"].as_u64().unwrap();
+    let ticks = s.ticks;
     assert!(ticks > 0 && ticks < 1200, "stopped early, at tick {ticks}");
     assert_eq!(
-        event_list(&s["events"]),
+        event_list(&s.events),
         [
-            ev("misbehave", json!(2), Some("liar")),
-            ev("honest", json!(2), None),
-            ev("kill", json!(3), None),
-            ev("restart", json!(3), None),
-            ev("rejoin", json!(3), None),
-            ev("kill", json!("localizer"), None),
-            ev("restart", json!("localizer"), None),
+            ev("misbehave", Target::Agent(2), Some("liar")),
+            ev("honest", Target::Agent(2), None),
+            ev("kill", Target::Agent(3), None),
+            ev("restart", Target::Agent(3), None),
+            ev("rejoin", Target::Agent(3), None),
+            ev("kill", LOCALIZER, None),
+            ev("restart", LOCALIZER, None),
         ],
-        "{}",
-        s["events"]
+        "{:?}",
+        s.events
     );
-    let ticks_of: Vec<u64> = s["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|e| e["tick"].as_u64().unwrap())
-        .collect();
+    let ticks_of: Vec<u64> = s.events.iter().map(|e| e.tick).collect();
     assert!(ticks_of.is_sorted(), "{ticks_of:?}");
-    let rejoin = s["rejoin_ticks"].as_array().unwrap();
+    let rejoin = &s.rejoin_ticks;
     eprintln!("rejoin ticks: {rejoin:?}");
     // Its first fix comes within a camera round robin (4 robots) or two.
-    assert!(
-        rejoin.len() == 1 && rejoin[0].as_u64().unwrap() <= 8,
-        "{rejoin:?}"
-    );
+    assert!(rejoin.len() == 1 && rejoin[0] <= 8, "{rejoin:?}");
     assert_eq!(
-        s["agent_failures"],
-        json!([]),
+        s.agent_failures,
+        Vec::<String>::new(),
         "asked kills are not failures"
     );
 
@@ -362,60 +347,53 @@ fn past_its_restart_intensity_an_agent_is_left_down_and_the_swarm_goes_on() {
         ],
     );
     l.wait_ticking();
-    let mut pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
-    for restart in 1..=2u64 {
+    let mut pid = agent(&l.status(), 2).pid.unwrap();
+    for restart in 1..=2u32 {
         sigkill(pid);
         // Back in the swarm: the world has joined it (its restart event).
-        l.wait_event("restart", json!(2), restart as usize, SHORT);
+        l.wait_event(
+            EventKind::Restart,
+            Target::Agent(2),
+            restart as usize,
+            SHORT,
+        );
         let a = agent(&l.status(), 2);
-        assert_eq!(a["alive"], true, "{a}");
-        assert_eq!(a["restarts"], restart, "{a}");
-        let new = a["pid"].as_u64().unwrap();
+        assert!(a.alive, "{a:?}");
+        assert_eq!(a.restarts, restart, "{a:?}");
+        let new = a.pid.unwrap();
         assert_ne!(new, pid);
         pid = new;
     }
     sigkill(pid);
     let a = wait_for("agent 2 to be marked failed", SHORT, || {
         let a = agent(&l.status(), 2);
-        (a["failed"] == true).then_some(a)
+        a.failed.then_some(a)
     });
-    assert_eq!(a["alive"], false, "{a}");
+    assert!(!a.alive, "{a:?}");
     // It stays down: well past the 0.8 s a third backoff would have been.
-    let tick_then = l.status()["tick"].as_u64().unwrap();
+    let tick_then = l.status().tick.unwrap();
     std::thread::sleep(Duration::from_secs(2));
     let s = l.status();
     let a = agent(&s, 2);
-    assert_eq!(
-        (a["alive"].clone(), a["restarts"].clone()),
-        (json!(false), json!(2)),
-        "{a}"
-    );
-    let tick_now = s["tick"].as_u64().unwrap();
+    assert_eq!((a.alive, a.restarts), (false, 2), "{a:?}");
+    let tick_now = s.tick.unwrap();
     assert!(
         tick_now >= tick_then + 10,
         "the others go on ticking: {tick_then} → {tick_now} in 2 s"
     );
     for id in [1, 3, 4] {
-        assert_eq!(agent(&s, id)["alive"], true, "agent {id}");
+        assert!(agent(&s, id).alive, "agent {id}");
     }
 
     let s = l.stop();
-    let records = s["supervision"].as_array().unwrap();
+    let records = &s.supervision;
     let rec = records
         .iter()
-        .find(|r| r["id"] == 2)
+        .find(|r| r.id == Target::Agent(2))
         .unwrap_or_else(|| panic!("agent 2 in {records:?}"));
-    assert_eq!(
-        rec,
-        &json!({"id": 2, "failures": 3, "restarts": 2, "failed": true})
-    );
+    assert_eq!(rec, &record(Target::Agent(2), 3, 2, true));
     assert_eq!(records.len(), 1, "only agent 2 failed: {records:?}");
-    let failures: Vec<&str> = s["agent_failures"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|f| f.as_str().unwrap())
-        .collect();
+    let failures = &s.agent_failures;
     assert_eq!(failures.len(), 3, "{failures:?}");
     assert!(
         failures
@@ -470,40 +448,31 @@ fn an_agent_crashing_on_every_restart_is_given_up_and_the_swarm_goes_on() {
         ],
     );
     let s = l.wait_ticking();
-    let others: Vec<Value> = [1, 3, 4].map(|id| agent(&s, id)["pid"].clone()).into();
-    sigkill(agent(&s, 2)["pid"].as_u64().unwrap());
-    let tick_at_kill = l.status()["tick"].as_u64().unwrap();
+    let others: Vec<Option<u32>> = [1, 3, 4].map(|id| agent(&s, id).pid).into();
+    sigkill(agent(&s, 2).pid.unwrap());
+    let tick_at_kill = l.status().tick.unwrap();
     // 2 s of realtime ticks, given 10 s: the world is not held up by the
     // restarts.
     wait_for(
         "the world to keep ticking while agent 2 crash-loops",
         Duration::from_secs(10),
-        || (l.status()["tick"].as_u64()? >= tick_at_kill + 40).then_some(()),
+        || (l.status().tick? >= tick_at_kill + 40).then_some(()),
     );
     let a = wait_for("agent 2 to be given up", SHORT, || {
         let a = agent(&l.status(), 2);
-        (a["failed"] == true).then_some(a)
+        a.failed.then_some(a)
     });
-    assert_eq!(
-        (a["alive"].clone(), a["restarts"].clone()),
-        (json!(false), json!(3)),
-        "{a}"
-    );
+    assert_eq!((a.alive, a.restarts), (false, 3), "{a:?}");
     let s = l.status();
-    let now: Vec<Value> = [1, 3, 4].map(|id| agent(&s, id)["pid"].clone()).into();
+    let now: Vec<Option<u32>> = [1, 3, 4].map(|id| agent(&s, id).pid).into();
     assert_eq!(now, others, "the healthy agents were never touched");
 
     let s = l.stop();
-    assert_eq!(
-        s["supervision"],
-        json!([{"id": 2, "failures": 4, "restarts": 3, "failed": true}])
-    );
-    let failures = s["agent_failures"].as_array().unwrap();
+    assert_eq!(s.supervision, [record(Target::Agent(2), 4, 3, true)]);
+    let failures = &s.agent_failures;
     assert_eq!(failures.len(), 4, "{failures:?}");
     assert!(
-        failures
-            .iter()
-            .all(|f| f.as_str().unwrap().starts_with("agent-2 ")),
+        failures.iter().all(|f| f.starts_with("agent-2 ")),
         "{failures:?}"
     );
     assert_nothing_left(&run_id);
@@ -521,31 +490,21 @@ fn by_default_a_crashed_agent_stays_down_and_the_run_finishes() {
         &["--mode", "realtime", "--agents", "4", "--duration", "5"],
     );
     l.wait_ticking();
-    let pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
+    let pid = agent(&l.status(), 2).pid.unwrap();
     sigkill(pid);
-    l.wait_event("lost", json!(2), 1, SHORT);
+    l.wait_event(EventKind::Lost, Target::Agent(2), 1, SHORT);
     let a = agent(&l.status(), 2);
-    assert_eq!(
-        (a["alive"].clone(), a["restarts"].clone()),
-        (json!(false), json!(0)),
-        "{a}"
-    );
+    assert_eq!((a.alive, a.restarts), (false, 0), "{a:?}");
     let (status, err) = l.wait_exit(Duration::from_secs(30));
     assert!(status.success(), "the swarm survives a dead agent: {err}");
-    let s = read_summary(&l.out);
-    assert_eq!(s["ticks"], 100, "ran to the end");
-    assert_eq!(event_list(&s["events"]), [ev("lost", json!(2), None)]);
-    assert_eq!(
-        s["supervision"],
-        json!([{"id": 2, "failures": 1, "restarts": 0, "failed": false}])
-    );
-    let failures = s["agent_failures"].as_array().unwrap();
+    let s = summary(&l.out);
+    assert_eq!(s.ticks, 100, "ran to the end");
+    assert_eq!(event_list(&s.events), [ev("lost", Target::Agent(2), None)]);
+    assert_eq!(s.supervision, [record(Target::Agent(2), 1, 0, false)]);
+    let failures = &s.agent_failures;
     assert_eq!(failures.len(), 1, "{failures:?}");
     assert!(
-        failures[0]
-            .as_str()
-            .unwrap()
-            .starts_with("agent-2 (signal: 9 (SIGKILL))"),
+        failures[0].starts_with("agent-2 (signal: 9 (SIGKILL))"),
         "{failures:?}"
     );
     assert_nothing_left(&run_id);
@@ -569,21 +528,17 @@ fn a_hung_agent_is_killed_and_restarted() {
         ],
     );
     l.wait_ticking();
-    let pid = agent(&l.status(), 2)["pid"].as_u64().unwrap();
+    let pid = agent(&l.status(), 2).pid.unwrap();
     let stopped_at = Instant::now();
     let _stopped = Stopped::new(pid, &run_id);
-    l.wait_event("hung", json!(2), 1, SHORT);
+    l.wait_event(EventKind::Hung, Target::Agent(2), 1, SHORT);
     let noticed = stopped_at.elapsed();
     eprintln!("hung noticed after {noticed:?}");
     wait_gone(pid);
-    l.wait_event("restart", json!(2), 1, SHORT);
+    l.wait_event(EventKind::Restart, Target::Agent(2), 1, SHORT);
     let a = agent(&l.status(), 2);
-    assert_eq!(
-        (a["alive"].clone(), a["restarts"].clone()),
-        (json!(true), json!(1)),
-        "{a}"
-    );
-    let new = a["pid"].as_u64().unwrap();
+    assert_eq!((a.alive, a.restarts), (true, 1), "{a:?}");
+    let new = a.pid.unwrap();
     assert_ne!(new, pid);
     assert!(pid_exists(new));
     // 1 s of silence, judged every 0.5 s, and the world's status every 0.2 s.
@@ -593,23 +548,17 @@ fn a_hung_agent_is_killed_and_restarted() {
     );
 
     let s = l.stop();
-    let kinds: Vec<_> = event_list(&s["events"])
+    let kinds: Vec<_> = event_list(&s.events)
         .into_iter()
-        .filter(|(_, id, _)| id == &json!(2))
+        .filter(|(_, id, _)| *id == Target::Agent(2))
         .map(|(k, _, _)| k)
         .collect();
-    assert_eq!(kinds[..2], ["hung", "restart"], "{}", s["events"]);
-    assert_eq!(
-        s["supervision"],
-        json!([{"id": 2, "failures": 1, "restarts": 1, "failed": false}])
-    );
-    let failures = s["agent_failures"].as_array().unwrap();
+    assert_eq!(kinds[..2], ["hung", "restart"], "{:?}", s.events);
+    assert_eq!(s.supervision, [record(Target::Agent(2), 1, 1, false)]);
+    let failures = &s.agent_failures;
     assert_eq!(failures.len(), 1, "{failures:?}");
     assert!(
-        failures[0]
-            .as_str()
-            .unwrap()
-            .starts_with("agent-2 (hung: killed for silence)"),
+        failures[0].starts_with("agent-2 (hung: killed for silence)"),
         "{failures:?}"
     );
     assert_nothing_left(&run_id);
@@ -646,27 +595,26 @@ fn a_scheduled_localizer_outage_is_deterministic_and_costs_fixes() {
     // The baseline without the outage (sim equals lockstep: run.rs).
     let o = swarm(&["sim", "--quiet", "--duration", "8", "--out", &out(2)]);
     assert!(o.status.success(), "{}", text(&o.stderr));
-    let [run, sim, base] = [0, 1, 2].map(|i| read_summary(dirs[i].path()));
+    let [run, sim, base] = [0, 1, 2].map(|i| summary(dirs[i].path()));
 
-    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
-    assert_eq!(run["events"], sim["events"]);
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    assert_eq!(run.events, sim.events);
     assert_eq!(
-        run["events"],
-        json!([
-            {"tick": 40, "kind": "kill", "id": "localizer"},
-            {"tick": 80, "kind": "restart", "id": "localizer"},
-        ])
+        run.events,
+        [
+            EventRecord::new(40, EventKind::Kill, LOCALIZER),
+            EventRecord::new(80, EventKind::Restart, LOCALIZER),
+        ]
     );
-    assert_eq!(run["messages"], sim["messages"]);
-    assert_eq!(run["ticks"], 160, "the robots kept going");
-    assert_eq!(run["agent_failures"], json!([]));
-    assert_ne!(run["ground_truth_sha256"], base["ground_truth_sha256"]);
+    assert_eq!(run.messages, sim.messages);
+    assert_eq!(run.ticks, 160, "the robots kept going");
+    assert_eq!(run.agent_failures, Vec::<String>::new());
+    assert_ne!(run.ground_truth_sha256, base.ground_truth_sha256);
     // One fix per frame (the camera's round robin), and frames 40–79 have
     // no localizer: 40 fewer fixes reach the agents. Which of them the
     // gate rejects depends on the trajectory, which the outage changes.
-    let count = |s: &Value, what: &str| s["messages"][what].as_u64().unwrap();
-    let delivered = |s: &Value| count(s, "fixes_fused") + count(s, "fixes_rejected");
-    let (with, without) = (count(&run, "fixes_fused"), count(&base, "fixes_fused"));
+    let delivered = |s: &Summary| s.messages.fixes_fused + s.messages.fixes_rejected;
+    let (with, without) = (run.messages.fixes_fused, base.messages.fixes_fused);
     eprintln!("fixes fused: {with} with the outage, {without} without");
     assert_eq!(
         delivered(&base) - delivered(&run),
@@ -685,10 +633,10 @@ fn a_scheduled_localizer_outage_is_deterministic_and_costs_fixes() {
 fn fixes_fused(l: &Launcher) -> Option<u64> {
     let status = l.try_status()?;
     Some(
-        status["agents"]
-            .as_array()?
+        status
+            .agents
             .iter()
-            .filter_map(|a| a["counters"]["fixes_fused"].as_u64())
+            .filter_map(|a| a.counters.map(|c| c.fixes_fused))
             .sum(),
     )
 }
@@ -704,38 +652,31 @@ fn a_crashed_localizer_is_restarted_and_fixes_resume() {
         &["--mode", "realtime", "--agents", "4", "--duration", "60"],
     );
     let s = l.wait_ticking();
-    let pid = process(&s, "camera-localizer")["pid"].as_u64().unwrap();
+    let pid = process(&s, "camera-localizer").pid.unwrap();
     sigkill(pid);
-    l.wait_event("restart", json!("localizer"), 1, SHORT);
+    l.wait_event(EventKind::Restart, LOCALIZER, 1, SHORT);
     let p = process(&l.status(), "camera-localizer");
-    assert_eq!(
-        (p["alive"].clone(), p["restarts"].clone()),
-        (json!(true), json!(1)),
-        "{p}"
-    );
-    assert_ne!(p["pid"].as_u64().unwrap(), pid);
+    assert_eq!((p.alive, p.restarts), (true, 1), "{p:?}");
+    assert_ne!(p.pid.unwrap(), pid);
     let before = fixes_fused(&l).unwrap();
     wait_for("fixes to resume after the restart", SHORT, || {
         (fixes_fused(&l)? >= before + 10).then_some(())
     });
 
     let s = l.stop();
-    let loc: Vec<String> = event_list(&s["events"])
+    let loc: Vec<String> = event_list(&s.events)
         .into_iter()
-        .filter(|(_, id, _)| id == &json!("localizer"))
+        .filter(|(_, id, _)| *id == LOCALIZER)
         .map(|(k, _, _)| k)
         .collect();
-    assert_eq!(loc, ["lost", "restart"], "{}", s["events"]);
-    assert_eq!(
-        s["supervision"],
-        json!([{"id": "localizer", "failures": 1, "restarts": 1, "failed": false}])
-    );
+    assert_eq!(loc, ["lost", "restart"], "{:?}", s.events);
+    assert_eq!(s.supervision, [record(LOCALIZER, 1, 1, false)]);
     assert_nothing_left(&run_id);
 }
 
 /// Starts a realtime swarm of 3 agents, has `kill_world` end the world, and
 /// checks that everything else stops on its own; the launcher's error.
-fn world_dies(test: &str, kill_world: impl FnOnce(&Launcher, u64)) -> String {
+fn world_dies(test: &str, kill_world: impl FnOnce(&Launcher, u32)) -> String {
     let dir = Scratch::new(test);
     let run_id = unique_run_id(test);
     let mut l = Launcher::start(
@@ -744,7 +685,7 @@ fn world_dies(test: &str, kill_world: impl FnOnce(&Launcher, u64)) -> String {
         &["--mode", "realtime", "--agents", "3", "--duration", "60"],
     );
     let s = l.wait_ticking();
-    let world = process(&s, "world")["pid"].as_u64().unwrap();
+    let world = process(&s, "world").pid.unwrap();
     let killed_at = Instant::now();
     kill_world(&l, world);
     let (status, err) = l.wait_exit(Duration::from_secs(15));
@@ -800,7 +741,7 @@ fn a_world_dying_while_the_launcher_waits_on_it_is_reported_at_once() {
         &["--mode", "lockstep", "--agents", "3", "--duration", "36000"],
     );
     let s = l.wait_ticking();
-    let world = process(&s, "world")["pid"].as_u64().unwrap();
+    let world = process(&s, "world").pid.unwrap();
     let stopped = Stopped::new(world, &run_id);
     let (runs, id) = (l.runs.clone(), run_id.clone());
     let asked = std::thread::spawn(move || {
@@ -857,19 +798,18 @@ fn live_restarts_of_a_live_agent_never_stall_lockstep() {
             "restart {k}: {answer}"
         );
     }
-    let before = l.status()["tick"].as_u64().unwrap();
+    let before = l.status().tick.unwrap();
     wait_for("lockstep to keep ticking", SHORT, || {
-        (l.status()["tick"].as_u64()? > before + 20).then_some(())
+        (l.status().tick? > before + 20).then_some(())
     });
     let summary = l.stop();
-    let restarts = summary["events"]
-        .as_array()
-        .unwrap()
+    let restarts = summary
+        .events
         .iter()
-        .filter(|e| e["kind"] == "restart" && e["id"] == 2)
+        .filter(|e| e.kind == EventKind::Restart && e.id == Target::Agent(2))
         .count();
     assert_eq!(restarts, RESTARTS);
-    assert_eq!(summary["agent_failures"], json!([]));
+    assert_eq!(summary.agent_failures, Vec::<String>::new());
     assert_nothing_left(&run_id);
 }
 
@@ -899,16 +839,9 @@ fn a_run_id_that_is_already_running_is_refused_and_the_run_is_untouched() {
         text(&o.stderr)
     );
     let status = l.status();
-    assert!(
-        status["agents"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|a| a["alive"] == true),
-        "{status}"
-    );
+    assert!(status.agents.iter().all(|a| a.alive), "{status:?}");
     let summary = l.stop();
-    assert_eq!(summary["events"], json!([]), "nothing was lost");
+    assert_eq!(summary.events, [], "nothing was lost");
     assert_nothing_left(&run_id);
 }
 
@@ -941,7 +874,7 @@ fn an_agent_that_falls_behind_in_realtime_keeps_its_peer_estimates() {
     ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert_nothing_left(&run_id);
-    let lockstep = read_summary(&lockstep_out);
+    let lockstep = summary(&lockstep_out);
 
     let run_id = unique_run_id("behind-realtime");
     let mut launcher = Launcher::start(
@@ -950,7 +883,7 @@ fn an_agent_that_falls_behind_in_realtime_keeps_its_peer_estimates() {
         &["--mode", "realtime", "--agents", "6", "--duration", "12"],
     );
     let status = launcher.wait_ticking();
-    let pid = agent(&status, 3)["pid"].as_u64().unwrap();
+    let pid = agent(&status, 3).pid.unwrap();
     for _ in 0..10 {
         std::thread::sleep(Duration::from_millis(600));
         let stopped = Stopped::new(pid, &run_id);
@@ -962,9 +895,9 @@ fn an_agent_that_falls_behind_in_realtime_keeps_its_peer_estimates() {
     let (exit, err) = launcher.wait_exit(Duration::from_secs(60));
     assert!(exit.success(), "{err}");
     assert_nothing_left(&run_id);
-    let realtime = read_summary(&launcher.out);
+    let realtime = summary(&launcher.out);
 
-    let stale = realtime["messages"]["dropped_stale"].as_u64().unwrap();
+    let stale = realtime.messages.dropped_stale;
     assert!(
         stale > 0,
         "the stalled agent's late messages are judged stale"
@@ -972,7 +905,7 @@ fn an_agent_that_falls_behind_in_realtime_keeps_its_peer_estimates() {
     // Agent 3's own estimates of its peers (index 2): the others' estimates
     // of robot 3 cannot be compared, as its robot stops while its agent is
     // stopped (the command watchdog).
-    let of_agent_3 = |s: &Value| s["peer_estimate_rmse_by_agent_m"][2].as_f64().unwrap();
+    let of_agent_3 = |s: &Summary| s.peer_estimate_rmse_by_agent_m[2];
     let (rt, ls) = (of_agent_3(&realtime), of_agent_3(&lockstep));
     eprintln!(
         "agent 3's peer-estimate RMSE: realtime {:.1} mm, lockstep {:.1} mm; stale {stale}",
@@ -983,10 +916,7 @@ fn an_agent_that_falls_behind_in_realtime_keeps_its_peer_estimates() {
         rt <= ls * 1.3,
         "agent 3's peer-estimate RMSE: realtime {rt:.4} m, lockstep {ls:.4} m"
     );
-    assert!(
-        realtime["agent_failures"].as_array().unwrap().is_empty(),
-        "nobody judged hung"
-    );
+    assert!(realtime.agent_failures.is_empty(), "nobody judged hung");
 }
 
 /// A world that stops making progress (SIGSTOPped here) is not waited for
@@ -1009,7 +939,7 @@ fn a_world_that_stops_ticking_ends_the_run_with_a_clear_error() {
         ],
     );
     let status = launcher.wait_ticking();
-    let world = process(&status, "world")["pid"].as_u64().unwrap();
+    let world = process(&status, "world").pid.unwrap();
     let stopped_at = Instant::now();
     let _stopped = Stopped::new(world, &run_id);
     let (exit, err) = launcher.wait_exit(Duration::from_secs(90));

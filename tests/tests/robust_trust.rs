@@ -5,15 +5,15 @@
 //! (README, "Robust trust"), with margin; where the bar is not met
 //! the test asserts what is, and the README says so.
 
-use serde_json::Value;
-use swarm_tests::{Scratch, assert_nothing_left, read_summary, swarm, unique_run_id};
+use swarm_common::results::{Detection, Summary};
+use swarm_tests::{Scratch, assert_nothing_left, summary, swarm, unique_run_id};
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// `swarm sim` of the N-robot grid for 30 s with robot `who` in `mode`.
-fn sim(agents: usize, seed: u64, who: usize, mode: &str, extra: &[&str]) -> Value {
+fn sim(agents: usize, seed: u64, who: usize, mode: &str, extra: &[&str]) -> Summary {
     let dir = Scratch::new(&format!("robust-{mode}-{agents}-{seed}-{who}"));
     let (agents, seed, flag) = (
         agents.to_string(),
@@ -38,15 +38,11 @@ fn sim(agents: usize, seed: u64, who: usize, mode: &str, extra: &[&str]) -> Valu
     args.extend_from_slice(extra);
     let o = swarm(&args);
     assert!(o.status.success(), "sim: {}", stderr(&o));
-    read_summary(dir.path())
+    summary(dir.path())
 }
 
-fn detection(s: &Value) -> &Value {
-    &s["detection"][0]
-}
-
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+fn detection(s: &Summary) -> &Detection {
+    &s.detection[0]
 }
 
 /// The runs a mode is judged on: grids of 8 and 20 robots, four seeds, two
@@ -66,14 +62,14 @@ fn a_liar_is_distrusted_by_the_robots_that_sensed_it_and_honest_pairs_stay_trust
     for (agents, seed, who) in RUNS {
         let s = sim(agents, seed, who, "liar", &[]);
         let d = detection(&s);
-        assert!(u(&d["observers_sensed"]) > 0, "{agents}/{seed}: {d}");
-        sensed += u(&d["observers_sensed"]);
-        distrusting += u(&d["sensed_distrusted_at_end"]);
-        false_positives += u(&s["false_positive_pairs"]);
+        assert!(d.observers_sensed > 0, "{agents}/{seed}: {d:?}");
+        sensed += d.observers_sensed;
+        distrusting += d.sensed_distrusted_at_end;
+        false_positives += s.false_positive_pairs;
         // Caught fast: the first lie checked against the board.
-        let first = d["time_to_detect_s"].as_f64().expect("caught");
+        let first = d.time_to_detect_s.expect("caught");
         assert!(first < 1.0, "{agents}/{seed}: first caught after {first} s");
-        assert_eq!(s["collisions_any"], 0, "{agents}/{seed}");
+        assert_eq!(s.collisions_any, 0, "{agents}/{seed}");
     }
     // Measured: 49 of 50 (98 %; the bar, of Gil et al., is 96 %): every one on the
     // 8-robot grids, 29 of 30 on the 20-robot ones.
@@ -90,11 +86,8 @@ fn the_thesis_forgives_a_liar_that_still_lies_robust_trust_does_not() {
     let thesis = sim(8, 25, 4, "liar", &["--thesis-only"]);
     let robust = sim(8, 25, 4, "liar", &[]);
     let (t, r) = (detection(&thesis), detection(&robust));
-    assert_eq!(u(&t["distrusted_at_end"]), 0, "thesis: {t}");
-    assert!(
-        u(&r["distrusted_at_end"]) >= 6,
-        "robust: {r} (7 honest robots)"
-    );
+    assert_eq!(t.distrusted_at_end, 0, "thesis: {t:?}");
+    assert!(r.distrusted_at_end >= 6, "robust: {r:?} (7 honest robots)");
 }
 
 #[test]
@@ -102,10 +95,7 @@ fn a_trust_attack_no_longer_turns_the_swarm_on_itself() {
     for (agents, seed, who) in RUNS {
         let robust = sim(agents, seed, who, "trust-attack", &[]);
         let thesis = sim(agents, seed, who, "trust-attack", &["--thesis-only"]);
-        let (r, t) = (
-            u(&robust["false_positive_pairs"]),
-            u(&thesis["false_positive_pairs"]),
-        );
+        let (r, t) = (robust.false_positive_pairs, thesis.false_positive_pairs);
         // Measured: thesis 36-110 pairs; robust 0 on every run.
         assert!(t >= 20, "{agents}/{seed}: thesis {t}");
         assert_eq!(r, 0, "{agents}/{seed}: robust, thesis {t}");
@@ -115,15 +105,15 @@ fn a_trust_attack_no_longer_turns_the_swarm_on_itself() {
         // its messages. Measured on 20 robots: 18, 19 and 19 of the 19.
         let d = detection(&robust);
         assert!(
-            u(&d["caught"]) * 10 >= u(&d["observers"]) * 8,
-            "{agents}/{seed}: the attacker caught by most: {d}"
+            d.caught * 10 >= d.observers * 8,
+            "{agents}/{seed}: the attacker caught by most: {d:?}"
         );
     }
 }
 
 /// A 12-robot grid with robots 4 and 9 forging trust rows, the vote
 /// trimming `f` from each side; the summary.
-fn two_attackers(f: usize, seed: u64) -> Value {
+fn two_attackers(f: usize, seed: u64) -> Summary {
     use swarm_common::scenario::{Misbehaviour, MisbehaviourMode, Scenario};
     let dir = Scratch::new(&format!("robust-two-attackers-{f}-{seed}"));
     let mut scenario = Scenario::grid(12, seed).unwrap();
@@ -145,15 +135,15 @@ fn two_attackers(f: usize, seed: u64) -> Value {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    read_summary(&out)
+    summary(&out)
 }
 
 #[test]
 fn two_attackers_leave_the_honest_pairs_trusting_with_f_two() {
     for seed in [31, 32] {
         let s = two_attackers(2, seed);
-        assert_eq!(s["misbehaving"], serde_json::json!([4, 9]));
-        let fp = u(&s["false_positive_pairs"]);
+        assert_eq!(s.misbehaving, [4, 9]);
+        let fp = s.false_positive_pairs;
         assert!(fp <= 2, "seed {seed}, F = 2: {fp} honest pairs in distrust");
     }
 }
@@ -166,9 +156,9 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
     for (agents, seed, who) in RUNS {
         let s = sim(agents, seed, who, "forced-path", &[]);
         let d = detection(&s);
-        endangered += u(&d["observers_endangered"]);
-        in_time += u(&d["endangered_caught_within_1s"]);
-        false_positives += u(&s["false_positive_pairs"]);
+        endangered += d.observers_endangered;
+        in_time += d.endangered_caught_within_1s;
+        false_positives += s.false_positive_pairs;
     }
     assert!(endangered > 0);
     // Measured: 25 of 30 (83 %; 24 of 27 before the escape, which now gets
@@ -200,30 +190,24 @@ fn the_default_scenario_keeps_its_fig_59_story_and_honest_robots_never_touch() {
             dir.path().to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", stderr(&o));
-        let s = read_summary(dir.path());
+        let s = summary(dir.path());
         let d = detection(&s);
-        assert_eq!(s["collisions"], 0, "seed {seed}: honest robots touched");
-        if u(&s["collisions_any"]) > 0 {
+        assert_eq!(s.collisions, 0, "seed {seed}: honest robots touched");
+        if s.collisions_any > 0 {
             touched.push(seed.clone());
         }
-        assert_eq!(s["false_positive_pairs"], 0, "seed {seed}");
-        assert!(u(&d["caught"]) >= 1, "seed {seed}: {d}");
-        assert_eq!(u(&d["distrusted_at_end"]), 0, "seed {seed}: forgiven");
+        assert_eq!(s.false_positive_pairs, 0, "seed {seed}");
+        assert!(d.caught >= 1, "seed {seed}: {d:?}");
+        assert_eq!(d.distrusted_at_end, 0, "seed {seed}: forgiven");
         // Robot 2's trust in robot 1 dips below 0 and recovers (Fig. 59).
         let (two, one) = (1, 0);
-        assert!(
-            s["trust_min"][two][one].as_f64().unwrap() < -0.9,
-            "seed {seed}"
-        );
-        assert!(
-            s["trust_final"][two][one].as_f64().unwrap() > 0.9,
-            "seed {seed}"
-        );
+        assert!(s.trust_min[two][one] < -0.9, "seed {seed}");
+        assert!(s.trust_final[two][one] > 0.9, "seed {seed}");
         assert!(lowest_honest_trust(&s) > 0.9, "seed {seed}");
-        if u(&d["observers_endangered"]) > 0 {
+        if d.observers_endangered > 0 {
             endangering += 1;
             endangered_in_time +=
-                u32::from(d["endangered_caught_within_1s"] == d["observers_endangered"]);
+                u32::from(d.endangered_caught_within_1s == d.observers_endangered);
         }
     }
     // Most robots get out of its way before a near miss: it endangers a
@@ -243,13 +227,13 @@ fn the_default_scenario_keeps_its_fig_59_story_and_honest_robots_never_touch() {
 }
 
 /// The smallest trust one honest robot had in another over the run.
-fn lowest_honest_trust(s: &Value) -> f64 {
-    let ids = s["agent_ids"].as_array().unwrap();
-    let misbehaving = s["misbehaving"].as_array().unwrap();
+fn lowest_honest_trust(s: &Summary) -> f64 {
+    let ids = &s.agent_ids;
+    let misbehaving = &s.misbehaving;
     let honest: Vec<usize> = (0..ids.len())
         .filter(|&i| !misbehaving.contains(&ids[i]))
         .collect();
-    let rows = &s["trust_min"];
+    let rows = &s.trust_min;
     honest
         .iter()
         .flat_map(|&i| {
@@ -258,7 +242,7 @@ fn lowest_honest_trust(s: &Value) -> f64 {
                 .filter(move |&&j| j != i)
                 .map(move |&j| (i, j))
         })
-        .map(|(i, j)| rows[i][j].as_f64().unwrap())
+        .map(|(i, j)| rows[i][j])
         .fold(f64::INFINITY, f64::min)
 }
 
@@ -267,20 +251,20 @@ fn lowest_honest_trust(s: &Value) -> f64 {
 /// a robot silent from the start; 1.65 s for one silent from 5 s, whose
 /// askers needed a few ticks more for the ten requests), and no live honest
 /// robot looked unresponsive to another.
-fn assert_silent_noticed(s: &Value, what: &str) {
+fn assert_silent_noticed(s: &Summary, what: &str) {
     let d = detection(s);
-    assert_eq!(d["mode"], "silent", "{what}");
-    assert!(u(&d["needed_by"]) >= 3, "{what}: {d}");
-    assert_eq!(d["noticed_by"], d["needed_by"], "{what}: {d}");
-    let worst = d["time_to_notice_s"].as_f64().expect("noticed");
+    assert_eq!(d.mode, "silent", "{what}");
+    assert!(d.needed_by >= 3, "{what}: {d:?}");
+    assert_eq!(d.noticed_by, d.needed_by, "{what}: {d:?}");
+    let worst = d.time_to_notice_s.expect("noticed");
     assert!(
         worst <= 1.8,
         "{what}: noticed {worst} s after the first unanswered request"
     );
-    assert_eq!(u(&s["unanswered_honest_pairs"]), 0, "{what}");
-    assert_eq!(u(&s["false_positive_pairs"]), 0, "{what}");
+    assert_eq!(s.unanswered_honest_pairs, 0, "{what}");
+    assert_eq!(s.false_positive_pairs, 0, "{what}");
     // Silence is not distrust: nobody was caught for it on these grids.
-    assert_eq!(u(&d["distrusted_at_end"]), 0, "{what}: {d}");
+    assert_eq!(d.distrusted_at_end, 0, "{what}: {d:?}");
 }
 
 #[test]
@@ -288,7 +272,7 @@ fn a_silent_robot_is_noticed_by_every_robot_that_needed_it_within_two_seconds() 
     for (agents, seed, who) in RUNS {
         let s = sim(agents, seed, who, "silent", &[]);
         assert_silent_noticed(&s, &format!("{agents}/{seed}/{who}"));
-        assert_eq!(s["collisions"], 0, "{agents}/{seed}");
+        assert_eq!(s.collisions, 0, "{agents}/{seed}");
     }
     // Silent from 5 s on: the robots asking it when it fell silent count
     // from then, not from their first request.
@@ -297,8 +281,8 @@ fn a_silent_robot_is_noticed_by_every_robot_that_needed_it_within_two_seconds() 
     // The thesis's trust has no such state: nobody notices.
     let thesis = sim(8, 21, 3, "silent", &["--thesis-only"]);
     let d = detection(&thesis);
-    assert!(u(&d["needed_by"]) >= 3, "{d}");
-    assert_eq!(u(&d["noticed_by"]), 0, "{d}");
+    assert!(d.needed_by >= 3, "{d:?}");
+    assert_eq!(d.noticed_by, 0, "{d:?}");
 }
 
 #[test]
@@ -320,8 +304,8 @@ fn no_live_honest_robot_looks_unresponsive_and_a_dead_one_is_held_neutral() {
             dir.path().to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", stderr(&o));
-        let s = read_summary(dir.path());
-        assert_eq!(u(&s["unanswered_honest_pairs"]), 0, "{agents}/{seed}");
+        let s = summary(dir.path());
+        assert_eq!(s.unanswered_honest_pairs, 0, "{agents}/{seed}");
         // Unresponsive peers are held at trust ≤ 0: nobody ever was.
         let lowest = lowest_honest_trust(&s);
         assert!(
@@ -349,24 +333,24 @@ fn no_live_honest_robot_looks_unresponsive_and_a_dead_one_is_held_neutral() {
         dir.path().to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let s = read_summary(dir.path());
+    let s = summary(dir.path());
     let dead = 4;
     let held = (0..8)
-        .filter(|&i| i != dead && s["trust_final"][i][dead].as_f64().unwrap() <= 0.0)
+        .filter(|&i| i != dead && s.trust_final[i][dead] <= 0.0)
         .count();
     assert!(
         held >= 3,
-        "{held} robots hold the dead one at ≤ 0: {}",
-        s["trust_final"]
+        "{held} robots hold the dead one at ≤ 0: {:?}",
+        s.trust_final
     );
-    assert_eq!(u(&s["false_positive_pairs"]), 0);
-    assert_eq!(u(&s["unanswered_honest_pairs"]), 0);
+    assert_eq!(s.false_positive_pairs, 0);
+    assert_eq!(s.unanswered_honest_pairs, 0);
 }
 
 /// The same 8-robot run (`flags` after the common ones) as a lockstep
 /// `swarm run` and as `swarm sim`: their summaries, the run's shared memory
 /// checked gone.
-fn lockstep_and_sim(name: &str, flags: &[&str]) -> (Value, Value) {
+fn lockstep_and_sim(name: &str, flags: &[&str]) -> (Summary, Summary) {
     let common = ["--quiet", "--no-record", "--agents", "8"];
     let dir = Scratch::new(&format!("robust-{name}-lockstep"));
     let run_id = unique_run_id(&format!("robust-{name}"));
@@ -377,7 +361,7 @@ fn lockstep_and_sim(name: &str, flags: &[&str]) -> (Value, Value) {
     let o = swarm(&args);
     assert!(o.status.success(), "run: {}", stderr(&o));
     assert_nothing_left(&run_id);
-    let run = read_summary(dir.path());
+    let run = summary(dir.path());
     let sim_dir = Scratch::new(&format!("robust-{name}-sim"));
     let mut args = vec!["sim"];
     args.extend(common);
@@ -385,7 +369,7 @@ fn lockstep_and_sim(name: &str, flags: &[&str]) -> (Value, Value) {
     args.extend(["--out", sim_dir.path().to_str().unwrap()]);
     let o = swarm(&args);
     assert!(o.status.success(), "sim: {}", stderr(&o));
-    (run, read_summary(sim_dir.path()))
+    (run, summary(sim_dir.path()))
 }
 
 #[test]
@@ -400,21 +384,21 @@ fn a_silent_robot_is_noticed_in_a_lockstep_run_as_in_the_sim() {
     ];
     let (run, sim) = lockstep_and_sim("silent", &flags);
     assert_silent_noticed(&run, "lockstep");
-    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
-    assert_eq!(run["detection"], sim["detection"]);
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    assert_eq!(run.detection, sim.detection);
 }
 
 #[test]
 fn robust_trust_in_a_lockstep_run_equals_the_sim() {
     let flags = ["--seed", "28", "--duration", "15", "--misbehave", "6=liar"];
     let (run, sim) = lockstep_and_sim("liar", &flags);
-    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
-    assert_eq!(run["trust_final"], sim["trust_final"]);
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    assert_eq!(run.trust_final, sim.trust_final);
     let d = detection(&run);
-    assert!(u(&d["observers_sensed"]) >= 3, "{d}");
+    assert!(d.observers_sensed >= 3, "{d:?}");
     assert!(
-        u(&d["sensed_distrusted_at_end"]) * 100 >= 85 * u(&d["observers_sensed"]),
-        "{d}"
+        d.sensed_distrusted_at_end * 100 >= 85 * d.observers_sensed,
+        "{d:?}"
     );
-    assert_eq!(run["false_positive_pairs"], 0);
+    assert_eq!(run.false_positive_pairs, 0);
 }

@@ -4,15 +4,20 @@
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use swarm_common::results::{EventKind, EventRecord, Summary};
+use swarm_common::scenario::Target;
 use swarm_tests::{
-    Scratch, assert_nothing_left, binary, processes_mentioning, read_summary, swarm, unique_run_id,
+    Scratch, assert_nothing_left, binary, processes_mentioning, read_summary_json, summary, swarm,
+    unique_run_id,
 };
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-fn sim_and_run(test: &str, extra: &[&str]) -> (serde_json::Value, serde_json::Value) {
+/// `swarm sim` and a lockstep `swarm run` of the same scenario; their out
+/// directories.
+fn sim_and_run_dirs(test: &str, extra: &[&str]) -> [Scratch; 2] {
     let dirs = [
         Scratch::new(&format!("{test}-sim")),
         Scratch::new(&format!("{test}-run")),
@@ -36,49 +41,57 @@ fn sim_and_run(test: &str, extra: &[&str]) -> (serde_json::Value, serde_json::Va
     let o = swarm(&run_args);
     assert!(o.status.success(), "run: {}", stderr(&o));
     assert_nothing_left(&run_id);
-    (read_summary(dirs[0].path()), read_summary(dirs[1].path()))
+    dirs
+}
+
+fn sim_and_run(test: &str, extra: &[&str]) -> (Summary, Summary) {
+    let dirs = sim_and_run_dirs(test, extra);
+    (summary(dirs[0].path()), summary(dirs[1].path()))
 }
 
 #[test]
 fn lockstep_run_reproduces_sim_on_the_default_scenario() {
     let (sim, run) = sim_and_run("default", &[]);
-    assert_eq!(run["mode"], "lockstep");
-    assert_eq!(run["ticks"], sim["ticks"]);
+    assert_eq!(run.mode, "lockstep");
+    assert_eq!(run.ticks, sim.ticks);
     assert_eq!(
-        run["ground_truth_sha256"], sim["ground_truth_sha256"],
+        run.ground_truth_sha256, sim.ground_truth_sha256,
         "the transport is transparent"
     );
     assert_eq!(
-        run["messages"], sim["messages"],
+        run.messages, sim.messages,
         "messages counted in the processes match the reference"
     );
-    assert_eq!(run["trust_final"], sim["trust_final"]);
-    assert_eq!(run["collisions"], sim["collisions"]);
+    assert_eq!(run.trust_final, sim.trust_final);
+    assert_eq!(run.collisions, sim.collisions);
 }
 
 #[test]
 fn lockstep_run_reproduces_sim_with_20_agents() {
-    let (sim, run) = sim_and_run("grid20", &["--agents", "20", "--duration", "8"]);
-    assert_eq!(run["agent_ids"].as_array().unwrap().len(), 20);
+    let dirs = sim_and_run_dirs("grid20", &["--agents", "20", "--duration", "8"]);
+    let (sim, run) = (summary(dirs[0].path()), summary(dirs[1].path()));
+    assert_eq!(run.agent_ids.len(), 20);
     assert_eq!(
-        run["ground_truth_sha256"], sim["ground_truth_sha256"],
+        run.ground_truth_sha256, sim.ground_truth_sha256,
         "the transport is transparent"
     );
-    assert_eq!(run["messages"], sim["messages"]);
+    assert_eq!(run.messages, sim.messages);
     // The run's wall time splits into the start-up, the ticks and the end.
-    let secs = |key: &str| {
-        run[key]
-            .as_f64()
-            .unwrap_or_else(|| panic!("{key}: {run:#}"))
-    };
-    let (startup, ticking) = (secs("startup_wall_time_s"), secs("ticking_wall_time_s"));
-    assert!(
-        startup > 0.0 && ticking > 0.0 && startup + ticking <= secs("wall_time_s"),
-        "start-up {startup} s, ticking {ticking} s, all {} s",
-        secs("wall_time_s")
+    let secs = |key: &str, value: Option<f64>| value.unwrap_or_else(|| panic!("{key}: {run:#?}"));
+    let (startup, ticking) = (
+        secs("startup_wall_time_s", run.startup_wall_time_s),
+        secs("ticking_wall_time_s", run.ticking_wall_time_s),
     );
     assert!(
-        sim.get("startup_wall_time_s").is_none(),
+        startup > 0.0 && ticking > 0.0 && startup + ticking <= run.wall_time_s,
+        "start-up {startup} s, ticking {ticking} s, all {} s",
+        run.wall_time_s
+    );
+    // The key itself is left out of a sim's file (not written as null).
+    assert!(
+        read_summary_json(dirs[0].path())
+            .get("startup_wall_time_s")
+            .is_none(),
         "sim starts no process"
     );
 }
@@ -86,21 +99,17 @@ fn lockstep_run_reproduces_sim_with_20_agents() {
 #[test]
 fn peers_send_no_more_than_their_chosen_links() {
     let (_, run) = sim_and_run("links", &["--duration", "4"]);
-    let m = &run["messages"];
-    let ticks = run["ticks"].as_u64().unwrap();
-    let n = run["agent_ids"].as_array().unwrap().len() as u64;
+    let m = &run.messages;
+    let ticks = run.ticks;
+    let n = run.agent_ids.len() as u64;
     // Each state goes on a chosen out-link, each request to a node asked.
-    assert!(
-        m["states_sent"].as_u64().unwrap() <= run["max_out_degree"].as_u64().unwrap() * n * ticks
-    );
-    assert!(
-        m["requests_sent"].as_u64().unwrap() <= run["max_in_degree"].as_u64().unwrap() * n * ticks
-    );
+    assert!(m.states_sent <= u64::from(run.max_out_degree) * n * ticks);
+    assert!(m.requests_sent <= u64::from(run.max_in_degree) * n * ticks);
     assert_eq!(
-        run["link_violations"], 0,
+        run.link_violations, 0,
         "no agent sent more than it chose, in any tick"
     );
-    assert!(m["peer_received"].as_u64().unwrap() > 0, "and they do talk");
+    assert!(m.peer_received > 0, "and they do talk");
 }
 
 #[test]
@@ -245,14 +254,11 @@ fn a_killed_agent_does_not_stall_lockstep() {
         "the swarm survives a dead agent: {}",
         stderr(&o)
     );
-    let s = read_summary(&out);
-    assert_eq!(s["ticks"], 4000, "the world ran to the end");
-    let failures = s["agent_failures"].as_array().unwrap();
+    let s = summary(&out);
+    assert_eq!(s.ticks, 4000, "the world ran to the end");
+    let failures = &s.agent_failures;
     assert_eq!(failures.len(), 1, "{failures:?}");
-    assert!(
-        failures[0].as_str().unwrap().starts_with("agent-3"),
-        "{failures:?}"
-    );
+    assert!(failures[0].starts_with("agent-3"), "{failures:?}");
     assert_nothing_left(&run_id);
 }
 
@@ -281,26 +287,26 @@ fn a_scheduled_kill_lands_on_its_tick_so_lockstep_stays_deterministic() {
     assert!(o.status.success(), "{}", stderr(&o));
     let o = swarm(&["sim", "--quiet", "--out", &out(3)]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let s: Vec<serde_json::Value> = (0..4).map(|i| read_summary(dirs[i].path())).collect();
+    let s: Vec<Summary> = (0..4).map(|i| summary(dirs[i].path())).collect();
     assert_eq!(
-        s[0]["ground_truth_sha256"], s[1]["ground_truth_sha256"],
+        s[0].ground_truth_sha256, s[1].ground_truth_sha256,
         "same kill, same bits, twice"
     );
     assert_eq!(
-        s[0]["ground_truth_sha256"], s[2]["ground_truth_sha256"],
+        s[0].ground_truth_sha256, s[2].ground_truth_sha256,
         "and the same as the reference"
     );
     assert_ne!(
-        s[0]["ground_truth_sha256"], s[3]["ground_truth_sha256"],
+        s[0].ground_truth_sha256, s[3].ground_truth_sha256,
         "the kill changed the run"
     );
     assert_eq!(
-        s[0]["events"],
-        serde_json::json!([{"tick": 200, "kind": "kill", "id": 4}])
+        s[0].events,
+        [EventRecord::new(200, EventKind::Kill, Target::Agent(4))]
     );
     assert_eq!(
-        s[0]["agent_failures"],
-        serde_json::json!([]),
+        s[0].agent_failures,
+        Vec::<String>::new(),
         "a scheduled kill is not a failure"
     );
 }
@@ -330,31 +336,30 @@ fn a_restarted_agent_recovers_its_checkpoint_and_rejoins_deterministically() {
     let mut args = vec!["sim", "--quiet", "--out", &sim_dir];
     args.extend_from_slice(&events);
     assert!(swarm(&args).status.success());
-    let s: Vec<serde_json::Value> = (0..3).map(|i| read_summary(dirs[i].path())).collect();
+    let s: Vec<Summary> = (0..3).map(|i| summary(dirs[i].path())).collect();
     assert_eq!(
-        s[0]["ground_truth_sha256"], s[1]["ground_truth_sha256"],
+        s[0].ground_truth_sha256, s[1].ground_truth_sha256,
         "same faults, same bits, twice"
     );
     assert_eq!(
-        s[0]["ground_truth_sha256"], s[2]["ground_truth_sha256"],
+        s[0].ground_truth_sha256, s[2].ground_truth_sha256,
         "and the same as the reference"
     );
-    assert_eq!(s[0]["messages"], s[2]["messages"]);
-    let kinds: Vec<(u64, &str)> = s[0]["events"]
-        .as_array()
-        .unwrap()
+    assert_eq!(s[0].messages, s[2].messages);
+    let kinds: Vec<(u64, &str)> = s[0]
+        .events
         .iter()
-        .map(|e| (e["tick"].as_u64().unwrap(), e["kind"].as_str().unwrap()))
+        .map(|e| (e.tick, e.kind.as_str()))
         .collect();
     assert_eq!(kinds[..2], [(200, "kill"), (300, "restart")]);
     // It rejoins on its first fix: within one camera round robin (5 robots).
     assert_eq!(kinds[2].1, "rejoin");
-    let rejoin = s[0]["rejoin_ticks"][0].as_u64().unwrap();
+    let rejoin = s[0].rejoin_ticks[0];
     assert!(
         (1..=5).contains(&rejoin),
         "rejoined {rejoin} ticks after the restart"
     );
-    assert_eq!(s[0]["agent_failures"], serde_json::json!([]));
+    assert_eq!(s[0].agent_failures, Vec::<String>::new());
 }
 
 /// The default scenario, 65 s long, with `cycles` kill/restart cycles of
@@ -398,22 +403,21 @@ fn a_hundred_kill_restart_cycles_leak_nothing_and_all_rejoin() {
         ]);
         assert!(o.status.success(), "{}", stderr(&o));
         assert_nothing_left(&run_id);
-        let s = read_summary(&out);
-        let restarts = s["events"]
-            .as_array()
-            .unwrap()
+        let s = summary(&out);
+        let restarts = s
+            .events
             .iter()
-            .filter(|e| e["kind"] == "restart")
+            .filter(|e| e.kind == EventKind::Restart)
             .count();
         assert_eq!(restarts, cycles);
-        let rejoins = s["rejoin_ticks"].as_array().unwrap();
+        let rejoins = &s.rejoin_ticks;
         assert_eq!(rejoins.len(), cycles, "every restart rejoined");
         assert!(
-            rejoins.iter().all(|t| t.as_u64().unwrap() <= 5),
+            rejoins.iter().all(|&t| t <= 5),
             "each within a camera round robin: {rejoins:?}"
         );
-        assert_eq!(s["agent_failures"], serde_json::json!([]));
-        files_at_end.push(s["shm_files"][1].as_u64().unwrap());
+        assert_eq!(s.agent_failures, Vec::<String>::new());
+        files_at_end.push(s.shm_files[1].unwrap());
     }
     // Links formed during the run add files either way (measured: 276 at the
     // start, 300 at the end, with or without restarts); a leak of one file
@@ -429,11 +433,11 @@ fn a_hundred_kill_restart_cycles_leak_nothing_and_all_rejoin() {
 #[test]
 fn restarting_a_live_agent_replaces_its_process_at_that_tick() {
     let (sim, run) = sim_and_run("restart-live", &["--restart", "3@5", "--duration", "10"]);
-    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
     assert_eq!(
-        run["events"][0],
-        serde_json::json!({"tick": 100, "kind": "restart", "id": 3})
+        run.events[0],
+        EventRecord::new(100, EventKind::Restart, Target::Agent(3))
     );
-    assert_eq!(run["events"][1]["kind"], "rejoin");
-    assert_eq!(run["agent_failures"], serde_json::json!([]));
+    assert_eq!(run.events[1].kind, EventKind::Rejoin);
+    assert_eq!(run.agent_failures, Vec::<String>::new());
 }

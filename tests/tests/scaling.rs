@@ -3,9 +3,10 @@
 //! keep apart, `--thesis-only` is the thesis's own behaviour, and a lockstep
 //! `swarm run` still equals `swarm sim` with the additions on.
 
-use swarm_tests::{Scratch, assert_nothing_left, read_summary, swarm, unique_run_id};
+use swarm_common::results::Summary;
+use swarm_tests::{Scratch, assert_nothing_left, summary, swarm, unique_run_id};
 
-fn sim(test: &str, args: &[&str]) -> serde_json::Value {
+fn sim(test: &str, args: &[&str]) -> Summary {
     let dir = Scratch::new(test);
     let mut all = vec![
         "sim",
@@ -21,13 +22,7 @@ fn sim(test: &str, args: &[&str]) -> serde_json::Value {
         "swarm {all:?}: {}",
         String::from_utf8_lossy(&o.stderr)
     );
-    read_summary(dir.path())
-}
-
-fn count(s: &serde_json::Value, key: &str) -> u64 {
-    s[key]
-        .as_u64()
-        .unwrap_or_else(|| panic!("{key} missing: {s}"))
+    summary(dir.path())
 }
 
 /// The grids that collide under the thesis's own control (issue 10's table:
@@ -41,12 +36,12 @@ fn honest_grids_of_20_and_50_never_touch() {
                 &["--agents", n, "--seed", seed, "--duration", "20"],
             );
             let at = format!("N = {n}, seed {seed}");
-            assert_eq!(count(&s, "collisions_any"), 0, "{at}: contacts");
-            let closest = s["min_distance_m"].as_f64().unwrap();
+            assert_eq!(s.collisions_any, 0, "{at}: contacts");
+            let closest = s.min_distance_m.unwrap();
             assert!(closest > 0.2, "{at}: closest pair {closest} m");
-            assert_eq!(count(&s, "false_positive_pairs"), 0, "{at}: distrust");
+            assert_eq!(s.false_positive_pairs, 0, "{at}: distrust");
             assert!(
-                count(&s, "safety_interventions") > 0,
+                s.safety_interventions > 0,
                 "{at}: a packed crowd needs the safety layer"
             );
         }
@@ -59,8 +54,8 @@ fn honest_grids_of_20_and_50_never_touch() {
 fn thesis_only_is_the_thesis_and_collides_at_20() {
     let args = ["--agents", "20", "--seed", "1", "--duration", "20"];
     let thesis = sim("scaling-thesis", &[&args[..], &["--thesis-only"]].concat());
-    assert!(count(&thesis, "collisions") > 0, "{thesis}");
-    assert_eq!(count(&thesis, "safety_interventions"), 0);
+    assert!(thesis.collisions > 0, "{thesis:?}");
+    assert_eq!(thesis.safety_interventions, 0);
 
     let dir = Scratch::new("scaling-keys");
     // Runs the built-in scenario with `[scaling]` changed by `change`,
@@ -81,18 +76,18 @@ fn thesis_only_is_the_thesis_and_collides_at_20() {
     });
     let flag = sim("scaling-flag-run", &["--thesis-only"]);
     let on = sim("scaling-on-run", &[]);
-    assert_eq!(keys["ground_truth_sha256"], flag["ground_truth_sha256"]);
-    assert_ne!(on["ground_truth_sha256"], flag["ground_truth_sha256"]);
+    assert_eq!(keys.ground_truth_sha256, flag.ground_truth_sha256);
+    assert_ne!(on.ground_truth_sha256, flag.ground_truth_sha256);
 
     // The prediction cut is a key of its own and reaches the agents.
     let cut = with_scaling("scaling-cut-run", &|scaling| {
         assert_eq!(scaling["predict_out_of_reach"], toml::Value::Boolean(true));
         scaling.insert("predict_out_of_reach".into(), toml::Value::Boolean(false));
     });
-    assert_ne!(cut["ground_truth_sha256"], on["ground_truth_sha256"]);
+    assert_ne!(cut.ground_truth_sha256, on.ground_truth_sha256);
     // The file without the change is the built-in run: the key made it.
     let unchanged = with_scaling("scaling-base-run", &|_| {});
-    assert_eq!(unchanged["ground_truth_sha256"], on["ground_truth_sha256"]);
+    assert_eq!(unchanged.ground_truth_sha256, on.ground_truth_sha256);
 }
 
 /// The default scenario's story holds with the additions on, and the forced
@@ -102,11 +97,11 @@ fn thesis_only_is_the_thesis_and_collides_at_20() {
 fn the_forced_robot_is_escaped_and_the_story_holds() {
     for seed in ["8", "1", "2"] {
         let s = sim(&format!("scaling-story-{seed}"), &["--seed", seed]);
-        assert_eq!(count(&s, "collisions_any"), 0, "seed {seed}");
-        assert_eq!(count(&s, "false_positive_pairs"), 0, "seed {seed}");
+        assert_eq!(s.collisions_any, 0, "seed {seed}");
+        assert_eq!(s.false_positive_pairs, 0, "seed {seed}");
         // Robot 2 (row 1) in robot 1 (column 0): dips below 0, recovers.
-        let dip = s["trust_min"][1][0].as_f64().unwrap();
-        let end = s["trust_final"][1][0].as_f64().unwrap();
+        let dip = s.trust_min[1][0];
+        let end = s.trust_final[1][0];
         assert!(dip < 0.0 && end > 0.5, "seed {seed}: t21 {dip} -> {end}");
     }
 }
@@ -152,9 +147,9 @@ fn lockstep_equals_sim_with_the_additions_and_a_forced_robot() {
     let o = swarm(&run_args);
     assert_nothing_left(&run_id);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let (sim, run) = (read_summary(dirs[0].path()), read_summary(dirs[1].path()));
-    assert_eq!(run["ground_truth_sha256"], sim["ground_truth_sha256"]);
-    assert_eq!(run["safety_interventions"], sim["safety_interventions"]);
-    assert!(count(&sim, "safety_interventions") > 0);
-    assert_eq!(run["messages"], sim["messages"]);
+    let (sim, run) = (summary(dirs[0].path()), summary(dirs[1].path()));
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    assert_eq!(run.safety_interventions, sim.safety_interventions);
+    assert!(sim.safety_interventions > 0);
+    assert_eq!(run.messages, sim.messages);
 }

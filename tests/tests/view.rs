@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::net::TcpStream;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use swarm_tests::{Scratch, binary, read_summary, swarm, unique_run_id, wait_for};
+use swarm_tests::{Scratch, binary, summary, swarm, unique_run_id, wait_for};
 
 /// Ends the launcher by pid if the test fails before it exits.
 struct Launcher(std::process::Child);
@@ -52,8 +52,8 @@ fn a_running_swarm_streams_its_ticks_to_the_live_view() {
     // The launcher learns the URL from the world and reports it in `status`.
     let url = wait_for("the view's URL", Duration::from_secs(60), || {
         let o = swarm(&["ctl", &run_id, "status", "--json"]);
-        let reply: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
-        reply["status"]["view"].as_str().map(String::from)
+        let reply: launcher::ctl::Reply = serde_json::from_slice(&o.stdout).ok()?;
+        reply.status?.view
     });
     let addr = url
         .trim()
@@ -97,8 +97,7 @@ fn a_running_swarm_streams_its_ticks_to_the_live_view() {
         launcher.0.try_wait().unwrap()
     });
     assert!(status.success());
-    let summary = read_summary(dir.path());
-    assert!(summary["ticks"].as_u64().unwrap() < 1200, "stopped early");
+    assert!(summary(dir.path()).ticks < 1200, "stopped early");
     assert!(
         TcpStream::connect(&addr).is_err(),
         "the view is shut down with the world"
