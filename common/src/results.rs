@@ -95,6 +95,15 @@ pub struct Summary {
     /// the safety layer off).
     #[serde(default)]
     pub safety_interventions: u64,
+    /// The leader's distance to its last waypoint at the end (m); null
+    /// when it has none (it holds formation).
+    #[serde(default)]
+    pub leader_goal_distance_m: Option<f64>,
+    /// The groups the robots form at the end, two robots in one group when a
+    /// chain of robots closer than r_vis (eq 177, true distances) joins
+    /// them: 1 is a connected formation.
+    #[serde(default)]
+    pub groups_at_end: u32,
     /// `swarm run`: this run's files in /dev/shm (and /dev/shm/iox2) when the
     /// swarm started ticking and after its last tick, every process still up
     /// (equal unless something leaks, e.g. over many restarts).
@@ -534,6 +543,8 @@ pub struct Collector {
     r_vis: f64,
     r_sense: f64,
     ticks: u64,
+    /// The true states last recorded.
+    last_truth: Vec<RobotState>,
 }
 
 impl Collector {
@@ -603,6 +614,7 @@ impl Collector {
             r_vis: scenario.params.r_vis,
             r_sense: scenario.scaling.r_sense,
             ticks: 0,
+            last_truth: Vec::with_capacity(n),
         }
     }
 
@@ -618,6 +630,8 @@ impl Collector {
                 self.hasher.update(v.to_le_bytes());
             }
         }
+        self.last_truth.clear();
+        self.last_truth.extend_from_slice(states);
     }
 
     /// The outcome of one world step: its new contacts, the smallest
@@ -1012,6 +1026,13 @@ impl Collector {
                 .iter()
                 .map(|&(sq, k)| rmse(sq, k))
                 .collect(),
+            leader_goal_distance_m: scenario.leader.waypoints.last().and_then(|&[x, y]| {
+                let leader = self
+                    .last_truth
+                    .get(scenario.index_of(scenario.leader_id())?)?;
+                Some((leader.x - x).hypot(leader.y - y))
+            }),
+            groups_at_end: groups(&self.last_truth, self.r_vis),
             ground_truth_sha256: hex(&self.hasher.finalize()),
             deadline_misses: 0,
             forged_commands: 0,
@@ -1033,6 +1054,32 @@ impl Collector {
             startup_wall_time_s: None,
         }
     }
+}
+
+/// How many groups `states` form, two robots in one group when a chain of
+/// robots closer than `r_vis` to the next joins them (a breadth-first
+/// search over all pairs: once, at the end of a run).
+fn groups(states: &[RobotState], r_vis: f64) -> u32 {
+    let mut seen = vec![false; states.len()];
+    let mut queue = Vec::new();
+    let mut count = 0;
+    for start in 0..states.len() {
+        if seen[start] {
+            continue;
+        }
+        count += 1;
+        seen[start] = true;
+        queue.push(start);
+        while let Some(i) = queue.pop() {
+            for (j, s) in states.iter().enumerate() {
+                if !seen[j] && s.distance_to(&states[i]) < r_vis {
+                    seen[j] = true;
+                    queue.push(j);
+                }
+            }
+        }
+    }
+    count
 }
 
 /// Root mean square from a sum of squares over `samples` (0 without any).
@@ -1198,6 +1245,53 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    #[test]
+    fn robots_form_groups_through_chains_shorter_than_r_vis() {
+        let at = |x: f64, y: f64| RobotState::at_rest(x, y, 0.0);
+        // A chain of 1.1 m links is one group though its ends are 3.3 m
+        // apart; a link of r_vis is none (eq 177 is strict).
+        let chain = [at(0.0, 0.0), at(1.1, 0.0), at(2.2, 0.0), at(3.3, 0.0)];
+        assert_eq!(groups(&chain, 1.2), 1);
+        let cut = [at(0.0, 0.0), at(1.1, 0.0), at(2.5, 0.0), at(2.5, 0.5)];
+        assert_eq!(groups(&cut, 1.2), 2);
+        assert_eq!(groups(&[at(0.0, 0.0), at(0.75, 0.0)], 0.75), 2);
+        assert_eq!(groups(&[at(0.0, 0.0), at(0.0, 0.0)], 1.2), 1);
+        assert_eq!(groups(&[], 1.2), 0);
+    }
+
+    #[test]
+    fn the_summary_has_the_leaders_distance_to_its_goal_and_the_groups_at_the_end() {
+        let scenario = Scenario::grid(6, 1).unwrap();
+        let [gx, gy] = *scenario.leader.waypoints.last().unwrap();
+        let leader = scenario.index_of(scenario.leader_id()).unwrap();
+        let mut states: Vec<RobotState> = scenario
+            .robots
+            .iter()
+            .map(|r| RobotState::at_rest(r.start[0], r.start[1], r.start[2]))
+            .collect();
+        let mut collector = Collector::new(&scenario);
+        collector.record_truth(&states);
+        // The last states recorded count: the leader 0.5 m off its goal,
+        // everyone else with it, one robot far away.
+        for s in states.iter_mut() {
+            *s = RobotState::at_rest(gx + 0.3, gy + 0.4, 0.0);
+        }
+        let other = (leader + 1) % states.len();
+        states[other] = RobotState::at_rest(gx - 5.0, gy, 0.0);
+        collector.record_truth(&states);
+        let summary = collector.finish("t".into(), "sim", &scenario, Messages::default(), 1.0);
+        let d = summary.leader_goal_distance_m.unwrap();
+        assert!((d - 0.5).abs() < 1e-12, "{d}");
+        assert_eq!(summary.groups_at_end, 2);
+
+        let mut holding = scenario.clone();
+        holding.leader.waypoints.clear();
+        let mut collector = Collector::new(&holding);
+        collector.record_truth(&states);
+        let summary = collector.finish("t".into(), "sim", &holding, Messages::default(), 1.0);
+        assert_eq!(summary.leader_goal_distance_m, None);
     }
 
     #[test]

@@ -767,6 +767,16 @@ fn print_summary(s: &Summary, path: &Path) {
         s.messages.fixes_fused,
         s.messages.fixes_rejected
     );
+    let goal = s
+        .leader_goal_distance_m
+        .map_or("holds formation".into(), |d| {
+            format!("{d:.3} m from its goal")
+        });
+    let groups = match s.groups_at_end {
+        1 => "connected".to_string(),
+        k => format!("in {k} groups"),
+    };
+    println!("  at the end: leader {goal}, the swarm {groups}");
     println!(
         "  peer messages {:.2} per agent per tick   dropped unsolicited {}  stale {}  invalid {}   max in/out degree {}/{}",
         per_agent_tick,
