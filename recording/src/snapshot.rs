@@ -144,7 +144,7 @@ impl RowMemory {
     }
 }
 
-/// Encodes `snap` (format 4) at the end of `out`, with the keyframes
+/// Encodes `snap` (format 5) at the end of `out`, with the keyframes
 /// `memory` planned for it (planned here if they were not), and remembers
 /// its rows.
 pub(crate) fn encode(
@@ -200,7 +200,7 @@ pub(crate) struct RowReader {
     last: Vec<Option<Rows>>,
 }
 
-/// Decodes one format-2, 3 or 4 snapshot, the next of the file; the
+/// Decodes one format-2 to 5 snapshot, the next of the file; the
 /// whole of `data` must be used.
 pub(crate) fn decode(data: &[u8], rows: &mut RowReader) -> Result<TickSnapshot, String> {
     let mut rest = data;
@@ -962,6 +962,31 @@ mod tests {
             let mut last = Some(Rows::default());
             assert!(message.into_snapshot(&mut last).is_err());
         }
+    }
+
+    #[test]
+    fn whole_counters_in_a_change_are_taken_as_they_are() {
+        // Formats 3 and 4 write every message's counters whole.
+        let counters = AgentCounters {
+            states_sent: 41,
+            ekf_errors: 3,
+            ..Default::default()
+        };
+        let message = AgentIn {
+            counters: Some(counters),
+            counters_delta: None,
+            ..changes_in()
+        };
+        let mut last = Some(Rows {
+            counters: AgentCounters {
+                states_sent: 7,
+                ..Default::default()
+            },
+            ..Rows::default()
+        });
+        let back = message.into_snapshot(&mut last).unwrap();
+        assert_eq!(back.counters, counters);
+        assert_eq!(last.unwrap().counters, counters, "remembered for the next");
     }
 
     /// An empty change of an agent, counters unchanged.

@@ -34,6 +34,8 @@ fn default_scenario_writes_every_summary_field() {
         "max_out_degree",
         "ekf_position_rmse_m",
         "ground_truth_sha256",
+        "leader_goal_distance_m",
+        "groups_at_end",
     ] {
         assert!(
             json.get(key).is_some(),
@@ -55,6 +57,9 @@ fn default_scenario_writes_every_summary_field() {
         assert!(json["messages"][key].is_u64(), "messages.{key}");
     }
     assert!(s.messages.peer_sent > 0, "agents talk");
+    // Five robots near each other, the leader holding formation.
+    assert_eq!(s.groups_at_end, 1);
+    assert_eq!(s.leader_goal_distance_m, None);
 }
 
 #[test]
