@@ -543,8 +543,6 @@ pub struct Collector {
     r_vis: f64,
     r_sense: f64,
     ticks: u64,
-    /// The true states last recorded.
-    last_truth: Vec<RobotState>,
 }
 
 impl Collector {
@@ -614,7 +612,6 @@ impl Collector {
             r_vis: scenario.params.r_vis,
             r_sense: scenario.scaling.r_sense,
             ticks: 0,
-            last_truth: Vec::with_capacity(n),
         }
     }
 
@@ -630,8 +627,6 @@ impl Collector {
                 self.hasher.update(v.to_le_bytes());
             }
         }
-        self.last_truth.clear();
-        self.last_truth.extend_from_slice(states);
     }
 
     /// The outcome of one world step: its new contacts, the smallest
@@ -855,12 +850,14 @@ impl Collector {
         }
     }
 
+    /// The summary; `final_truth` is the true states at the end.
     pub fn finish(
         mut self,
         run_id: String,
         mode: &str,
         scenario: &Scenario,
         messages: Messages,
+        final_truth: &[RobotState],
         wall_time_s: f64,
     ) -> Summary {
         // Runs still open at the end count as they stand.
@@ -868,7 +865,7 @@ impl Collector {
         for (i, j) in open {
             self.close_run(i, j);
         }
-        self.figures(run_id, mode, scenario, messages, wall_time_s)
+        self.figures(run_id, mode, scenario, messages, final_truth, wall_time_s)
     }
 
     fn figures(
@@ -877,6 +874,7 @@ impl Collector {
         mode: &str,
         scenario: &Scenario,
         messages: Messages,
+        final_truth: &[RobotState],
         wall_time_s: f64,
     ) -> Summary {
         let sim_time = self.ticks as f64 * scenario.dt;
@@ -1027,12 +1025,10 @@ impl Collector {
                 .map(|&(sq, k)| rmse(sq, k))
                 .collect(),
             leader_goal_distance_m: scenario.leader.waypoints.last().and_then(|&[x, y]| {
-                let leader = self
-                    .last_truth
-                    .get(scenario.index_of(scenario.leader_id())?)?;
+                let leader = final_truth.get(scenario.index_of(scenario.leader_id())?)?;
                 Some((leader.x - x).hypot(leader.y - y))
             }),
-            groups_at_end: groups(&self.last_truth, self.r_vis),
+            groups_at_end: groups(final_truth, self.r_vis),
             ground_truth_sha256: hex(&self.hasher.finalize()),
             deadline_misses: 0,
             forged_commands: 0,
@@ -1271,26 +1267,37 @@ mod tests {
             .iter()
             .map(|r| RobotState::at_rest(r.start[0], r.start[1], r.start[2]))
             .collect();
-        let mut collector = Collector::new(&scenario);
-        collector.record_truth(&states);
-        // The last states recorded count: the leader 0.5 m off its goal,
-        // everyone else with it, one robot far away.
+        let collector = Collector::new(&scenario);
+        // The final states count: the leader 0.5 m off its goal, everyone
+        // else with it, one robot far away.
         for s in states.iter_mut() {
             *s = RobotState::at_rest(gx + 0.3, gy + 0.4, 0.0);
         }
         let other = (leader + 1) % states.len();
         states[other] = RobotState::at_rest(gx - 5.0, gy, 0.0);
-        collector.record_truth(&states);
-        let summary = collector.finish("t".into(), "sim", &scenario, Messages::default(), 1.0);
+        let summary = collector.finish(
+            "t".into(),
+            "sim",
+            &scenario,
+            Messages::default(),
+            &states,
+            1.0,
+        );
         let d = summary.leader_goal_distance_m.unwrap();
         assert!((d - 0.5).abs() < 1e-12, "{d}");
         assert_eq!(summary.groups_at_end, 2);
 
         let mut holding = scenario.clone();
         holding.leader.waypoints.clear();
-        let mut collector = Collector::new(&holding);
-        collector.record_truth(&states);
-        let summary = collector.finish("t".into(), "sim", &holding, Messages::default(), 1.0);
+        let collector = Collector::new(&holding);
+        let summary = collector.finish(
+            "t".into(),
+            "sim",
+            &holding,
+            Messages::default(),
+            &states,
+            1.0,
+        );
         assert_eq!(summary.leader_goal_distance_m, None);
     }
 

@@ -103,31 +103,31 @@ pub fn unique_run_id(test: &str) -> String {
     format!("t-{test}-{}-{nanos}", std::process::id())
 }
 
-/// Reads `DIR/summary.json` with `parse`, panicking with the path and the
+/// Reads `DIR/summary.json` as a `T`, panicking with the path and the
 /// error.
-fn parse_summary<T>(dir: &Path, parse: impl FnOnce(&str) -> serde_json::Result<T>) -> T {
+fn parse_summary<T: serde::de::DeserializeOwned>(dir: &Path) -> T {
     let path = dir.join("summary.json");
     let text = std::fs::read_to_string(&path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    parse(&text).unwrap_or_else(|e| panic!("{} does not parse: {e}", path.display()))
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} does not parse: {e}", path.display()))
 }
 
 /// `DIR/summary.json` of a `swarm sim` or `swarm run`, typed: a misspelt
 /// field does not compile, where a misspelt JSON key reads null.
 pub fn summary(dir: &Path) -> Summary {
-    parse_summary(dir, |text| serde_json::from_str(text))
+    parse_summary(dir)
 }
 
 /// `DIR/summary.json` of a `swarm quad` flight, typed.
 pub fn quad_summary(dir: &Path) -> QuadSummary {
-    parse_summary(dir, |text| serde_json::from_str(text))
+    parse_summary(dir)
 }
 
 /// `DIR/summary.json` as untyped JSON: only for tests of the file itself
 /// (which keys it holds, how they are written); figures go through
 /// [`summary`].
 pub fn read_summary_json(dir: &Path) -> Value {
-    parse_summary(dir, |text| serde_json::from_str(text))
+    parse_summary(dir)
 }
 
 /// Pids of live processes (other than this one) whose command line mentions

@@ -461,9 +461,14 @@ impl SwarmHost {
             messages.add(&r.counters());
             safety_interventions += c.safety_interventions + r.counters().safety_interventions;
         }
-        let mut summary =
-            self.collector
-                .finish(run_id, mode, &self.scenario, messages, wall_time_s);
+        let mut summary = self.collector.finish(
+            run_id,
+            mode,
+            &self.scenario,
+            messages,
+            self.world.states(),
+            wall_time_s,
+        );
         summary.ticks = self.world.tick();
         summary.events = self.events;
         summary.rejoin_ticks = self.rejoin_ticks;
