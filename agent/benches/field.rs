@@ -5,7 +5,7 @@
 //!
 //! `cargo bench -p agent --bench field`
 
-use agent::field::{LocalField, PeerGrid, field_force, local_field_force_near};
+use agent::field::{LocalField, Migration, PeerGrid, field_force, local_field_force_near};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use swarm_common::scenario::Params;
@@ -48,7 +48,10 @@ fn field(c: &mut Criterion) {
                     &positions,
                     &trust,
                     None,
-                    Some([0.0, 0.0]),
+                    Some(Migration {
+                        waypoint: [0.0, 0.0],
+                        leader: positions[0],
+                    }),
                 )
             })
         });

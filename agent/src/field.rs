@@ -119,6 +119,22 @@ pub enum FieldVariant {
 ///   leader's current waypoint (as the hop messages would carry it) with
 ///   the leader's saturating law at gain `k_migrate`, so one leader does not
 ///   have to drag a crowd of hundreds through the springs.
+/// * **Migration queues.** A follower's migration pull fades from whole to
+///   nothing as the nearest peer ahead of it (within 60° of its way to the
+///   waypoint) closes from `queue_free` to `queue_stop`: the crowd gathers
+///   at the goal without pressing on it, as a queue does.
+/// * **The leader's lane.** Followers within `lane_width` of the segment
+///   from the leader to `lane_length` ahead of it, towards the waypoint,
+///   are pushed out of it with `k_lane·(1 − d/lane_width)`: the crowd that
+///   reached the goal first makes way, and at the goal the lane is a ring
+///   around the leader.
+/// * **The leader is not held back by the springs.** Migration keeps the
+///   followers with the leader, which is the springs' job on the leader in
+///   eq 185; kept, they hold a leader whose goal is at the formation's edge
+///   short of it (8 cm at N = 20 on the grid, goal in a corner).
+///
+/// Without the last three the leader ends 0.7 m (N = 20) to 4.4 m (N = 200)
+/// from its goal; docs/model.md, "The formation's goal", has the figures.
 ///
 /// Both sums together need only the peers within [`LocalField::reach`]:
 /// with a [`PeerGrid`] the cost per call is O(neighbours), not O(N).
@@ -132,6 +148,19 @@ pub struct LocalField {
     pub resolution: f64,
     /// Gain of the migration term towards the leader's waypoint.
     pub k_migrate: f64,
+    /// A peer ahead nearer than this stops a follower's migration (m).
+    pub queue_stop: f64,
+    /// A peer ahead farther than this leaves it whole (m); not above
+    /// `queue_stop` turns queueing off.
+    pub queue_free: f64,
+    /// Gain of the push out of the leader's lane (0 turns the lane off).
+    pub k_lane: f64,
+    /// Half the lane's width (m).
+    pub lane_width: f64,
+    /// How far ahead of the leader the lane reaches (m).
+    pub lane_length: f64,
+    /// Whether the leader feels the springs of the attraction.
+    pub leader_springs: bool,
     /// With sensing, whether the peers out of radio reach (and not heard
     /// lately) are predicted with this field too; if not they coast
     /// (`node.rs`, `select_predicted`), which makes a step cost what the
@@ -142,13 +171,22 @@ pub struct LocalField {
 
 impl Default for LocalField {
     /// The radio's reach (r_vis = 1.2 m), the thesis's 4 peers, 10⁻⁶ and
-    /// half the leader's goal gain.
+    /// half the leader's goal gain. The queue stops where two robots'
+    /// repulsion is still small (0.3 m, under the grid's 0.45 m spacing and
+    /// over the 0.26 m a pressed crowd keeps); the lane is a robot's width
+    /// (2 r_robot) wider than that.
     fn default() -> Self {
         Self {
             attraction_radius: 1.2,
             reference_peers: 4.0,
             resolution: 1e-6,
             k_migrate: 0.3,
+            queue_stop: 0.3,
+            queue_free: 0.5,
+            k_lane: 1.0,
+            lane_width: 0.45,
+            lane_length: 1.0,
+            leader_springs: false,
             predict_out_of_reach: true,
         }
     }
@@ -173,6 +211,42 @@ impl LocalField {
     }
 }
 
+/// Where the formation is going, as a follower hears it: the leader's
+/// waypoint and the leader's position.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Migration {
+    pub waypoint: [f64; 2],
+    pub leader: [f64; 2],
+}
+
+impl Migration {
+    /// The push out of the leader's lane on a node at `own`.
+    fn lane_push(&self, local: &LocalField, own: [f64; 2]) -> [f64; 2] {
+        if local.k_lane <= 0.0 {
+            return [0.0; 2];
+        }
+        let [ax, ay] = self.leader;
+        let (gx, gy) = (self.waypoint[0] - ax, self.waypoint[1] - ay);
+        let to_goal = gx.hypot(gy);
+        let length = local.lane_length.min(to_goal);
+        let (ux, uy) = if to_goal > COINCIDENT {
+            (gx / to_goal, gy / to_goal)
+        } else {
+            (0.0, 0.0)
+        };
+        let (px, py) = (own[0] - ax, own[1] - ay);
+        let along = (px * ux + py * uy).clamp(0.0, length);
+        let (dx, dy) = (px - along * ux, py - along * uy);
+        let d = dx.hypot(dy);
+        // An unknown (NaN) leader pushes nothing.
+        if d.is_nan() || d >= local.lane_width || d < COINCIDENT {
+            return [0.0; 2];
+        }
+        let k = local.k_lane * (1.0 - d / local.lane_width) / d;
+        [k * dx, k * dy]
+    }
+}
+
 /// The saturating pull towards `target`: `k·(g − x)/max(1, ‖g − x‖)`.
 fn pull(k: f64, from: [f64; 2], target: [f64; 2]) -> [f64; 2] {
     let (dx, dy) = (target[0] - from[0], target[1] - from[1]);
@@ -183,17 +257,17 @@ fn pull(k: f64, from: [f64; 2], target: [f64; 2]) -> [f64; 2] {
 /// The [`LocalField`] force on a node at `own` from `peers` (position,
 /// trust t_p·), which may include nodes beyond reach (they are skipped);
 /// `goal` is the leader's own waypoint (leader only, gain k_goal),
-/// `migration` the leader's waypoint as heard (everyone, gain k_migrate).
-/// Coincident or non-finite peers are skipped as in [`field_force`].
+/// `migration` where the formation goes as heard (everyone else: gain
+/// k_migrate, queueing, the leader's lane). Coincident or non-finite peers are skipped as in [`field_force`].
 pub fn local_field_force(
     params: &Params,
     local: &LocalField,
     own: [f64; 2],
     peers: impl IntoIterator<Item = ([f64; 2], f64)>,
     goal: Option<[f64; 2]>,
-    migration: Option<[f64; 2]>,
+    migration: Option<Migration>,
 ) -> [f64; 2] {
-    let mut sums = LocalSums::new(params, local, own);
+    let mut sums = LocalSums::new(params, local, own, migration);
     for (position, trust) in peers {
         sums.add(params, position, trust);
     }
@@ -208,12 +282,32 @@ struct LocalSums {
     attraction: [f64; 2],
     count: u32,
     repulsion: [f64; 2],
+    /// Unit vector towards the migration waypoint (zero without one), and
+    /// the distance to the nearest peer within 60° of it.
+    heading: [f64; 2],
+    ahead: f64,
 }
 
 impl LocalSums {
-    fn new(params: &Params, local: &LocalField, own: [f64; 2]) -> Self {
+    fn new(
+        params: &Params,
+        local: &LocalField,
+        own: [f64; 2],
+        migration: Option<Migration>,
+    ) -> Self {
         let cutoff = local.repulsion_cutoff(params);
+        let heading = migration.map_or([0.0; 2], |m| {
+            let (dx, dy) = (m.waypoint[0] - own[0], m.waypoint[1] - own[1]);
+            let d = dx.hypot(dy);
+            if d > COINCIDENT {
+                [dx / d, dy / d]
+            } else {
+                [0.0; 2]
+            }
+        });
         Self {
+            heading,
+            ahead: f64::INFINITY,
             own,
             attraction_sq: local.attraction_radius * local.attraction_radius,
             cutoff_sq: cutoff * cutoff,
@@ -234,6 +328,10 @@ impl LocalSums {
         if !(r >= COINCIDENT && r.is_finite()) {
             return;
         }
+        // cos 60° = 0.5.
+        if dx * self.heading[0] + dy * self.heading[1] > 0.5 * r {
+            self.ahead = self.ahead.min(r);
+        }
         if r_sq < self.attraction_sq {
             let k = 0.5 * params.k2 * (t + 1.0);
             self.attraction[0] += k * dx;
@@ -253,9 +351,11 @@ impl LocalSums {
         params: &Params,
         local: &LocalField,
         goal: Option<[f64; 2]>,
-        migration: Option<[f64; 2]>,
+        migration: Option<Migration>,
     ) -> [f64; 2] {
-        let norm = if self.count > 0 {
+        let norm = if goal.is_some() && !local.leader_springs {
+            0.0
+        } else if self.count > 0 {
             local.reference_peers / f64::from(self.count)
         } else {
             0.0
@@ -264,12 +364,22 @@ impl LocalSums {
             norm * self.attraction[0] + self.repulsion[0],
             norm * self.attraction[1] + self.repulsion[1],
         ];
-        for (k, target) in [(params.k_goal, goal), (local.k_migrate, migration)] {
-            if let Some(target) = target {
-                let [gx, gy] = pull(k, self.own, target);
-                f[0] += gx;
-                f[1] += gy;
-            }
+        if let Some(goal) = goal {
+            let [gx, gy] = pull(params.k_goal, self.own, goal);
+            f[0] += gx;
+            f[1] += gy;
+        }
+        if let Some(m) = migration {
+            let free = if local.queue_free > local.queue_stop {
+                ((self.ahead - local.queue_stop) / (local.queue_free - local.queue_stop))
+                    .clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            let [gx, gy] = pull(free * local.k_migrate, self.own, m.waypoint);
+            let [lx, ly] = m.lane_push(local, self.own);
+            f[0] += gx + lx;
+            f[1] += gy + ly;
         }
         f
     }
@@ -421,12 +531,12 @@ pub fn local_field_force_near(
     positions: &[[f64; 2]],
     trust_row: &[f64],
     goal: Option<[f64; 2]>,
-    migration: Option<[f64; 2]>,
+    migration: Option<Migration>,
 ) -> [f64; 2] {
     let Some(&own) = positions.get(p) else {
         return [0.0, 0.0];
     };
-    let mut sums = LocalSums::new(params, local, own);
+    let mut sums = LocalSums::new(params, local, own, migration);
     grid.for_each_near(own, local.reach(params), |j| {
         if j != p {
             sums.add(params, positions[j], trust_row[j]);
@@ -614,8 +724,13 @@ mod tests {
     #[test]
     fn the_local_field_is_the_thesis_field_for_the_thesis_formation() {
         // Five robots within reach of each other: four peers, normalised by
-        // 4/4, the same force as eq 185 (up to summation order).
+        // 4/4, the same force as eq 185 (up to summation order), once the
+        // springs on a node with a goal are kept as eq 185 keeps them.
         let (params, local) = defaults();
+        let local = LocalField {
+            leader_springs: true,
+            ..local
+        };
         let positions = [[1.0, 1.0], [1.3, 1.1], [0.8, 1.4], [1.2, 0.6], [0.7, 0.9]];
         let trust = [1.0, 0.8, -0.3, 0.5, 1.0];
         for p in 0..5 {
@@ -698,9 +813,16 @@ mod tests {
         let (params, local) = defaults();
         let alone = std::iter::empty();
         // 0.5 m from the waypoint: k_migrate·0.5; 5 m: saturated at k_migrate.
-        let near = local_field_force(&params, &local, [1.0, 1.0], alone, None, Some([1.5, 1.0]));
+        let near = local_field_force(
+            &params,
+            &local,
+            [1.0, 1.0],
+            alone,
+            None,
+            towards([1.5, 1.0]),
+        );
         assert!((near[0] - 0.5 * local.k_migrate).abs() < 1e-12 && near[1] == 0.0);
-        let far = local_field_force(&params, &local, [0.0, 0.0], [], None, Some([3.0, 4.0]));
+        let far = local_field_force(&params, &local, [0.0, 0.0], [], None, towards([3.0, 4.0]));
         assert!((far[0].hypot(far[1]) - local.k_migrate).abs() < 1e-12);
         // The leader adds its own goal term on top.
         let leader = local_field_force(
@@ -709,9 +831,153 @@ mod tests {
             [0.0, 0.0],
             [],
             Some([3.0, 4.0]),
-            Some([3.0, 4.0]),
+            towards([3.0, 4.0]),
         );
         assert!((leader[0].hypot(leader[1]) - local.k_migrate - params.k_goal).abs() < 1e-12);
+    }
+
+    /// Migration towards `waypoint` with the leader far from everything.
+    fn towards(waypoint: [f64; 2]) -> Option<Migration> {
+        Some(Migration {
+            waypoint,
+            leader: [100.0, 100.0],
+        })
+    }
+
+    #[test]
+    fn a_follower_queues_behind_a_peer_ahead_and_not_behind_one_behind() {
+        let (params, local) = defaults();
+        // Repulsion off, so that what is left is the migration term; the
+        // springs are off too (no K2).
+        let params = Params {
+            k2: 0.0,
+            k3: 0.0,
+            ..params
+        };
+        let pull_with = |peer: [f64; 2]| {
+            local_field_force(
+                &params,
+                &local,
+                [0.0, 0.0],
+                [(peer, 1.0)],
+                None,
+                towards([5.0, 0.0]),
+            )
+        };
+        let whole = local.k_migrate;
+        // A peer straight ahead at the stop distance or nearer: no pull.
+        assert_eq!(pull_with([local.queue_stop, 0.0]), [0.0, 0.0]);
+        assert_eq!(pull_with([0.2, 0.1]), [0.0, 0.0]);
+        // Halfway between stop and free: half the pull.
+        let half = pull_with([0.5 * (local.queue_stop + local.queue_free), 0.0]);
+        assert!((half[0] - 0.5 * whole).abs() < 1e-12 && half[1] == 0.0);
+        // Free beyond `queue_free`, beside (more than 60° off) or behind.
+        for peer in [[local.queue_free, 0.0], [0.1, 0.2], [-0.2, 0.0]] {
+            let f = pull_with(peer);
+            assert!(
+                (f[0] - whole).abs() < 1e-12 && f[1] == 0.0,
+                "{peer:?}: {f:?}"
+            );
+        }
+        // Queueing off: the pull is whole whatever is ahead.
+        let off = LocalField {
+            queue_stop: 0.5,
+            queue_free: 0.5,
+            ..local
+        };
+        let f = local_field_force(
+            &params,
+            &off,
+            [0.0; 2],
+            [([0.2, 0.0], 1.0)],
+            None,
+            towards([5.0, 0.0]),
+        );
+        assert!((f[0] - whole).abs() < 1e-12);
+    }
+
+    #[test]
+    fn followers_make_way_out_of_the_leaders_lane() {
+        let (params, local) = defaults();
+        let params = Params {
+            k2: 0.0,
+            k3: 0.0,
+            ..params
+        };
+        // The leader at the origin, bound for (5, 0): its lane runs along x
+        // from 0 to lane_length. Migration off (k_migrate 0) leaves the push.
+        let local = LocalField {
+            k_migrate: 0.0,
+            ..local
+        };
+        let migration = Some(Migration {
+            waypoint: [5.0, 0.0],
+            leader: [0.0, 0.0],
+        });
+        let push = |at: [f64; 2]| local_field_force(&params, &local, at, [], None, migration);
+        // 0.1 m left of the lane, halfway along: pushed further left with
+        // k_lane·(1 − 0.1/width).
+        let f = push([0.5, 0.1]);
+        let want = local.k_lane * (1.0 - 0.1 / local.lane_width);
+        assert!(f[0].abs() < 1e-12 && (f[1] - want).abs() < 1e-12, "{f:?}");
+        // Right of it: pushed right.
+        assert!(push([0.5, -0.1])[1] < 0.0);
+        // Beyond the lane's end, the push is away from the end point.
+        let end = push([local.lane_length + 0.1, 0.0]);
+        assert!(end[0] > 0.0 && end[1].abs() < 1e-12);
+        // Out of reach: wider than the lane, behind the leader's start beyond
+        // its width, or past the end beyond its width.
+        for at in [
+            [0.5, local.lane_width],
+            [-local.lane_width - 0.01, 0.0],
+            [local.lane_length + local.lane_width + 0.01, 0.0],
+        ] {
+            assert_eq!(push(at), [0.0, 0.0], "{at:?}");
+        }
+        // At the goal the lane is a ring around the leader.
+        let arrived = Some(Migration {
+            waypoint: [0.0, 0.0],
+            leader: [0.0, 0.0],
+        });
+        let ring = local_field_force(&params, &local, [0.0, 0.2], [], None, arrived);
+        assert!(ring[0].abs() < 1e-12 && ring[1] > 0.0);
+        // An unknown leader pushes nothing; k_lane 0 turns the lane off.
+        let unknown = Some(Migration {
+            waypoint: [5.0, 0.0],
+            leader: [f64::NAN, 0.0],
+        });
+        assert_eq!(
+            local_field_force(&params, &local, [0.5, 0.1], [], None, unknown),
+            [0.0; 2]
+        );
+        let off = LocalField {
+            k_lane: 0.0,
+            ..local
+        };
+        assert_eq!(
+            local_field_force(&params, &off, [0.5, 0.1], [], None, migration),
+            [0.0; 2]
+        );
+    }
+
+    #[test]
+    fn the_leader_is_not_held_back_by_the_springs_unless_asked() {
+        let (params, local) = defaults();
+        let params = Params { k3: 0.0, ..params };
+        // A crowd behind the leader (at the origin), its goal ahead.
+        let crowd = [([-0.5, 0.0], 1.0), ([-0.5, 0.3], 1.0), ([-0.5, -0.3], 1.0)];
+        let goal = Some([0.05, 0.0]);
+        let free = local_field_force(&params, &local, [0.0; 2], crowd, goal, None);
+        assert!((free[0] - params.k_goal * 0.05).abs() < 1e-12 && free[1].abs() < 1e-12);
+        let held = LocalField {
+            leader_springs: true,
+            ..local
+        };
+        let springs = local_field_force(&params, &held, [0.0; 2], crowd, goal, None);
+        assert!(springs[0] < free[0]);
+        // A follower (no goal) keeps its springs.
+        let follower = local_field_force(&params, &local, [0.0; 2], crowd, None, None);
+        assert!(follower[0] < 0.0);
     }
 
     #[test]
@@ -731,19 +997,16 @@ mod tests {
             }
             let trust: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..=1.0)).collect();
             grid.rebuild(&positions, local.reach(&params));
+            // The queue and the lane depend on which peers are near too.
+            let migration = Some(Migration {
+                waypoint: [2.0, 2.0],
+                leader: positions[n / 2],
+            });
             for p in 0..n {
                 let all = (0..n).filter(|&j| j != p).map(|j| (positions[j], trust[j]));
-                let want =
-                    local_field_force(&params, &local, positions[p], all, None, Some([2.0, 2.0]));
+                let want = local_field_force(&params, &local, positions[p], all, None, migration);
                 let got = local_field_force_near(
-                    &params,
-                    &local,
-                    &grid,
-                    p,
-                    &positions,
-                    &trust,
-                    None,
-                    Some([2.0, 2.0]),
+                    &params, &local, &grid, p, &positions, &trust, None, migration,
                 );
                 let ok = |a: f64, b: f64| {
                     (a - b).abs() <= 1e-12 * (1.0 + a.abs()) || (a.is_nan() && b.is_nan())

@@ -90,6 +90,17 @@ pub struct HopSearch {
 }
 
 impl HopSearch {
+    /// Sized for `n` nodes, so that no later call allocates (the grid's
+    /// cells included, however far the nodes spread).
+    pub fn for_nodes(n: usize) -> Self {
+        Self {
+            grid: PeerGrid::for_nodes(n),
+            seen: Vec::with_capacity(n),
+            queue: VecDeque::with_capacity(n),
+            hops: Vec::with_capacity(n),
+        }
+    }
+
     /// Hops to `leader` for every node (breadth-first distances do not
     /// depend on the order in which neighbours are visited).
     pub fn run(

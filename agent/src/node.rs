@@ -452,8 +452,9 @@ struct StepScratch {
 }
 
 impl StepScratch {
-    /// Lists for a swarm of `n`, which never grow: no peer is in one twice.
-    fn for_swarm(n: usize) -> Self {
+    /// Lists for a swarm of `n`, which never grow: no peer is in one twice;
+    /// trust rows for `answers` messages a tick.
+    fn for_swarm(n: usize, answers: usize) -> Self {
         Self {
             askers: Vec::with_capacity(n),
             heard: Vec::with_capacity(n),
@@ -464,7 +465,7 @@ impl StepScratch {
             answer: Vec::with_capacity(n),
             waited: Vec::with_capacity(n),
             choice: links::ChoiceScratch::for_nodes(n),
-            spare_rows: Vec::new(),
+            spare_rows: (0..answers).map(|_| Vec::with_capacity(n)).collect(),
         }
     }
 }
@@ -541,14 +542,14 @@ impl Agent {
             predicted: vec![false; n],
             cruise: vec![Cruise::default(); n],
             members: Vec::with_capacity(n),
-            hop_search: hops::HopSearch::default(),
+            hop_search: hops::HopSearch::for_nodes(n),
             reach_bounded: config.reach_bounded(),
             in_reach: Vec::with_capacity(swarm_common::MAX_IN_REACH),
             near: Vec::with_capacity(swarm_common::MAX_IN_REACH + swarm_common::MAX_DETECTIONS),
             heard_lately: Vec::with_capacity(
                 2 * (PREDICT_HEARD_TICKS as usize + 1) * config.params.d_max_in as usize,
             ),
-            scratch: StepScratch::for_swarm(n),
+            scratch: StepScratch::for_swarm(n, config.params.d_max_out as usize),
             config,
         }
     }
@@ -1492,11 +1493,14 @@ impl Agent {
         &self,
         q: usize,
         leader_goal: Option<[f64; 2]>,
-    ) -> (Option<[f64; 2]>, Option<[f64; 2]>) {
+    ) -> (Option<[f64; 2]>, Option<field::Migration>) {
         let is_leader = q == self.config.leader;
         let goal = leader_goal.filter(|_| is_leader);
+        let leader = self.positions[self.config.leader];
         let migration = match self.field_variant {
-            FieldVariant::Local(_) => leader_goal.filter(|_| !is_leader),
+            FieldVariant::Local(_) => leader_goal
+                .filter(|_| !is_leader)
+                .map(|waypoint| field::Migration { waypoint, leader }),
             FieldVariant::Thesis => None,
         };
         (goal, migration)

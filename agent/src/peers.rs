@@ -31,49 +31,81 @@ pub fn propagate(state: &RobotState, u: Command, tau: f64, dt: f64) -> RobotStat
 }
 
 /// The trust row each peer last reported, kept only for the peers heard
-/// from: a peer never heard from has the initial, all-trusting row. N rows
-/// of N entries per agent would be O(N³) memory for the swarm (8 GB at
-/// N = 1000); an agent hears from its neighbourhood only.
+/// from lately: a peer never heard from, or not since room was needed, has
+/// the initial, all-trusting row. N rows of N entries per agent would be
+/// O(N³) memory for the swarm (8 GB at N = 1000); an agent hears from its
+/// neighbourhood only, so rows are kept for the [`ROWS_KEPT`] peers heard
+/// from most recently (the radio reaches no more at once), in room sized
+/// once: the step never allocates for them.
 #[derive(Clone, Debug)]
 pub struct ReportedRows {
-    /// Where peer q's row starts in `rows`, or `NEVER_HEARD`.
+    /// Where peer q's row is (its slot), or `NEVER_HEARD`.
     slot: Vec<u32>,
+    /// Each slot's peer and when it was last set (a running count).
+    owner: Vec<u32>,
+    stamp: Vec<u64>,
+    clock: u64,
     rows: Vec<f64>,
     initial: Vec<f64>,
 }
+
+/// Rows kept per agent, at most (fewer in a smaller swarm).
+pub const ROWS_KEPT: usize = swarm_common::MAX_IN_REACH;
 
 const NEVER_HEARD: u32 = u32::MAX;
 
 impl ReportedRows {
     /// `n` peers, none heard from yet.
     pub fn new(n: usize) -> Self {
+        let kept = n.min(ROWS_KEPT);
         Self {
             slot: vec![NEVER_HEARD; n],
-            // Room for MAX_IN_REACH rows (the agent's own among them), as
-            // many as the radio reaches peers at once: the step does not
-            // allocate until it has heard from more (then the room doubles).
-            rows: Vec::with_capacity(n.min(swarm_common::MAX_IN_REACH) * n),
+            owner: Vec::with_capacity(kept),
+            stamp: Vec::with_capacity(kept),
+            clock: 0,
+            rows: Vec::with_capacity(kept * n),
             initial: vec![1.0; n],
         }
     }
 
-    /// Peer q's last reported row (the initial one if never heard from).
+    /// Peer q's last reported row (the initial one if not kept).
     pub fn row(&self, q: usize) -> &[f64] {
         match self.slot[q] {
             NEVER_HEARD => &self.initial,
-            start => &self.rows[start as usize..start as usize + self.initial.len()],
+            k => {
+                let n = self.initial.len();
+                &self.rows[k as usize * n..(k as usize + 1) * n]
+            }
         }
     }
 
-    /// Peer q reported `row` (as long as the swarm: validated before).
+    /// Peer q reported `row` (as long as the swarm: validated before). With
+    /// no room left, the row heard from longest ago is dropped for it.
     pub fn set(&mut self, q: usize, row: &[f64]) {
         let n = self.initial.len();
         if self.slot[q] == NEVER_HEARD {
-            self.slot[q] = self.rows.len() as u32;
-            self.rows.resize(self.rows.len() + n, 1.0);
+            let k = if self.owner.len() < n.min(ROWS_KEPT) {
+                self.owner.push(q as u32);
+                self.stamp.push(0);
+                self.rows.extend_from_slice(&self.initial);
+                self.owner.len() - 1
+            } else {
+                let (k, _) = self
+                    .stamp
+                    .iter()
+                    .enumerate()
+                    .min_by_key(|&(_, &t)| t)
+                    .expect("a swarm of one keeps its own row");
+                self.slot[self.owner[k] as usize] = NEVER_HEARD;
+                self.owner[k] = q as u32;
+                k
+            };
+            self.slot[q] = k as u32;
         }
-        let start = self.slot[q] as usize;
-        self.rows[start..start + n].copy_from_slice(row);
+        let k = self.slot[q] as usize;
+        self.clock += 1;
+        self.stamp[k] = self.clock;
+        self.rows[k * n..(k + 1) * n].copy_from_slice(row);
     }
 
     /// Every row, dense (a checkpoint's form).
@@ -170,5 +202,28 @@ mod tests {
         let back = ReportedRows::from_dense(&dense);
         assert_eq!(back.to_dense(), dense);
         assert_eq!(back.rows.len(), 6);
+    }
+
+    #[test]
+    fn beyond_the_rows_kept_the_row_heard_longest_ago_gives_way() {
+        let n = ROWS_KEPT + 2;
+        let mut rows = ReportedRows::new(n);
+        let row = |v: f64| vec![v; n];
+        for q in 0..ROWS_KEPT {
+            rows.set(q, &row(0.5));
+        }
+        // Peer 0 heard again: peer 1 is now the one heard longest ago.
+        rows.set(0, &row(0.25));
+        let capacity = rows.rows.capacity();
+        rows.set(ROWS_KEPT, &row(-0.5));
+        assert_eq!(rows.row(ROWS_KEPT), row(-0.5));
+        assert_eq!(rows.row(1), row(1.0), "dropped: the initial row again");
+        assert_eq!(rows.row(0), row(0.25));
+        assert_eq!(rows.row(2), row(0.5));
+        // Peer 1 comes back in peer 2's place; the room never grew.
+        rows.set(1, &row(0.75));
+        assert_eq!((rows.row(1), rows.row(2)), (&row(0.75)[..], &row(1.0)[..]));
+        assert_eq!(rows.rows.len(), ROWS_KEPT * n);
+        assert_eq!(rows.rows.capacity(), capacity);
     }
 }

@@ -3,7 +3,7 @@
 //! field over a peer grid) and the world's proximity sensing, each counted
 //! with a counting allocator once its buffers have been sized.
 
-use agent::field::{LocalField, PeerGrid, local_field_force_near};
+use agent::field::{LocalField, Migration, PeerGrid, local_field_force_near};
 use agent::node::{Agent, AgentConfig, AgentInput, AgentOutput};
 use agent::safety::{Bounds, Neighbour, SafetyFilter, SafetyInput, SafetyParams};
 use rand::SeedableRng;
@@ -111,7 +111,10 @@ fn the_local_field_over_a_peer_grid_allocates_nothing_once_sized() {
                     positions,
                     &trust,
                     None,
-                    Some([5.0, 5.0]),
+                    Some(Migration {
+                        waypoint: [5.0, 5.0],
+                        leader: positions[0],
+                    }),
                 );
                 total = [total[0] + f[0].abs(), total[1] + f[1].abs()];
             }
