@@ -372,11 +372,12 @@ pub struct Agent {
     stats: AgentStats,
     /// Per peer: this robot escaped from it at its last step.
     escaping_from: Vec<bool>,
-    /// Per peer: its estimate on the tick its latest claim came in, and
-    /// that tick. (The claim moved on one tick by eq 183, which bends v and
-    /// ω towards the field's command; between claims the estimate moves on
-    /// further as the field predicts, which a robot driven past the field
-    /// does not follow.)
+    /// Per peer: its latest claim as it sent it, and the tick it came in.
+    /// Not the estimate made from it: that is moved on one tick by eq 183,
+    /// which bends v and ω towards the field's command, so a robot driving
+    /// straight past the field (the forced one) seemed to turn at 1.2 rad/s
+    /// and was excused as turning. Between claims the estimate moves on
+    /// further as the field predicts, which such a robot does not follow.
     last_claim: Vec<Option<(u64, RobotState)>>,
     /// Per peer: the last tick this robot sent it its state.
     last_sent: Vec<Option<u64>>,
@@ -827,8 +828,8 @@ impl Agent {
         if self.config.scaling.sensing {
             self.gather_near();
         }
-        for &p in heard {
-            self.last_claim[p] = Some((tick, self.estimates[p]));
+        for (&p, &at) in heard.iter().zip(accepted) {
+            self.last_claim[p] = Some((tick, input.states[at].state));
         }
         // A restarted agent's own estimate is stale until its first fix, and
         // every sensed position is placed from it: no evidence until then.
@@ -1577,8 +1578,11 @@ impl Agent {
         let span = (self.config.trust.unresponsive_s / self.config.dt).round() as u64;
         let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
         self.unanswered[j].is_some_and(|run| {
+            // Asked over the whole span, not merely first asked that long
+            // ago: a need that lapsed early (a busy peer answering others
+            // in turn) is not silence.
             run.asks >= TrustConfig::UNRESPONSIVE_ASKS
-                && tick.saturating_sub(run.since) >= span
+                && run.last.saturating_sub(run.since) >= span
                 && tick.saturating_sub(run.last) <= gap
         })
     }
@@ -1711,8 +1715,10 @@ impl Agent {
             // motion as the board follows it: an estimate carried on from an
             // older claim is the field's guess, which a robot that ignores
             // the field does not follow.
-            let peer_velocity = if self.last_heard[j] == Some(tick) {
-                Some(velocity(&self.estimates[j]))
+            let peer_velocity = if self.last_heard[j] == Some(tick)
+                && let Some((_, claimed)) = self.last_claim[j]
+            {
+                Some(velocity(&claimed))
             } else {
                 track.velocity()
             };
@@ -2708,6 +2714,29 @@ mod tests {
         assert!(!e.unresponsive(answered)[three], "answered at {answered}");
         let (f, _) = asked_robot_3(answered - 1, |t| t > back);
         assert!(f.unresponsive(answered - 1)[three]);
+    }
+
+    /// A busy peer that answers others in turn leaves a short need
+    /// unanswered: asked on 12 ticks, then out of reach, it is not called
+    /// unresponsive when its first request is 1.5 s old.
+    #[test]
+    fn a_need_that_lapsed_is_not_silence() {
+        let s = Scenario::thesis_fig56();
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        let mut asked_at = Vec::new();
+        for tick in 1..=60 {
+            let reach: &[AgentId] = if asked_at.len() < 12 { &[3] } else { &[] };
+            let out = step_sensing(&mut a, sensing(tick, 2, 3, 0.45, reach));
+            if out.requests.iter().any(|r| r.to == 3) {
+                asked_at.push(tick);
+            }
+            let first = asked_at[0];
+            if tick == first + 30 {
+                assert!(!a.unresponsive(tick)[2], "asked at {asked_at:?}");
+            }
+        }
+        assert_eq!(asked_at.len(), 12, "{asked_at:?}");
+        assert!(a.trust()[2] > 0.9, "{}", a.trust()[2]);
     }
 
     #[test]
