@@ -1576,14 +1576,15 @@ impl Agent {
             return false;
         }
         let span = (self.config.trust.unresponsive_s / self.config.dt).round() as u64;
-        let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
+        let probe = ticks_of(UNRESPONSIVE_PROBE_S, self.config.dt);
         self.unanswered[j].is_some_and(|run| {
-            // Asked over the whole span, not merely first asked that long
-            // ago: a need that lapsed early (a busy peer answering others
-            // in turn) is not silence.
+            // Still asked: within a probe's interval, not merely within the
+            // gap that joins runs. A need that lapsed a second ago (a busy
+            // peer answering others in turn, then out of reach) is not
+            // silence.
             run.asks >= TrustConfig::UNRESPONSIVE_ASKS
-                && run.last.saturating_sub(run.since) >= span
-                && tick.saturating_sub(run.last) <= gap
+                && tick.saturating_sub(run.since) >= span
+                && tick.saturating_sub(run.last) <= probe
         })
     }
 
@@ -1796,9 +1797,18 @@ impl Agent {
             let chases = |q: usize, view: [f64; 2]| {
                 let doubted =
                     self.suspect[q] || self.uncooperative[q] || self.trust[q] < COOPERATION_TRUST;
+                // A robot counted on that comes at j within its half of the
+                // barrier does not drive j anywhere: followers queueing
+                // behind the forced robot on its way to the goal excused it.
+                let pressing = || {
+                    let offset = [at[0] - view[0], at[1] - view[1]];
+                    let d = offset[0].hypot(offset[1]);
+                    evidence::approach_speed([-offset[0], -offset[1]], motion(q))
+                        > barrier.half_speed(d).max(0.0)
+                };
                 q != j
                     && q != me
-                    && (doubted || !endangering)
+                    && (doubted || (!endangering && pressing()))
                     && evidence::flees(
                         at,
                         motion(j),

@@ -284,11 +284,27 @@ fn robot_1_is_caught_by_every_robot_it_endangers_and_forgiven_by_the_end() {
 }
 
 #[test]
-fn thesis_trust_catches_robot_1_by_every_honest_robot() {
+fn the_thesis_alone_catches_robot_1_by_every_honest_robot() {
     let mut scenario = Scenario::thesis_fig56();
+    scenario.scaling = swarm_common::scenario::Scaling::thesis_only();
     scenario.trust = swarm_common::scenario::TrustConfig::thesis();
     let d = &run(&scenario).summary.detection[0];
     assert_eq!(d.caught, 4, "all four honest robots distrusted it: {d:?}");
     assert_eq!(d.distrusted_at_end, 0, "{d:?}");
     assert_eq!(d.detection_rate, Some(1.0), "{d:?}");
+}
+
+/// Eq 179 has only proximity for evidence: with the escape on, the honest
+/// robots get out of robot 1's way before it comes within 3·r_robot of
+/// any, and the thesis's trust alone then catches nobody (robust trust's
+/// chase does, above).
+#[test]
+fn with_the_escape_the_thesis_trust_has_no_near_miss_to_catch_robot_1_by() {
+    let mut scenario = Scenario::thesis_fig56();
+    scenario.trust = swarm_common::scenario::TrustConfig::thesis();
+    let s = run(&scenario).summary;
+    let d = &s.detection[0];
+    assert_eq!(d.observers_endangered, 0, "{d:?}");
+    assert_eq!((d.contacts, s.collisions), (0, 0), "{d:?}");
+    assert_eq!(d.caught, 0, "{d:?}");
 }
