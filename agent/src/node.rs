@@ -82,6 +82,11 @@ const CHASE_TICKS: u32 = 3;
 /// Allowance over the barrier speed for a peer's claimed motion before it
 /// counts as chasing (m/s).
 const CHASE_ALLOWANCE: f64 = 0.02;
+/// A chase longer than this (ticks in a row) is not excused by the chaser
+/// fleeing a third robot that does not drive it (counted on, within its
+/// half of the barrier): an honest robot pushed on by one it escapes comes
+/// at another for a few ticks (4 measured on a 20-robot grid's start).
+const CHASE_EXCUSED_TICKS: u32 = 5;
 
 /// Only a peer that claims to turn no faster than this (rad/s) is judged
 /// chasing: a forced robot drives its path straight, honest robots jostled
@@ -1794,37 +1799,52 @@ impl Agent {
             // does, from what it senses coming, which need not be sensed
             // here: honest robots fleeing the forced one were blamed).
             let endangering = self.evidence[j].endangering;
-            let chases = |q: usize, view: [f64; 2]| {
+            // Whether j flees q, and whether q drives it: q is not counted on
+            // here, or comes at j faster than its half of the barrier allows.
+            let flight = |q: usize, view: [f64; 2]| {
                 let doubted =
                     self.suspect[q] || self.uncooperative[q] || self.trust[q] < COOPERATION_TRUST;
-                // A robot counted on that comes at j within its half of the
-                // barrier does not drive j anywhere: followers queueing
-                // behind the forced robot on its way to the goal excused it.
-                let pressing = || {
-                    let offset = [at[0] - view[0], at[1] - view[1]];
-                    let d = offset[0].hypot(offset[1]);
-                    evidence::approach_speed([-offset[0], -offset[1]], motion(q))
-                        > barrier.half_speed(d).max(0.0)
-                };
-                q != j
+                let flees = q != j
                     && q != me
-                    && (doubted || (!endangering && pressing()))
+                    && (doubted || !endangering)
                     && evidence::flees(
                         at,
                         motion(j),
                         view,
                         motion(q),
                         FLEEING_RANGE * safety.safe_distance,
-                    )
+                    );
+                let pressing = || {
+                    // q as seen from j.
+                    let offset = [view[0] - at[0], view[1] - at[1]];
+                    let d = offset[0].hypot(offset[1]);
+                    evidence::approach_speed(offset, motion(q)) > barrier.half_speed(d).max(0.0)
+                };
+                (flees, flees && (doubted || pressing()))
             };
-            let chased = if self.reach_bounded {
-                self.near.iter().any(|&(q, view)| chases(q, view))
+            let (mut driven, mut from_counted_on) = (false, false);
+            let mut note = |(flees, drives): (bool, bool)| {
+                driven |= drives;
+                from_counted_on |= flees && !drives;
+            };
+            if self.reach_bounded {
+                self.near
+                    .iter()
+                    .for_each(|&(q, view)| note(flight(q, view)));
             } else {
-                (0..self.evidence.len()).any(|q| chases(q, self.view_of(q)))
-            };
-            if chased {
+                (0..self.evidence.len()).for_each(|q| note(flight(q, self.view_of(q))));
+            }
+            if driven || from_counted_on {
                 self.evidence[j].endangering = false;
+            }
+            // Fleeing one that does not drive it excuses a short chase only:
+            // followers queueing behind the forced robot on its way to the
+            // goal seemed to drive it while it came at a robot escaping it
+            // for seconds.
+            if driven {
                 self.evidence[j].chasing = false;
+            } else if from_counted_on {
+                self.evidence[j].chasing &= self.chase_ticks[j] > CHASE_EXCUSED_TICKS;
             }
         }
         for &(j, d) in &self.sensed {
