@@ -1581,15 +1581,15 @@ impl Agent {
             return false;
         }
         let span = (self.config.trust.unresponsive_s / self.config.dt).round() as u64;
-        let probe = ticks_of(UNRESPONSIVE_PROBE_S, self.config.dt);
+        let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
         self.unanswered[j].is_some_and(|run| {
-            // Still asked: within a probe's interval, not merely within the
-            // gap that joins runs. A need that lapsed a second ago (a busy
-            // peer answering others in turn, then out of reach) is not
-            // silence.
+            // Asked over half the span at least: a need of half a second
+            // that lapsed (a busy peer answering others in turn, then out
+            // of reach) is not silence a second later.
             run.asks >= TrustConfig::UNRESPONSIVE_ASKS
                 && tick.saturating_sub(run.since) >= span
-                && tick.saturating_sub(run.last) <= probe
+                && 2 * run.last.saturating_sub(run.since) >= span
+                && tick.saturating_sub(run.last) <= gap
         })
     }
 

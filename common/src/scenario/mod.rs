@@ -215,8 +215,8 @@ pub struct TrustConfig {
     /// Trust lost per tick heard while a voter's trust row disagrees with
     /// what this robot senses for most of the peers both can judge.
     pub vote_penalty: f64,
-    /// A peer asked this long (s) without a single answer, and still asked, is
-    /// unresponsive.
+    /// A peer asked this long (s) without a single answer, by requests that
+    /// span half of it at least, is unresponsive.
     pub unresponsive_s: f64,
 }
 
