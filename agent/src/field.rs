@@ -97,7 +97,7 @@ pub enum FieldVariant {
     #[default]
     Thesis,
     /// Over the neighbourhood only, with the attraction normalised and a
-    /// migration term for everyone ([`local_field_force`]).
+    /// migration term for every follower ([`local_field_force`]).
     Local(LocalField),
 }
 
@@ -115,7 +115,7 @@ pub enum FieldVariant {
 ///   `r_cut = w_max·√(2 ln(K3/resolution))`, w_max = r_robot + 2·K4 (the
 ///   widest, complete distrust): summing beyond it changes nothing a
 ///   command can show.
-/// * **Migration.** Every node, not only the leader, is drawn to the
+/// * **Migration.** Every follower is drawn to the
 ///   leader's current waypoint (as the hop messages would carry it) with
 ///   the leader's saturating law at gain `k_migrate`, so one leader does not
 ///   have to drag a crowd of hundreds through the springs.
@@ -134,7 +134,7 @@ pub enum FieldVariant {
 ///   short of it (8 cm at N = 20 on the grid, goal in a corner).
 ///
 /// Without the last three the leader ends 0.7 m (N = 20) to 4.4 m (N = 200)
-/// from its goal; docs/model.md, "The formation's goal", has the figures.
+/// from its goal; README.md, "The formation's goal", has the figures.
 ///
 /// Both sums together need only the peers within [`LocalField::reach`]:
 /// with a [`PeerGrid`] the cost per call is O(neighbours), not O(N).
@@ -173,8 +173,8 @@ impl Default for LocalField {
     /// The radio's reach (r_vis = 1.2 m), the thesis's 4 peers, 10⁻⁶ and
     /// half the leader's goal gain. The queue stops where two robots'
     /// repulsion is still small (0.3 m, under the grid's 0.45 m spacing and
-    /// over the 0.26 m a pressed crowd keeps); the lane is a robot's width
-    /// (2 r_robot) wider than that.
+    /// over the 0.26 m a pressed crowd keeps); the lane is about a robot's
+    /// width (2 r_robot) wider than that.
     fn default() -> Self {
         Self {
             attraction_radius: 1.2,

@@ -738,9 +738,8 @@ impl Agent {
 
     /// [`Self::step`] into `out`, reusing its buffers (its messages' trust
     /// rows too) when the caller keeps `out`. Allocation-free in steady
-    /// state (`agent/tests/allocation_free.rs`): the lists are sized for the
-    /// swarm when the agent is made; only the reported trust rows grow,
-    /// when it hears from more peers than the radio reaches at once.
+    /// state (`agent/tests/allocation_free.rs`): the lists, and the room
+    /// for the reported trust rows, are sized when the agent is made.
     pub fn step_into(&mut self, input: &AgentInput<'_>, out: &mut AgentOutput) {
         let mut scratch = std::mem::take(&mut self.scratch);
         self.step_with(input, &mut scratch, out);
@@ -1570,7 +1569,8 @@ impl Agent {
     /// Whether peer j is unresponsive (robust trust): asked at least
     /// [`TrustConfig::UNRESPONSIVE_ASKS`] times over `trust.unresponsive_s`
     /// (never [`TrustConfig::UNRESPONSIVE_GAP_S`] apart, the last no longer
-    /// ago than that) without a single answer. A peer behind a lossy radio answers some of
+    /// ago than that, the requests spanning half of `unresponsive_s` at
+    /// least) without a single answer. A peer behind a lossy radio answers some of
     /// them and is not; a live honest peer answers every asker in turn
     /// ([`links::choose_out_in_turn`]), so only a silent, dead or cut-off
     /// one is. It is held at trust ≤ 0, left out of the IN choice and only
@@ -1795,9 +1795,11 @@ impl Agent {
             let at = self.view_of(j);
             // Breaking the barrier is excused only for fleeing one not
             // counted on here; coming on at a robot that escapes it, for
-            // fleeing any robot that comes at it (j escapes as this robot
-            // does, from what it senses coming, which need not be sensed
-            // here: honest robots fleeing the forced one were blamed).
+            // fleeing one that drives it (not counted on, or coming on
+            // faster than its half), and for 5 ticks for fleeing any other
+            // robot that comes at it (j escapes as this robot does, from
+            // what it senses coming, which need not be sensed here: honest
+            // robots fleeing the forced one were blamed).
             let endangering = self.evidence[j].endangering;
             // Whether j flees q, and whether q drives it: q is not counted on
             // here, or comes at j faster than its half of the barrier allows.
@@ -2760,9 +2762,14 @@ mod tests {
             if out.requests.iter().any(|r| r.to == 3) {
                 asked_at.push(tick);
             }
+            // Never, from 1.5 s after the first request to 1 s after the
+            // last (where the rule before flagged it).
             let first = asked_at[0];
-            if tick == first + 30 {
-                assert!(!a.unresponsive(tick)[2], "asked at {asked_at:?}");
+            if tick >= first + 30 {
+                assert!(
+                    !a.unresponsive(tick)[2],
+                    "tick {tick}, asked at {asked_at:?}"
+                );
             }
         }
         assert_eq!(asked_at.len(), 12, "{asked_at:?}");

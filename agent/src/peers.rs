@@ -35,8 +35,10 @@ pub fn propagate(state: &RobotState, u: Command, tau: f64, dt: f64) -> RobotStat
 /// the initial, all-trusting row. N rows of N entries per agent would be
 /// O(N³) memory for the swarm (8 GB at N = 1000); an agent hears from its
 /// neighbourhood only, so rows are kept for the [`ROWS_KEPT`] peers heard
-/// from most recently (the radio reaches no more at once), in room sized
-/// once: the step never allocates for them.
+/// from most recently (the radio reaches no more peers at once), in room sized
+/// once: the step never allocates for them. The agent's own row is one of
+/// them, so 31 peers keep theirs; a peer predicted without one (heard over
+/// 2 s, out of reach) is predicted with the initial row.
 #[derive(Clone, Debug)]
 pub struct ReportedRows {
     /// Where peer q's row is (its slot), or `NEVER_HEARD`.
@@ -95,7 +97,7 @@ impl ReportedRows {
                     .iter()
                     .enumerate()
                     .min_by_key(|&(_, &t)| t)
-                    .expect("a swarm of one keeps its own row");
+                    .expect("full room has slots");
                 self.slot[self.owner[k] as usize] = NEVER_HEARD;
                 self.owner[k] = q as u32;
                 k
@@ -113,7 +115,9 @@ impl ReportedRows {
         (0..self.slot.len()).map(|q| self.row(q).to_vec()).collect()
     }
 
-    /// From dense rows; rows equal to the initial one take no room.
+    /// From dense rows; rows equal to the initial one take no room. Which
+    /// was heard most recently is not in a checkpoint: beyond
+    /// [`ROWS_KEPT`] rows the higher indices are kept.
     pub fn from_dense(dense: &[Vec<f64>]) -> Self {
         let mut rows = Self::new(dense.len());
         for (q, row) in dense.iter().enumerate() {

@@ -48,8 +48,29 @@ fn honest_grids_of_20_and_50_never_touch() {
     }
 }
 
-/// The same grid without the additions collides, so the test above is about
-/// them; and `--thesis-only` is the four scenario keys turned off.
+/// The leader reaches its goal and the swarm stays one group (the queue, the
+/// lane and the leader without springs: README, "The formation's goal"),
+/// on seeds and sizes the README's table does not use; the 20-robot
+/// leader's path takes 14 s at v_max, the 40-robot one's 18 s.
+#[test]
+fn the_leader_reaches_its_goal_and_the_swarm_stays_together() {
+    for (n, seed) in [("20", "7"), ("40", "8")] {
+        let s = sim(
+            &format!("goal-{n}-{seed}"),
+            &["--agents", n, "--seed", seed, "--duration", "30"],
+        );
+        let at = format!("N = {n}, seed {seed}");
+        let off = s
+            .leader_goal_distance_m
+            .expect("the grid's leader has a goal");
+        assert!(off < 0.1, "{at}: the leader ends {off} m from its goal");
+        assert_eq!(s.groups_at_end, 1, "{at}");
+        assert_eq!(s.collisions_any, 0, "{at}");
+    }
+}
+
+/// The same grid without the additions collides, so
+/// `honest_grids_of_20_and_50_never_touch` is about them; and `--thesis-only` is the four scenario keys turned off.
 #[test]
 fn thesis_only_is_the_thesis_and_collides_at_20() {
     let args = ["--agents", "20", "--seed", "1", "--duration", "20"];
