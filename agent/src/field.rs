@@ -215,7 +215,9 @@ impl LocalField {
 /// waypoint and the leader's position.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Migration {
+    /// The leader's current waypoint.
     pub waypoint: [f64; 2],
+    /// Where this agent places the leader (its estimate).
     pub leader: [f64; 2],
 }
 
@@ -258,7 +260,8 @@ fn pull(k: f64, from: [f64; 2], target: [f64; 2]) -> [f64; 2] {
 /// trust t_p·), which may include nodes beyond reach (they are skipped);
 /// `goal` is the leader's own waypoint (leader only, gain k_goal),
 /// `migration` where the formation goes as heard (everyone else: gain
-/// k_migrate, queueing, the leader's lane). Coincident or non-finite peers are skipped as in [`field_force`].
+/// k_migrate, queueing, the leader's lane). Coincident or non-finite peers
+/// are skipped as in [`field_force`].
 pub fn local_field_force(
     params: &Params,
     local: &LocalField,
