@@ -847,16 +847,21 @@ mod tests {
         })
     }
 
-    #[test]
-    fn a_follower_queues_behind_a_peer_ahead_and_not_behind_one_behind() {
+    /// The defaults with neither springs (K2) nor repulsion (K3): what is
+    /// left of a follower's force is migration and the lane.
+    fn migration_only() -> (Params, LocalField) {
         let (params, local) = defaults();
-        // Repulsion off, so that what is left is the migration term; the
-        // springs are off too (no K2).
         let params = Params {
             k2: 0.0,
             k3: 0.0,
             ..params
         };
+        (params, local)
+    }
+
+    #[test]
+    fn a_follower_queues_behind_a_peer_ahead_and_not_behind_one_behind() {
+        let (params, local) = migration_only();
         let pull_with = |peer: [f64; 2]| {
             local_field_force(
                 &params,
@@ -901,12 +906,7 @@ mod tests {
 
     #[test]
     fn followers_make_way_out_of_the_leaders_lane() {
-        let (params, local) = defaults();
-        let params = Params {
-            k2: 0.0,
-            k3: 0.0,
-            ..params
-        };
+        let (params, local) = migration_only();
         // The leader at the origin, bound for (5, 0): its lane runs along x
         // from 0 to lane_length. Migration off (k_migrate 0) leaves the push.
         let local = LocalField {

@@ -1721,12 +1721,9 @@ impl Agent {
             // motion as the board follows it: an estimate carried on from an
             // older claim is the field's guess, which a robot that ignores
             // the field does not follow.
-            let peer_velocity = if self.last_heard[j] == Some(tick)
-                && let Some((_, claimed)) = self.last_claim[j]
-            {
-                Some(velocity(&claimed))
-            } else {
-                track.velocity()
+            let peer_velocity = match self.last_claim[j] {
+                Some((t, claimed)) if t == tick => Some(velocity(&claimed)),
+                _ => track.velocity(),
             };
             self.sensed_velocity[j] = peer_velocity;
             if let Some(peer_velocity) = peer_velocity {
