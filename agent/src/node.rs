@@ -123,7 +123,8 @@ fn ticks_of(seconds: f64, dt: f64) -> u64 {
 /// most a trusted peer scores): a liar is asked while it can be caught.
 /// With the turns of the OUT choice, on the 20-robot grids of
 /// docs/model.md, 29 of 34 robots that sensed a liar distrusted it at the
-/// end without it, 40 of 40 with it.
+/// end without it, 40 of 40 with it. [`Agent::evidence_bonus`] adds
+/// α(1 − |t|) to it.
 const EVIDENCE_ASK_BONUS: f64 = 1.5;
 
 /// Agreement below which a voter's rows count as forged (robust trust).
@@ -1638,7 +1639,11 @@ impl Agent {
 
     /// Robust trust: an IN bonus for a peer the board senses whose claims
     /// this robot has not checked lately, so that what it claims is heard
-    /// while it can be checked.
+    /// while it can be checked. It also tops eq 193's α|t| up to α: checking
+    /// a claim is worth as much whatever the peer's trust, and a peer that
+    /// the votes of others left near 0 (a liar caught elsewhere) otherwise
+    /// lost every tick to the trusted neighbours that were also unchecked,
+    /// and was never checked here.
     fn evidence_bonus(&self, j: usize, tick: u64) -> f64 {
         if !self.config.robust_trust() {
             return 0.0;
@@ -1646,7 +1651,8 @@ impl Agent {
         let sensed = self.sensed.iter().any(|(k, _)| *k == j);
         let checked = self.last_check[j].is_some_and(|(t, _)| tick - t <= COOPERATION_TICKS);
         if sensed && !checked {
-            EVIDENCE_ASK_BONUS
+            let alpha = self.config.params.alpha;
+            EVIDENCE_ASK_BONUS + alpha * (1.0 - self.trust[j].abs())
         } else {
             0.0
         }

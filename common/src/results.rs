@@ -283,11 +283,12 @@ pub struct Detection {
     /// Honest observers that came within r_vis of it at some time.
     #[serde(default)]
     pub observers: u32,
-    /// Honest observers whose trust in it went below 0 at some time after it
-    /// started: it was caught, even if forgiven later.
+    /// Honest robots whose trust in it went below 0 at some time after it
+    /// started: it was caught, even if forgiven later. Observers or not (a
+    /// vote reaches beyond r_vis), so it may exceed `observers`.
     #[serde(default)]
     pub caught: u32,
-    /// Honest observers whose trust in it was below 0 at the end.
+    /// Honest robots (observers or not) whose trust in it was below 0 at the end.
     #[serde(default)]
     pub distrusted_at_end: u32,
     /// Seconds from its start to the first honest observer's negative trust;
