@@ -1899,6 +1899,10 @@ impl Agent {
         for (p, e) in self.evidence.iter_mut().enumerate() {
             let lied = self.last_check[p].is_some_and(|(_, c)| c == Check::Lie);
             e.standing = lied || self.agreement[p] < AGREEMENT_FLOOR;
+            let lately = |t: u64| tick - t <= COOPERATION_TICKS;
+            let held = self.last_check[p].is_some_and(|(t, c)| c == Check::Held && lately(t));
+            let danger = self.last_danger[p].is_some_and(lately);
+            e.vouched = held && !danger && !e.standing;
         }
     }
 

@@ -137,6 +137,11 @@ pub struct PeerEvidence {
     /// tick: its last checked claim was a lie, or its rows are still judged
     /// forged. A suspect is cleared only once this is false.
     pub standing: bool,
+    /// Vouched for first-hand: its claims held against the board within
+    /// the last second, and it neither endangered nor chased this robot in
+    /// that time. The vote cannot lower it: what this robot senses
+    /// outranks what it hears, both ways.
+    pub vouched: bool,
 }
 
 impl PeerEvidence {
@@ -149,6 +154,7 @@ impl PeerEvidence {
         vote_lie: false,
         near_miss: false,
         standing: false,
+        vouched: false,
     };
 
     /// Whether this tick's evidence is an incident against the peer.
@@ -233,9 +239,20 @@ pub fn update_trust_robust(
         let e = evidence[p];
         let v = trimmed_vote(old, p, heard, weights, kept, cfg.f);
         // What this robot senses outranks what it hears: the vote cannot
-        // raise a suspect, nor a peer endangering it right now.
+        // raise a suspect, nor a peer endangering it right now, nor lower
+        // a peer it vouches for. With more forgers than F trimmed, honest
+        // neighbours turned against each other through the rows the
+        // forgers fooled; letting the vote lower a vouched peer to 0 only
+        // (wary, not distrustful) did not stop that: its trust hovered at 0
+        // and fell as soon as its checks lapsed.
         let firsthand = suspect[p] || e.endangering || e.chasing || e.near_miss;
-        let vote = if firsthand { v.min(old) } else { v };
+        let vote = if firsthand {
+            v.min(old)
+        } else if e.vouched {
+            v.max(old)
+        } else {
+            v
+        };
         let growth = if !suspect[p] || e.check == Check::Held {
             params.lambda1
         } else {
@@ -636,6 +653,44 @@ mod tests {
             1,
         );
         assert!(close(thesis[4], 0.5 + 0.01), "{thesis:?}");
+    }
+
+    #[test]
+    fn the_vote_cannot_turn_a_robot_against_a_peer_it_vouches_for() {
+        // Two forged rows against node 4 among three voters: F = 1 trims
+        // one, the other pulls t_04 down, unless node 0 vouches for 4
+        // (its claims held against the board lately, no danger from it).
+        let honest = [1.0; 5];
+        let forged = [-1.0, -1.0, -1.0, 1.0, -1.0];
+        let heard: [(usize, &[f64]); 3] = [(1, &honest), (2, &forged), (3, &forged)];
+        let run = |e: PeerEvidence| {
+            let mut trust = [1.0, 1.0, 1.0, 1.0, 0.6];
+            let mut evidence = [PeerEvidence::NONE; 5];
+            evidence[4] = e;
+            robust(&mut trust, &mut [false; 5], &heard, &evidence);
+            trust[4]
+        };
+        // (0.6 − 1)/2 + λ1.
+        assert!(
+            close(run(PeerEvidence::NONE), -0.19),
+            "{}",
+            run(PeerEvidence::NONE)
+        );
+        let vouched = PeerEvidence {
+            observed: true,
+            check: Check::Held,
+            vouched: true,
+            ..PeerEvidence::NONE
+        };
+        // The vote held at its own 0.6, and λ1 on top.
+        assert!(close(run(vouched), 0.6 + 0.01), "{}", run(vouched));
+        // Honest votes above it still raise it.
+        let mut trust = [1.0, 1.0, 1.0, 1.0, 0.6];
+        let mut evidence = [PeerEvidence::NONE; 5];
+        evidence[4] = vouched;
+        let praise: [(usize, &[f64]); 2] = [(1, &honest), (2, &honest)];
+        robust(&mut trust, &mut [false; 5], &praise, &evidence);
+        assert!(trust[4] > 0.6 + 0.01, "{trust:?}");
     }
 
     #[test]

@@ -144,7 +144,26 @@ fn two_attackers_leave_the_honest_pairs_trusting_with_f_two() {
         let s = two_attackers(2, seed);
         assert_eq!(s.misbehaving, [4, 9]);
         let fp = s.false_positive_pairs;
-        assert!(fp <= 2, "seed {seed}, F = 2: {fp} honest pairs in distrust");
+        assert_eq!(fp, 0, "seed {seed}, F = 2: {fp} honest pairs in distrust");
+    }
+}
+
+#[test]
+fn two_attackers_leave_the_honest_pairs_trusting_with_the_default_f_too() {
+    // More forgers than F: the trimmed vote alone let them turn honest
+    // robots against each other (59 pairs on seed 33 before a vouched
+    // peer's trust was kept from the vote; 0 since, on 31–33).
+    for seed in [31, 33] {
+        let s = two_attackers(1, seed);
+        let fp = s.false_positive_pairs;
+        assert_eq!(fp, 0, "seed {seed}, F = 1: {fp} honest pairs in distrust");
+        for d in &s.detection {
+            assert!(
+                d.sensed_distrusted_at_end * 10 >= d.observers_sensed * 9,
+                "seed {seed}: attacker {} distrusted by most that sensed it: {d:?}",
+                d.id
+            );
+        }
     }
 }
 
