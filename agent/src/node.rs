@@ -1066,7 +1066,7 @@ impl Agent {
         for &j in answer.iter() {
             self.declined_since[j] = None;
         }
-        let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
+        let gap = TrustConfig::unresponsive_gap_ticks(self.config.dt);
         for &j in ask.iter() {
             if self.unanswered[j].is_none() {
                 self.open_runs.push(j);
@@ -1581,8 +1581,8 @@ impl Agent {
         if self.unanswered[j].is_none() || !self.config.robust_trust() {
             return false;
         }
-        let span = (self.config.trust.unresponsive_s / self.config.dt).round() as u64;
-        let gap = (TrustConfig::UNRESPONSIVE_GAP_S / self.config.dt).round() as u64;
+        let span = self.config.trust.unresponsive_ticks(self.config.dt);
+        let gap = TrustConfig::unresponsive_gap_ticks(self.config.dt);
         self.unanswered[j].is_some_and(|run| {
             // Asked over half the span at least: a need of half a second
             // that lapsed (a busy peer answering others in turn, then out
@@ -1896,10 +1896,10 @@ impl Agent {
             }
             self.evidence[p].vote_lie = self.agreement[p] < AGREEMENT_FLOOR;
         }
+        let lately = |t: u64| tick - t <= COOPERATION_TICKS;
         for (p, e) in self.evidence.iter_mut().enumerate() {
             let lied = self.last_check[p].is_some_and(|(_, c)| c == Check::Lie);
             e.standing = lied || self.agreement[p] < AGREEMENT_FLOOR;
-            let lately = |t: u64| tick - t <= COOPERATION_TICKS;
             let held = self.last_check[p].is_some_and(|(t, c)| c == Check::Held && lately(t));
             let danger = self.last_danger[p].is_some_and(lately);
             e.vouched = held && !danger && !e.standing;

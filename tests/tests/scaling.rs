@@ -70,7 +70,8 @@ fn the_leader_reaches_its_goal_and_the_swarm_stays_together() {
 }
 
 /// The same grid without the additions collides, so
-/// `honest_grids_of_20_and_50_never_touch` is about them; and `--thesis-only` is the four scenario keys turned off.
+/// `honest_grids_of_20_and_50_never_touch` is about them; and
+/// `--thesis-only` is the four scenario keys turned off.
 #[test]
 fn thesis_only_is_the_thesis_and_collides_at_20() {
     let args = ["--agents", "20", "--seed", "1", "--duration", "20"];

@@ -247,6 +247,16 @@ impl TrustConfig {
     /// probed twice as often).
     pub const UNRESPONSIVE_GAP_S: f64 = 1.0;
 
+    /// `unresponsive_s` in ticks of `dt`.
+    pub fn unresponsive_ticks(&self, dt: f64) -> u64 {
+        (self.unresponsive_s / dt).round() as u64
+    }
+
+    /// [`Self::UNRESPONSIVE_GAP_S`] in ticks of `dt`.
+    pub fn unresponsive_gap_ticks(dt: f64) -> u64 {
+        (Self::UNRESPONSIVE_GAP_S / dt).round() as u64
+    }
+
     /// The thesis's update, the robust settings kept for a switch back.
     pub fn thesis() -> Self {
         Self {
