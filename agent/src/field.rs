@@ -164,7 +164,7 @@ pub struct LocalField {
     /// With sensing, whether the peers out of radio reach (and not heard
     /// lately) are predicted with this field too; if not they coast
     /// (`node.rs`, `select_predicted`), which makes a step cost what the
-    /// neighbourhood holds. On by default (the scenario key
+    /// neighbourhood holds. Off by default (the scenario key
     /// `scaling.predict_out_of_reach`; docs/model.md has the figures).
     pub predict_out_of_reach: bool,
 }
@@ -187,7 +187,7 @@ impl Default for LocalField {
             lane_width: 0.45,
             lane_length: 1.0,
             leader_springs: false,
-            predict_out_of_reach: true,
+            predict_out_of_reach: false,
         }
     }
 }

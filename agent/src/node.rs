@@ -1315,9 +1315,12 @@ impl Agent {
     /// predicts everyone, and so does the local field when the radio's
     /// reach is unknown (sensing off: the hop bound searches the map of
     /// everyone's estimates). With sensing the local field predicts only
-    /// the peers in radio reach and those heard from within
+    /// the peers in radio reach, those heard from within
     /// [`PREDICT_HEARD_TICKS`] (their next state is judged against the
-    /// prediction: predictability); the rest coast (see [`Cruise`]), so
+    /// prediction: predictability) and the leader (everyone makes way out
+    /// of its lane, placed from the estimate of it: coasting, it stopped
+    /// where last heard, and on 50–200-robot grids the leader ended up to
+    /// 1 m short of its goal); the rest coast (see [`Cruise`]), so
     /// that a step costs what the neighbourhood holds, not what the swarm
     /// does. The grid then holds the predicted peers and this robot: a
     /// coasting estimate is a guess, and is left out of the predictions.
@@ -1343,7 +1346,13 @@ impl Agent {
         }
         self.members.clear();
         let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
-        for &q in self.in_reach.iter().chain(&self.heard_lately) {
+        let leader = [self.config.leader];
+        for &q in self
+            .in_reach
+            .iter()
+            .chain(&self.heard_lately)
+            .chain(&leader)
+        {
             // A NaN estimate is predicted by no one (and filed nowhere).
             if q != me && !self.predicted[q] && finite(&self.positions[q]) {
                 self.predicted[q] = true;
@@ -2805,8 +2814,8 @@ mod tests {
 
     /// With sensing, the local field predicts the peers in radio reach and
     /// lets a peer out of reach coast to a stop along its heading (yaw rate
-    /// dropped); the local field without sensing, or with
-    /// `predict_out_of_reach` (the default), predicts both with the field.
+    /// dropped), by default; the local field without sensing, or with
+    /// `predict_out_of_reach`, predicts both with the field.
     #[test]
     fn peers_out_of_reach_cruise_and_peers_in_reach_are_predicted_with_the_field() {
         let s = Scenario::grid(50, 1).unwrap();
@@ -2820,14 +2829,7 @@ mod tests {
             }
         };
         let near_id = s.robots[near].id;
-        let cut = Scaling {
-            predict_out_of_reach: false,
-            ..s.scaling.clone()
-        };
-        let mut a = Agent::new(AgentConfig {
-            scaling: cut,
-            ..AgentConfig::from_scenario(&s, 1).unwrap()
-        });
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 1).unwrap());
         assert!(matches!(a.field_variant, FieldVariant::Local(l) if !l.predict_out_of_reach));
         for i in [near, far] {
             a.estimates[i] = moving(i);
@@ -2859,7 +2861,14 @@ mod tests {
             trust: TrustConfig::thesis(),
             ..AgentConfig::from_scenario(&s, 1).unwrap()
         };
-        for config in [unsensing, AgentConfig::from_scenario(&s, 1).unwrap()] {
+        let everyone = AgentConfig {
+            scaling: Scaling {
+                predict_out_of_reach: true,
+                ..s.scaling.clone()
+            },
+            ..AgentConfig::from_scenario(&s, 1).unwrap()
+        };
+        for config in [unsensing, everyone] {
             let mut other = Agent::new(config);
             for i in [near, far] {
                 other.estimates[i] = moving(i);
@@ -2870,15 +2879,38 @@ mod tests {
         }
     }
 
+    /// The leader is predicted wherever it is: every robot makes way out of
+    /// its lane, and a coasting leader's lane stops where it was last heard.
+    #[test]
+    fn the_leader_is_predicted_out_of_reach_too() {
+        let s = Scenario::grid(50, 1).unwrap();
+        let far = 49;
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, s.robots[far].id).unwrap());
+        let leader = a.config.leader;
+        a.estimates[leader] = RobotState {
+            v: 0.2,
+            omega: 1.0,
+            ..a.estimates[leader]
+        };
+        let neighbour = s.robots[far - 1].id;
+        step_sensing(
+            &mut a,
+            sensing(1, s.robots[far].id, neighbour, 0.45, &[neighbour]),
+        );
+        assert!(a.predicted[leader], "the leader, out of reach");
+        assert!(a.predicted[far - 1], "the peer in reach");
+        assert_eq!(a.predicted.iter().filter(|&&p| p).count(), 2);
+        assert_ne!(a.estimates[leader].omega, 0.0, "predicted, not coasting");
+    }
+
     /// Bounded by the reach, the hop bound follows the radio: one more than
     /// the smallest count known in reach, and a peer in reach held as
     /// unknown gets one more than this robot's count.
     #[test]
     fn with_sensing_the_hop_bound_follows_the_radio_reach() {
-        let mut s = Scenario::grid(50, 1).unwrap();
-        s.scaling.predict_out_of_reach = false;
+        let s = Scenario::grid(50, 1).unwrap();
         let mut a = Agent::new(AgentConfig::from_scenario(&s, 10).unwrap());
-        assert!(a.reach_bounded);
+        assert!(a.reach_bounded, "the default");
         let cap = s.params.hops_cap;
         let me = a.config.index;
         // Counts as if the start graph were unknown but for robot 3 (index 2).

@@ -1,6 +1,8 @@
 //! Cost of one `swarm sim` tick (world, camera frame, localizer and every
 //! agent's step) on the `--agents N` grid, for N = 5 … 1000, on one thread
-//! and on all cores, with the growth exponent of the cost in N.
+//! and on all cores, with the growth exponent of the cost in N; and beside
+//! it, on all cores, the same with every peer predicted (`[scaling]
+//! predict_out_of_reach = true`, the default before 2026-12-18).
 //!
 //! `cargo bench -p launcher --bench sim_tick`; `SWARM_BENCH_SIZES=50,200`
 //! picks the sizes, `SWARM_BENCH_SECONDS` the time spent per size (default 3).
@@ -14,8 +16,9 @@ const WARM_UP: usize = 20;
 
 /// The quickest batch's time per tick, after the warm-up: on a machine
 /// shared with other work the quickest batch is the one least disturbed.
-fn per_tick(n: usize, threads: usize, budget: Duration) -> Duration {
-    let scenario = Scenario::grid(n, 1).expect("grid scenario");
+fn per_tick(n: usize, threads: usize, predict_everyone: bool, budget: Duration) -> Duration {
+    let mut scenario = Scenario::grid(n, 1).expect("grid scenario");
+    scenario.scaling.predict_out_of_reach = predict_everyone;
     let mut sim = Sim::new(
         &scenario,
         SimOptions {
@@ -55,18 +58,21 @@ fn main() {
     let cores = std::thread::available_parallelism().map_or(1, usize::from);
     let dt = Scenario::grid(5, 1).expect("grid scenario").dt;
     println!(
-        "| N | 1 thread, per tick | {cores} threads, per tick | speed ({cores} threads, × real time) |"
+        "| N | 1 thread, per tick | {cores} threads, per tick | speed ({cores} threads, × real time) | every peer predicted, {cores} threads | speed, every peer predicted |"
     );
-    println!("|---|---|---|---|");
+    println!("|---|---|---|---|---|---|");
     let mut figures = Vec::new();
     for &n in &sizes {
-        let one = per_tick(n, 1, budget);
-        let all = per_tick(n, cores, budget);
+        let one = per_tick(n, 1, false, budget);
+        let all = per_tick(n, cores, false, budget);
+        let everyone = per_tick(n, cores, true, budget);
         println!(
-            "| {n} | {:.3} ms | {:.3} ms | {:.1}× |",
+            "| {n} | {:.3} ms | {:.3} ms | {:.1}× | {:.3} ms | {:.2}× |",
             one.as_secs_f64() * 1e3,
             all.as_secs_f64() * 1e3,
-            dt / all.as_secs_f64()
+            dt / all.as_secs_f64(),
+            everyone.as_secs_f64() * 1e3,
+            dt / everyone.as_secs_f64()
         );
         figures.push((n as f64, one.as_secs_f64()));
     }

@@ -214,12 +214,22 @@ fn scenario_link_overrides_act_on_their_links_and_window_alike_in_sim_and_lockst
     // of 4 peers a tick; it talks to someone every tick.
     let lost = a.messages.lost;
     assert!((60..=60 * 8).contains(&lost), "lost {lost}");
-    // Delayed from tick 80 to the end (160): every message delivered then.
+    // Delayed from tick 80 to the end (160): every message sent then and
+    // not lost, as the run's first 4 s (the same ticks) tell apart, give or
+    // take the messages of the window's edge ticks (5 robots, at most a
+    // state and a request to each of 4 peers a tick).
+    let before = sim(
+        "faults-override-prefix",
+        &[args[0], args[1], "--duration", "4"],
+    );
+    assert_eq!(before.messages.delayed, 0);
+    let after = (a.messages.peer_sent - before.messages.peer_sent)
+        - (a.messages.lost - before.messages.lost);
     let delayed = a.messages.delayed;
-    let sent = a.messages.peer_sent;
+    assert!(after > 0);
     assert!(
-        delayed > sent / 4 && delayed < sent * 3 / 4,
-        "delayed {delayed} of {sent}"
+        delayed.abs_diff(after) <= 40,
+        "delayed {delayed}, sent and not lost from 4 s on {after}"
     );
     let flags = sim(
         "faults-override-flags",

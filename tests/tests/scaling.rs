@@ -103,8 +103,8 @@ fn thesis_only_is_the_thesis_and_collides_at_20() {
 
     // The prediction cut is a key of its own and reaches the agents.
     let cut = with_scaling("scaling-cut-run", &|scaling| {
-        assert_eq!(scaling["predict_out_of_reach"], toml::Value::Boolean(true));
-        scaling.insert("predict_out_of_reach".into(), toml::Value::Boolean(false));
+        assert_eq!(scaling["predict_out_of_reach"], toml::Value::Boolean(false));
+        scaling.insert("predict_out_of_reach".into(), toml::Value::Boolean(true));
     });
     assert_ne!(cut.ground_truth_sha256, on.ground_truth_sha256);
     // The file without the change is the built-in run: the key made it.
@@ -113,8 +113,8 @@ fn thesis_only_is_the_thesis_and_collides_at_20() {
 }
 
 /// The default scenario's story holds with the additions on, and the forced
-/// robot is escaped: no contact of any kind (measured: none on 19 of seeds
-/// 1–20, one with the forced robot on seed 14).
+/// robot is escaped: no contact of any kind (measured: none on seeds 1–20,
+/// one with the forced robot on seed 39 of 1–40).
 #[test]
 fn the_forced_robot_is_escaped_and_the_story_holds() {
     for seed in ["8", "1", "2"] {

@@ -153,7 +153,7 @@ impl Default for Scaling {
             safe_distance: 0.2,
             local_field: true,
             neighbour_links: true,
-            predict_out_of_reach: true,
+            predict_out_of_reach: false,
         }
     }
 }
