@@ -38,7 +38,7 @@
 
 use swarm_common::Command;
 use swarm_common::angle::wrap;
-use swarm_common::scenario::Params;
+use swarm_common::scenario::{Params, Scaling};
 
 /// Pairs closer than this have no defined direction and are skipped.
 pub const COINCIDENT: f64 = 1e-9;
@@ -187,7 +187,8 @@ impl Default for LocalField {
             lane_width: 0.45,
             lane_length: 1.0,
             leader_springs: false,
-            predict_out_of_reach: false,
+            // One default, the scenario key's.
+            predict_out_of_reach: Scaling::default().predict_out_of_reach,
         }
     }
 }
