@@ -1806,34 +1806,36 @@ impl Agent {
             }
             let at = self.view_of(j);
             // Breaking the barrier is excused only for fleeing one not
-            // counted on here; coming on at a robot that escapes it, for
-            // fleeing one that drives it (not counted on, or coming on
-            // faster than its half), and for 5 ticks for fleeing any other
-            // robot that comes at it (j escapes as this robot does, from
-            // what it senses coming, which need not be sensed here: honest
-            // robots fleeing the forced one were blamed).
+            // counted on here, or one pressing it from within the safe
+            // distance (where a robot keeping its barrier never goes of
+            // itself: j is pushed on, and the pusher need be neither sensed
+            // coming here nor doubted); coming on at a robot that escapes
+            // it, for fleeing one that drives it (not counted on, or coming
+            // on faster than its half), and for 5 ticks for fleeing any
+            // other robot that comes at it (j escapes as this robot does,
+            // from what it senses coming, which need not be sensed here:
+            // honest robots fleeing the forced one were blamed).
             let endangering = self.evidence[j].endangering;
             // Whether j flees q, and whether q drives it: q is not counted on
             // here, or comes at j faster than its half of the barrier allows.
             let flight = |q: usize, view: [f64; 2]| {
                 let doubted =
                     self.suspect[q] || self.uncooperative[q] || self.trust[q] < COOPERATION_TRUST;
+                // q as seen from j.
+                let offset = [view[0] - at[0], view[1] - at[1]];
+                let d = offset[0].hypot(offset[1]);
+                let pressing =
+                    || evidence::approach_speed(offset, motion(q)) > barrier.half_speed(d).max(0.0);
                 let flees = q != j
                     && q != me
-                    && (doubted || !endangering)
                     && evidence::flees(
                         at,
                         motion(j),
                         view,
                         motion(q),
                         FLEEING_RANGE * safety.safe_distance,
-                    );
-                let pressing = || {
-                    // q as seen from j.
-                    let offset = [view[0] - at[0], view[1] - at[1]];
-                    let d = offset[0].hypot(offset[1]);
-                    evidence::approach_speed(offset, motion(q)) > barrier.half_speed(d).max(0.0)
-                };
+                    )
+                    && (doubted || !endangering || (d < safety.safe_distance && pressing()));
                 (flees, flees && (doubted || pressing()))
             };
             let (mut driven, mut from_counted_on) = (false, false);
@@ -2634,6 +2636,69 @@ mod tests {
         let mut b = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
         let out = step_sensing(&mut b, sensing(1, 2, 3, 0.45, &[3]));
         assert!(out.command.v_ref >= 0.0);
+    }
+
+    /// Robot 2 of the default scenario, at rest, senses robot 3 coming at
+    /// it at 0.12 m/s from 0.3 m while robot 4, starting `behind` robot 3
+    /// (world offset), closes on robot 3 at 0.15 m/s. Over 14 ticks: whether
+    /// robot 2 ever judged robot 3 endangering it, and its lowest trust in
+    /// robot 4.
+    fn pressed_at_robot_2(behind: [f64; 2]) -> (bool, f64) {
+        let s = Scenario::thesis_fig56();
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
+        let [x0, y0, theta] = s.robots[a.config.index].start;
+        let (sin, cos) = theta.sin_cos();
+        // A world offset from robot 2, seen in its own frame.
+        let detection = |id: AgentId, [dx, dy]: [f64; 2]| {
+            let (x, y) = (cos * dx + sin * dy, -sin * dx + cos * dy);
+            swarm_common::Detection {
+                id,
+                range: x.hypot(y),
+                bearing: y.atan2(x),
+            }
+        };
+        let index = |id: AgentId| a.config.agent_ids.iter().position(|&i| i == id).unwrap();
+        let (pressed, presser) = (index(3), index(4));
+        let (mut endangered, mut trust_in_presser) = (false, f64::INFINITY);
+        for tick in 1..=14 {
+            let t = 0.05 * tick as f64;
+            let mut seen = [
+                detection(3, [0.30 - 0.12 * t, 0.0]),
+                detection(4, [0.30 + behind[0] - 0.15 * t, behind[1]]),
+            ];
+            seen.sort_by(|a, b| a.range.total_cmp(&b.range));
+            let sensors = SensorPacket {
+                tick,
+                robot: 2,
+                proximity: swarm_common::Proximity::new(&seen),
+                in_reach: swarm_common::InReach::new([3, 4]),
+                ..Default::default()
+            };
+            step_sensing(&mut a, sensors);
+            assert_eq!(a.estimate().x, x0, "robot 2 stays where it is");
+            assert_eq!(a.estimate().y, y0);
+            endangered |= a.evidence()[pressed].endangering;
+            trust_in_presser = trust_in_presser.min(a.trust()[presser]);
+        }
+        (endangered, trust_in_presser)
+    }
+
+    #[test]
+    fn a_robot_pushed_from_within_the_safe_distance_is_not_blamed_for_coming_on() {
+        // Robot 4 is 0.17 m behind robot 3 and closing: inside the safe
+        // distance, where a robot keeping its barrier never goes by itself.
+        let (endangered, trust_in_presser) = pressed_at_robot_2([0.14, -0.10]);
+        assert!(!endangered, "robot 3 is pushed on, not coming on");
+        // Robot 2 still counts on robot 4: the excuse is the push, not doubt
+        // of the one pushing.
+        assert!(trust_in_presser >= COOPERATION_TRUST, "{trust_in_presser}");
+        // From 0.22 m, outside the safe distance, robot 4 does not push it:
+        // robot 3 came on by itself.
+        let (endangered, _) = pressed_at_robot_2([0.18, -0.12]);
+        assert!(
+            endangered,
+            "robot 3 comes on faster than its barrier allows"
+        );
     }
 
     #[test]

@@ -53,6 +53,11 @@ pub struct Summary {
     pub detection: Vec<Detection>,
     /// Ordered honest–honest pairs (observer, target) whose final trust is negative.
     pub false_positive_pairs: u64,
+    /// Ordered honest–honest pairs whose trust went below 0 at some time:
+    /// honest robots caught, even if forgiven later (as `caught` counts a
+    /// misbehaving one). Absent from summaries written before it existed.
+    #[serde(default)]
+    pub false_positive_pairs_any_time: u64,
     /// Ordered honest–honest pairs (asker, asked) in which the asker asked
     /// at least [`TrustConfig::UNRESPONSIVE_ASKS`] times over
     /// `trust.unresponsive_s` without an answer in between while the asked
@@ -968,11 +973,15 @@ impl Collector {
                 }
             })
             .collect();
-        let false_positive_pairs = honest
-            .iter()
-            .flat_map(|&i| honest.iter().map(move |&j| (i, j)))
-            .filter(|&(i, j)| i != j && self.trust_final[i][j] < 0.0)
-            .count() as u64;
+        let honest_pairs_below_zero = |trust: &[Vec<f64>]| {
+            honest
+                .iter()
+                .flat_map(|&i| honest.iter().map(move |&j| (i, j)))
+                .filter(|&(i, j)| i != j && trust[i][j] < 0.0)
+                .count() as u64
+        };
+        let false_positive_pairs = honest_pairs_below_zero(&self.trust_final);
+        let false_positive_pairs_any_time = honest_pairs_below_zero(&self.trust_min);
         Summary {
             run_id,
             mode: mode.into(),
@@ -1008,6 +1017,7 @@ impl Collector {
                 .collect(),
             detection,
             false_positive_pairs,
+            false_positive_pairs_any_time,
             unanswered_honest_pairs: self.unanswered_honest.len() as u64,
             max_in_degree: self.max_in,
             max_out_degree: self.max_out,
@@ -1300,6 +1310,43 @@ mod tests {
             1.0,
         );
         assert_eq!(summary.leader_goal_distance_m, None);
+    }
+
+    #[test]
+    fn honest_distrust_counts_at_the_end_and_at_any_time_and_a_misbehaver_in_neither() {
+        let mut scenario = Scenario::grid(3, 1).unwrap();
+        let misbehaving = scenario.robots[2].id;
+        scenario
+            .misbehaving
+            .push(crate::scenario::Misbehaviour::new(
+                misbehaving,
+                crate::scenario::MisbehaviourMode::Liar,
+                0.0,
+            ));
+        let states: Vec<RobotState> = scenario
+            .robots
+            .iter()
+            .map(|r| RobotState::at_rest(r.start[0], r.start[1], r.start[2]))
+            .collect();
+        let mut collector = Collector::new(&scenario);
+        let record = |c: &mut Collector, index: usize, trust: [f64; 3]| {
+            c.record_agent(index, &trust, &states[index], &states[index], 0, 0);
+        };
+        // 0 distrusts 1, then forgives it; 1 distrusts 0 to the end; both
+        // distrust the misbehaving 2, which is no false positive.
+        record(&mut collector, 0, [1.0, -0.5, -1.0]);
+        record(&mut collector, 1, [-0.2, 1.0, -1.0]);
+        record(&mut collector, 0, [1.0, 0.4, -1.0]);
+        let summary = collector.finish(
+            "t".into(),
+            "sim",
+            &scenario,
+            Messages::default(),
+            &states,
+            1.0,
+        );
+        assert_eq!(summary.false_positive_pairs, 1);
+        assert_eq!(summary.false_positive_pairs_any_time, 2);
     }
 
     #[test]

@@ -842,7 +842,10 @@ fn print_summary(s: &Summary, path: &Path) {
         }
     }
     if !s.misbehaving.is_empty() {
-        println!("  false-positive honest pairs {}", s.false_positive_pairs);
+        println!(
+            "  false-positive honest pairs {} at the end, {} at some time (distrusted, then forgiven or not)",
+            s.false_positive_pairs, s.false_positive_pairs_any_time
+        );
     }
     if s.unanswered_honest_pairs > 0 {
         println!(
