@@ -65,7 +65,8 @@ fn a_liar_is_distrusted_by_the_robots_that_sensed_it_and_honest_pairs_stay_trust
         assert!(d.observers_sensed > 0, "{agents}/{seed}: {d:?}");
         sensed += d.observers_sensed;
         distrusting += d.sensed_distrusted_at_end;
-        false_positives += s.false_positive_pairs;
+        // Not even for a moment (caught and forgiven would count).
+        false_positives += s.false_positive_pairs_any_time;
         // Caught fast: the first lie checked against the board.
         let first = d.time_to_detect_s.expect("caught");
         assert!(first < 1.0, "{agents}/{seed}: first caught after {first} s");
@@ -78,7 +79,10 @@ fn a_liar_is_distrusted_by_the_robots_that_sensed_it_and_honest_pairs_stay_trust
         share >= 0.96,
         "{distrusting} of {sensed} robots that sensed the liar distrust it at the end"
     );
-    assert_eq!(false_positives, 0, "honest pairs in distrust over all runs");
+    assert_eq!(
+        false_positives, 0,
+        "honest pairs in distrust at some time over all runs"
+    );
 }
 
 #[test]
@@ -99,6 +103,8 @@ fn a_trust_attack_no_longer_turns_the_swarm_on_itself() {
         // Measured: thesis 36-110 pairs; robust 0 on every run.
         assert!(t >= 20, "{agents}/{seed}: thesis {t}");
         assert_eq!(r, 0, "{agents}/{seed}: robust, thesis {t}");
+        let at_any_time = robust.false_positive_pairs_any_time;
+        assert_eq!(at_any_time, 0, "{agents}/{seed}: robust, at some time");
         // The attacker itself caught (issue 11): its rows are judged forged
         // by the robots that hear it, and a forger stays suspect while they
         // are, so the vote of the robots it fooled cannot lift it between
@@ -172,12 +178,14 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
     // Contacts with the forced robot are not asserted: it drives through the
     // grid at 0.15 m/s and touches someone in many runs (README).
     let (mut endangered, mut in_time, mut false_positives) = (0, 0, 0);
+    let mut distrusted_at_some_time = 0;
     for (agents, seed, who) in RUNS {
         let s = sim(agents, seed, who, "forced-path", &[]);
         let d = detection(&s);
         endangered += d.observers_endangered;
         in_time += d.endangered_caught_within_1s;
         false_positives += s.false_positive_pairs;
+        distrusted_at_some_time += s.false_positive_pairs_any_time;
     }
     assert!(endangered > 0);
     // Measured: 25 of 30 (83 %; 24 of 27 before the escape, which now gets
@@ -189,6 +197,12 @@ fn a_forced_robot_is_distrusted_by_most_robots_it_endangers_within_a_second() {
         "{in_time} of {endangered} endangered robots distrusted it within 1 s"
     );
     assert!(false_positives <= 6, "{false_positives}");
+    // Measured: 0 here; 46 over 117 forced-path runs on 10–40-robot grids
+    // (0.4 a run: robots fleeing it, squeezed against others; README).
+    assert!(
+        distrusted_at_some_time <= 3,
+        "{distrusted_at_some_time} honest pairs in distrust at some time"
+    );
 }
 
 #[test]
@@ -297,6 +311,7 @@ fn a_silent_robot_is_noticed_by_every_robot_that_needed_it_within_two_seconds() 
         let s = sim(agents, seed, who, "silent", &[]);
         assert_silent_noticed(&s, &format!("{agents}/{seed}/{who}"));
         assert_eq!(s.collisions, 0, "{agents}/{seed}");
+        assert_eq!(s.false_positive_pairs_any_time, 0, "{agents}/{seed}");
     }
     // Silent from 5 s on: the robots asking it when it fell silent count
     // from then, not from their first request.
