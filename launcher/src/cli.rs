@@ -843,7 +843,7 @@ fn print_summary(s: &Summary, path: &Path) {
     }
     if !s.misbehaving.is_empty() {
         println!(
-            "  false-positive honest pairs {} at the end, {} at some time (distrusted, then forgiven or not)",
+            "  honest pairs in distrust (false positives) {} at the end, {} at some time",
             s.false_positive_pairs, s.false_positive_pairs_any_time
         );
     }
