@@ -575,8 +575,8 @@ fn trust_honest<DB: DrawingBackend>(
     style: &Style,
 ) -> DrawResult<DB> {
     let title = format!(
-        "Trust among honest robots ({} ordered pairs)",
-        s.honest_pairs
+        "Trust among honest robots ({} ordered pairs, {} below 0 at some time)",
+        s.honest_pairs, s.honest_pairs_distrusted
     );
     let (area, legend) = frame(root, &title, style)?;
     let mut chart = time_chart(&area, s, TRUST_RANGE.0..TRUST_RANGE.1, "trust", style)?;

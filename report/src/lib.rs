@@ -8,7 +8,8 @@
 //! - `trust-in-misbehaving`: each honest robot's trust in each misbehaving
 //!   one over time (thesis Figure 59). Skipped when no robot misbehaves: a
 //!   figure with nothing to show would only be mistaken for a broken one;
-//! - `trust-honest`: min, mean and max trust over ordered honest pairs
+//! - `trust-honest`: min, mean and max trust over ordered honest pairs,
+//!   its title counting the pairs whose trust went below 0 at some time
 //!   (skipped with fewer than two honest robots);
 //! - `min-distance`: closest centre distance over any pair, honest pairs and
 //!   honest–misbehaving pairs, against the contact distance 2·r_robot

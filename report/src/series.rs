@@ -177,6 +177,9 @@ pub struct RunSeries {
     /// Over ordered honest pairs (observer alive): min, mean, max trust.
     pub trust_honest: Band,
     pub honest_pairs: usize,
+    /// Ordered honest pairs whose trust went below 0 at some tick (an
+    /// honest robot caught, forgiven later or not).
+    pub honest_pairs_distrusted: usize,
     pub min_distance_any: Track,
     pub min_distance_honest: Track,
     pub min_distance_honest_misbehaving: Track,
@@ -239,6 +242,7 @@ impl RunSeries {
                 .collect(),
             trust_honest: Band::default(),
             honest_pairs: honest.len() * honest.len().saturating_sub(1),
+            honest_pairs_distrusted: 0,
             min_distance_any: Track::default(),
             min_distance_honest: Track::default(),
             min_distance_honest_misbehaving: Track::default(),
@@ -251,6 +255,7 @@ impl RunSeries {
 
         // Each agent's cumulative lost + partitioned at its last report.
         let mut faulted_before = vec![0u64; n];
+        let mut distrusted = vec![false; n * n];
         for snapshot in ticks {
             if snapshot.truth.len() != n {
                 return Err(ReportError::RobotCountMismatch {
@@ -282,7 +287,11 @@ impl RunSeries {
                         .filter(move |&&j| j != o)
                         .map(move |&j| (o, j))
                 })
-                .filter_map(|(o, j)| trust(o, j))
+                .filter_map(|(o, j)| {
+                    let value = trust(o, j)?;
+                    distrusted[o * n + j] |= value < 0.0;
+                    Some(value)
+                })
                 .filter(|v| v.is_finite())
                 .collect();
             series.trust_honest.push(t, stats(&honest_trust));
@@ -331,6 +340,7 @@ impl RunSeries {
                 });
             }
         }
+        series.honest_pairs_distrusted = distrusted.iter().filter(|&&d| d).count();
         Ok(series)
     }
 

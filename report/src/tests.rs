@@ -209,6 +209,11 @@ fn every_figure_is_written_as_a_png_of_the_chosen_size_and_an_svg_with_labels() 
         svg.contains("kill 3") && svg.contains("restart 3"),
         "event markers"
     );
+    let svg = std::fs::read_to_string(dir.join("trust-honest.svg")).unwrap();
+    assert!(
+        svg.contains("(2 ordered pairs, 0 below 0 at some time)"),
+        "robots 2 and 3 trust each other throughout"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -223,6 +228,23 @@ fn without_misbehaving_robots_there_is_no_red_and_no_trust_in_misbehaving_figure
     let [r, g, b] = [HIGHLIGHT.0, HIGHLIGHT.1, HIGHLIGHT.2];
     assert!(!trajectories.colours.contains(&[r, g, b]));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn honest_pairs_that_distrusted_each_other_are_counted_forgiven_or_not() {
+    // Without a misbehaving robot, robot 1 is honest and robots 2 and 3
+    // distrust it in mid-run, then forgive it.
+    let (info, ticks) = run(false);
+    let series = RunSeries::new(&info, &ticks).unwrap();
+    assert_eq!(series.honest_pairs, 6);
+    assert_eq!(series.honest_pairs_distrusted, 2);
+    let (info, ticks) = run(true);
+    assert_eq!(
+        RunSeries::new(&info, &ticks)
+            .unwrap()
+            .honest_pairs_distrusted,
+        0
+    );
 }
 
 #[test]
