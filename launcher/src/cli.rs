@@ -813,10 +813,11 @@ fn print_summary(s: &Summary, path: &Path) {
     }
     for d in &s.detection {
         println!(
-            "  detection of {} ({}): caught by {} honest robots ({} came near){}, distrusted at the end by {}",
+            "  detection of {} ({}): caught by {} honest {} ({} came near){}, distrusted at the end by {}",
             d.id,
             d.mode,
             d.caught,
+            if d.caught == 1 { "robot" } else { "robots" },
             d.observers,
             d.time_to_detect_s
                 .map_or(String::new(), |t| format!(" (first after {t:.1} s)")),
