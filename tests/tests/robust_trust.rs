@@ -1,7 +1,8 @@
 //! Robust trust (issue 11; docs/model.md, "Robust trust") against the
 //! thesis's eq 179, per misbehaviour mode, over several seeds, swarm sizes
-//! and misbehaving robots (`swarm sim`), plus one real-process lockstep run
-//! that must equal its sim. The bars asserted are the ones measured
+//! and misbehaving robots (`swarm sim`), plus real-process lockstep runs
+//! (a silent robot, a liar, a forced robot, a trust attacker) that must
+//! equal their sims. The bars asserted are the ones measured
 //! (README, "Robust trust"), with margin; where the issue's bar is not met
 //! the test asserts what is, and the README says so.
 
@@ -440,4 +441,50 @@ fn robust_trust_in_a_lockstep_run_equals_the_sim() {
         "{d:?}"
     );
     assert_eq!(run.false_positive_pairs, 0);
+}
+
+#[test]
+fn a_forced_robot_is_caught_in_a_lockstep_run_as_in_the_sim() {
+    let flags = [
+        "--seed",
+        "44",
+        "--duration",
+        "20",
+        "--misbehave",
+        "3=forced-path",
+    ];
+    let (run, sim) = lockstep_and_sim("forced-path", &flags);
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    assert_eq!(run.detection, sim.detection);
+    // Measured: it endangers 2 robots, both distrust it within 1 s; no
+    // contact, no honest pair in distrust even for a moment.
+    let d = detection(&run);
+    assert!(d.observers_endangered >= 1, "{d:?}");
+    assert_eq!(
+        d.endangered_caught_within_1s, d.observers_endangered,
+        "{d:?}"
+    );
+    assert_eq!(run.collisions_any, 0);
+    assert_eq!(run.false_positive_pairs_any_time, 0);
+}
+
+#[test]
+fn a_trust_attacker_is_caught_in_a_lockstep_run_as_in_the_sim() {
+    let flags = [
+        "--seed",
+        "43",
+        "--duration",
+        "15",
+        "--misbehave",
+        "6=trust-attack",
+    ];
+    let (run, sim) = lockstep_and_sim("trust-attack", &flags);
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    assert_eq!(run.detection, sim.detection);
+    // Measured: distrusted by all 7 honest robots from 2.0 s on, and the
+    // forged rows turned no honest pair against each other.
+    let d = detection(&run);
+    assert!(d.distrusted_at_end >= 6, "{d:?}");
+    assert!(d.time_to_detect_s.is_some_and(|t| t < 3.0), "{d:?}");
+    assert_eq!(run.false_positive_pairs_any_time, 0);
 }
