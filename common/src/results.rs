@@ -1268,6 +1268,18 @@ mod tests {
         assert_eq!(groups(&[], 1.2), 0);
     }
 
+    /// The summary of a one-second sim run ending in `states`.
+    fn finish(collector: Collector, scenario: &Scenario, states: &[RobotState]) -> Summary {
+        collector.finish(
+            "t".into(),
+            "sim",
+            scenario,
+            Messages::default(),
+            states,
+            1.0,
+        )
+    }
+
     #[test]
     fn the_summary_has_the_leaders_distance_to_its_goal_and_the_groups_at_the_end() {
         let scenario = Scenario::grid(6, 1).unwrap();
@@ -1286,14 +1298,7 @@ mod tests {
         }
         let other = (leader + 1) % states.len();
         states[other] = RobotState::at_rest(gx - 5.0, gy, 0.0);
-        let summary = collector.finish(
-            "t".into(),
-            "sim",
-            &scenario,
-            Messages::default(),
-            &states,
-            1.0,
-        );
+        let summary = finish(collector, &scenario, &states);
         let d = summary.leader_goal_distance_m.unwrap();
         assert!((d - 0.5).abs() < 1e-12, "{d}");
         assert_eq!(summary.groups_at_end, 2);
@@ -1301,14 +1306,7 @@ mod tests {
         let mut holding = scenario.clone();
         holding.leader.waypoints.clear();
         let collector = Collector::new(&holding);
-        let summary = collector.finish(
-            "t".into(),
-            "sim",
-            &holding,
-            Messages::default(),
-            &states,
-            1.0,
-        );
+        let summary = finish(collector, &holding, &states);
         assert_eq!(summary.leader_goal_distance_m, None);
     }
 
@@ -1337,14 +1335,7 @@ mod tests {
         record(&mut collector, 0, [1.0, -0.5, -1.0]);
         record(&mut collector, 1, [-0.2, 1.0, -1.0]);
         record(&mut collector, 0, [1.0, 0.4, -1.0]);
-        let summary = collector.finish(
-            "t".into(),
-            "sim",
-            &scenario,
-            Messages::default(),
-            &states,
-            1.0,
-        );
+        let summary = finish(collector, &scenario, &states);
         assert_eq!(summary.false_positive_pairs, 1);
         assert_eq!(summary.false_positive_pairs_any_time, 2);
     }

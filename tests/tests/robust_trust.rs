@@ -387,15 +387,30 @@ fn no_live_honest_robot_looks_unresponsive_and_a_dead_one_is_held_neutral() {
     assert_eq!(s.unanswered_honest_pairs, 0);
 }
 
-/// The same 8-robot run (`flags` after the common ones) as a lockstep
-/// `swarm run` and as `swarm sim`: their summaries, the run's shared memory
-/// checked gone.
-fn lockstep_and_sim(name: &str, flags: &[&str]) -> (Summary, Summary) {
-    let common = ["--quiet", "--no-record", "--agents", "8"];
+/// An 8-robot grid with `misbehave` (`ID=MODE`) for `duration` s, as a
+/// lockstep `swarm run` and as `swarm sim`: checked equal (the ground truth
+/// bit for bit, and who caught the misbehaving robot when), the run's
+/// shared memory checked gone; their summaries.
+fn lockstep_and_sim(seed: u64, duration: u64, misbehave: &str) -> (Summary, Summary) {
+    let name = misbehave
+        .split_once('=')
+        .map_or(misbehave, |(_, mode)| mode);
+    let (seed, duration) = (seed.to_string(), duration.to_string());
+    let flags = [
+        "--quiet",
+        "--no-record",
+        "--agents",
+        "8",
+        "--seed",
+        &seed,
+        "--duration",
+        &duration,
+        "--misbehave",
+        misbehave,
+    ];
     let dir = Scratch::new(&format!("robust-{name}-lockstep"));
     let run_id = unique_run_id(&format!("robust-{name}"));
     let mut args = vec!["run", "--mode", "lockstep", "--run-id", &run_id];
-    args.extend(common);
     args.extend(flags);
     args.extend(["--out", dir.path().to_str().unwrap()]);
     let o = swarm(&args);
@@ -404,35 +419,25 @@ fn lockstep_and_sim(name: &str, flags: &[&str]) -> (Summary, Summary) {
     let run = summary(dir.path());
     let sim_dir = Scratch::new(&format!("robust-{name}-sim"));
     let mut args = vec!["sim"];
-    args.extend(common);
     args.extend(flags);
     args.extend(["--out", sim_dir.path().to_str().unwrap()]);
     let o = swarm(&args);
     assert!(o.status.success(), "sim: {}", stderr(&o));
-    (run, summary(sim_dir.path()))
+    let sim = summary(sim_dir.path());
+    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    assert_eq!(run.detection, sim.detection);
+    (run, sim)
 }
 
 #[test]
 fn a_silent_robot_is_noticed_in_a_lockstep_run_as_in_the_sim() {
-    let flags = [
-        "--seed",
-        "45",
-        "--duration",
-        "12",
-        "--misbehave",
-        "4=silent",
-    ];
-    let (run, sim) = lockstep_and_sim("silent", &flags);
+    let (run, _) = lockstep_and_sim(45, 12, "4=silent");
     assert_silent_noticed(&run, "lockstep");
-    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
-    assert_eq!(run.detection, sim.detection);
 }
 
 #[test]
 fn robust_trust_in_a_lockstep_run_equals_the_sim() {
-    let flags = ["--seed", "28", "--duration", "15", "--misbehave", "6=liar"];
-    let (run, sim) = lockstep_and_sim("liar", &flags);
-    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
+    let (run, sim) = lockstep_and_sim(28, 15, "6=liar");
     assert_eq!(run.trust_final, sim.trust_final);
     let d = detection(&run);
     assert!(d.observers_sensed >= 3, "{d:?}");
@@ -445,17 +450,7 @@ fn robust_trust_in_a_lockstep_run_equals_the_sim() {
 
 #[test]
 fn a_forced_robot_is_caught_in_a_lockstep_run_as_in_the_sim() {
-    let flags = [
-        "--seed",
-        "44",
-        "--duration",
-        "20",
-        "--misbehave",
-        "3=forced-path",
-    ];
-    let (run, sim) = lockstep_and_sim("forced-path", &flags);
-    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
-    assert_eq!(run.detection, sim.detection);
+    let (run, _) = lockstep_and_sim(44, 20, "3=forced-path");
     // Measured: it endangers 2 robots, both distrust it within 1 s; no
     // contact, no honest pair in distrust even for a moment.
     let d = detection(&run);
@@ -470,17 +465,7 @@ fn a_forced_robot_is_caught_in_a_lockstep_run_as_in_the_sim() {
 
 #[test]
 fn a_trust_attacker_is_caught_in_a_lockstep_run_as_in_the_sim() {
-    let flags = [
-        "--seed",
-        "43",
-        "--duration",
-        "15",
-        "--misbehave",
-        "6=trust-attack",
-    ];
-    let (run, sim) = lockstep_and_sim("trust-attack", &flags);
-    assert_eq!(run.ground_truth_sha256, sim.ground_truth_sha256);
-    assert_eq!(run.detection, sim.detection);
+    let (run, _) = lockstep_and_sim(43, 15, "6=trust-attack");
     // Measured: distrusted by all 7 honest robots from 2.0 s on, and the
     // forged rows turned no honest pair against each other.
     let d = detection(&run);
