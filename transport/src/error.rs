@@ -116,6 +116,11 @@ pub enum SendErrorKind {
     /// again after this long.
     #[error("the peer's inbox was unreachable; trying again in {0:.1?}")]
     Backoff(std::time::Duration),
+    /// The localizer answered a tick but cannot open the world's answer
+    /// count: the world, which reads the localizer's answers there only,
+    /// would wait for it until it takes it for hung.
+    #[error("cannot open the world's answer count")]
+    NoAnswerCount,
     /// The message does not fit the swarm (unknown recipient, trust row of
     /// the wrong length, a sender id that is not this agent's, ...).
     #[error("{0}")]

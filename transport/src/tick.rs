@@ -92,15 +92,26 @@ impl<S: PortService> TickWaiter<S> {
     }
 
     /// "Ready" before the first tick; after a tick, the answer to it, which
-    /// notifies only if it completes the tick. Without the answer count (not
-    /// created yet, or unusable) every answer notifies, as a plain `done`.
+    /// notifies only if it completes the tick. An agent without the answer
+    /// count (unusable) notifies every answer, as a plain `done`: its
+    /// command sample says which tick it answered. The localizer's answer
+    /// is in the count only, so without it the answer is an error.
     pub fn notify_done(&self) -> Result<(), SendError> {
         let tick = self.unanswered.swap(NO_TICK, Ordering::Relaxed);
-        if tick != NO_TICK
-            && let Some(answers) = self.answer_count()
-            && answers.answer(tick, self.answerer) != Counted::Last
-        {
-            return Ok(());
+        if tick != NO_TICK {
+            match self.answer_count() {
+                Some(answers) if answers.answer(tick, self.answerer) != Counted::Last => {
+                    return Ok(());
+                }
+                None if self.answerer == Answerer::Localizer => {
+                    return Err(SendError {
+                        node: self.node_name.clone(),
+                        service: self.done_name.clone(),
+                        kind: SendErrorKind::NoAnswerCount,
+                    });
+                }
+                _ => {}
+            }
         }
         self.notify_ready()
     }

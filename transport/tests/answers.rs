@@ -91,3 +91,20 @@ fn a_late_answer_does_not_wake_the_world_and_a_surplus_one_does() {
     // A localizer that was not expected does not count as missing.
     assert!(world.localizer_answered(2));
 }
+
+#[test]
+fn a_ready_repeated_during_a_tick_wakes_the_world_but_is_no_answer() {
+    let t = TestRun::new("answers-ready-again");
+    let (world, _agents, loc) = started(&t);
+    world.notify_tick_awaiting(1, true, IDS.len()).unwrap();
+    // Its "ready" again, as when it reads the world's hello late: the
+    // world wakes, but the localizer has not answered tick 1.
+    loc.notify_done().unwrap();
+    assert_eq!(world.wait_done(DEADLINE).unwrap(), vec![Done::Localizer]);
+    assert!(!world.localizer_answered(1));
+    assert_eq!(loc.wait_tick(DEADLINE).unwrap(), Wake::Tick(1));
+    loc.notify_done().unwrap();
+    assert!(world.localizer_answered(1));
+    // Agents still owe their answers: the real one woke no one.
+    assert!(world.wait_done(Duration::ZERO).unwrap().is_empty());
+}

@@ -405,11 +405,13 @@ impl Driver<'_> {
                 true => LIVENESS_CHECK,
                 false => deadline.saturating_duration_since(Instant::now()),
             };
-            let done = self.ports.wait_done(remaining.min(LIVENESS_CHECK))?;
-            // Its answer notifies only if it completes the tick: also read
-            // the count, or a tick stalled by an agent would blame it.
-            localizer_done |=
-                done.contains(&Done::Localizer) || self.ports.localizer_answered(self.host.tick());
+            // A wake-up only: a `done` carries no tick. The localizer's
+            // "ready" sent again on the hello can arrive in the first ticks,
+            // and taken for an answer it ended a tick before its fix was out.
+            self.ports.wait_done(remaining.min(LIVENESS_CHECK))?;
+            // Its answer notifies only if it completes the tick: the count
+            // says whether it answered this tick.
+            localizer_done |= self.ports.localizer_answered(self.host.tick());
             self.take_answers()?;
             // Lockstep does not wait for a lost agent, so a tick rarely
             // lasts until the liveness check below: look for lost agents
