@@ -14,8 +14,18 @@ pub const CHECKPOINT_VERSION: u32 = 1;
 /// Largest checkpoint decoded: 1024 agents' trust tables are ~8 MB.
 pub const MAX_CHECKPOINT_BYTES: usize = 16 << 20;
 
-/// Ticks between checkpoints (deterministic ticks: k % EVERY == 0).
+/// Ticks between an agent's checkpoints (deterministic ticks: see
+/// [`checkpoint_due`]).
 pub const CHECKPOINT_EVERY: u64 = 20;
+
+/// Whether agent `index` checkpoints after its step of `tick`: at tick 0,
+/// then every [`CHECKPOINT_EVERY`] ticks from a tick set by its index.
+/// Staggered, so that a swarm's writes spread over the ticks: at 200 agents
+/// all writing on one tick, that tick's answers came late in realtime.
+pub fn checkpoint_due(tick: u64, index: usize) -> bool {
+    let offset = index as u64 % CHECKPOINT_EVERY;
+    tick == 0 || (tick + offset).is_multiple_of(CHECKPOINT_EVERY)
+}
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
@@ -159,6 +169,25 @@ mod tests {
     use super::*;
     use crate::node::{Agent, AgentConfig};
     use swarm_common::scenario::Scenario;
+
+    #[test]
+    fn checkpoints_are_staggered_over_the_ticks_every_period_apart() {
+        let agents = 200;
+        for index in 0..agents {
+            assert!(checkpoint_due(0, index), "agent #{index} at tick 0");
+            let ticks: Vec<u64> = (1..200).filter(|&t| checkpoint_due(t, index)).collect();
+            assert!(ticks[0] <= CHECKPOINT_EVERY, "agent #{index}: {ticks:?}");
+            assert!(
+                ticks.windows(2).all(|w| w[1] - w[0] == CHECKPOINT_EVERY),
+                "agent #{index}: {ticks:?}"
+            );
+        }
+        // After tick 0, a tick's writers are a twentieth of the swarm.
+        for tick in 1..=CHECKPOINT_EVERY * 3 {
+            let writers = (0..agents).filter(|&i| checkpoint_due(tick, i)).count();
+            assert_eq!(writers, agents / CHECKPOINT_EVERY as usize, "tick {tick}");
+        }
+    }
 
     fn checkpoint() -> Checkpoint {
         let s = Scenario::grid(3, 1).unwrap();

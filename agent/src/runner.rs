@@ -2,7 +2,8 @@
 //! `swarm sim` and the agent process: what arrived is kept until its tick
 //! (DESIGN.md "Timing": at tick k the fix of frame k − 1 and the messages
 //! sent at k − 1 are read, in sender-id order), late ones are dropped, and
-//! the checkpoint falls due every [`CHECKPOINT_EVERY`] ticks.
+//! the checkpoint falls due every [`CHECKPOINT_EVERY`](crate::checkpoint::CHECKPOINT_EVERY) ticks, at ticks
+//! staggered by the agent's index ([`checkpoint_due`]).
 //!
 //! Link faults (`[links]`) are applied here, on the receiving side, as the
 //! messages of a tick are taken: the one place both drivers share. A
@@ -11,7 +12,7 @@
 //! Pure: the driver delivers what it received and asks for a step.
 //! Whether a state was solicited is the agent's own business ([`Agent::step`]).
 
-use crate::checkpoint::{CHECKPOINT_EVERY, Checkpoint};
+use crate::checkpoint::{Checkpoint, checkpoint_due};
 use crate::linkfault::{Fate, LinkModel, MessageKind};
 use crate::node::{Agent, AgentInput, AgentOutput};
 use swarm_common::linkfault::LinkOverride;
@@ -251,10 +252,12 @@ impl AgentRunner {
         Some(Stepped { output, report })
     }
 
-    /// The checkpoint due after the last step, if its tick is a checkpoint tick.
+    /// The checkpoint due after the last step, if its tick is one of this
+    /// agent's checkpoint ticks.
     pub fn due_checkpoint(&self) -> Option<Checkpoint> {
+        let index = self.agent.config().index;
         self.last_tick
-            .filter(|t| t.is_multiple_of(CHECKPOINT_EVERY))
+            .filter(|&t| checkpoint_due(t, index))
             .map(|t| self.agent.checkpoint(&self.run_id, t))
     }
 }
@@ -369,6 +372,7 @@ fn take_for_tick<T>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::checkpoint::CHECKPOINT_EVERY;
     use crate::node::AgentConfig;
     use swarm_common::FixCandidate;
     use swarm_common::scenario::Scenario;
@@ -464,6 +468,21 @@ mod tests {
             (cp.tick, cp.run_id.as_str()),
             (CHECKPOINT_EVERY, "test-run")
         );
+        // Robot 3 (index 2) checkpoints two ticks earlier in each period.
+        let mut third = runner(&s, 3);
+        third.step(0, sensors(0, 3)).unwrap();
+        assert!(third.due_checkpoint().is_some());
+        third
+            .step(CHECKPOINT_EVERY - 2, sensors(CHECKPOINT_EVERY - 2, 3))
+            .unwrap();
+        assert_eq!(
+            third.due_checkpoint().map(|c| c.tick),
+            Some(CHECKPOINT_EVERY - 2)
+        );
+        third
+            .step(CHECKPOINT_EVERY, sensors(CHECKPOINT_EVERY, 3))
+            .unwrap();
+        assert!(third.due_checkpoint().is_none());
     }
 
     fn faulty_runner(links: swarm_common::linkfault::LinkFaults, id: AgentId) -> AgentRunner {

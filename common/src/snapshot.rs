@@ -164,6 +164,33 @@ pub struct FrameView<'a> {
     pub pixels: &'a [u8],
 }
 
+/// The part of an agent's last report that `swarm ctl status` shows: its
+/// links, trust row and counters. Its predictability and estimates of every
+/// peer stay with the world: at 200 agents they made each status about
+/// 10 MB of JSON, and writing and reading them took 8 % of the machine.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LiveAgent {
+    /// Its misbehaviour mode in force, or None when honest.
+    pub mode: Option<String>,
+    /// Its trust in every agent.
+    pub trust: Vec<f64>,
+    pub asked: Vec<AgentId>,
+    pub sent_to: Vec<AgentId>,
+    pub counters: AgentCounters,
+}
+
+impl From<&AgentSnapshot> for LiveAgent {
+    fn from(a: &AgentSnapshot) -> Self {
+        Self {
+            mode: a.mode.clone(),
+            trust: a.trust.clone(),
+            asked: a.asked.clone(),
+            sent_to: a.sent_to.clone(),
+            counters: a.counters,
+        }
+    }
+}
+
 /// The world's view of a running swarm, sent to the launcher a few times a
 /// second (for `swarm ctl status`, the progress line and the stall watch).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -172,8 +199,8 @@ pub struct LiveStatus {
     pub ticks: u64,
     pub localizer_alive: bool,
     pub alive: Vec<bool>,
-    /// What each live agent last reported.
-    pub agents: Vec<Option<AgentSnapshot>>,
+    /// What each live agent last reported, as `swarm ctl status` shows it.
+    pub agents: Vec<Option<LiveAgent>>,
     pub events: Vec<EventRecord>,
     /// Scenario time over wall time so far, the world's waits for kills and
     /// restarts not counted.

@@ -26,7 +26,7 @@ use swarm_common::AgentId;
 use swarm_common::linkfault::LiveLinks;
 use swarm_common::results::EventKind;
 use swarm_common::scenario::{EventKind as ScheduledKind, ProcessKind, Scenario, Target};
-use swarm_common::snapshot::{FrameView, LiveStatus, RunInfo, RunMode};
+use swarm_common::snapshot::{FrameView, LiveAgent, LiveStatus, RunInfo, RunMode};
 use swarm_recording::{Outputs, RECORDING_FILE, RecordOptions, Recorder};
 use transport::control::{ChannelError, FromWorld, Outbox, ProcessRequest, ToWorld, WorldCommand};
 use transport::{CommandReport, Done, ModeControl, RunId, WorldPorts};
@@ -480,6 +480,14 @@ impl Driver<'_> {
 
     fn check_liveness(&mut self, waited: Duration) -> Result<()> {
         self.last_check = Instant::now();
+        // Listing the nodes took 25 ms at 200 agents, every half second
+        // (realtime ticks were missed in bursts after it). It judges only
+        // the lost and the silent: with none, it would change nothing.
+        let localizer_heard =
+            !self.host.localizer_alive() || self.ports.localizer_answered(self.host.tick());
+        if !self.host.any_lost() && self.host.everyone_answered() && localizer_heard {
+            return Ok(());
+        }
         let blocked = self.s.blocked;
         self.s
             .check_liveness(&mut self.host, &mut self.last_answer, waited, self.timeouts)?;
@@ -530,7 +538,7 @@ impl Driver<'_> {
                             .as_ref()
                             .or(h.latest()[i].as_ref())
                             .filter(|_| h.is_alive(i))
-                            .cloned()
+                            .map(LiveAgent::from)
                     })
                     .collect(),
                 events: h.events().to_vec(),
