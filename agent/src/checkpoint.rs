@@ -18,13 +18,14 @@ pub const MAX_CHECKPOINT_BYTES: usize = 16 << 20;
 /// [`checkpoint_due`]).
 pub const CHECKPOINT_EVERY: u64 = 20;
 
-/// Whether agent `index` checkpoints after its step of `tick`: at tick 0,
-/// then every [`CHECKPOINT_EVERY`] ticks from a tick set by its index.
-/// Staggered, so that a swarm's writes spread over the ticks: at 200 agents
-/// all writing on one tick, that tick's answers came late in realtime.
+/// Whether agent `index` checkpoints after its step of `tick`: every
+/// [`CHECKPOINT_EVERY`] ticks, from a tick within the first period set by
+/// its index. Staggered, so that a swarm's writes spread over the ticks: at
+/// 200 agents all writing on one tick (the first among them), that tick's
+/// answers came late in realtime.
 pub fn checkpoint_due(tick: u64, index: usize) -> bool {
     let offset = index as u64 % CHECKPOINT_EVERY;
-    tick == 0 || (tick + offset).is_multiple_of(CHECKPOINT_EVERY)
+    (tick + offset).is_multiple_of(CHECKPOINT_EVERY)
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -174,16 +175,15 @@ mod tests {
     fn checkpoints_are_staggered_over_the_ticks_every_period_apart() {
         let agents = 200;
         for index in 0..agents {
-            assert!(checkpoint_due(0, index), "agent #{index} at tick 0");
-            let ticks: Vec<u64> = (1..200).filter(|&t| checkpoint_due(t, index)).collect();
-            assert!(ticks[0] <= CHECKPOINT_EVERY, "agent #{index}: {ticks:?}");
+            let ticks: Vec<u64> = (0..200).filter(|&t| checkpoint_due(t, index)).collect();
+            assert!(ticks[0] < CHECKPOINT_EVERY, "agent #{index}: {ticks:?}");
             assert!(
                 ticks.windows(2).all(|w| w[1] - w[0] == CHECKPOINT_EVERY),
                 "agent #{index}: {ticks:?}"
             );
         }
-        // After tick 0, a tick's writers are a twentieth of the swarm.
-        for tick in 1..=CHECKPOINT_EVERY * 3 {
+        // Every tick's writers are a twentieth of the swarm.
+        for tick in 0..CHECKPOINT_EVERY * 3 {
             let writers = (0..agents).filter(|&i| checkpoint_due(tick, i)).count();
             assert_eq!(writers, agents / CHECKPOINT_EVERY as usize, "tick {tick}");
         }

@@ -471,7 +471,7 @@ mod tests {
         // Robot 3 (index 2) checkpoints two ticks earlier in each period.
         let mut third = runner(&s, 3);
         third.step(0, sensors(0, 3)).unwrap();
-        assert!(third.due_checkpoint().is_some());
+        assert!(third.due_checkpoint().is_none());
         third
             .step(CHECKPOINT_EVERY - 2, sensors(CHECKPOINT_EVERY - 2, 3))
             .unwrap();
