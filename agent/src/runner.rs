@@ -2,8 +2,7 @@
 //! `swarm sim` and the agent process: what arrived is kept until its tick
 //! (DESIGN.md "Timing": at tick k the fix of frame k − 1 and the messages
 //! sent at k − 1 are read, in sender-id order), late ones are dropped, and
-//! the checkpoint falls due every [`CHECKPOINT_EVERY`](crate::checkpoint::CHECKPOINT_EVERY) ticks, at ticks
-//! staggered by the agent's index ([`checkpoint_due`]).
+//! the checkpoint falls due on the agent's own ticks ([`checkpoint_due`]).
 //!
 //! Link faults (`[links]`) are applied here, on the receiving side, as the
 //! messages of a tick are taken: the one place both drivers share. A
