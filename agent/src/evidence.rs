@@ -242,20 +242,23 @@ pub enum Verdict {
     Bad,
 }
 
-/// The fraction of the peers this robot judges first-hand (`verdicts`,
-/// leaving out `voter` and `me`) on which `row`, the voter's reported
-/// trust, agrees: a positive entry for an honest peer, a negative one for
-/// a bad one; None unless at least two peers could be compared. Peers `near_voter` are left out: eq 179's proximity term
-/// may rightly have lowered the voter's trust in them.
+/// The fraction of the peers this robot judges first-hand (`judged`: each
+/// with its verdict, none [`Verdict::Unknown`]; `voter` and `me` left out)
+/// on which `row`, the voter's reported trust, agrees: a positive entry for
+/// an honest peer, a negative one for a bad one; None unless at least two
+/// peers could be compared. Peers `near_voter` are left out: eq 179's
+/// proximity term may rightly have lowered the voter's trust in them. Only
+/// the judged are visited, not the whole row: a handful in a large swarm.
 pub fn vote_agreement(
     row: &[f64],
-    verdicts: &[Verdict],
+    judged: &[(usize, Verdict)],
     voter: usize,
     me: usize,
     near_voter: impl Fn(usize) -> bool,
 ) -> Option<f64> {
-    let (mut agree, mut judged) = (0u32, 0u32);
-    for (p, (&t, &v)) in row.iter().zip(verdicts).enumerate() {
+    let (mut agree, mut compared) = (0u32, 0u32);
+    for &(p, v) in judged {
+        let Some(&t) = row.get(p) else { continue };
         if p == voter || p == me || near_voter(p) {
             continue;
         }
@@ -269,11 +272,11 @@ pub fn vote_agreement(
             Verdict::Bad if t < 0.0 => true,
             Verdict::Bad => continue,
         };
-        judged += 1;
+        compared += 1;
         agree += u32::from(agrees);
     }
     // One peer is too little to call a row forged.
-    (judged >= 2).then(|| f64::from(agree) / f64::from(judged))
+    (compared >= 2).then(|| f64::from(agree) / f64::from(compared))
 }
 
 #[cfg(test)]
@@ -426,7 +429,12 @@ mod tests {
     #[test]
     fn votes_agree_where_they_match_first_hand_verdicts() {
         use Verdict::*;
-        let verdicts = [Unknown, Honest, Honest, Bad, Unknown];
+        let judged = |verdicts: &[Verdict]| -> Vec<(usize, Verdict)> {
+            (verdicts.iter().copied().enumerate())
+                .filter(|&(_, v)| v != Unknown)
+                .collect()
+        };
+        let verdicts = judged(&[Unknown, Honest, Honest, Bad, Unknown]);
         // Me = 0, voter = 4. An honest row: agrees on 1, 2 and 3.
         assert_eq!(
             vote_agreement(&[1.0, 1.0, 0.9, -0.5, 1.0], &verdicts, 4, 0, |_| false),
@@ -443,11 +451,11 @@ mod tests {
             Some(1.0)
         );
         assert_eq!(
-            vote_agreement(&[1.0; 5], &[Unknown; 5], 4, 0, |_| false),
+            vote_agreement(&[1.0; 5], &judged(&[Unknown; 5]), 4, 0, |_| false),
             None
         );
         // A voter that distrusts the peer next to it is not judged on it…
-        let honest = [Unknown, Honest, Honest, Honest, Unknown];
+        let honest = judged(&[Unknown, Honest, Honest, Honest, Unknown]);
         assert_eq!(
             vote_agreement(&[1.0, -1.0, 1.0, 1.0, 1.0], &honest, 4, 0, |p| p == 1),
             Some(1.0)

@@ -342,6 +342,10 @@ pub struct Agent {
     tracks: Vec<Option<evidence::Track>>,
     /// Robust trust: the last tick each peer endangered this robot.
     last_danger: Vec<Option<u64>>,
+    /// Robust trust: the peers with a check, a danger or an agreement on
+    /// record (the rest have none of them: the evidence's standing and
+    /// vouching passes skip them).
+    firsthand: FlaggedList,
     /// Robust trust: each sensed peer's velocity this tick (its claim when
     /// it came this tick, else its track), for the evidence.
     sensed_velocity: Vec<Option<[f64; 2]>>,
@@ -412,6 +416,8 @@ pub struct Agent {
     /// This tick's first-hand evidence and verdicts (robust trust).
     evidence: Vec<PeerEvidence>,
     verdicts: Vec<Verdict>,
+    /// The peers of `verdicts` other than [`Verdict::Unknown`], with theirs.
+    judged: Vec<(usize, Verdict)>,
     /// Sensed peers that do not keep their half of the barrier this tick.
     uncooperative: Vec<bool>,
     neighbours: Vec<Neighbour>,
@@ -422,6 +428,14 @@ pub struct Agent {
     cruise: Vec<Cruise>,
     /// The nodes the local field's grid holds this step.
     members: Vec<u32>,
+    /// Whether `members` is exactly the predicted peers and this robot
+    /// (the prediction within reach), so that passes over the predicted
+    /// visit it instead of every peer.
+    members_are_predicted: bool,
+    /// A superset of the peers not predicted that may still be moving
+    /// (the rest rest where they are): the propagation visits these and
+    /// the predicted, not every peer.
+    coasting: FlaggedList,
     hop_search: hops::HopSearch,
     /// [`AgentConfig::reach_bounded`], once.
     reach_bounded: bool,
@@ -510,6 +524,7 @@ impl Agent {
             last_check: vec![None; n],
             tracks: vec![None; n],
             last_danger: vec![None; n],
+            firsthand: FlaggedList::new(n),
             sensed_velocity: vec![None; n],
             escaping_from: vec![false; n],
             last_claim: vec![None; n],
@@ -543,12 +558,15 @@ impl Agent {
             distances: vec![0.0; n],
             evidence: vec![PeerEvidence::NONE; n],
             verdicts: vec![Verdict::Unknown; n],
+            judged: Vec::with_capacity(n),
             uncooperative: vec![false; n],
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::for_nodes(n),
             predicted: vec![false; n],
             cruise: vec![Cruise::default(); n],
             members: Vec::with_capacity(n),
+            members_are_predicted: false,
+            coasting: FlaggedList::full(n),
             hop_search: hops::HopSearch::for_nodes(n),
             reach_bounded: config.reach_bounded(),
             in_reach: Vec::with_capacity(swarm_common::MAX_IN_REACH),
@@ -1274,6 +1292,7 @@ impl Agent {
                     self.errors[p] =
                         Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
                     self.estimates[p] = msg.state;
+                    self.coasting.insert(p);
                     self.positions[p] = [msg.state.x, msg.state.y];
                     self.reported_trust.set(p, &msg.trust);
                     self.hops[p] = msg.hops;
@@ -1294,21 +1313,49 @@ impl Agent {
             self.predict_peer_controls(leader_goal);
             let p = &self.config.params;
             let decay = Cruise::decay(span, p.peer_tau);
-            for q in 0..self.estimates.len() {
-                // A peer coasting at rest stays where it is.
-                let resting = self.estimates[q].v == 0.0 && self.estimates[q].omega == 0.0;
-                if q == me || (!self.predicted[q] && resting) {
-                    continue;
+            if !self.members_are_predicted {
+                for q in (0..self.estimates.len()).filter(|&q| q != me) {
+                    self.propagate_peer(q, span, decay);
                 }
-                let next = if self.predicted[q] {
-                    peers::propagate(&self.estimates[q], self.controls[q], p.peer_tau, span)
-                } else {
-                    self.cruise[q].advance(&self.estimates[q], decay, p.peer_tau)
-                };
-                self.estimates[q] = next;
-                self.positions[q] = [next.x, next.y];
+                continue;
             }
+            for i in 0..self.members.len() {
+                let q = self.members[i] as usize;
+                if q != me {
+                    self.propagate_peer(q, span, decay);
+                }
+            }
+            // The predicted are done; a peer coasting at rest stays where
+            // it is (and leaves the list until it moves again).
+            let mut coasting = std::mem::take(&mut self.coasting);
+            coasting.retain(|q| {
+                let resting = self.estimates[q].v == 0.0 && self.estimates[q].omega == 0.0;
+                let moves = q != me && !self.predicted[q] && !resting;
+                if moves {
+                    self.propagate_peer(q, span, decay);
+                }
+                moves
+            });
+            self.coasting = coasting;
         }
+    }
+
+    /// Peer q's estimate `span` on: with the field's prediction if it is
+    /// predicted, else coasting (`decay` = [`Cruise::decay`] over `span`).
+    /// A peer coasting at rest stays where it is.
+    fn propagate_peer(&mut self, q: usize, span: f64, decay: f64) {
+        let resting = self.estimates[q].v == 0.0 && self.estimates[q].omega == 0.0;
+        if !self.predicted[q] && resting {
+            return;
+        }
+        let tau = self.config.params.peer_tau;
+        let next = if self.predicted[q] {
+            peers::propagate(&self.estimates[q], self.controls[q], tau, span)
+        } else {
+            self.cruise[q].advance(&self.estimates[q], decay, tau)
+        };
+        self.estimates[q] = next;
+        self.positions[q] = [next.x, next.y];
     }
 
     /// Which peers get eq 183's field prediction this step. The thesis
@@ -1333,6 +1380,7 @@ impl Agent {
             .retain(|&q| last_heard[q].is_some_and(|t| tick - t <= PREDICT_HEARD_TICKS));
         self.heard_lately.sort_unstable();
         self.heard_lately.dedup();
+        self.members_are_predicted = false;
         let FieldVariant::Local(local) = self.field_variant else {
             self.predicted.iter_mut().for_each(|p| *p = true);
             return;
@@ -1343,7 +1391,10 @@ impl Agent {
         }
         for &m in &self.members {
             self.predicted[m as usize] = false;
+            // It may coast from now on.
+            self.coasting.insert(m as usize);
         }
+        self.members_are_predicted = true;
         self.members.clear();
         let finite = |p: &[f64; 2]| p[0].is_finite() && p[1].is_finite();
         let leader = [self.config.leader];
@@ -1536,7 +1587,15 @@ impl Agent {
                 0.5 * local.reach(&self.config.params),
             );
         }
-        for q in 0..self.estimates.len() {
+        // The members, ascending, when they are the predicted (and this robot).
+        let listed = self.members_are_predicted;
+        let count = if listed {
+            self.members.len()
+        } else {
+            self.estimates.len()
+        };
+        for i in 0..count {
+            let q = if listed { self.members[i] as usize } else { i };
             if q == me || !self.predicted[q] {
                 continue;
             }
@@ -1704,12 +1763,15 @@ impl Agent {
         };
         // Verdicts from what this robot knew before this tick's evidence:
         // bad wherever caught, honest only where sensed.
-        for (p, verdict) in self.verdicts.iter_mut().enumerate() {
-            *verdict = if p != me && self.suspect[p] && self.trust[p] < 0.0 {
-                Verdict::Bad
-            } else {
-                Verdict::Unknown
-            };
+        for (p, _) in self.judged.drain(..) {
+            self.verdicts[p] = Verdict::Unknown;
+        }
+        // Only a peer heard from can have been caught (a suspect).
+        for &p in self.firsthand.items() {
+            if p != me && self.suspect[p] && self.trust[p] < 0.0 {
+                self.verdicts[p] = Verdict::Bad;
+                self.judged.push((p, Verdict::Bad));
+            }
         }
         for &(p, _) in &self.sensed {
             let checked = self.last_check[p]
@@ -1720,6 +1782,7 @@ impl Agent {
                 && self.trust[p] > COOPERATION_TRUST
             {
                 self.verdicts[p] = Verdict::Honest;
+                self.judged.push((p, Verdict::Honest));
             }
         }
         self.evidence.fill(PeerEvidence::NONE);
@@ -1866,11 +1929,14 @@ impl Agent {
         for &(j, d) in &self.sensed {
             if self.evidence[j].endangering || self.evidence[j].chasing {
                 self.last_danger[j] = Some(tick);
+                self.firsthand.insert(j);
             }
             let lately = self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
             self.evidence[j].near_miss = lately && d.range < near_miss;
         }
         for &p in heard {
+            // Its check and agreement are set below.
+            self.firsthand.insert(p);
             let sensed = self
                 .sensed
                 .iter()
@@ -1898,7 +1964,7 @@ impl Agent {
             };
             if let Some(a) = evidence::vote_agreement(
                 self.reported_trust.row(p),
-                &self.verdicts,
+                &self.judged,
                 p,
                 me,
                 near_voter,
@@ -1908,7 +1974,11 @@ impl Agent {
             self.evidence[p].vote_lie = self.agreement[p] < AGREEMENT_FLOOR;
         }
         let lately = |t: u64| tick - t <= COOPERATION_TICKS;
-        for (p, e) in self.evidence.iter_mut().enumerate() {
+        // Without a check, a danger or an agreement below the floor on
+        // record a peer neither stands accused nor is vouched for: its
+        // evidence stays as filled.
+        for &p in self.firsthand.items() {
+            let e = &mut self.evidence[p];
             let lied = self.last_check[p].is_some_and(|(_, c)| c == Check::Lie);
             e.standing = lied || self.agreement[p] < AGREEMENT_FLOOR;
             let held = self.last_check[p].is_some_and(|(t, c)| c == Check::Held && lately(t));
@@ -2153,6 +2223,51 @@ impl Cruise {
             omega: 0.0,
             ..*peer
         }
+    }
+}
+
+/// A set of indices below N, in the order first inserted: O(1) to insert,
+/// visited without a pass over all N.
+#[derive(Clone, Debug, Default)]
+struct FlaggedList {
+    flags: Vec<bool>,
+    items: Vec<usize>,
+}
+
+impl FlaggedList {
+    fn new(n: usize) -> Self {
+        Self {
+            flags: vec![false; n],
+            items: Vec::with_capacity(n),
+        }
+    }
+
+    /// Every index below `n`.
+    fn full(n: usize) -> Self {
+        Self {
+            flags: vec![true; n],
+            items: (0..n).collect(),
+        }
+    }
+
+    /// Keeps the indices `keep` holds to, in their order.
+    fn retain(&mut self, mut keep: impl FnMut(usize) -> bool) {
+        let flags = &mut self.flags;
+        self.items.retain(|&i| {
+            let kept = keep(i);
+            flags[i] = kept;
+            kept
+        });
+    }
+
+    fn insert(&mut self, i: usize) {
+        if !std::mem::replace(&mut self.flags[i], true) {
+            self.items.push(i);
+        }
+    }
+
+    fn items(&self) -> &[usize] {
+        &self.items
     }
 }
 

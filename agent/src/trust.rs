@@ -341,6 +341,30 @@ fn trimmed_vote(
     kept: &mut [bool],
     f: usize,
 ) -> f64 {
+    // Most entries of most rows are at full trust: with every vote at 1
+    // and `own` at 1 nothing is trimmed, and the mean below adds w·1 = w to
+    // both of its sums in the same order, so it is 1 exactly. Skipping it
+    // keeps the vote over a large swarm's rows cheap, to the bit.
+    if own == 1.0
+        && heard
+            .iter()
+            .zip(weights)
+            .all(|(&(_, row), &w)| !(w > 0.0) || row[p] == 1.0)
+    {
+        return 1.0;
+    }
+    trimmed_mean(own, p, heard, weights, kept, f)
+}
+
+/// [`trimmed_vote`] the long way.
+fn trimmed_mean(
+    own: f64,
+    p: usize,
+    heard: &[(usize, &[f64])],
+    weights: &[f64],
+    kept: &mut [bool],
+    f: usize,
+) -> f64 {
     for (k, w) in kept.iter_mut().zip(weights) {
         *k = *w > 0.0;
     }
@@ -924,5 +948,41 @@ mod tests {
             proptest::prop_assert!(trust[target] >= lo - 1e-12 && trust[target] <= hi + 1e-12,
                 "{} outside [{lo}, {hi}]", trust[target]);
         }
+
+        /// The shortcut of `trimmed_vote` is exact: with `own` and every
+        /// weighed vote at 1, the long way gives 1 to the bit, whatever the
+        /// weights, the trim and the rows that do not vote.
+        #[test]
+        fn a_unanimous_full_trust_vote_is_one_to_the_bit(
+            weights in proptest::collection::vec(
+                proptest::prop_oneof![proptest::strategy::Just(0.0f64), 0.0f64..=1.0], 0..12),
+            silent in proptest::collection::vec(-1.0f64..1.0, 12),
+            f in 0usize..3,
+        ) {
+            let rows: Vec<[f64; 2]> = weights.iter().zip(&silent)
+                .map(|(&w, &s)| [0.5, if w > 0.0 { 1.0 } else { s }])
+                .collect();
+            let heard: Vec<(usize, &[f64])> = rows.iter().enumerate()
+                .map(|(k, r)| (k, r.as_slice())).collect();
+            let mut kept = vec![false; heard.len()];
+            let mean = trimmed_mean(1.0, 1, &heard, &weights, &mut kept, f);
+            proptest::prop_assert_eq!(mean.to_bits(), 1.0f64.to_bits());
+            proptest::prop_assert_eq!(trimmed_vote(1.0, 1, &heard, &weights, &mut kept, f), 1.0);
+        }
+    }
+
+    /// A vote that is not unanimous at full trust still takes the long way.
+    #[test]
+    fn the_shortcut_is_only_for_a_unanimous_full_trust_vote() {
+        let (full, dipped) = ([1.0, 1.0], [1.0, 0.0]);
+        let heard: [(usize, &[f64]); 2] = [(1, &full), (2, &dipped)];
+        let mut kept = [false; 2];
+        let v = trimmed_vote(1.0, 1, &heard, &[1.0, 1.0], &mut kept, 0);
+        assert_eq!(v, 2.0 / 3.0);
+        // The dipped row does not vote: unanimous again.
+        assert_eq!(trimmed_vote(1.0, 1, &heard, &[1.0, 0.0], &mut kept, 0), 1.0);
+        // Own trust below 1: the mean, not 1.
+        let v = trimmed_vote(0.5, 1, &heard[..1], &[1.0], &mut kept, 0);
+        assert_eq!(v, 0.75);
     }
 }
