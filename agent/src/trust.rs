@@ -349,7 +349,8 @@ fn trimmed_vote(
         && heard
             .iter()
             .zip(weights)
-            .all(|(&(_, row), &w)| !(w > 0.0) || row[p] == 1.0)
+            .filter(|&(_, &w)| w > 0.0)
+            .all(|(&(_, row), _)| row[p] == 1.0)
     {
         return 1.0;
     }
