@@ -638,20 +638,30 @@ impl Agent {
 
     /// What it reports of itself after its step at `tick` (recording, view).
     pub fn snapshot(&self, tick: u64) -> AgentSnapshot {
+        let mut report = AgentSnapshot::default();
+        self.snapshot_into(tick, &mut report);
+        report
+    }
+
+    /// [`Self::snapshot`] into `report`, in the room its tables already
+    /// have: a large swarm's reports are N entries a table, every tick.
+    pub fn snapshot_into(&self, tick: u64, report: &mut AgentSnapshot) {
         let ids = &self.config.agent_ids;
-        let mut peer_estimates = self.estimates.clone();
-        peer_estimates[self.config.index] = self.estimate();
-        AgentSnapshot {
-            mode: self.mode_at(tick).map(|m| m.name().to_string()),
-            estimate: self.estimate(),
-            hops: self.hops(),
-            trust: self.trust.clone(),
-            predictability: self.predictability.clone(),
-            peer_estimates,
-            asked: self.asked().iter().map(|&j| ids[j]).collect(),
-            sent_to: self.sent_to.iter().map(|&j| ids[j]).collect(),
-            counters: self.stats,
+        let mode = self.mode_at(tick).map(|m| m.name());
+        if report.mode.as_deref() != mode {
+            report.mode = mode.map(str::to_string);
         }
+        report.estimate = self.estimate();
+        report.hops = self.hops();
+        report.trust.clone_from(&self.trust);
+        report.predictability.clone_from(&self.predictability);
+        report.peer_estimates.clone_from(&self.estimates);
+        report.peer_estimates[self.config.index] = self.estimate();
+        report.asked.clear();
+        report.asked.extend(self.asked().iter().map(|&j| ids[j]));
+        report.sent_to.clear();
+        report.sent_to.extend(self.sent_to.iter().map(|&j| ids[j]));
+        report.counters = self.stats;
     }
 
     /// Whether this agent is waiting for a fix before it moves (after a restart).
@@ -2994,6 +3004,27 @@ mod tests {
 
     /// With sensing, the local field predicts the peers in radio reach and
     /// lets a peer out of reach coast to a stop along its heading (yaw rate
+    /// A report written into an old one's room is the report made afresh,
+    /// whatever the old one held (another mode, longer tables).
+    #[test]
+    fn a_report_written_into_a_used_one_is_the_fresh_report() {
+        let s = Scenario::grid(12, 1).unwrap();
+        let mut a = Agent::new(AgentConfig::from_scenario(&s, 3).unwrap());
+        for tick in 1..4 {
+            step(&mut a, tick, &[], &[]);
+        }
+        let mut used = AgentSnapshot {
+            mode: Some("liar".to_string()),
+            trust: vec![-1.0; 40],
+            peer_estimates: vec![RobotState::at_rest(9.0, 9.0, 1.0); 40],
+            asked: vec![7; 5],
+            ..AgentSnapshot::default()
+        };
+        a.snapshot_into(3, &mut used);
+        assert_eq!(used, a.snapshot(3));
+        assert_eq!(used.trust.len(), 12);
+    }
+
     /// dropped), by default; the local field without sensing, or with
     /// `predict_out_of_reach`, predicts both with the field.
     #[test]

@@ -56,6 +56,8 @@ pub struct AgentRunner {
     held_states: Vec<(u64, PeerState)>,
     held_requests: Vec<(u64, Request)>,
     faults: LinkCounts,
+    /// A report done with, whose room the next one reuses.
+    spare_report: Option<AgentSnapshot>,
 }
 
 /// What the link faults did to the messages into one agent.
@@ -91,6 +93,7 @@ impl AgentRunner {
             held_states: Vec::new(),
             held_requests: Vec::new(),
             faults: LinkCounts::default(),
+            spare_report: None,
         }
     }
 
@@ -241,7 +244,8 @@ impl AgentRunner {
             states: &self.states,
             requests: &self.requests,
         });
-        let mut report = self.agent.snapshot(tick);
+        let mut report = self.spare_report.take().unwrap_or_default();
+        self.agent.snapshot_into(tick, &mut report);
         report.counters.rejected_invalid += self.refused;
         report.counters.dropped_stale += self.stale;
         report.counters.lost += self.faults.lost;
@@ -249,6 +253,11 @@ impl AgentRunner {
         report.counters.duplicated += self.faults.duplicated;
         report.counters.partitioned += self.faults.partitioned;
         Some(Stepped { output, report })
+    }
+
+    /// Hands back a report done with: the next step writes into its room.
+    pub fn recycle(&mut self, report: AgentSnapshot) {
+        self.spare_report = Some(report);
     }
 
     /// The checkpoint due after the last step, if its tick is one of this

@@ -96,7 +96,8 @@ pub struct Sim {
 impl Sim {
     pub fn new(scenario: &Scenario, options: SimOptions) -> Self {
         let camera = Camera::new(scenario.camera.clone(), scenario.arena.center());
-        let host = SwarmHost::new(scenario);
+        let mut host = SwarmHost::new(scenario);
+        host.recycle_reports();
         let runners = host
             .ids()
             .iter()
@@ -178,6 +179,11 @@ impl Sim {
     /// Renders and locates this tick's frame and steps every live agent
     /// (into `self.stepped`), spread over the threads; returns the fix.
     fn step_agents(&mut self, tick: u64, sensors: &[swarm_common::SensorPacket]) -> Option<Fix> {
+        for (i, runner) in self.runners.iter_mut().enumerate() {
+            if let Some(report) = self.host.take_recycled(i) {
+                runner.recycle(report);
+            }
+        }
         self.alive.clear();
         self.alive.extend_from_slice(self.host.alive());
         let alive = &self.alive;

@@ -52,6 +52,9 @@ pub struct SwarmHost {
     answers: Vec<Option<AgentSnapshot>>,
     /// Each agent's newest answer of any tick.
     latest: Vec<Option<AgentSnapshot>>,
+    /// With [`Self::recycle_reports`]: the answers `latest` no longer
+    /// holds, for the agents to write their next ones into.
+    recycled: Option<Vec<Option<AgentSnapshot>>>,
     /// The last counters each agent's current process reported.
     counters: Vec<AgentCounters>,
     /// Counters of processes replaced by a restart.
@@ -95,6 +98,7 @@ impl SwarmHost {
             last_command_tick: vec![None; n],
             answers: vec![None; n],
             latest: vec![None; n],
+            recycled: None,
             counters: vec![AgentCounters::default(); n],
             retired: vec![RetiredCounters::default(); n],
             rejoining: vec![None; n],
@@ -174,6 +178,19 @@ impl SwarmHost {
     /// This tick's answers so far.
     pub fn answers(&self) -> &[Option<AgentSnapshot>] {
         &self.answers
+    }
+
+    /// Keeps the answers superseded in `latest` for
+    /// [`Self::take_recycled`], instead of dropping them: an in-process
+    /// driver hands them back to its agents, so that a large swarm's
+    /// reports (N entries a table) are not allocated afresh every tick.
+    pub fn recycle_reports(&mut self) {
+        self.recycled = Some(vec![None; self.ids.len()]);
+    }
+
+    /// Agent `i`'s answer superseded at the last tick's end, if kept.
+    pub fn take_recycled(&mut self, i: usize) -> Option<AgentSnapshot> {
+        self.recycled.as_mut().and_then(|r| r[i].take())
     }
 
     /// Each agent's newest answer of an earlier tick (the live status).
@@ -443,9 +460,12 @@ impl SwarmHost {
             events: self.events[self.tick_events_from..].to_vec(),
             contacts: report.new_contacts,
         });
-        for (latest, answer) in self.latest.iter_mut().zip(&mut self.answers) {
+        for (i, (latest, answer)) in self.latest.iter_mut().zip(&mut self.answers).enumerate() {
             if let Some(a) = answer.take() {
-                *latest = Some(a);
+                let superseded = latest.replace(a);
+                if let Some(r) = self.recycled.as_mut() {
+                    r[i] = superseded;
+                }
             }
         }
         self.tick += 1;
