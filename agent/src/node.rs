@@ -408,6 +408,8 @@ pub struct Agent {
     positions_synced: bool,
     controls: Vec<Command>,
     errors: Vec<Option<f64>>,
+    /// The peers `errors` holds an entry for (reset entry by entry).
+    errors_of: Vec<usize>,
     /// This tick's sensed neighbours: (index, detection).
     sensed: Vec<(usize, swarm_common::Detection)>,
     /// Positions for this robot's own control: sensed where sensed.
@@ -420,6 +422,10 @@ pub struct Agent {
     judged: Vec<(usize, Verdict)>,
     /// Sensed peers that do not keep their half of the barrier this tick.
     uncooperative: Vec<bool>,
+    /// The peers sensed at the last evidence: with the first-hand ones,
+    /// the entries of `evidence`, `uncooperative` and `sensed_velocity`
+    /// it may have written (reset entry by entry).
+    evidence_sensed: Vec<usize>,
     neighbours: Vec<Neighbour>,
     grid: PeerGrid,
     /// The peers predicted with the field this step ([`Self::select_predicted`]).
@@ -553,6 +559,7 @@ impl Agent {
             positions_synced: false,
             controls: vec![Command::STOP; n],
             errors: vec![None; n],
+            errors_of: Vec::with_capacity(n),
             sensed: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             own_view: vec![[0.0; 2]; n],
             distances: vec![0.0; n],
@@ -560,6 +567,7 @@ impl Agent {
             verdicts: vec![Verdict::Unknown; n],
             judged: Vec::with_capacity(n),
             uncooperative: vec![false; n],
+            evidence_sensed: Vec::with_capacity(n),
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::for_nodes(n),
             predicted: vec![false; n],
@@ -853,7 +861,9 @@ impl Agent {
         }
         let (heard, accepted) = (&scratch.heard, &scratch.accepted);
 
-        self.errors.iter_mut().for_each(|e| *e = None);
+        for p in self.errors_of.drain(..) {
+            self.errors[p] = None;
+        }
         self.propagate_peers(tick, elapsed, heard, input.states, accepted);
         self.estimates[me] = self.ekf.state();
         self.positions[me] = [self.estimates[me].x, self.estimates[me].y];
@@ -1301,6 +1311,7 @@ impl Agent {
                     let predicted = self.estimates[p];
                     self.errors[p] =
                         Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
+                    self.errors_of.push(p);
                     self.estimates[p] = msg.state;
                     self.coasting.insert(p);
                     self.positions[p] = [msg.state.x, msg.state.y];
@@ -1795,9 +1806,15 @@ impl Agent {
                 self.judged.push((p, Verdict::Honest));
             }
         }
-        self.evidence.fill(PeerEvidence::NONE);
-        self.uncooperative.fill(false);
-        self.sensed_velocity.fill(None);
+        // Only the sensed and the first-hand peers' entries are written.
+        for &j in &self.evidence_sensed {
+            self.evidence[j] = PeerEvidence::NONE;
+            self.uncooperative[j] = false;
+            self.sensed_velocity[j] = None;
+        }
+        for &p in self.firsthand.items() {
+            self.evidence[p] = PeerEvidence::NONE;
+        }
         for &(j, d) in &self.sensed {
             let at = self.own_view_of(d);
             let e = &mut self.evidence[j];
@@ -1859,11 +1876,16 @@ impl Agent {
                 self.chase_ticks[j] = 0;
             }
         }
-        for (ticks, e) in self.chase_ticks.iter_mut().zip(&self.evidence) {
-            if !e.observed {
-                *ticks = 0;
+        // A chase counts only while sensed: every count was set at a tick
+        // the peer was sensed, so those sensed last time are all to look at.
+        for &j in &self.evidence_sensed {
+            if !self.evidence[j].observed {
+                self.chase_ticks[j] = 0;
             }
         }
+        self.evidence_sensed.clear();
+        self.evidence_sensed
+            .extend(self.sensed.iter().map(|&(j, _)| j));
         // A robot fleeing one that is not to be counted on may have to break
         // the barrier with a third: not its fault (`evidence::flees`).
         // Only sensed peers endanger, and what chases one within

@@ -229,6 +229,8 @@ pub fn update_trust_robust(
     let (mut kept_inline, mut kept_spilled) = ([false; INLINE_VOTERS], Vec::new());
     let kept = scratch(&mut kept_inline, &mut kept_spilled, heard.len());
 
+    // Growth cannot lower full trust.
+    let grows = params.lambda1 >= 0.0;
     for p in 0..n {
         if p == self_index {
             trust[p] = 1.0;
@@ -237,6 +239,18 @@ pub fn update_trust_robust(
         }
         let old = trust[p];
         let e = evidence[p];
+        // A peer at full trust, not suspect, with no incident or near miss,
+        // no unpredictability and every vote at 1 stays at 1 (the vote is 1,
+        // the penalties 0 and the growth saturates): so are most peers of a
+        // large swarm, which this skips.
+        if grows
+            && !suspect[p]
+            && !(e.incident() || e.near_miss)
+            && unpredictable(p) == 0.0
+            && unanimous_at_full_trust(old, p, heard, weights)
+        {
+            continue;
+        }
         let v = trimmed_vote(old, p, heard, weights, kept, cfg.f);
         // What this robot senses outranks what it hears: the vote cannot
         // raise a suspect, nor a peer endangering it right now, nor lower
@@ -345,16 +359,20 @@ fn trimmed_vote(
     // and `own` at 1 nothing is trimmed, and the mean below adds w·1 = w to
     // both of its sums in the same order, so it is 1 exactly. Skipping it
     // keeps the vote over a large swarm's rows cheap, to the bit.
-    if own == 1.0
+    if unanimous_at_full_trust(own, p, heard, weights) {
+        return 1.0;
+    }
+    trimmed_mean(own, p, heard, weights, kept, f)
+}
+
+/// Whether `own` and every weighed vote on entry p are 1.
+fn unanimous_at_full_trust(own: f64, p: usize, heard: &[(usize, &[f64])], weights: &[f64]) -> bool {
+    own == 1.0
         && heard
             .iter()
             .zip(weights)
             .filter(|&(_, &w)| w > 0.0)
             .all(|(&(_, row), _)| row[p] == 1.0)
-    {
-        return 1.0;
-    }
-    trimmed_mean(own, p, heard, weights, kept, f)
 }
 
 /// [`trimmed_vote`] the long way.
