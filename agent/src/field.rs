@@ -1023,6 +1023,36 @@ mod tests {
         }
     }
 
+    /// A query visits every node within its radius, once.
+    #[test]
+    fn a_query_visits_every_node_within_its_radius_once() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xC0);
+        let mut grid = PeerGrid::new();
+        for _ in 0..200 {
+            let n = rng.random_range(1..300);
+            let extent = rng.random_range(0.5..20.0);
+            let positions: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
+                .collect();
+            let radius = rng.random_range(0.05..3.0);
+            grid.rebuild(&positions, rng.random_range(0.1..1.5) * radius);
+            let point = positions[rng.random_range(0..n)];
+            let mut visited = Vec::new();
+            grid.for_each_near(point, radius, |j| visited.push(j));
+            let mut unique = visited.clone();
+            unique.sort_unstable();
+            unique.dedup();
+            assert_eq!(unique.len(), visited.len(), "each node once");
+            for (j, p) in positions.iter().enumerate() {
+                let d = (p[0] - point[0]).hypot(p[1] - point[1]);
+                if d <= radius {
+                    assert!(visited.contains(&j), "node {j} at {d} within {radius}");
+                }
+            }
+        }
+    }
+
     /// A grid over some of the nodes (cells of half the reach, as the agent
     /// builds it) finds, for each member, exactly what the sum over the
     /// members finds, and never a node that is not a member.
