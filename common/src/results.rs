@@ -118,6 +118,12 @@ pub struct Summary {
     /// tick in lockstep when all goes well).
     #[serde(default)]
     pub world_wakeups: Option<u64>,
+    /// `swarm run`: how many times the world listed the run's nodes only
+    /// to see whether a lost agent was back (every live process had
+    /// answered): 0 once the launcher has said the lost one's process
+    /// ended, as it cannot come back without a restart.
+    #[serde(default)]
+    pub lost_only_node_listings: Option<u64>,
     /// Agent processes that died during the run (`swarm run`), with how.
     #[serde(default)]
     pub agent_failures: Vec<String>,
@@ -1049,6 +1055,7 @@ impl Collector {
             safety_interventions: 0,
             shm_files: [None, None],
             world_wakeups: None,
+            lost_only_node_listings: None,
             agent_failures: Vec::new(),
             supervision: Vec::new(),
             wall_time_s,

@@ -501,6 +501,12 @@ fn by_default_a_crashed_agent_stays_down_and_the_run_finishes() {
     assert_eq!(s.ticks, 100, "ran to the end");
     assert_eq!(event_list(&s.events), [ev("lost", Target::Agent(2), None)]);
     assert_eq!(s.supervision, [record(Target::Agent(2), 1, 0, false)]);
+    // Its process ended, as the launcher says: the world does not list the
+    // nodes every half second to see it back (it did, 8 times here; at
+    // 200 agents each listing held a realtime tick up 25 ms). One may come
+    // before the launcher's word does.
+    let listings = s.lost_only_node_listings;
+    assert!(listings.is_some_and(|n| n <= 1), "{listings:?}");
     let failures = &s.agent_failures;
     assert_eq!(failures.len(), 1, "{failures:?}");
     assert!(

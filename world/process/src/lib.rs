@@ -17,7 +17,7 @@
 //! the summary to the launcher over the control channel.
 
 use anyhow::{Context, Result, bail};
-use std::collections::VecDeque;
+use std::collections::{HashSet, VecDeque};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
@@ -168,6 +168,7 @@ pub fn run(args: &Args) -> Result<()> {
         forged: 0,
         invalid_telemetry: 0,
         deadline_misses: 0,
+        lost_only_listings: 0,
     };
     for _ in 0..scenario.ticks() {
         if stop.load(Ordering::Relaxed) || d.tick()? == Flow::Stop {
@@ -189,6 +190,7 @@ pub fn run(args: &Args) -> Result<()> {
     summary.invalid_telemetry = d.invalid_telemetry;
     summary.shm_files = [Some(shm_files_start), Some(shm_files_end)];
     summary.world_wakeups = Some(d.ports.wakeups());
+    summary.lost_only_node_listings = Some(d.lost_only_listings);
     summary.ticking_wall_time_s = Some(summary.wall_time_s);
     if let Some(r) = d.recorder {
         r.finish()?;
@@ -237,6 +239,8 @@ struct Driver<'a> {
     /// Answers whose telemetry failed validation (dropped, like forged ones).
     invalid_telemetry: u64,
     deadline_misses: u64,
+    /// Node listings made only to see whether a lost agent was back.
+    lost_only_listings: u64,
 }
 
 impl Driver<'_> {
@@ -485,8 +489,12 @@ impl Driver<'_> {
         // the lost and the silent: with none, it would change nothing.
         let localizer_heard =
             !self.host.localizer_alive() || self.ports.localizer_answered(self.host.tick());
-        if !self.host.any_lost() && self.host.everyone_answered() && localizer_heard {
-            return Ok(());
+        let everyone_heard = self.host.everyone_answered() && localizer_heard;
+        if everyone_heard {
+            if !self.may_come_back()? {
+                return Ok(());
+            }
+            self.lost_only_listings += 1;
         }
         let blocked = self.s.blocked;
         self.s
@@ -498,6 +506,19 @@ impl Driver<'_> {
                 .for_each(|a| *a = Instant::now());
         }
         Ok(())
+    }
+
+    /// Whether a lost agent may be reachable again without a restart: its
+    /// process may live on (behind a bridge, or the launcher has not said
+    /// it ended). One that crashed and stays down is no reason to list the
+    /// nodes every half second.
+    fn may_come_back(&mut self) -> Result<bool> {
+        for (i, &id) in self.host.ids().iter().enumerate() {
+            if self.host.is_lost(i) && !self.s.channel.ended(Target::Agent(id))? {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 
     /// Scenario time over wall time after `tick`, the waits for the
@@ -611,6 +632,7 @@ impl Swarm<'_> {
                 // fail and that process come up late, it is not the lost one
                 // reconnecting.
                 host.going_down(t)?;
+                self.channel.ended.remove(&t);
                 self.restart(ports, t, done, host.tick())?;
                 if let Done::Agent(i) = done {
                     self.answered_once[i] = false;
@@ -883,6 +905,9 @@ struct Channel {
     /// Commands that came while the world waited for something else.
     deferred: VecDeque<(u64, WorldCommand)>,
     next_seq: u64,
+    /// The processes the launcher said ended, since their last restart:
+    /// such a process cannot come back without one.
+    ended: HashSet<Target>,
 }
 
 /// How often a wait for the launcher looks at the stop flag.
@@ -899,6 +924,7 @@ impl Channel {
             inbox,
             deferred: VecDeque::new(),
             next_seq: 1,
+            ended: HashSet::new(),
         })
     }
 
@@ -939,6 +965,10 @@ impl Channel {
                 self.deferred.push_back((seq, command));
                 Ok(None)
             }
+            Ok(ToWorld::Gone(t)) => {
+                self.ended.insert(t);
+                Ok(Some(ToWorld::Gone(t)))
+            }
             Ok(m) => Ok(Some(m)),
             Err(e) if !e.is_fatal() => {
                 tracing::warn!("{e}");
@@ -968,6 +998,13 @@ impl Channel {
                 }
             }
         }
+    }
+
+    /// Whether the launcher has said that the process of `t` ended since
+    /// its last restart (messages that came are read, without waiting).
+    fn ended(&mut self, t: Target) -> Result<bool> {
+        self.gone_since_last_look(t)?;
+        Ok(self.ended.contains(&t))
     }
 
     /// Whether the launcher has said, since the last look, that the process
