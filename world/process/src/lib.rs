@@ -486,7 +486,8 @@ impl Driver<'_> {
         self.last_check = Instant::now();
         // Listing the nodes took 25 ms at 200 agents, every half second
         // (realtime ticks were missed in bursts after it). It judges only
-        // the lost and the silent: with none, it would change nothing.
+        // the silent and the lost that may come back: with none, it would
+        // change nothing.
         let localizer_heard =
             !self.host.localizer_alive() || self.ports.localizer_answered(self.host.tick());
         let everyone_heard = self.host.everyone_answered() && localizer_heard;
