@@ -343,29 +343,9 @@ fn unpredictability_penalty(params: &Params, predictability: &[f64], p: usize) -
     params.lambda6 * (-predictability.get(p).copied().unwrap_or(0.0)).max(0.0)
 }
 
-/// W-MSR over entry p: of the votes `row[p]` (weights `weights`, zero
-/// weight = no vote) drops the `f` largest above `own` and the `f` smallest
-/// below it (all of them if fewer), and returns the weighted mean of `own`
-/// (weight 1) and the rest. `kept` is scratch, one slot per voter.
-fn trimmed_vote(
-    own: f64,
-    p: usize,
-    heard: &[(usize, &[f64])],
-    weights: &[f64],
-    kept: &mut [bool],
-    f: usize,
-) -> f64 {
-    // Most entries of most rows are at full trust: with every vote at 1
-    // and `own` at 1 nothing is trimmed, and the mean below adds w·1 = w to
-    // both of its sums in the same order, so it is 1 exactly. Skipping it
-    // keeps the vote over a large swarm's rows cheap, to the bit.
-    if unanimous_at_full_trust(own, p, heard, weights) {
-        return 1.0;
-    }
-    trimmed_mean(own, p, heard, weights, kept, f)
-}
-
-/// Whether `own` and every weighed vote on entry p are 1.
+/// Whether `own` and every weighed vote on entry p are 1: then nothing is
+/// trimmed and [`trimmed_vote`]'s mean adds w·1 = w to both of its sums in
+/// the same order, so the vote is 1 exactly.
 fn unanimous_at_full_trust(own: f64, p: usize, heard: &[(usize, &[f64])], weights: &[f64]) -> bool {
     own == 1.0
         && heard
@@ -375,8 +355,11 @@ fn unanimous_at_full_trust(own: f64, p: usize, heard: &[(usize, &[f64])], weight
             .all(|(&(_, row), _)| row[p] == 1.0)
 }
 
-/// [`trimmed_vote`] the long way.
-fn trimmed_mean(
+/// W-MSR over entry p: of the votes `row[p]` (weights `weights`, zero
+/// weight = no vote) drops the `f` largest above `own` and the `f` smallest
+/// below it (all of them if fewer), and returns the weighted mean of `own`
+/// (weight 1) and the rest. `kept` is scratch, one slot per voter.
+fn trimmed_vote(
     own: f64,
     p: usize,
     heard: &[(usize, &[f64])],
@@ -968,9 +951,9 @@ mod tests {
                 "{} outside [{lo}, {hi}]", trust[target]);
         }
 
-        /// The shortcut of `trimmed_vote` is exact: with `own` and every
-        /// weighed vote at 1, the long way gives 1 to the bit, whatever the
-        /// weights, the trim and the rows that do not vote.
+        /// What robust trust's skip of an entry at full trust rests on: with
+        /// `own` and every weighed vote at 1, the vote is 1 to the bit,
+        /// whatever the weights, the trim and the rows that do not vote.
         #[test]
         fn a_unanimous_full_trust_vote_is_one_to_the_bit(
             weights in proptest::collection::vec(
@@ -983,25 +966,28 @@ mod tests {
                 .collect();
             let heard: Vec<(usize, &[f64])> = rows.iter().enumerate()
                 .map(|(k, r)| (k, r.as_slice())).collect();
+            proptest::prop_assert!(unanimous_at_full_trust(1.0, 1, &heard, &weights));
             let mut kept = vec![false; heard.len()];
-            let mean = trimmed_mean(1.0, 1, &heard, &weights, &mut kept, f);
-            proptest::prop_assert_eq!(mean.to_bits(), 1.0f64.to_bits());
-            proptest::prop_assert_eq!(trimmed_vote(1.0, 1, &heard, &weights, &mut kept, f), 1.0);
+            let vote = trimmed_vote(1.0, 1, &heard, &weights, &mut kept, f);
+            proptest::prop_assert_eq!(vote.to_bits(), 1.0f64.to_bits());
         }
     }
 
-    /// A vote that is not unanimous at full trust still takes the long way.
+    /// Unanimity at full trust counts only the weighed votes and needs the
+    /// robot's own entry at 1.
     #[test]
-    fn the_shortcut_is_only_for_a_unanimous_full_trust_vote() {
+    fn unanimity_at_full_trust_counts_the_weighed_votes_and_the_own_entry() {
         let (full, dipped) = ([1.0, 1.0], [1.0, 0.0]);
         let heard: [(usize, &[f64]); 2] = [(1, &full), (2, &dipped)];
+        assert!(!unanimous_at_full_trust(1.0, 1, &heard, &[1.0, 1.0]));
         let mut kept = [false; 2];
-        let v = trimmed_vote(1.0, 1, &heard, &[1.0, 1.0], &mut kept, 0);
-        assert_eq!(v, 2.0 / 3.0);
+        assert_eq!(
+            trimmed_vote(1.0, 1, &heard, &[1.0, 1.0], &mut kept, 0),
+            2.0 / 3.0
+        );
         // The dipped row does not vote: unanimous again.
-        assert_eq!(trimmed_vote(1.0, 1, &heard, &[1.0, 0.0], &mut kept, 0), 1.0);
-        // Own trust below 1: the mean, not 1.
-        let v = trimmed_vote(0.5, 1, &heard[..1], &[1.0], &mut kept, 0);
-        assert_eq!(v, 0.75);
+        assert!(unanimous_at_full_trust(1.0, 1, &heard, &[1.0, 0.0]));
+        // Own trust below 1: not unanimous at full trust.
+        assert!(!unanimous_at_full_trust(0.5, 1, &heard[..1], &[1.0]));
     }
 }

@@ -514,12 +514,11 @@ impl Driver<'_> {
     /// it ended). One that crashed and stays down is no reason to list the
     /// nodes every half second.
     fn may_come_back(&mut self) -> Result<bool> {
-        for (i, &id) in self.host.ids().iter().enumerate() {
-            if self.host.is_lost(i) && !self.s.channel.ended(Target::Agent(id))? {
-                return Ok(true);
-            }
-        }
-        Ok(false)
+        // Whatever has come is passed over as between ticks.
+        self.s.channel.take_waiting()?;
+        let (host, channel) = (&self.host, &self.s.channel);
+        Ok((host.ids().iter().enumerate())
+            .any(|(i, &id)| host.is_lost(i) && !channel.ended(Target::Agent(id))))
     }
 
     /// Scenario time over wall time after `tick`, the waits for the
@@ -983,39 +982,34 @@ impl Channel {
     /// to requests the world gave up on, and `gone`s nobody waits for, are
     /// passed over.
     fn next_command(&mut self) -> Result<Option<(u64, WorldCommand)>> {
-        loop {
-            if let Some(c) = self.deferred.pop_front() {
-                return Ok(Some(c));
-            }
-            match self.inbox.try_recv() {
-                Ok(m) => {
-                    if let Some(late) = self.take(m)? {
-                        tracing::debug!("passed over {late:?}");
-                    }
-                }
-                Err(mpsc::TryRecvError::Empty) => return Ok(None),
-                Err(mpsc::TryRecvError::Disconnected) => {
-                    bail!("the launcher's control channel is closed")
-                }
+        if self.deferred.is_empty() {
+            for late in self.take_waiting()? {
+                tracing::debug!("passed over {late:?}");
             }
         }
+        Ok(self.deferred.pop_front())
     }
 
     /// Whether the launcher has said that the process of `t` ended since
-    /// its last restart (messages that came are read, without waiting).
-    fn ended(&mut self, t: Target) -> Result<bool> {
-        self.gone_since_last_look(t)?;
-        Ok(self.ended.contains(&t))
+    /// its last restart, as far as [`Self::take_waiting`] has read.
+    fn ended(&self, t: Target) -> bool {
+        self.ended.contains(&t)
     }
 
     /// Whether the launcher has said, since the last look, that the process
     /// of `t` ended (without waiting).
     fn gone_since_last_look(&mut self, t: Target) -> Result<bool> {
-        let mut gone = false;
+        Ok(self.take_waiting()?.contains(&ToWorld::Gone(t)))
+    }
+
+    /// Reads what has come, without waiting: commands are kept for
+    /// [`Self::next_command`], the rest is returned.
+    fn take_waiting(&mut self) -> Result<Vec<ToWorld>> {
+        let mut taken = Vec::new();
         loop {
             match self.inbox.try_recv() {
-                Ok(m) => gone |= self.take(m)? == Some(ToWorld::Gone(t)),
-                Err(mpsc::TryRecvError::Empty) => return Ok(gone),
+                Ok(m) => taken.extend(self.take(m)?),
+                Err(mpsc::TryRecvError::Empty) => return Ok(taken),
                 Err(mpsc::TryRecvError::Disconnected) => {
                     bail!("the launcher's control channel is closed")
                 }
