@@ -26,8 +26,8 @@
 use crate::evidence::{Barrier, approach_speed};
 use crate::safety::{Bounds, Neighbour};
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
-use swarm_common::Command;
 use swarm_common::angle::wrap;
+use swarm_common::{Command, norm};
 
 /// The escape's tuning.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -152,7 +152,7 @@ pub fn escape(
     // passing by or driving away is not escaped (were it, the robot would
     // flee on after the danger and into its neighbours).
     let coming = |j: &Neighbour| {
-        let d = j.offset[0].hypot(j.offset[1]);
+        let d = norm(j.offset[0], j.offset[1]);
         let approach = approach_speed(j.offset, j.motion);
         let half = barrier.half_speed(d);
         approach > MOVING && (!j.trusted || approach > half.max(0.0))
@@ -263,19 +263,19 @@ fn clearance(
     let room = walls.map_or(f64::INFINITY, |b| room_along(b, at, motion.velocity));
     let steps = (params.horizon / STEP_S).ceil() as usize;
     let mut kept = f64::INFINITY;
-    for step in 1..=steps {
-        let t = step as f64 * STEP_S;
-        let moving = (t - motion.turn_s).max(0.0).min(room);
-        let me = [
-            at[0] + motion.velocity[0] * moving,
-            at[1] + motion.velocity[1] * moving,
-        ];
-        for j in seen {
+    for j in seen {
+        // The closest approach to j over the horizon, squared: one square
+        // root per neighbour (a root is monotone, so the nearest stays nearest).
+        let mut nearest_sq = f64::INFINITY;
+        for step in 1..=steps {
+            let t = step as f64 * STEP_S;
+            let moving = (t - motion.turn_s).max(0.0).min(room);
             let t_j = t.min(j.stops_after);
-            let there = [j.at[0] + j.velocity[0] * t_j, j.at[1] + j.velocity[1] * t_j];
-            let d = (me[0] - there[0]).hypot(me[1] - there[1]) - params.safe_distance + j.allowance;
-            kept = kept.min(d);
+            let dx = at[0] + motion.velocity[0] * moving - (j.at[0] + j.velocity[0] * t_j);
+            let dy = at[1] + motion.velocity[1] * moving - (j.at[1] + j.velocity[1] * t_j);
+            nearest_sq = nearest_sq.min(dx * dx + dy * dy);
         }
+        kept = kept.min(nearest_sq.sqrt() - params.safe_distance + j.allowance);
     }
     kept
 }

@@ -36,9 +36,9 @@
 //! [`field_force`] is O(N) with one `exp` per peer and no allocation; it runs
 //! O(N) times per agent per tick (own control plus one prediction per peer).
 
-use swarm_common::Command;
 use swarm_common::angle::wrap;
 use swarm_common::scenario::{Params, Scaling};
+use swarm_common::{Command, norm};
 
 /// Pairs closer than this have no defined direction and are skipped.
 pub const COINCIDENT: f64 = 1e-9;
@@ -197,10 +197,15 @@ impl LocalField {
     /// Beyond this distance the repulsion is below `resolution` whatever
     /// the trust (m); 0 when there is no repulsion to speak of.
     pub fn repulsion_cutoff(&self, params: &Params) -> f64 {
-        let widest = params.r_robot + 2.0 * params.k4;
+        (params.r_robot + 2.0 * params.k4) * self.widths_to_cutoff(params)
+    }
+
+    /// The distance, in bump widths, beyond which a bump of height K3 is
+    /// below `resolution`: √(2 ln(K3/resolution)), 0 when K3 is not above it.
+    fn widths_to_cutoff(&self, params: &Params) -> f64 {
         let ratio = params.k3 / self.resolution;
         if ratio > 1.0 {
-            widest * (2.0 * ratio.ln()).sqrt()
+            (2.0 * ratio.ln()).sqrt()
         } else {
             0.0
         }
@@ -230,7 +235,7 @@ impl Migration {
         }
         let [ax, ay] = self.leader;
         let (gx, gy) = (self.waypoint[0] - ax, self.waypoint[1] - ay);
-        let to_goal = gx.hypot(gy);
+        let to_goal = norm(gx, gy);
         let length = local.lane_length.min(to_goal);
         let (ux, uy) = if to_goal > COINCIDENT {
             (gx / to_goal, gy / to_goal)
@@ -240,7 +245,7 @@ impl Migration {
         let (px, py) = (own[0] - ax, own[1] - ay);
         let along = (px * ux + py * uy).clamp(0.0, length);
         let (dx, dy) = (px - along * ux, py - along * uy);
-        let d = dx.hypot(dy);
+        let d = norm(dx, dy);
         // An unknown (NaN) leader pushes nothing.
         if d.is_nan() || d >= local.lane_width || d < COINCIDENT {
             return [0.0; 2];
@@ -253,7 +258,7 @@ impl Migration {
 /// The saturating pull towards `target`: `k·(g − x)/max(1, ‖g − x‖)`.
 fn pull(k: f64, from: [f64; 2], target: [f64; 2]) -> [f64; 2] {
     let (dx, dy) = (target[0] - from[0], target[1] - from[1]);
-    let scale = k / dx.hypot(dy).max(1.0);
+    let scale = k / norm(dx, dy).max(1.0);
     [scale * dx, scale * dy]
 }
 
@@ -271,18 +276,67 @@ pub fn local_field_force(
     goal: Option<[f64; 2]>,
     migration: Option<Migration>,
 ) -> [f64; 2] {
-    let mut sums = LocalSums::new(params, local, own, migration);
+    let radii = Radii::new(params, local);
+    let mut sums = LocalSums::new(own, migration);
     for (position, trust) in peers {
-        sums.add(params, position, trust);
+        sums.add(&radii, params, position, trust);
     }
     sums.force(params, local, goal, migration)
 }
 
-/// The running sums of [`local_field_force`].
-struct LocalSums {
-    own: [f64; 2],
+/// The distances a [`LocalField`] term depends on, shared by every node's
+/// sums and by both ends of a pair.
+#[derive(Clone, Copy, Debug)]
+struct Radii {
     attraction_sq: f64,
     cutoff_sq: f64,
+    /// A peer's bump is below `resolution` beyond this many of its widths.
+    widths_to_cutoff_sq: f64,
+}
+
+impl Radii {
+    fn new(params: &Params, local: &LocalField) -> Self {
+        let cutoff = local.repulsion_cutoff(params);
+        Self {
+            attraction_sq: local.attraction_radius * local.attraction_radius,
+            cutoff_sq: cutoff * cutoff,
+            widths_to_cutoff_sq: local.widths_to_cutoff(params).powi(2),
+        }
+    }
+
+    /// The distance of a peer at offset `(dx, dy)` when it adds a term:
+    /// within either radius, not coincident, finite.
+    fn within(&self, dx: f64, dy: f64) -> Option<(f64, f64)> {
+        let r_sq = dx * dx + dy * dy;
+        // Beyond both radii a peer adds nothing: skip the square root.
+        if r_sq >= self.attraction_sq && r_sq >= self.cutoff_sq {
+            return None;
+        }
+        let r = r_sq.sqrt();
+        (r >= COINCIDENT && r.is_finite()).then_some((r_sq, r))
+    }
+
+    /// The repulsion's coefficient k (the push is −k·offset) from a peer at
+    /// distance r trusted `t`; 0 where the bump is below resolution.
+    fn push(&self, params: &Params, r_sq: f64, r: f64, t: f64) -> f64 {
+        if r_sq >= self.cutoff_sq {
+            return 0.0;
+        }
+        let width = params.r_robot + params.k4 * (1.0 - t);
+        let width_sq = width * width;
+        // A trusted peer's bump is narrower than the widest: most of the
+        // peers within the cut-off add nothing above resolution.
+        if r_sq >= self.widths_to_cutoff_sq * width_sq {
+            return 0.0;
+        }
+        params.k3 * (-r_sq / (2.0 * width_sq)).exp() / r
+    }
+}
+
+/// The running sums of [`local_field_force`] for one node.
+#[derive(Clone, Copy, Debug)]
+struct LocalSums {
+    own: [f64; 2],
     attraction: [f64; 2],
     count: u32,
     repulsion: [f64; 2],
@@ -293,16 +347,10 @@ struct LocalSums {
 }
 
 impl LocalSums {
-    fn new(
-        params: &Params,
-        local: &LocalField,
-        own: [f64; 2],
-        migration: Option<Migration>,
-    ) -> Self {
-        let cutoff = local.repulsion_cutoff(params);
+    fn new(own: [f64; 2], migration: Option<Migration>) -> Self {
         let heading = migration.map_or([0.0; 2], |m| {
             let (dx, dy) = (m.waypoint[0] - own[0], m.waypoint[1] - own[1]);
-            let d = dx.hypot(dy);
+            let d = norm(dx, dy);
             if d > COINCIDENT {
                 [dx / d, dy / d]
             } else {
@@ -313,40 +361,46 @@ impl LocalSums {
             heading,
             ahead: f64::INFINITY,
             own,
-            attraction_sq: local.attraction_radius * local.attraction_radius,
-            cutoff_sq: cutoff * cutoff,
             attraction: [0.0; 2],
             count: 0,
             repulsion: [0.0; 2],
         }
     }
 
-    fn add(&mut self, params: &Params, [xj, yj]: [f64; 2], t: f64) {
+    fn add(&mut self, radii: &Radii, params: &Params, [xj, yj]: [f64; 2], t: f64) {
         let (dx, dy) = (xj - self.own[0], yj - self.own[1]);
-        let r_sq = dx * dx + dy * dy;
-        // Beyond both radii a peer adds nothing: skip the square root.
-        if r_sq >= self.attraction_sq && r_sq >= self.cutoff_sq {
-            return;
+        if let Some((r_sq, r)) = radii.within(dx, dy) {
+            let push = radii.push(params, r_sq, r, t);
+            self.take(radii, params, [dx, dy], r_sq, r, t, push);
         }
-        let r = r_sq.sqrt();
-        if !(r >= COINCIDENT && r.is_finite()) {
-            return;
-        }
+    }
+
+    /// The terms of a peer at `offset` (distance r), trusted `t`, whose
+    /// repulsion coefficient is `push`.
+    #[allow(clippy::too_many_arguments)] // one term's parts, computed once per pair
+    fn take(
+        &mut self,
+        radii: &Radii,
+        params: &Params,
+        [dx, dy]: [f64; 2],
+        r_sq: f64,
+        r: f64,
+        t: f64,
+        push: f64,
+    ) {
         // cos 60° = 0.5.
         if dx * self.heading[0] + dy * self.heading[1] > 0.5 * r {
             self.ahead = self.ahead.min(r);
         }
-        if r_sq < self.attraction_sq {
+        if r_sq < radii.attraction_sq {
             let k = 0.5 * params.k2 * (t + 1.0);
             self.attraction[0] += k * dx;
             self.attraction[1] += k * dy;
             self.count += 1;
         }
-        if r_sq < self.cutoff_sq {
-            let width = params.r_robot + params.k4 * (1.0 - t);
-            let k = params.k3 * (-r_sq / (2.0 * width * width)).exp() / r;
-            self.repulsion[0] -= k * dx;
-            self.repulsion[1] -= k * dy;
+        if push != 0.0 {
+            self.repulsion[0] -= push * dx;
+            self.repulsion[1] -= push * dy;
         }
     }
 
@@ -401,6 +455,8 @@ pub struct PeerGrid {
     /// `cell_start[c]..cell_start[c + 1]` indexes `items` for cell c.
     cell_start: Vec<u32>,
     items: Vec<u32>,
+    /// Each item's place in `members`.
+    item_slots: Vec<u32>,
     /// The nodes filed (indices into the positions), and each one's cell.
     members: Vec<u32>,
     cell_of: Vec<u32>,
@@ -420,6 +476,7 @@ impl PeerGrid {
         Self {
             cell_start: Vec::with_capacity(CELLS_PER_NODE * n.max(1) + 1),
             items: Vec::with_capacity(n),
+            item_slots: Vec::with_capacity(n),
             members: Vec::with_capacity(n),
             cell_of: Vec::with_capacity(n),
             ..Self::default()
@@ -484,12 +541,15 @@ impl PeerGrid {
         }
         self.items.clear();
         self.items.resize(self.cell_start[cells] as usize, 0);
+        self.item_slots.clear();
+        self.item_slots.resize(self.items.len(), 0);
         // Backwards from each cell's end: ascending indices within a cell.
-        for (&m, &c) in self.members.iter().zip(&self.cell_of).rev() {
+        for (slot, (&m, &c)) in self.members.iter().zip(&self.cell_of).enumerate().rev() {
             if c != u32::MAX {
                 let end = &mut self.cell_start[c as usize + 1];
                 *end -= 1;
                 self.items[*end as usize] = m;
+                self.item_slots[*end as usize] = slot as u32;
             }
         }
         self.cell_start.rotate_left(1);
@@ -523,6 +583,156 @@ impl PeerGrid {
     }
 }
 
+impl PeerGrid {
+    /// The nodes filed, in the order given (a pair's slots index this).
+    pub fn members(&self) -> &[u32] {
+        &self.members
+    }
+
+    /// Calls `f(a, b)` once for every pair of filed nodes whose cells are
+    /// within `radius` of each other (a superset of the pairs within
+    /// `radius`; callers filter by distance), a and b their places in
+    /// [`PeerGrid::members`]: each pair once, where a query per node would
+    /// meet it from both ends.
+    pub fn for_each_pair(&self, radius: f64, mut f: impl FnMut(usize, usize)) {
+        if self.columns == 0 {
+            return;
+        }
+        let span = (radius / self.cell).ceil().max(0.0) as usize;
+        let slots = |c: usize| {
+            &self.item_slots[self.cell_start[c] as usize..self.cell_start[c + 1] as usize]
+        };
+        for cy in 0..self.rows {
+            for cx in 0..self.columns {
+                let here = slots(cy * self.columns + cx);
+                if here.is_empty() {
+                    continue;
+                }
+                for (k, &a) in here.iter().enumerate() {
+                    for &b in &here[k + 1..] {
+                        f(a as usize, b as usize);
+                    }
+                }
+                // The cells after this one in the row, then the rows above:
+                // half of the neighbourhood, so each pair of cells once.
+                let right = (cx + 1)..=(cx + span).min(self.columns - 1);
+                let above = (cy + 1)..=(cy + span).min(self.rows - 1);
+                let row_cells = right.map(|x| (x, cy));
+                let above_cells = above.flat_map(|y| {
+                    (cx.saturating_sub(span)..=(cx + span).min(self.columns - 1))
+                        .map(move |x| (x, y))
+                });
+                for (x, y) in row_cells.chain(above_cells) {
+                    let there = slots(y * self.columns + x);
+                    for &a in here {
+                        for &b in there {
+                            f(a as usize, b as usize);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The [`LocalField`] force on every node of a [`PeerGrid`] at once, from
+/// the others filed with it: what [`local_field_force_near`] gives for each,
+/// up to the order of the sums, at half the cost, since a pair's distance
+/// and (for equal trust both ways) its repulsion are computed once for both
+/// ends. Keeps its room: no allocation once sized.
+#[derive(Clone, Debug, Default)]
+pub struct FieldPass {
+    sums: Vec<LocalSums>,
+    /// Each member's trust row, when not every entry is 1.
+    rows: Vec<bool>,
+    forces: Vec<[f64; 2]>,
+}
+
+impl FieldPass {
+    /// A pass with room for `n` nodes, which never allocates for up to that
+    /// many.
+    pub fn for_nodes(n: usize) -> Self {
+        Self {
+            sums: Vec::with_capacity(n),
+            rows: Vec::with_capacity(n),
+            forces: Vec::with_capacity(n),
+        }
+    }
+
+    /// The forces on `grid`'s members (built over `positions`), member `q`
+    /// weighing its peers with `trust_row(q)` (`None`: every one at 1) and
+    /// pulled as `terms(q)` (goal, migration) says. [`FieldPass::forces`]
+    /// then holds them in the members' order.
+    pub fn run<'a>(
+        &mut self,
+        params: &Params,
+        local: &LocalField,
+        grid: &PeerGrid,
+        positions: &[[f64; 2]],
+        trust_row: impl Fn(usize) -> Option<&'a [f64]>,
+        terms: impl Fn(usize) -> (Option<[f64; 2]>, Option<Migration>),
+    ) {
+        let radii = Radii::new(params, local);
+        let members = grid.members();
+        self.sums.clear();
+        self.sums.extend(
+            members
+                .iter()
+                .map(|&q| LocalSums::new(positions[q as usize], terms(q as usize).1)),
+        );
+        // The rows are read only where they hold something: an N-entry row
+        // per member, read at scattered entries, is most of what a pass
+        // waits on in a large swarm.
+        self.rows.clear();
+        self.rows
+            .extend(members.iter().map(|&q| trust_row(q as usize).is_some()));
+        let (sums, rows) = (&mut self.sums, &self.rows);
+        let trust = |a: usize, p: usize, q: usize| {
+            if rows[a] {
+                trust_row(p).map_or(1.0, |row| row[q])
+            } else {
+                1.0
+            }
+        };
+        grid.for_each_pair(local.reach(params), |a, b| {
+            let (p, q) = (members[a] as usize, members[b] as usize);
+            let (own, peer) = (sums[a].own, sums[b].own);
+            let offset = [peer[0] - own[0], peer[1] - own[1]];
+            let Some((r_sq, r)) = radii.within(offset[0], offset[1]) else {
+                return;
+            };
+            let (t_pq, t_qp) = (trust(a, p, q), trust(b, q, p));
+            let push_pq = radii.push(params, r_sq, r, t_pq);
+            let push_qp = if t_qp == t_pq {
+                push_pq
+            } else {
+                radii.push(params, r_sq, r, t_qp)
+            };
+            sums[a].take(&radii, params, offset, r_sq, r, t_pq, push_pq);
+            sums[b].take(
+                &radii,
+                params,
+                [-offset[0], -offset[1]],
+                r_sq,
+                r,
+                t_qp,
+                push_qp,
+            );
+        });
+        self.forces.clear();
+        self.forces
+            .extend(members.iter().zip(&self.sums).map(|(&q, sums)| {
+                let (goal, migration) = terms(q as usize);
+                sums.force(params, local, goal, migration)
+            }));
+    }
+
+    /// The last run's forces, in the order of the grid's members.
+    pub fn forces(&self) -> &[[f64; 2]] {
+        &self.forces
+    }
+}
+
 /// [`local_field_force`] on node `p` of `positions` (trust row as in
 /// [`field_force`]), visiting only the peers `grid` (built over
 /// `positions`) finds near reach: O(neighbours).
@@ -540,10 +750,11 @@ pub fn local_field_force_near(
     let Some(&own) = positions.get(p) else {
         return [0.0, 0.0];
     };
-    let mut sums = LocalSums::new(params, local, own, migration);
+    let radii = Radii::new(params, local);
+    let mut sums = LocalSums::new(own, migration);
     grid.for_each_near(own, local.reach(params), |j| {
         if j != p {
-            sums.add(params, positions[j], trust_row[j]);
+            sums.add(&radii, params, positions[j], trust_row[j]);
         }
     });
     sums.force(params, local, goal, migration)
@@ -561,7 +772,7 @@ pub fn local_field_force_near(
 /// [`Command::STOP`].
 pub fn control_from_force(params: &Params, force: [f64; 2], theta: f64) -> Command {
     let [fx, fy] = force;
-    let magnitude = fx.hypot(fy);
+    let magnitude = norm(fx, fy);
     if !(magnitude > 0.0 && magnitude.is_finite() && theta.is_finite()) {
         return Command::STOP;
     }
@@ -731,8 +942,11 @@ mod tests {
         // 4/4, the same force as eq 185 (up to summation order), once the
         // springs on a node with a goal are kept as eq 185 keeps them.
         let (params, local) = defaults();
+        // No bump cut off: with the default resolution a trusted peer's
+        // bump beyond ~0.5 m (below 1e-6) is dropped, which eq 185 keeps.
         let local = LocalField {
             leader_springs: true,
+            resolution: 1e-300,
             ..local
         };
         let positions = [[1.0, 1.0], [1.3, 1.1], [0.8, 1.4], [1.2, 0.6], [0.7, 0.9]];
@@ -1049,6 +1263,122 @@ mod tests {
                 if d <= radius {
                     assert!(visited.contains(&j), "node {j} at {d} within {radius}");
                 }
+            }
+        }
+    }
+
+    /// Pairs of cells within the radius: every pair of nodes within it met
+    /// once, from one end, and never a node with itself.
+    #[test]
+    fn a_pair_pass_meets_every_pair_within_its_radius_once() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x9A1);
+        let mut grid = PeerGrid::new();
+        for _ in 0..200 {
+            let n = rng.random_range(1..120);
+            let extent = rng.random_range(0.5..20.0);
+            let positions: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
+                .collect();
+            let members: Vec<u32> = (0..n as u32).filter(|_| rng.random_bool(0.7)).collect();
+            let radius = rng.random_range(0.05..3.0);
+            grid.rebuild_over(&positions, &members, rng.random_range(0.1..1.5) * radius);
+            let mut met = Vec::new();
+            grid.for_each_pair(radius, |a, b| {
+                assert_ne!(a, b, "a node with itself");
+                met.push((a.min(b), a.max(b)));
+            });
+            let count = met.len();
+            met.sort_unstable();
+            met.dedup();
+            assert_eq!(met.len(), count, "each pair once");
+            for a in 0..members.len() {
+                for b in a + 1..members.len() {
+                    let (p, q) = (
+                        positions[members[a] as usize],
+                        positions[members[b] as usize],
+                    );
+                    if (p[0] - q[0]).hypot(p[1] - q[1]) <= radius {
+                        assert!(
+                            met.binary_search(&(a, b)).is_ok(),
+                            "{a}, {b} within {radius}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The pass gives every member the force a query from it gives, to the
+    /// bit: it adds the same terms in the same order (cells in rows, nodes
+    /// ascending in a cell), whatever the trust rows, goals and migration.
+    #[test]
+    fn the_pair_pass_gives_each_member_what_its_own_query_gives() {
+        use rand::{Rng, SeedableRng};
+        let (params, local) = defaults();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x9A55);
+        let mut grid = PeerGrid::new();
+        let mut pass = FieldPass::default();
+        for case in 0..60 {
+            let n = rng.random_range(2..150);
+            let extent = [2.0, 6.0, 30.0][case % 3];
+            let mut positions: Vec<[f64; 2]> = (0..n)
+                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
+                .collect();
+            if case % 7 == 0 {
+                positions[0] = [f64::NAN, 1.0];
+            }
+            let members: Vec<u32> = (0..n as u32).filter(|_| rng.random_bool(0.6)).collect();
+            // Some rows trust everyone (passed as None), some do not.
+            let rows: Vec<Option<Vec<f64>>> = (0..n)
+                .map(|_| {
+                    rng.random_bool(0.5).then(|| {
+                        (0..n)
+                            .map(|_| {
+                                if rng.random_bool(0.7) {
+                                    1.0
+                                } else {
+                                    rng.random_range(-1.0..=1.0)
+                                }
+                            })
+                            .collect()
+                    })
+                })
+                .collect();
+            let ones = vec![1.0; n];
+            let leader = n / 2;
+            let waypoint = [extent / 2.0, extent / 3.0];
+            let terms = |q: usize| {
+                if q == leader {
+                    (Some(waypoint), None)
+                } else {
+                    let leader = positions[leader];
+                    (None, Some(Migration { waypoint, leader }))
+                }
+            };
+            grid.rebuild_over(&positions, &members, 0.5 * local.reach(&params));
+            pass.run(
+                &params,
+                &local,
+                &grid,
+                &positions,
+                |q| rows[q].as_deref(),
+                terms,
+            );
+            assert_eq!(pass.forces().len(), members.len());
+            for (&q, got) in members.iter().zip(pass.forces()) {
+                let q = q as usize;
+                let row = rows[q].as_deref().unwrap_or(&ones);
+                let (goal, migration) = terms(q);
+                let want = local_field_force_near(
+                    &params, &local, &grid, q, &positions, row, goal, migration,
+                );
+                let same =
+                    |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+                assert!(
+                    same(want[0], got[0]) && same(want[1], got[1]),
+                    "case {case}, node {q}: {want:?} vs {got:?}"
+                );
             }
         }
     }

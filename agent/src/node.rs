@@ -17,7 +17,7 @@ use crate::behaviour::{self, PathFollower};
 use crate::checkpoint::Checkpoint;
 use crate::ekf::{Ekf, FixOutcome};
 use crate::evidence::{self, Barrier, Check, Verdict};
-use crate::field::{FieldVariant, LocalField, PeerGrid};
+use crate::field::{FieldPass, FieldVariant, LocalField, PeerGrid};
 use crate::links::{LinkUtility, NeighbourLinks};
 use crate::safety::{Bounds, Neighbour, SafetyFilter, SafetyInput, SafetyParams};
 use crate::trust::PeerEvidence;
@@ -29,7 +29,7 @@ use swarm_common::scenario::{
 };
 use swarm_common::snapshot::AgentSnapshot;
 use swarm_common::{
-    AgentId, Command, Fix, FixCandidate, PeerState, Request, RobotState, SensorPacket,
+    AgentId, Command, Fix, FixCandidate, PeerState, Request, RobotState, SensorPacket, norm,
 };
 
 /// Rejected frames that must agree before the EKF re-anchors on the camera.
@@ -428,6 +428,7 @@ pub struct Agent {
     evidence_sensed: Vec<usize>,
     neighbours: Vec<Neighbour>,
     grid: PeerGrid,
+    field_pass: FieldPass,
     /// The peers predicted with the field this step ([`Self::select_predicted`]).
     predicted: Vec<bool>,
     /// Each peer's cruise (used while it is not predicted).
@@ -570,6 +571,7 @@ impl Agent {
             evidence_sensed: Vec::with_capacity(n),
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::for_nodes(n),
+            field_pass: FieldPass::for_nodes(n),
             predicted: vec![false; n],
             cruise: vec![Cruise::default(); n],
             members: Vec::with_capacity(n),
@@ -1060,12 +1062,13 @@ impl Agent {
                 // Robust trust: an unresponsive peer is not a source; it
                 // is only probed (below).
                 candidates.clear();
+                let own_velocity = self.estimates[me].ground_velocity();
                 candidates.extend(
                     visible
                         .iter()
                         .filter(|&&j| !(robust && self.is_unresponsive(j, tick)))
                         .map(|&j| {
-                            let (distance, closing) = self.approach(j);
+                            let (distance, closing) = self.approach(j, own_velocity);
                             (
                                 j,
                                 links::in_score_with(
@@ -1310,7 +1313,7 @@ impl Agent {
                 if lag == remaining || (remaining == steps && lag > steps) {
                     let predicted = self.estimates[p];
                     self.errors[p] =
-                        Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
+                        Some(norm(predicted.x - msg.state.x, predicted.y - msg.state.y));
                     self.errors_of.push(p);
                     self.estimates[p] = msg.state;
                     self.coasting.insert(p);
@@ -1595,48 +1598,48 @@ impl Agent {
 
     /// Eq 183: the control this agent predicts for every peer from its
     /// estimates (`positions`) and the peer's reported trust row, with the
-    /// field variant in force; the local field visits only the peers near
-    /// each one (a grid over the estimates), so the whole is O(N·neighbours).
+    /// field variant in force; the local field visits only the pairs of
+    /// peers within reach of each other (a grid over the estimates), each
+    /// pair once, so the whole is O(N·neighbours).
     fn predict_peer_controls(&mut self, leader_goal: Option<[f64; 2]>) {
         let me = self.config.index;
         if let FieldVariant::Local(local) = self.field_variant {
-            // Cells of half the reach: a query visits 25 cells of a quarter
-            // the area, 30 % less ground than 9 cells of the whole reach.
+            // Cells of half the reach: the 25 cells about a node that its
+            // pairs are looked for in cover 30 % less ground than 9 cells of
+            // the whole reach.
             self.grid.rebuild_over(
                 &self.positions,
                 &self.members,
                 0.5 * local.reach(&self.config.params),
             );
+            // Out of self while the pass reads the rest of it (no allocation).
+            let mut pass = std::mem::take(&mut self.field_pass);
+            pass.run(
+                &self.config.params,
+                &local,
+                &self.grid,
+                &self.positions,
+                |q| self.reported_trust.distrusting_row(q),
+                |q| self.goal_terms(q, leader_goal),
+            );
+            // Every predicted peer is one of the members.
+            for (&q, &force) in self.grid.members().iter().zip(pass.forces()) {
+                let q = q as usize;
+                if q != me && self.predicted[q] {
+                    let p = &self.config.params;
+                    self.controls[q] = field::control_from_force(p, force, self.estimates[q].theta);
+                }
+            }
+            self.field_pass = pass;
+            return;
         }
-        // The members, ascending, when they are the predicted (and this robot).
-        let listed = self.members_are_predicted;
-        let count = if listed {
-            self.members.len()
-        } else {
-            self.estimates.len()
-        };
-        for i in 0..count {
-            let q = if listed { self.members[i] as usize } else { i };
+        for q in 0..self.estimates.len() {
             if q == me || !self.predicted[q] {
                 continue;
             }
-            let (goal, migration) = self.goal_terms(q, leader_goal);
+            let (goal, _) = self.goal_terms(q, leader_goal);
             let p = &self.config.params;
-            let force = match &self.field_variant {
-                FieldVariant::Thesis => {
-                    field::field_force(p, q, &self.positions, self.reported_trust.row(q), goal)
-                }
-                FieldVariant::Local(local) => field::local_field_force_near(
-                    p,
-                    local,
-                    &self.grid,
-                    q,
-                    &self.positions,
-                    self.reported_trust.row(q),
-                    goal,
-                    migration,
-                ),
-            };
+            let force = field::field_force(p, q, &self.positions, self.reported_trust.row(q), goal);
             self.controls[q] = field::control_from_force(p, force, self.estimates[q].theta);
         }
     }
@@ -2037,18 +2040,19 @@ impl Agent {
     }
 
     /// Peer j's distance (sensed where sensed, else estimated) and closing
-    /// speed (from the estimates), for the neighbour link utility.
-    fn approach(&self, j: usize) -> (f64, f64) {
+    /// speed (from the estimates, this robot moving at `vo`), for the
+    /// neighbour link utility.
+    fn approach(&self, j: usize, vo: [f64; 2]) -> (f64, f64) {
         let me = self.config.index;
         let (own, peer) = (self.estimates[me], self.estimates[j]);
-        let (vo, vp) = (own.ground_velocity(), peer.ground_velocity());
+        let vp = peer.ground_velocity();
         let offset = [peer.x - own.x, peer.y - own.y];
         let closing = links::closing_speed(offset, [vp[0] - vo[0], vp[1] - vo[1]]);
         let distance = self
             .sensed
             .iter()
             .find(|(k, _)| *k == j)
-            .map_or(offset[0].hypot(offset[1]), |(_, d)| d.range);
+            .map_or(norm(offset[0], offset[1]), |(_, d)| d.range);
         (distance, closing)
     }
 

@@ -46,6 +46,9 @@ pub struct ReportedRows {
     /// Each slot's peer and when it was last set (a running count).
     owner: Vec<u32>,
     stamp: Vec<u64>,
+    /// Each slot's row is the initial one (every entry 1): such a row is
+    /// neither copied in nor read, which is most rows of an honest swarm.
+    trusting: Vec<bool>,
     clock: u64,
     rows: Vec<f64>,
     initial: Vec<f64>,
@@ -64,6 +67,7 @@ impl ReportedRows {
             slot: vec![NEVER_HEARD; n],
             owner: Vec::with_capacity(kept),
             stamp: Vec::with_capacity(kept),
+            trusting: Vec::with_capacity(kept),
             clock: 0,
             rows: Vec::with_capacity(kept * n),
             initial: vec![1.0; n],
@@ -72,11 +76,17 @@ impl ReportedRows {
 
     /// Peer q's last reported row (the initial one if not kept).
     pub fn row(&self, q: usize) -> &[f64] {
+        self.distrusting_row(q).unwrap_or(&self.initial)
+    }
+
+    /// Peer q's last reported row, or `None` when every entry is 1.
+    pub fn distrusting_row(&self, q: usize) -> Option<&[f64]> {
         match self.slot[q] {
-            NEVER_HEARD => &self.initial,
+            NEVER_HEARD => None,
+            k if self.trusting[k as usize] => None,
             k => {
                 let n = self.initial.len();
-                &self.rows[k as usize * n..(k as usize + 1) * n]
+                Some(&self.rows[k as usize * n..(k as usize + 1) * n])
             }
         }
     }
@@ -89,6 +99,7 @@ impl ReportedRows {
             let k = if self.owner.len() < n.min(ROWS_KEPT) {
                 self.owner.push(q as u32);
                 self.stamp.push(0);
+                self.trusting.push(true);
                 self.rows.extend_from_slice(&self.initial);
                 self.owner.len() - 1
             } else {
@@ -107,7 +118,10 @@ impl ReportedRows {
         let k = self.slot[q] as usize;
         self.clock += 1;
         self.stamp[k] = self.clock;
-        self.rows[k * n..(k + 1) * n].copy_from_slice(row);
+        self.trusting[k] = row.iter().all(|&t| t == 1.0);
+        if !self.trusting[k] {
+            self.rows[k * n..(k + 1) * n].copy_from_slice(row);
+        }
     }
 
     /// Every row, dense (a checkpoint's form).
@@ -206,6 +220,28 @@ mod tests {
         let back = ReportedRows::from_dense(&dense);
         assert_eq!(back.to_dense(), dense);
         assert_eq!(back.rows.len(), 6);
+    }
+
+    /// A row trusting everyone reads as the initial row, and as no row to
+    /// look into, whatever was reported before it; a row distrusting anyone
+    /// reads as sent.
+    #[test]
+    fn a_row_trusting_everyone_is_known_as_such() {
+        let mut rows = ReportedRows::new(3);
+        assert_eq!(rows.distrusting_row(1), None, "never heard");
+        rows.set(1, &[1.0, 1.0, 1.0]);
+        assert_eq!(rows.distrusting_row(1), None);
+        rows.set(1, &[1.0, 0.5, 1.0]);
+        assert_eq!(rows.distrusting_row(1), Some(&[1.0, 0.5, 1.0][..]));
+        assert_eq!(rows.row(1), [1.0, 0.5, 1.0]);
+        rows.set(1, &[1.0, 1.0, 1.0]);
+        assert_eq!(rows.distrusting_row(1), None);
+        assert_eq!(rows.row(1), [1.0, 1.0, 1.0], "the older row does not show");
+        rows.set(1, &[-1.0, 1.0, 1.0]);
+        assert_eq!(rows.row(1), [-1.0, 1.0, 1.0]);
+        // NaN is not full trust.
+        rows.set(2, &[1.0, f64::NAN, 1.0]);
+        assert!(rows.distrusting_row(2).is_some_and(|r| r[1].is_nan()));
     }
 
     #[test]
