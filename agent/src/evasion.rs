@@ -26,8 +26,8 @@
 use crate::evidence::{Barrier, approach_speed};
 use crate::safety::{Bounds, Neighbour};
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
+use swarm_common::Command;
 use swarm_common::angle::wrap;
-use swarm_common::{Command, norm};
 
 /// The escape's tuning.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -152,7 +152,7 @@ pub fn escape(
     // passing by or driving away is not escaped (were it, the robot would
     // flee on after the danger and into its neighbours).
     let coming = |j: &Neighbour| {
-        let d = norm(j.offset[0], j.offset[1]);
+        let d = j.offset[0].hypot(j.offset[1]);
         let approach = approach_speed(j.offset, j.motion);
         let half = barrier.half_speed(d);
         approach > MOVING && (!j.trusted || approach > half.max(0.0))
@@ -262,20 +262,33 @@ fn clearance(
 ) -> f64 {
     let room = walls.map_or(f64::INFINITY, |b| room_along(b, at, motion.velocity));
     let steps = (params.horizon / STEP_S).ceil() as usize;
+    let offset = |step: usize, j: &Seen| {
+        let t = step as f64 * STEP_S;
+        let moving = (t - motion.turn_s).max(0.0).min(room);
+        let t_j = t.min(j.stops_after);
+        [
+            at[0] + motion.velocity[0] * moving - (j.at[0] + j.velocity[0] * t_j),
+            at[1] + motion.velocity[1] * moving - (j.at[1] + j.velocity[1] * t_j),
+        ]
+    };
     let mut kept = f64::INFINITY;
     for j in seen {
-        // The closest approach to j over the horizon, squared: one square
-        // root per neighbour (a root is monotone, so the nearest stays nearest).
+        // The nearest approach by the squares, then `hypot` only where the
+        // squares are within rounding of the nearest: the same minimum as
+        // `hypot` at every step (monotone in the distance), at a fraction
+        // of the cost.
         let mut nearest_sq = f64::INFINITY;
         for step in 1..=steps {
-            let t = step as f64 * STEP_S;
-            let moving = (t - motion.turn_s).max(0.0).min(room);
-            let t_j = t.min(j.stops_after);
-            let dx = at[0] + motion.velocity[0] * moving - (j.at[0] + j.velocity[0] * t_j);
-            let dy = at[1] + motion.velocity[1] * moving - (j.at[1] + j.velocity[1] * t_j);
+            let [dx, dy] = offset(step, j);
             nearest_sq = nearest_sq.min(dx * dx + dy * dy);
         }
-        kept = kept.min(nearest_sq.sqrt() - params.safe_distance + j.allowance);
+        let within_rounding = nearest_sq * (1.0 + 1e-9);
+        for step in 1..=steps {
+            let [dx, dy] = offset(step, j);
+            if dx * dx + dy * dy <= within_rounding {
+                kept = kept.min(dx.hypot(dy) - params.safe_distance + j.allowance);
+            }
+        }
     }
     kept
 }
@@ -347,6 +360,80 @@ mod tests {
             &mut scratch,
         );
         (out, scratch.threats)
+    }
+
+    /// The clearance by the squares is the clearance by `hypot` at every
+    /// step, to the bit, walls or none, near ties included.
+    #[test]
+    fn the_clearance_is_the_least_distance_at_every_step_to_the_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0xC1EA);
+        let p = params();
+        let every_step = |at: [f64; 2], motion: Motion, seen: &[Seen], walls: Option<Bounds>| {
+            let room = walls.map_or(f64::INFINITY, |b| room_along(b, at, motion.velocity));
+            let mut kept = f64::INFINITY;
+            for step in 1..=(p.horizon / STEP_S).ceil() as usize {
+                let t = step as f64 * STEP_S;
+                let moving = (t - motion.turn_s).max(0.0).min(room);
+                let me = [
+                    at[0] + motion.velocity[0] * moving,
+                    at[1] + motion.velocity[1] * moving,
+                ];
+                for j in seen {
+                    let t_j = t.min(j.stops_after);
+                    let there = [j.at[0] + j.velocity[0] * t_j, j.at[1] + j.velocity[1] * t_j];
+                    let d =
+                        (me[0] - there[0]).hypot(me[1] - there[1]) - p.safe_distance + j.allowance;
+                    kept = kept.min(d);
+                }
+            }
+            kept
+        };
+        let velocity = |rng: &mut rand_chacha::ChaCha8Rng| {
+            let (speed, heading): (f64, f64) =
+                (rng.random_range(0.0..0.3), rng.random_range(0.0..6.3));
+            [speed * heading.cos(), speed * heading.sin()]
+        };
+        for case in 0..2000 {
+            let at = [rng.random_range(0.0..3.0), rng.random_range(0.0..3.0)];
+            let motion = Motion {
+                velocity: velocity(&mut rng),
+                turn_s: rng.random_range(0.0..1.0),
+            };
+            let seen: Vec<Seen> = (0..rng.random_range(0..6))
+                .map(|_| {
+                    // Some neighbours moving with the robot: ties at every step.
+                    let v = if rng.random_bool(0.2) {
+                        motion.velocity
+                    } else {
+                        velocity(&mut rng)
+                    };
+                    Seen {
+                        at: [
+                            at[0] + rng.random_range(-0.6..0.6),
+                            at[1] + rng.random_range(-0.6..0.6),
+                        ],
+                        velocity: v,
+                        stops_after: if rng.random_bool(0.5) {
+                            f64::INFINITY
+                        } else {
+                            rng.random_range(0.0..4.0)
+                        },
+                        allowance: [0.0, 0.05][rng.random_range(0..2)],
+                    }
+                })
+                .collect();
+            let walls = rng.random_bool(0.5).then_some(OPEN);
+            let (want, got) = (
+                every_step(at, motion, &seen, walls),
+                clearance(&p, at, motion, &seen, walls),
+            );
+            assert_eq!(
+                want.to_bits(),
+                got.to_bits(),
+                "case {case}: {want} vs {got}"
+            );
+        }
     }
 
     #[test]

@@ -36,9 +36,9 @@
 //! [`field_force`] is O(N) with one `exp` per peer and no allocation; it runs
 //! O(N) times per agent per tick (own control plus one prediction per peer).
 
+use swarm_common::Command;
 use swarm_common::angle::wrap;
 use swarm_common::scenario::{Params, Scaling};
-use swarm_common::{Command, norm};
 
 /// Pairs closer than this have no defined direction and are skipped.
 pub const COINCIDENT: f64 = 1e-9;
@@ -197,15 +197,10 @@ impl LocalField {
     /// Beyond this distance the repulsion is below `resolution` whatever
     /// the trust (m); 0 when there is no repulsion to speak of.
     pub fn repulsion_cutoff(&self, params: &Params) -> f64 {
-        (params.r_robot + 2.0 * params.k4) * self.widths_to_cutoff(params)
-    }
-
-    /// The distance, in bump widths, beyond which a bump of height K3 is
-    /// below `resolution`: √(2 ln(K3/resolution)), 0 when K3 is not above it.
-    fn widths_to_cutoff(&self, params: &Params) -> f64 {
+        let widest = params.r_robot + 2.0 * params.k4;
         let ratio = params.k3 / self.resolution;
         if ratio > 1.0 {
-            (2.0 * ratio.ln()).sqrt()
+            widest * (2.0 * ratio.ln()).sqrt()
         } else {
             0.0
         }
@@ -228,24 +223,49 @@ pub struct Migration {
 }
 
 impl Migration {
-    /// The push out of the leader's lane on a node at `own`.
-    fn lane_push(&self, local: &LocalField, own: [f64; 2]) -> [f64; 2] {
+    /// The leader's lane, the same for every node pushed out of it.
+    fn lane(&self, local: &LocalField) -> Lane {
+        let [ax, ay] = self.leader;
+        let (gx, gy) = (self.waypoint[0] - ax, self.waypoint[1] - ay);
+        let to_goal = gx.hypot(gy);
+        Lane {
+            leader: self.leader,
+            length: local.lane_length.min(to_goal),
+            along: if to_goal > COINCIDENT {
+                [gx / to_goal, gy / to_goal]
+            } else {
+                [0.0; 2]
+            },
+        }
+    }
+}
+
+/// The segment from the leader towards its waypoint, `lane_length` long
+/// at most, that followers are pushed out of.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Lane {
+    leader: [f64; 2],
+    length: f64,
+    /// Unit vector along it (zero when the leader is at its waypoint).
+    along: [f64; 2],
+}
+
+impl Lane {
+    /// The push out of the lane on a node at `own`.
+    fn push(&self, local: &LocalField, own: [f64; 2]) -> [f64; 2] {
         if local.k_lane <= 0.0 {
             return [0.0; 2];
         }
-        let [ax, ay] = self.leader;
-        let (gx, gy) = (self.waypoint[0] - ax, self.waypoint[1] - ay);
-        let to_goal = norm(gx, gy);
-        let length = local.lane_length.min(to_goal);
-        let (ux, uy) = if to_goal > COINCIDENT {
-            (gx / to_goal, gy / to_goal)
-        } else {
-            (0.0, 0.0)
-        };
+        let ([ax, ay], [ux, uy]) = (self.leader, self.along);
         let (px, py) = (own[0] - ax, own[1] - ay);
-        let along = (px * ux + py * uy).clamp(0.0, length);
+        let along = (px * ux + py * uy).clamp(0.0, self.length);
         let (dx, dy) = (px - along * ux, py - along * uy);
-        let d = norm(dx, dy);
+        // Surely beyond the lane's width by the squares (rounding allowed
+        // for): no root needed. NaN goes on to the test below.
+        if dx * dx + dy * dy >= local.lane_width * local.lane_width * (1.0 + 1e-9) {
+            return [0.0; 2];
+        }
+        let d = dx.hypot(dy);
         // An unknown (NaN) leader pushes nothing.
         if d.is_nan() || d >= local.lane_width || d < COINCIDENT {
             return [0.0; 2];
@@ -257,8 +277,13 @@ impl Migration {
 
 /// The saturating pull towards `target`: `k·(g − x)/max(1, ‖g − x‖)`.
 fn pull(k: f64, from: [f64; 2], target: [f64; 2]) -> [f64; 2] {
-    let (dx, dy) = (target[0] - from[0], target[1] - from[1]);
-    let scale = k / norm(dx, dy).max(1.0);
+    let offset = [target[0] - from[0], target[1] - from[1]];
+    pull_over(k, offset, offset[0].hypot(offset[1]))
+}
+
+/// [`pull`] along `offset`, whose length `distance` is known.
+fn pull_over(k: f64, [dx, dy]: [f64; 2], distance: f64) -> [f64; 2] {
+    let scale = k / distance.max(1.0);
     [scale * dx, scale * dy]
 }
 
@@ -281,7 +306,7 @@ pub fn local_field_force(
     for (position, trust) in peers {
         sums.add(&radii, params, position, trust);
     }
-    sums.force(params, local, goal, migration)
+    sums.force(params, local, goal, migration.map(|m| (m, m.lane(local))))
 }
 
 /// The distances a [`LocalField`] term depends on, shared by every node's
@@ -290,8 +315,6 @@ pub fn local_field_force(
 struct Radii {
     attraction_sq: f64,
     cutoff_sq: f64,
-    /// A peer's bump is below `resolution` beyond this many of its widths.
-    widths_to_cutoff_sq: f64,
 }
 
 impl Radii {
@@ -300,7 +323,6 @@ impl Radii {
         Self {
             attraction_sq: local.attraction_radius * local.attraction_radius,
             cutoff_sq: cutoff * cutoff,
-            widths_to_cutoff_sq: local.widths_to_cutoff(params).powi(2),
         }
     }
 
@@ -317,19 +339,13 @@ impl Radii {
     }
 
     /// The repulsion's coefficient k (the push is −k·offset) from a peer at
-    /// distance r trusted `t`; 0 where the bump is below resolution.
+    /// distance r trusted `t`; 0 beyond the cut-off.
     fn push(&self, params: &Params, r_sq: f64, r: f64, t: f64) -> f64 {
         if r_sq >= self.cutoff_sq {
             return 0.0;
         }
         let width = params.r_robot + params.k4 * (1.0 - t);
-        let width_sq = width * width;
-        // A trusted peer's bump is narrower than the widest: most of the
-        // peers within the cut-off add nothing above resolution.
-        if r_sq >= self.widths_to_cutoff_sq * width_sq {
-            return 0.0;
-        }
-        params.k3 * (-r_sq / (2.0 * width_sq)).exp() / r
+        params.k3 * (-r_sq / (2.0 * width * width)).exp() / r
     }
 }
 
@@ -344,20 +360,22 @@ struct LocalSums {
     /// the distance to the nearest peer within 60° of it.
     heading: [f64; 2],
     ahead: f64,
+    /// The distance to the migration waypoint (NaN without one).
+    to_waypoint: f64,
 }
 
 impl LocalSums {
     fn new(own: [f64; 2], migration: Option<Migration>) -> Self {
-        let heading = migration.map_or([0.0; 2], |m| {
+        let (mut heading, mut to_waypoint) = ([0.0; 2], f64::NAN);
+        if let Some(m) = migration {
             let (dx, dy) = (m.waypoint[0] - own[0], m.waypoint[1] - own[1]);
-            let d = norm(dx, dy);
-            if d > COINCIDENT {
-                [dx / d, dy / d]
-            } else {
-                [0.0; 2]
+            to_waypoint = dx.hypot(dy);
+            if to_waypoint > COINCIDENT {
+                heading = [dx / to_waypoint, dy / to_waypoint];
             }
-        });
+        }
         Self {
+            to_waypoint,
             heading,
             ahead: f64::INFINITY,
             own,
@@ -404,12 +422,13 @@ impl LocalSums {
         }
     }
 
+    /// The force from the sums; `lane` is `migration`'s.
     fn force(
         &self,
         params: &Params,
         local: &LocalField,
         goal: Option<[f64; 2]>,
-        migration: Option<Migration>,
+        migration: Option<(Migration, Lane)>,
     ) -> [f64; 2] {
         let norm = if goal.is_some() && !local.leader_springs {
             0.0
@@ -427,15 +446,16 @@ impl LocalSums {
             f[0] += gx;
             f[1] += gy;
         }
-        if let Some(m) = migration {
+        if let Some((m, lane)) = migration {
             let free = if local.queue_free > local.queue_stop {
                 ((self.ahead - local.queue_stop) / (local.queue_free - local.queue_stop))
                     .clamp(0.0, 1.0)
             } else {
                 1.0
             };
-            let [gx, gy] = pull(free * local.k_migrate, self.own, m.waypoint);
-            let [lx, ly] = m.lane_push(local, self.own);
+            let offset = [m.waypoint[0] - self.own[0], m.waypoint[1] - self.own[1]];
+            let [gx, gy] = pull_over(free * local.k_migrate, offset, self.to_waypoint);
+            let [lx, ly] = lane.push(local, self.own);
             f[0] += gx + lx;
             f[1] += gy + ly;
         }
@@ -720,9 +740,16 @@ impl FieldPass {
             );
         });
         self.forces.clear();
+        // Every follower hears of the same migration, as a rule: its lane
+        // once.
+        let mut lane: Option<(Migration, Lane)> = None;
         self.forces
             .extend(members.iter().zip(&self.sums).map(|(&q, sums)| {
                 let (goal, migration) = terms(q as usize);
+                let migration = migration.map(|m| match lane {
+                    Some((known, l)) if known == m => (m, l),
+                    _ => *lane.insert((m, m.lane(local))),
+                });
                 sums.force(params, local, goal, migration)
             }));
     }
@@ -757,7 +784,7 @@ pub fn local_field_force_near(
             sums.add(&radii, params, positions[j], trust_row[j]);
         }
     });
-    sums.force(params, local, goal, migration)
+    sums.force(params, local, goal, migration.map(|m| (m, m.lane(local))))
 }
 
 /// eqs 188–189: α = atan2(F_y, F_x), V = min(K_V·‖F‖, v_max),
@@ -772,7 +799,7 @@ pub fn local_field_force_near(
 /// [`Command::STOP`].
 pub fn control_from_force(params: &Params, force: [f64; 2], theta: f64) -> Command {
     let [fx, fy] = force;
-    let magnitude = norm(fx, fy);
+    let magnitude = fx.hypot(fy);
     if !(magnitude > 0.0 && magnitude.is_finite() && theta.is_finite()) {
         return Command::STOP;
     }
@@ -942,11 +969,8 @@ mod tests {
         // 4/4, the same force as eq 185 (up to summation order), once the
         // springs on a node with a goal are kept as eq 185 keeps them.
         let (params, local) = defaults();
-        // No bump cut off: with the default resolution a trusted peer's
-        // bump beyond ~0.5 m (below 1e-6) is dropped, which eq 185 keeps.
         let local = LocalField {
             leader_springs: true,
-            resolution: 1e-300,
             ..local
         };
         let positions = [[1.0, 1.0], [1.3, 1.1], [0.8, 1.4], [1.2, 0.6], [0.7, 0.9]];
@@ -1264,6 +1288,50 @@ mod tests {
                     assert!(visited.contains(&j), "node {j} at {d} within {radius}");
                 }
             }
+        }
+    }
+
+    /// The lane's push, the squares' shortcut taken, is the push by `hypot`
+    /// to the bit, on both sides of the lane's edge.
+    #[test]
+    fn the_lane_push_by_the_squares_is_the_push_by_the_distance() {
+        use rand::{Rng, SeedableRng};
+        let local = LocalField::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x1A9E);
+        let by_distance = |lane: &Lane, own: [f64; 2]| {
+            let ([ax, ay], [ux, uy]) = (lane.leader, lane.along);
+            let (px, py) = (own[0] - ax, own[1] - ay);
+            let along = (px * ux + py * uy).clamp(0.0, lane.length);
+            let (dx, dy) = (px - along * ux, py - along * uy);
+            let d = dx.hypot(dy);
+            if d.is_nan() || d >= local.lane_width || d < COINCIDENT {
+                return [0.0; 2];
+            }
+            let k = local.k_lane * (1.0 - d / local.lane_width) / d;
+            [k * dx, k * dy]
+        };
+        for _ in 0..5000 {
+            let m = Migration {
+                waypoint: [rng.random_range(0.0..3.0), rng.random_range(0.0..3.0)],
+                leader: [rng.random_range(0.0..3.0), rng.random_range(0.0..3.0)],
+            };
+            let lane = m.lane(&local);
+            // Across the edge: within a few ulps of the width, and far.
+            let angle: f64 = rng.random_range(0.0..6.3);
+            let d = local.lane_width
+                * (1.0 + rng.random_range(-4.0..4.0) * f64::EPSILON)
+                * if rng.random_bool(0.3) {
+                    rng.random_range(0.0..3.0)
+                } else {
+                    1.0
+                };
+            let own = [m.leader[0] + d * angle.cos(), m.leader[1] + d * angle.sin()];
+            let (want, got) = (by_distance(&lane, own), lane.push(&local, own));
+            assert_eq!(
+                want.map(f64::to_bits),
+                got.map(f64::to_bits),
+                "{m:?} {own:?}"
+            );
         }
     }
 

@@ -29,7 +29,6 @@
 //! infeasible (cost +∞). eq 196 already has d_max + 1 in its denominator and
 //! is used as printed, with d_j clamped to [0, d_max].
 
-use swarm_common::norm;
 use swarm_common::scenario::Params;
 
 /// The degree barrier of eqs 194–195 with the shifted denominator:
@@ -120,7 +119,7 @@ pub fn neighbour_term(links: &NeighbourLinks, distance: f64, closing_speed: f64)
 /// relative velocity `relative_velocity` (peer minus self); 0 for
 /// coincident nodes.
 pub fn closing_speed(offset: [f64; 2], relative_velocity: [f64; 2]) -> f64 {
-    let distance = norm(offset[0], offset[1]);
+    let distance = offset[0].hypot(offset[1]);
     if distance < 1e-9 || !distance.is_finite() {
         return 0.0;
     }

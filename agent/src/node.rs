@@ -29,7 +29,7 @@ use swarm_common::scenario::{
 };
 use swarm_common::snapshot::AgentSnapshot;
 use swarm_common::{
-    AgentId, Command, Fix, FixCandidate, PeerState, Request, RobotState, SensorPacket, norm,
+    AgentId, Command, Fix, FixCandidate, PeerState, Request, RobotState, SensorPacket,
 };
 
 /// Rejected frames that must agree before the EKF re-anchors on the camera.
@@ -1313,7 +1313,7 @@ impl Agent {
                 if lag == remaining || (remaining == steps && lag > steps) {
                     let predicted = self.estimates[p];
                     self.errors[p] =
-                        Some(norm(predicted.x - msg.state.x, predicted.y - msg.state.y));
+                        Some((predicted.x - msg.state.x).hypot(predicted.y - msg.state.y));
                     self.errors_of.push(p);
                     self.estimates[p] = msg.state;
                     self.coasting.insert(p);
@@ -2052,7 +2052,7 @@ impl Agent {
             .sensed
             .iter()
             .find(|(k, _)| *k == j)
-            .map_or(norm(offset[0], offset[1]), |(_, d)| d.range);
+            .map_or(offset[0].hypot(offset[1]), |(_, d)| d.range);
         (distance, closing)
     }
 

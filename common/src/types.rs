@@ -24,15 +24,6 @@ pub struct RobotState {
     pub omega: f64,
 }
 
-/// The length of `(x, y)`: the square root of the sum of squares, a
-/// fraction of `f64::hypot`'s cost in the hot loops. `hypot` guards against
-/// overflow near 1e154, far beyond any metre or m/s here; the two differ in
-/// the last bit at most.
-#[inline]
-pub fn norm(x: f64, y: f64) -> f64 {
-    (x * x + y * y).sqrt()
-}
-
 impl RobotState {
     pub fn at_rest(x: f64, y: f64, theta: f64) -> Self {
         Self {

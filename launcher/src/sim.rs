@@ -188,13 +188,18 @@ impl Sim {
         self.alive.extend_from_slice(self.host.alive());
         let alive = &self.alive;
         let (host, localizer, frame) = (&mut self.host, &self.localizer, &mut self.frame);
+        // This thread's own work beside the agents: the frame, its fix,
+        // and the last tick's statistics.
         let mut locate = || {
             let header = host.render_frame(frame);
             // A restarted localizer sees this tick's frame; a killed one has
             // already published the last frame's fix.
-            host.localizer_alive()
+            let fix = host
+                .localizer_alive()
                 .then(|| localizer.locate(&header, frame))
-                .flatten()
+                .flatten();
+            host.settle();
+            fix
         };
         let step = |(i, (runner, slot)): (usize, (&mut AgentRunner, &mut Option<Stepped>))| {
             // A killed agent neither reads nor sends.

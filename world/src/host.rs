@@ -71,8 +71,24 @@ pub struct SwarmHost {
     tick_events_from: usize,
     /// True states at the start of the tick (what this tick's sensors saw).
     truth_now: Vec<RobotState>,
+    /// The last ended tick's statistics, until [`Self::settle`] records them.
+    unsettled: Unsettled,
     closest: crate::ClosestPair,
     tick: u64,
+}
+
+/// What an ended tick's statistics are made of, kept so that a driver can
+/// record them while its agents step the next tick ([`SwarmHost::settle`]).
+#[derive(Debug, Default)]
+struct Unsettled {
+    due: bool,
+    /// The agents that answered, alive, at that tick (their answers are in
+    /// `latest` until the next tick ends).
+    answered: Vec<usize>,
+    /// The truth that tick's sensors saw, and the world after its step.
+    truth: Vec<RobotState>,
+    after: Vec<RobotState>,
+    new_contacts: Vec<(AgentId, AgentId)>,
 }
 
 impl SwarmHost {
@@ -91,6 +107,7 @@ impl SwarmHost {
                 scenario.seed,
             ),
             truth_now: world.states().to_vec(),
+            unsettled: Unsettled::default(),
             world,
             alive: vec![true; n],
             localizer_alive: true,
@@ -422,31 +439,20 @@ impl SwarmHost {
     /// step over [k, k + 1). With `snapshot`, returns the tick's snapshot.
     pub fn end_tick(&mut self, snapshot: bool) -> Option<TickSnapshot> {
         let tick = self.tick;
-        for (i, report) in self.answers.iter().enumerate() {
-            if let Some(r) = report.as_ref().filter(|_| self.alive[i]) {
-                let (d_in, d_out) = (r.asked.len(), r.sent_to.len());
-                self.collector.record_agent(
-                    i,
-                    &r.trust,
-                    &r.estimate,
-                    &self.truth_now[i],
-                    d_in,
-                    d_out,
-                );
-                self.collector
-                    .record_peer_estimates(i, &r.peer_estimates, &self.truth_now);
-                self.collector.record_traffic(i, &r.counters, d_in, d_out);
-                self.collector.record_links(i, &r.asked, &r.sent_to);
-            }
-        }
+        // The last tick's statistics before its answers are replaced.
+        self.settle();
+        let alive = &self.alive;
+        self.unsettled.answered.clear();
+        self.unsettled
+            .answered
+            .extend((0..self.answers.len()).filter(|&i| self.answers[i].is_some() && alive[i]));
         crate::apply_command_watchdog(tick, &self.last_command_tick, &mut self.commands);
         let report = self.world.step(&self.commands);
-        self.collector.record_truth(self.world.states());
-        self.collector.record_step(
-            &report.new_contacts,
-            self.closest.distance(self.world.states(), &self.honest),
-            self.world.states(),
-        );
+        self.unsettled.truth.clone_from(&self.truth_now);
+        self.unsettled.after.clear();
+        self.unsettled.after.extend_from_slice(self.world.states());
+        self.unsettled.new_contacts.clone_from(&report.new_contacts);
+        self.unsettled.due = true;
         let snapshot = snapshot.then(|| TickSnapshot {
             tick,
             time_s: tick as f64 * self.scenario.dt,
@@ -472,8 +478,38 @@ impl SwarmHost {
         snapshot
     }
 
+    /// Records the statistics of the tick that ended last, if not yet done:
+    /// the answers against the truth, the world after the step. Nothing the
+    /// next tick does depends on them, so a driver may call this while the
+    /// agents step; [`Self::end_tick`] and [`Self::finish`] call it anyway.
+    pub fn settle(&mut self) {
+        let pending = &mut self.unsettled;
+        if !std::mem::take(&mut pending.due) {
+            return;
+        }
+        for &i in &pending.answered {
+            let r = self.latest[i]
+                .as_ref()
+                .expect("an answer kept until the next tick ends");
+            let (d_in, d_out) = (r.asked.len(), r.sent_to.len());
+            self.collector
+                .record_agent(i, &r.trust, &r.estimate, &pending.truth[i], d_in, d_out);
+            self.collector
+                .record_peer_estimates(i, &r.peer_estimates, &pending.truth);
+            self.collector.record_traffic(i, &r.counters, d_in, d_out);
+            self.collector.record_links(i, &r.asked, &r.sent_to);
+        }
+        self.collector.record_truth(&pending.after);
+        self.collector.record_step(
+            &pending.new_contacts,
+            self.closest.distance(&pending.after, &self.honest),
+            &pending.after,
+        );
+    }
+
     /// The run's summary (`mode` "sim", "lockstep" or "realtime").
-    pub fn finish(self, run_id: String, mode: &str, wall_time_s: f64) -> Summary {
+    pub fn finish(mut self, run_id: String, mode: &str, wall_time_s: f64) -> Summary {
+        self.settle();
         let mut messages = Messages::default();
         let mut safety_interventions = 0;
         for (c, r) in self.counters.iter().zip(&self.retired) {

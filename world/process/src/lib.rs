@@ -382,6 +382,8 @@ impl Driver<'_> {
             }
         })?;
         frame_recorded?;
+        // The last tick's statistics, also while the agents step.
+        self.host.settle();
         for (since, answered) in self
             .last_answer
             .iter_mut()
