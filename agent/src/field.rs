@@ -663,8 +663,9 @@ impl PeerGrid {
 #[derive(Clone, Debug, Default)]
 pub struct FieldPass {
     sums: Vec<LocalSums>,
-    /// Each member's trust row, when not every entry is 1.
-    rows: Vec<bool>,
+    /// Whether each member's trust row has an entry below 1 (else it is
+    /// not read).
+    distrusting: Vec<bool>,
     forces: Vec<[f64; 2]>,
 }
 
@@ -674,7 +675,7 @@ impl FieldPass {
     pub fn for_nodes(n: usize) -> Self {
         Self {
             sums: Vec::with_capacity(n),
-            rows: Vec::with_capacity(n),
+            distrusting: Vec::with_capacity(n),
             forces: Vec::with_capacity(n),
         }
     }
@@ -703,12 +704,12 @@ impl FieldPass {
         // The rows are read only where they hold something: an N-entry row
         // per member, read at scattered entries, is most of what a pass
         // waits on in a large swarm.
-        self.rows.clear();
-        self.rows
+        self.distrusting.clear();
+        self.distrusting
             .extend(members.iter().map(|&q| trust_row(q as usize).is_some()));
-        let (sums, rows) = (&mut self.sums, &self.rows);
+        let (sums, distrusting) = (&mut self.sums, &self.distrusting);
         let trust = |a: usize, p: usize, q: usize| {
-            if rows[a] {
+            if distrusting[a] {
                 trust_row(p).map_or(1.0, |row| row[q])
             } else {
                 1.0
@@ -952,6 +953,14 @@ mod tests {
             positions.push([0.9, y]);
         }
         positions
+    }
+
+    /// `n` positions spread uniformly over an `extent`-wide square.
+    fn scatter(rng: &mut rand_chacha::ChaCha8Rng, n: usize, extent: f64) -> Vec<[f64; 2]> {
+        use rand::Rng;
+        (0..n)
+            .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
+            .collect()
     }
 
     fn defaults() -> (Params, LocalField) {
@@ -1231,9 +1240,7 @@ mod tests {
         for case in 0..100 {
             let n = rng.random_range(1..200);
             let extent = [1.0, 5.0, 40.0][case % 3];
-            let mut positions: Vec<[f64; 2]> = (0..n)
-                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
-                .collect();
+            let mut positions = scatter(&mut rng, n, extent);
             if case % 5 == 0 {
                 positions[0] = [f64::NAN, 1.0];
             }
@@ -1270,9 +1277,7 @@ mod tests {
         for _ in 0..200 {
             let n = rng.random_range(1..300);
             let extent = rng.random_range(0.5..20.0);
-            let positions: Vec<[f64; 2]> = (0..n)
-                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
-                .collect();
+            let positions = scatter(&mut rng, n, extent);
             let radius = rng.random_range(0.05..3.0);
             grid.rebuild(&positions, rng.random_range(0.1..1.5) * radius);
             let point = positions[rng.random_range(0..n)];
@@ -1345,9 +1350,7 @@ mod tests {
         for _ in 0..200 {
             let n = rng.random_range(1..120);
             let extent = rng.random_range(0.5..20.0);
-            let positions: Vec<[f64; 2]> = (0..n)
-                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
-                .collect();
+            let positions = scatter(&mut rng, n, extent);
             let members: Vec<u32> = (0..n as u32).filter(|_| rng.random_bool(0.7)).collect();
             let radius = rng.random_range(0.05..3.0);
             grid.rebuild_over(&positions, &members, rng.random_range(0.1..1.5) * radius);
@@ -1390,9 +1393,7 @@ mod tests {
         for case in 0..60 {
             let n = rng.random_range(2..150);
             let extent = [2.0, 6.0, 30.0][case % 3];
-            let mut positions: Vec<[f64; 2]> = (0..n)
-                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
-                .collect();
+            let mut positions = scatter(&mut rng, n, extent);
             if case % 7 == 0 {
                 positions[0] = [f64::NAN, 1.0];
             }
@@ -1463,9 +1464,7 @@ mod tests {
         for case in 0..60 {
             let n = rng.random_range(2..150);
             let extent = [2.0, 6.0, 30.0][case % 3];
-            let positions: Vec<[f64; 2]> = (0..n)
-                .map(|_| [rng.random_range(0.0..extent), rng.random_range(0.0..extent)])
-                .collect();
+            let positions = scatter(&mut rng, n, extent);
             let members: Vec<u32> = (0..n as u32).filter(|_| rng.random_bool(0.5)).collect();
             let trust: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..=1.0)).collect();
             grid.rebuild_over(&positions, &members, 0.5 * local.reach(&params));
