@@ -422,6 +422,9 @@ pub struct Agent {
     judged: Vec<(usize, Verdict)>,
     /// Sensed peers that do not keep their half of the barrier this tick.
     uncooperative: Vec<bool>,
+    /// Sensed peers near this robot after a danger that flee, this tick,
+    /// one that drives them: no near miss is charged to them.
+    driven_near: Vec<usize>,
     /// The peers sensed at the last evidence: with the first-hand ones,
     /// the entries of `evidence`, `uncooperative` and `sensed_velocity`
     /// it may have written (reset entry by entry).
@@ -568,6 +571,7 @@ impl Agent {
             verdicts: vec![Verdict::Unknown; n],
             judged: Vec::with_capacity(n),
             uncooperative: vec![false; n],
+            driven_near: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             evidence_sensed: Vec::with_capacity(n),
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::for_nodes(n),
@@ -1897,9 +1901,16 @@ impl Agent {
             known_motion(&self.sensed_velocity, &self.last_claim, q, tick)
                 .unwrap_or_else(|| velocity(&self.estimates[q]))
         };
+        self.driven_near.clear();
         for k in 0..self.sensed.len() {
-            let j = self.sensed[k].0;
-            if !(self.evidence[j].endangering || self.evidence[j].chasing) {
+            let (j, detection) = self.sensed[k];
+            // A near miss is charged for a second after a danger; one that
+            // flees a robot driving it in that time is not charged (a
+            // robot escaping the forced one backed onto a third robot that
+            // had not met the forced one yet, and was distrusted by it).
+            let near_after_danger = detection.range < near_miss
+                && self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
+            if !(self.evidence[j].endangering || self.evidence[j].chasing || near_after_danger) {
                 continue;
             }
             let at = self.view_of(j);
@@ -1917,13 +1928,32 @@ impl Agent {
             // Whether j flees q, and whether q drives it: q is not counted on
             // here, or comes at j faster than its half of the barrier allows.
             let flight = |q: usize, view: [f64; 2]| {
-                let doubted =
-                    self.suspect[q] || self.uncooperative[q] || self.trust[q] < COOPERATION_TRUST;
                 // q as seen from j.
                 let offset = [view[0] - at[0], view[1] - at[1]];
                 let d = offset[0].hypot(offset[1]);
                 let pressing =
                     || evidence::approach_speed(offset, motion(q)) > barrier.half_speed(d).max(0.0);
+                // Or j itself said lately that it does not count on q, and q
+                // comes at it faster than its half: j takes the whole
+                // barrier with q and escapes it before this robot may have
+                // met q. Not a suspect's word, nor a row found forged; and
+                // the pressing is this robot's own evidence, so a forger
+                // whose rows distrust everyone is not excused for fleeing
+                // robots that keep their half.
+                let doubted_by_runner = || {
+                    !self.suspect[j]
+                        && self.agreement[j] >= AGREEMENT_FLOOR
+                        && self.last_heard[j].is_some_and(|t| tick - t <= COOPERATION_TICKS)
+                        && self
+                            .reported_trust
+                            .distrusting_row(j)
+                            .is_some_and(|row| row.get(q).is_some_and(|&t| t < COOPERATION_TRUST))
+                        && pressing()
+                };
+                let doubted = self.suspect[q]
+                    || self.uncooperative[q]
+                    || self.trust[q] < COOPERATION_TRUST
+                    || doubted_by_runner();
                 let flees = q != j
                     && q != me
                     && evidence::flees(
@@ -1934,12 +1964,13 @@ impl Agent {
                         FLEEING_RANGE * safety.safe_distance,
                     )
                     && (doubted || !endangering || (d < safety.safe_distance && pressing()));
-                (flees, flees && (doubted || pressing()))
+                (flees, flees && (doubted || pressing()), flees && doubted)
             };
-            let (mut driven, mut from_counted_on) = (false, false);
-            let mut note = |(flees, drives): (bool, bool)| {
+            let (mut driven, mut from_counted_on, mut fleeing_doubted) = (false, false, false);
+            let mut note = |(flees, drives, from_doubted): (bool, bool, bool)| {
                 driven |= drives;
                 from_counted_on |= flees && !drives;
+                fleeing_doubted |= from_doubted;
             };
             if self.reach_bounded {
                 self.near
@@ -1950,6 +1981,12 @@ impl Agent {
             }
             if driven || from_counted_on {
                 self.evidence[j].endangering = false;
+            }
+            if fleeing_doubted {
+                // Not charged, but not counted on either: it cannot keep its
+                // half while it flees.
+                self.driven_near.push(j);
+                self.uncooperative[j] = true;
             }
             // Fleeing one that does not drive it excuses a short chase only:
             // followers queueing behind the forced robot on its way to the
@@ -1967,7 +2004,8 @@ impl Agent {
                 self.firsthand.insert(j);
             }
             let lately = self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
-            self.evidence[j].near_miss = lately && d.range < near_miss;
+            self.evidence[j].near_miss =
+                lately && d.range < near_miss && !self.driven_near.contains(&j);
         }
         for &p in heard {
             // Its check and agreement are set below.
@@ -2789,12 +2827,27 @@ mod tests {
         assert!(out.command.v_ref >= 0.0);
     }
 
+    /// What robot 2 made of robots 3 and 4 in [`pressed_at_robot_2`].
+    struct Pressed {
+        /// Robot 3 judged endangering robot 2 at some tick.
+        endangered: bool,
+        /// The ticks at which a near miss was charged to robot 3.
+        near_misses: Vec<u64>,
+        /// Robot 2's lowest trust in robot 3 and in robot 4.
+        trust_in_pressed: f64,
+        trust_in_presser: f64,
+    }
+
     /// Robot 2 of the default scenario, at rest, senses robot 3 coming at
     /// it at 0.12 m/s from 0.3 m while robot 4, starting `behind` robot 3
-    /// (world offset), closes on robot 3 at 0.15 m/s. Over 14 ticks: whether
-    /// robot 2 ever judged robot 3 endangering it, and its lowest trust in
-    /// robot 4.
-    fn pressed_at_robot_2(behind: [f64; 2]) -> (bool, f64) {
+    /// (world offset), closes on robot 3 at 0.15 m/s, over 14 ticks. Robot
+    /// 3 answers robot 2's requests (with its true state) when
+    /// `robot_3_trusts_4` gives its trust in robot 4 for the tick it
+    /// answers at, and stays silent when it gives `None`.
+    fn pressed_at_robot_2(
+        behind: [f64; 2],
+        robot_3_trusts_4: impl Fn(u64) -> Option<f64>,
+    ) -> Pressed {
         let s = Scenario::thesis_fig56();
         let mut a = Agent::new(AgentConfig::from_scenario(&s, 2).unwrap());
         let [x0, y0, theta] = s.robots[a.config.index].start;
@@ -2810,45 +2863,139 @@ mod tests {
         };
         let index = |id: AgentId| a.config.agent_ids.iter().position(|&i| i == id).unwrap();
         let (pressed, presser) = (index(3), index(4));
-        let (mut endangered, mut trust_in_presser) = (false, f64::INFINITY);
+        let mut seen = Pressed {
+            endangered: false,
+            near_misses: Vec::new(),
+            trust_in_pressed: f64::INFINITY,
+            trust_in_presser: f64::INFINITY,
+        };
+        let mut asked_3_at = Vec::new();
         for tick in 1..=14 {
             let t = 0.05 * tick as f64;
-            let mut seen = [
+            let mut sensed = [
                 detection(3, [0.30 - 0.12 * t, 0.0]),
                 detection(4, [0.30 + behind[0] - 0.15 * t, behind[1]]),
             ];
-            seen.sort_by(|a, b| a.range.total_cmp(&b.range));
-            let sensors = SensorPacket {
-                tick,
-                robot: 2,
-                proximity: swarm_common::Proximity::new(&seen),
-                in_reach: swarm_common::InReach::new([3, 4]),
-                ..Default::default()
+            sensed.sort_by(|a, b| a.range.total_cmp(&b.range));
+            // An answer to a request of tick k − 2, sent at k − 1.
+            let states: Vec<PeerState> = match robot_3_trusts_4(tick) {
+                Some(trust_in_4) if asked_3_at.contains(&tick.saturating_sub(2)) => {
+                    let sent = 0.05 * (tick - 1) as f64;
+                    let mut state = state_from(&s, 3, 2, tick - 1);
+                    state.state = RobotState {
+                        v: 0.12,
+                        ..RobotState::at_rest(x0 + 0.30 - 0.12 * sent, y0, std::f64::consts::PI)
+                    };
+                    state.trust[presser] = trust_in_4;
+                    vec![state]
+                }
+                _ => Vec::new(),
             };
-            step_sensing(&mut a, sensors);
+            let out = a.step(&AgentInput {
+                tick,
+                sensors: SensorPacket {
+                    tick,
+                    robot: 2,
+                    proximity: swarm_common::Proximity::new(&sensed),
+                    in_reach: swarm_common::InReach::new([3, 4]),
+                    ..Default::default()
+                },
+                fix: None,
+                states: &states,
+                requests: &[],
+            });
+            if out.requests.iter().any(|r| r.to == 3) {
+                asked_3_at.push(tick);
+            }
             assert_eq!(a.estimate().x, x0, "robot 2 stays where it is");
             assert_eq!(a.estimate().y, y0);
-            endangered |= a.evidence()[pressed].endangering;
-            trust_in_presser = trust_in_presser.min(a.trust()[presser]);
+            assert_ne!(
+                a.evidence()[pressed].check,
+                Check::Lie,
+                "robot 3 tells the truth"
+            );
+            seen.endangered |= a.evidence()[pressed].endangering;
+            if a.evidence()[pressed].near_miss {
+                seen.near_misses.push(tick);
+            }
+            seen.trust_in_pressed = seen.trust_in_pressed.min(a.trust()[pressed]);
+            seen.trust_in_presser = seen.trust_in_presser.min(a.trust()[presser]);
         }
-        (endangered, trust_in_presser)
+        seen
     }
 
     #[test]
     fn a_robot_pushed_from_within_the_safe_distance_is_not_blamed_for_coming_on() {
         // Robot 4 is 0.17 m behind robot 3 and closing: inside the safe
         // distance, where a robot keeping its barrier never goes by itself.
-        let (endangered, trust_in_presser) = pressed_at_robot_2([0.14, -0.10]);
-        assert!(!endangered, "robot 3 is pushed on, not coming on");
+        let pushed = pressed_at_robot_2([0.14, -0.10], |_| None);
+        assert!(!pushed.endangered, "robot 3 is pushed on, not coming on");
         // Robot 2 still counts on robot 4: the excuse is the push, not doubt
         // of the one pushing.
-        assert!(trust_in_presser >= COOPERATION_TRUST, "{trust_in_presser}");
+        assert!(
+            pushed.trust_in_presser >= COOPERATION_TRUST,
+            "{}",
+            pushed.trust_in_presser
+        );
         // From 0.22 m, outside the safe distance, robot 4 does not push it:
         // robot 3 came on by itself.
-        let (endangered, _) = pressed_at_robot_2([0.18, -0.12]);
+        let followed = pressed_at_robot_2([0.18, -0.12], |_| None);
         assert!(
-            endangered,
+            followed.endangered,
             "robot 3 comes on faster than its barrier allows"
+        );
+    }
+
+    #[test]
+    fn a_robot_fleeing_one_it_said_it_does_not_count_on_is_not_blamed() {
+        // Robot 4 follows robot 3 from 0.22 m as above, and robot 2 counts
+        // on robot 4; but robot 3's own messages say it does not count on
+        // robot 4 (trust 0.5): robot 3 escapes it, taking the whole of
+        // their barrier, before robot 2 has met robot 4 itself.
+        let says_so = pressed_at_robot_2([0.18, -0.12], |_| Some(0.5));
+        assert!(!says_so.endangered, "robot 3 flees robot 4");
+        assert!(
+            says_so.near_misses.is_empty(),
+            "nor is a near miss charged to it"
+        );
+        assert!(
+            says_so.trust_in_pressed >= COOPERATION_TRUST,
+            "{}",
+            says_so.trust_in_pressed
+        );
+        // The same messages trusting robot 4: robot 3 came on by itself.
+        let trusting = pressed_at_robot_2([0.18, -0.12], |_| Some(1.0));
+        assert!(trusting.endangered);
+        assert!(trusting.trust_in_pressed < says_so.trust_in_pressed);
+        // Robot 4 0.38-0.40 m behind keeps its half (0.15 m/s, 0.18-0.20
+        // allowed): the word alone excuses nothing (a trust attacker's rows
+        // distrust everyone).
+        let unpressed = pressed_at_robot_2([0.40, 0.0], |_| Some(0.5));
+        assert!(unpressed.endangered, "robot 3 came on by itself");
+    }
+
+    #[test]
+    fn a_near_miss_is_not_charged_once_the_fleeing_robot_says_whom_it_flees() {
+        // Robot 3's first messages trust robot 4, so its first dangers are
+        // its own; from tick 9 on they say it does not count on robot 4.
+        // A near miss is charged for a second after a danger, but not while
+        // the robot flees one it does not count on: robot 3 stays trusted
+        // more than when its word never comes.
+        let word_at_9 = |tick: u64| Some(if tick < 9 { 1.0 } else { 0.5 });
+        let late = pressed_at_robot_2([0.18, -0.12], word_at_9);
+        let never = pressed_at_robot_2([0.18, -0.12], |_| Some(1.0));
+        assert!(
+            late.endangered && never.endangered,
+            "dangers before the word"
+        );
+        // Within 0.24 m from tick 11 on, within a second of its dangers.
+        assert_eq!(never.near_misses, [11, 12, 13, 14]);
+        assert!(late.near_misses.is_empty(), "{:?}", late.near_misses);
+        assert!(
+            late.trust_in_pressed > never.trust_in_pressed,
+            "{} against {}",
+            late.trust_in_pressed,
+            never.trust_in_pressed
         );
     }
 
