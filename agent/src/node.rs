@@ -422,9 +422,9 @@ pub struct Agent {
     judged: Vec<(usize, Verdict)>,
     /// Sensed peers that do not keep their half of the barrier this tick.
     uncooperative: Vec<bool>,
-    /// Sensed peers near this robot after a danger that flee, this tick,
-    /// one that drives them: no near miss is charged to them.
-    driven_near: Vec<usize>,
+    /// Sensed peers fleeing, this tick, one not counted on (here, or by
+    /// their own word): no near miss is charged to them.
+    fleeing_excused: Vec<usize>,
     /// The peers sensed at the last evidence: with the first-hand ones,
     /// the entries of `evidence`, `uncooperative` and `sensed_velocity`
     /// it may have written (reset entry by entry).
@@ -571,7 +571,7 @@ impl Agent {
             verdicts: vec![Verdict::Unknown; n],
             judged: Vec::with_capacity(n),
             uncooperative: vec![false; n],
-            driven_near: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
+            fleeing_excused: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             evidence_sensed: Vec::with_capacity(n),
             neighbours: Vec::with_capacity(swarm_common::MAX_DETECTIONS),
             grid: PeerGrid::for_nodes(n),
@@ -1901,13 +1901,13 @@ impl Agent {
             known_motion(&self.sensed_velocity, &self.last_claim, q, tick)
                 .unwrap_or_else(|| velocity(&self.estimates[q]))
         };
-        self.driven_near.clear();
+        self.fleeing_excused.clear();
         for k in 0..self.sensed.len() {
             let (j, detection) = self.sensed[k];
-            // A near miss is charged for a second after a danger; one that
-            // flees a robot driving it in that time is not charged (a
-            // robot escaping the forced one backed onto a third robot that
-            // had not met the forced one yet, and was distrusted by it).
+            // A near miss is charged for a second after a danger, but not
+            // while the peer flees one not counted on (a robot escaping the
+            // forced one backed onto a third robot that had not met the
+            // forced one yet, and was distrusted by it).
             let near_after_danger = detection.range < near_miss
                 && self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
             if !(self.evidence[j].endangering || self.evidence[j].chasing || near_after_danger) {
@@ -1985,7 +1985,7 @@ impl Agent {
             if fleeing_doubted {
                 // Not charged, but not counted on either: it cannot keep its
                 // half while it flees.
-                self.driven_near.push(j);
+                self.fleeing_excused.push(j);
                 self.uncooperative[j] = true;
             }
             // Fleeing one that does not drive it excuses a short chase only:
@@ -2005,7 +2005,7 @@ impl Agent {
             }
             let lately = self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
             self.evidence[j].near_miss =
-                lately && d.range < near_miss && !self.driven_near.contains(&j);
+                lately && d.range < near_miss && !self.fleeing_excused.contains(&j);
         }
         for &p in heard {
             // Its check and agreement are set below.
