@@ -1908,8 +1908,7 @@ impl Agent {
             // while the peer flees one not counted on (a robot escaping the
             // forced one backed onto a third robot that had not met the
             // forced one yet, and was distrusted by it).
-            let near_after_danger = detection.range < near_miss
-                && self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
+            let near_after_danger = self.near_after_danger(j, detection.range, near_miss, tick);
             if !(self.evidence[j].endangering || self.evidence[j].chasing || near_after_danger) {
                 continue;
             }
@@ -2003,9 +2002,8 @@ impl Agent {
                 self.last_danger[j] = Some(tick);
                 self.firsthand.insert(j);
             }
-            let lately = self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS);
-            self.evidence[j].near_miss =
-                lately && d.range < near_miss && !self.fleeing_excused.contains(&j);
+            self.evidence[j].near_miss = self.near_after_danger(j, d.range, near_miss, tick)
+                && !self.fleeing_excused.contains(&j);
         }
         for &p in heard {
             // Its check and agreement are set below.
@@ -2058,6 +2056,12 @@ impl Agent {
             let danger = self.last_danger[p].is_some_and(lately);
             e.vouched = held && !danger && !e.standing;
         }
+    }
+
+    /// Whether peer j, sensed at `range`, is within `near_miss` of this
+    /// robot within a second of its last danger to it.
+    fn near_after_danger(&self, j: usize, range: f64, near_miss: f64, tick: u64) -> bool {
+        range < near_miss && self.last_danger[j].is_some_and(|t| tick - t <= COOPERATION_TICKS)
     }
 
     /// Where this robot places peer q with sensing: sensed where sensed,
